@@ -1,0 +1,48 @@
+cmake_minimum_required(VERSION 3.22)
+# C is enabled on purpose: PCL's VTK dependency needs MPI::MPI_C (see PITFALLS.md).
+project(matscan VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(MATSCAN_BUILD_TESTS "Build the unit, integration and end-to-end tests" ON)
+option(MATSCAN_BUILD_BENCHMARKS "Build the Google Benchmark targets" ON)
+set(MATSCAN_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined")
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+if(MATSCAN_SANITIZE)
+  add_compile_options(-fsanitize=${MATSCAN_SANITIZE} -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=${MATSCAN_SANITIZE})
+endif()
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+
+find_package(Threads REQUIRED)
+find_package(Protobuf REQUIRED)   # FindProtobuf: Debian ships no config package
+find_package(SQLite3 REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(Ceres REQUIRED)
+
+add_subdirectory(proto)
+add_subdirectory(storage)
+add_subdirectory(worker)
+add_subdirectory(ops)
+
+if(MATSCAN_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+if(MATSCAN_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(tests/bench)
+endif()

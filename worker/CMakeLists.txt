@@ -1,0 +1,29 @@
+# The vision and reflectance library the workers run. No ZeroMQ, no SQLite.
+
+# The default training set is a text proto in the repo, embedded in the
+# library so every binary has it without a data path.
+set(MATSCAN_DEFAULT_TRAINING_SET ${CMAKE_CURRENT_SOURCE_DIR}/data/default_training_set.txtpb)
+file(READ ${MATSCAN_DEFAULT_TRAINING_SET} MATSCAN_DEFAULT_TRAINING_SET_TEXT)
+configure_file(training/default_training_set_data.cc.in
+  ${CMAKE_CURRENT_BINARY_DIR}/default_training_set_data.cc @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${MATSCAN_DEFAULT_TRAINING_SET})
+
+add_library(matscan_reflectance
+  reflectance/brdf.cc
+  reflectance/fit.cc
+  reflectance/lobe_kernel.cc
+  reflectance/synthetic.cc
+  reflectance/classify.cc
+  training/default_training_set.cc
+  ${CMAKE_CURRENT_BINARY_DIR}/default_training_set_data.cc)
+target_include_directories(matscan_reflectance PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_reflectance
+  PUBLIC matscan_proto
+  PRIVATE Ceres::ceres Eigen3::Eigen)
+
+# The transcendental loops: fast-math for glibc's vector exp/log (see lobe_kernel.h).
+set_source_files_properties(reflectance/lobe_kernel.cc PROPERTIES COMPILE_OPTIONS "-O3;-ffast-math")
+
+# The worker library: everything a worker process runs.
+add_library(matscan_worker INTERFACE)
+target_link_libraries(matscan_worker INTERFACE matscan_reflectance)
