@@ -16,7 +16,12 @@
 namespace matscan {
 namespace {
 
-constexpr int kBlock = 256;        // observations per vectorised block
+constexpr int kBlock = 256;  // observations per vectorised block
+// Lobes start a little inside the box (peak 0.95, not 1): a parameter that
+// starts on a bound makes Ceres's projected steps poor predictors of the cost.
+constexpr double kAtomPeak = 0.95;
+// The least relative cost reduction for which the initialisation adds a lobe.
+constexpr double kLobeGain = 0.01;
 constexpr double kMaxLogExponent = 9.2103403719761836;  // ln(1e4)
 
 // Bounds of the nonlinear parameters. With |cxy| <= 1 and cz <= 1 no lobe base
@@ -391,7 +396,6 @@ class ReducedCostFunction final : public ceres::CostFunction {
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override {
     const int p = problem_->layout().size();
-    if (getenv("MATSCAN_FIT_DEBUG")) fprintf(stderr, "eval n=%zu jac=%d\n", problem_->size(), jacobians && jacobians[0] ? 1 : 0);
     if (jacobians == nullptr || jacobians[0] == nullptr) {
       const double cost = problem_->Evaluate(parameters[0], nullptr, nullptr, nullptr);
       if (!std::isfinite(cost)) return false;
@@ -485,17 +489,157 @@ struct StartLobe {
   double cxy, cz, n;
 };
 
-// Initialisations, each a full parameter vector. The exponent of the forward
-// lobe comes from a scan of single-lobe fits (colours solved exactly).
-std::vector<std::vector<double>> MakeStarts(const ReducedProblem& reduced, const Samples& samples,
-                                            bool multi_start) {
+// Lobe shapes the initialisation tries: directions on the boundary of the
+// box (each lobe peaks at 1) - forward, upward, retro-reflective and grazing
+// - times exponents from broad to mirror-like.
+const std::vector<StartLobe>& LobeDictionary() {
+  static const std::vector<StartLobe> atoms = [] {
+    const double directions[][2] = {
+        {-1, 1},    {-0.75, 1}, {-0.5, 1}, {-0.25, 1}, {0, 1},   {0.5, 1},  {1, 1},   {-1, 0.5},
+        {-1, 0},    {-1, -0.5}, {-1, -1.5}, {1, 0.5},  {1, 0},   {1, -0.3}, {1, -1}};
+    std::vector<StartLobe> out;
+    for (const auto& d : directions) {
+      for (double n : {1.5, 3.0, 6.0, 12.0, 25.0, 50.0, 100.0, 200.0, 400.0, 800.0, 1600.0, 3200.0}) {
+        out.push_back({d[0], d[1], n});
+      }
+    }
+    return out;
+  }();
+  return atoms;
+}
+
+// Least squares of y on up to three columns per channel (free colours),
+// returning the residual sum of squares over the channels and the
+// coefficients. Columns with no energy are skipped.
+double FreeLeastSquares(const Eigen::Matrix3d& gram, const Eigen::Matrix3d& rhs, double yy,
+                        int columns, Eigen::Matrix3d* coef) {
+  const Eigen::MatrixXd g = gram.topLeftCorner(columns, columns);
+  Eigen::LDLT<Eigen::MatrixXd> ldlt(g);
+  double rss = yy;
+  coef->setZero();
+  for (int c = 0; c < 3; ++c) {
+    const Eigen::VectorXd r = rhs.col(c).head(columns);
+    const Eigen::VectorXd x = ldlt.solve(r);
+    if (!x.allFinite()) return std::numeric_limits<double>::infinity();
+    coef->col(c).head(columns) = x;
+    rss -= x.dot(r);
+  }
+  return rss;
+}
+
+// Adds lobes one at a time (matching pursuit over LobeDictionary()): each
+// candidate is scored with its own free colour next to the lobes already
+// placed and the diffuse term; the best is folded into the shared specular
+// colour at its relative weight, and Levenberg-Marquardt polishes the lobes
+// placed so far before the next is chosen. Radiometric form only (in the
+// blend form the lobes do not enter as added columns).
+std::vector<double> GreedyStart(const ReducedProblem& reduced, const Samples& samples,
+                                int iterations, int* used_iterations,
+                                std::vector<double> (*solve)(const ReducedProblem&,
+                                                             std::vector<double>, int, int*)) {
+  const Layout& layout = reduced.layout();
+  const size_t m = samples.size();
+  std::vector<double> theta(layout.size(), 0.0);  // every lobe dead (cxy = cz = 0)
+  std::vector<double> lobe(m), log_base(m), fixed(m), diffuse(m);
+  double yy = 0;
+  for (double v : samples.y) yy += v * v;
+  double cost = std::numeric_limits<double>::infinity();
+  for (int stage = 0; stage < layout.lobes; ++stage) {
+    // Columns of the lobes placed so far and of the diffuse term.
+    std::fill(fixed.begin(), fixed.end(), 0.0);
+    for (int i = 0; i < stage; ++i) {
+      kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), theta[3 * i],
+                   theta[3 * i + 1], std::exp(theta[3 * i + 2]), lobe.data(), log_base.data(),
+                   nullptr);
+      for (size_t k = 0; k < m; ++k) fixed[k] += lobe[k];
+    }
+    kernel::Power(samples.log_b.data(), static_cast<int>(m), theta[layout.nd()], diffuse.data());
+    for (size_t k = 0; k < m; ++k) {
+      fixed[k] *= samples.w[k];
+      diffuse[k] *= samples.w[k];
+    }
+    // Gram entries of the fixed columns: index 0 = placed lobes, 2 = diffuse.
+    double ff = 0, fd = 0, dd = 0;
+    Eigen::Vector3d fy = Eigen::Vector3d::Zero(), dy = Eigen::Vector3d::Zero();
+    for (size_t k = 0; k < m; ++k) {
+      ff += fixed[k] * fixed[k];
+      fd += fixed[k] * diffuse[k];
+      dd += diffuse[k] * diffuse[k];
+      for (int c = 0; c < 3; ++c) {
+        fy[c] += fixed[k] * samples.y[3 * k + c];
+        dy[c] += diffuse[k] * samples.y[3 * k + c];
+      }
+    }
+    double best_rss = std::numeric_limits<double>::infinity();
+    StartLobe best_atom{};
+    double best_ratio = 0;
+    for (const StartLobe& atom : LobeDictionary()) {
+      kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), atom.cxy, atom.cz,
+                   atom.n, lobe.data(), log_base.data(), nullptr);
+      double aa = 0, af = 0, ad = 0;
+      Eigen::Vector3d ay = Eigen::Vector3d::Zero();
+      for (size_t k = 0; k < m; ++k) {
+        const double v = samples.w[k] * lobe[k];
+        aa += v * v;
+        af += v * fixed[k];
+        ad += v * diffuse[k];
+        for (int c = 0; c < 3; ++c) ay[c] += v * samples.y[3 * k + c];
+      }
+      if (!(aa > 1e-300)) continue;  // never seen: a dead lobe
+      // Column order: candidate, diffuse, placed lobes (when there are any).
+      Eigen::Matrix3d gram, rhs, coef;
+      gram << aa, ad, af, ad, dd, fd, af, fd, ff;
+      rhs.row(0) = ay.transpose();
+      rhs.row(1) = dy.transpose();
+      rhs.row(2) = fy.transpose();
+      const double rss = FreeLeastSquares(gram, rhs, yy, stage == 0 ? 2 : 3, &coef);
+      const double candidate_color = coef.row(0).sum();
+      if (!(candidate_color > 0) || !(rss < best_rss)) continue;
+      const double placed_color = stage == 0 ? 0.0 : coef.row(2).sum();
+      best_rss = rss;
+      best_atom = atom;
+      best_ratio = placed_color > 0 ? candidate_color / placed_color : -1;
+    }
+    if (!std::isfinite(best_rss)) break;  // nothing helps: leave the rest dead
+    // Fold the candidate's weight relative to the placed lobes into lobe
+    // scales: (s C)^n = s^n C^n, keeping every lobe's peak at most 1.
+    double atom_scale = kAtomPeak;
+    if (stage > 0 && best_ratio > 0 && best_ratio < 1) {
+      atom_scale = kAtomPeak * std::pow(best_ratio, 1 / best_atom.n);
+    } else if (stage > 0 && best_ratio >= 1) {
+      for (int i = 0; i < stage; ++i) {
+        const double s = std::pow(kAtomPeak / best_ratio, 1 / std::exp(theta[3 * i + 2]));
+        theta[3 * i] *= s;
+        theta[3 * i + 1] *= s;
+      }
+    }
+    std::vector<double> next = theta;
+    next[3 * stage] = best_atom.cxy * atom_scale;
+    next[3 * stage + 1] = best_atom.cz * atom_scale;
+    next[3 * stage + 2] = std::log(best_atom.n);
+    next = solve(reduced, next, iterations, used_iterations);
+    const double next_cost = reduced.Evaluate(next.data(), nullptr, nullptr, nullptr);
+    // A lobe must earn its place: one that lowers the cost by less than
+    // kLobeGain stays dead. Redundant lobes only slow the solver down (flat
+    // directions) and extrapolate where the capture saw nothing.
+    if (stage > 0 && !(next_cost < (1 - kLobeGain) * cost)) break;
+    theta = std::move(next);
+    cost = next_cost;
+  }
+  return theta;
+}
+
+// Hand-picked initialisations: a forward lobe sized by a scan of exponents
+// with companions of other shapes. The only starts of the blend form, and a
+// second opinion for the radiometric one.
+std::vector<std::vector<double>> HeuristicStarts(const ReducedProblem& reduced,
+                                                 const Samples& samples, bool multi_start) {
   const Layout& layout = reduced.layout();
   const int p = layout.size();
   const bool blend = layout.model == BLEND;
 
   double best_n = 10, best_log_cd = 0, best_cost = std::numeric_limits<double>::infinity();
-  std::vector<double> theta(p, 0.0);
-  for (int i = 1; i < layout.lobes; ++i) theta[3 * i + 2] = 0;  // lobes 1.. off: cxy = cz = 0
+  std::vector<double> theta(p, 0.0);  // lobes 1.. dead: cxy = cz = 0
   const std::vector<double> cd_grid = blend ? std::vector<double>{-4, -2, 0, 2, 4}
                                             : std::vector<double>{0};
   for (double n = 1; n <= 4096; n *= 2) {
@@ -519,11 +663,13 @@ std::vector<std::vector<double>> MakeStarts(const ReducedProblem& reduced, const
       // Forward lobe at the scanned sharpness, a broader forward lobe, an upward one.
       {{-1, 1, n0}, {-1, 1, std::max(1.5, n0 / 8)}, {0.6, 1, 3}},
   };
-  if (multi_start) {
-    lobe_sets.push_back({{-1, 1, 4 * n0}, {-1, 1, n0}, {-1, 0.3, 3}});
-    // Off-specular, retro-reflective and grazing-forward shapes (fabrics).
+  if (multi_start && blend) {
+    // Off-specular, retro-reflective and grazing shapes (fabrics).
     lobe_sets.push_back({{-1, 0.9, n0}, {1, 0.5, 8}, {-0.5, -0.5, 5}});
-    lobe_sets.push_back({{-1, 1, n0}, {0, 1, 2}, {1, -0.2, 20}});
+    {
+      lobe_sets.push_back({{-1, 1, 4 * n0}, {-1, 1, n0}, {-1, 0.3, 3}});
+      lobe_sets.push_back({{-1, 1, n0}, {0, 1, 2}, {1, -0.2, 20}});
+    }
   }
   const std::vector<double> nd_starts = {0.0, 0.5, 0.0, 0.0};
 
@@ -640,25 +786,43 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
   const Samples& start_samples = subsampled ? sub : samples;
   const ReducedProblem start_problem(start_samples, layout, /*non_negative=*/false);
 
-  const std::vector<std::vector<double>> starts =
-      MakeStarts(start_problem, start_samples, options.multi_start);
   uint32_t iterations = 0;
   SolveOutcome best;
   best.cost = std::numeric_limits<double>::infinity();
-  for (const std::vector<double>& start : starts) {
-    SolveOutcome outcome = Solve(start_problem, start, options.start_iterations, 1e-7);
-    iterations += outcome.iterations;
-    if (getenv("MATSCAN_FIT_DEBUG")) fprintf(stderr, "start cost %.6g it %d %s\n", outcome.cost, outcome.iterations, outcome.message.c_str());
+  uint32_t num_starts = 0;
+  auto consider = [&](SolveOutcome outcome) {
+    ++num_starts;
     if (std::isfinite(outcome.cost) && outcome.cost < best.cost) best = std::move(outcome);
+  };
+  if (layout.model == RADIOMETRIC) {
+    int greedy_iterations = 0;
+    std::string greedy_message;
+    auto solve = [](const ReducedProblem& problem, std::vector<double> theta, int max_iterations,
+                    int* used) {
+      SolveOutcome o = Solve(problem, std::move(theta), max_iterations, 1e-6);
+      *used += o.iterations;
+      return o.theta;
+    };
+    SolveOutcome greedy;
+    greedy.theta = GreedyStart(start_problem, start_samples, options.start_iterations,
+                               &greedy_iterations, solve);
+    greedy.cost = start_problem.Evaluate(greedy.theta.data(), nullptr, nullptr, nullptr);
+    iterations += greedy_iterations;
+    consider(std::move(greedy));
   }
-  report.set_starts(static_cast<uint32_t>(starts.size()));
+  for (const std::vector<double>& start :
+       HeuristicStarts(start_problem, start_samples, options.multi_start)) {
+    SolveOutcome outcome = Solve(start_problem, start, options.start_iterations, 1e-6);
+    iterations += outcome.iterations;
+    consider(std::move(outcome));
+  }
+  report.set_starts(num_starts);
   if (!std::isfinite(best.cost)) {
     report.set_iterations(iterations);
     return finish(FitStatus::kFailed, "every start failed: " + best.message);
   }
-  SolveOutcome final_outcome = Solve(full, best.theta, options.max_iterations, 1e-9);
+  SolveOutcome final_outcome = Solve(full, best.theta, options.max_iterations, 1e-7);
   iterations += final_outcome.iterations;
-  if (getenv("MATSCAN_FIT_DEBUG")) fprintf(stderr, "final cost %.6g it %d %s\n", final_outcome.cost, final_outcome.iterations, final_outcome.message.c_str());
   report.set_iterations(iterations);
 
   Linear x;
