@@ -1,1 +1,75 @@
-int main(){return 0;}
+// matscan: the operator CLI. One binary, one subcommand per job; each lives in
+// its own cli_*.cc file and is listed in Commands().
+
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <string>
+#include <vector>
+
+#include "ops/cli/cli.h"
+
+namespace matscan::cli {
+
+const std::vector<Command>& Commands() {
+  static const std::vector<Command> commands = {
+      {"fit", "fit one region's observations to the reflectance model", RunFit},
+      {"classify", "name the material of a signature or of a region's observations", RunClassify},
+      {"train", "list, add, remove, import and export the training set", RunTrain},
+      {"demo", "the main job: train on the default swatches, classify held-out ones", RunDemo},
+  };
+  return commands;
+}
+
+}  // namespace matscan::cli
+
+namespace {
+
+void PrintUsage(FILE* out) {
+  std::fprintf(out,
+               "matscan: material segmentation and classification (J. L. Wong, MIT 2013)\n\n"
+               "usage: matscan <command> [flags]    (matscan <command> --help for its flags)\n\n"
+               "commands:\n");
+  for (const auto& c : matscan::cli::Commands()) std::fprintf(out, "  %-10s %s\n", c.name, c.summary);
+  std::fprintf(out,
+               "\nexamples:\n"
+               "  matscan train import --default\n"
+               "  matscan fit --observations region.pb --json\n"
+               "  matscan classify --observations region.pb\n"
+               "  matscan demo --db /tmp/demo.db\n\n"
+               "exit status: 0 success, 2 bad usage, 1 failure\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    PrintUsage(stderr);
+    return 2;
+  }
+  const std::string name = argv[1];
+  if (name == "help" || name == "--help" || name == "-h") {
+    PrintUsage(stdout);
+    return 0;
+  }
+  if (name == "version" || name == "--version") {
+    std::printf("matscan 0.1.0\n");
+    return 0;
+  }
+  for (const auto& command : matscan::cli::Commands()) {
+    if (name != command.name) continue;
+    const std::vector<std::string> args(argv + 2, argv + argc);
+    try {
+      return command.run(args);
+    } catch (const matscan::cli::UsageError& e) {
+      std::fprintf(stderr, "matscan %s: %s (see matscan %s --help)\n", command.name, e.what(),
+                   command.name);
+      return 2;
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "matscan %s: %s\n", command.name, e.what());
+      return 1;
+    }
+  }
+  std::fprintf(stderr, "matscan: unknown command '%s' (see matscan help)\n", name.c_str());
+  return 2;
+}

@@ -4,11 +4,11 @@
 #include <cmath>
 #include <iomanip>
 #include <map>
-#include <set>
 #include <sstream>
 #include <stdexcept>
 
 #include "worker/reflectance/brdf.h"
+#include "worker/training/training_set.h"
 
 namespace matscan {
 namespace {
@@ -34,27 +34,24 @@ std::string ClassifyOptions::Check() const {
 }
 
 TrainingIndex::TrainingIndex(const TrainingSet& set) {
-  std::set<std::string> names;
-  for (const Material& m : set.materials()) {
-    if (m.name().empty()) throw std::invalid_argument("training set: a material has no name");
-    for (int i = 0; i < m.samples_size(); ++i) {
-      const TrainingSample& sample = m.samples(i);
+  TrainingSet canonical;
+  try {
+    canonical = CanonicalTrainingSet(set);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("training set: ") + e.what());
+  }
+  for (const Material& m : canonical.materials()) {
+    for (const TrainingSample& sample : m.samples()) {
       Entry e;
       e.material = m.name();
       e.family = m.family();
-      e.model = Normalise(sample.model());
-      try {
-        e.signature = CanonicalSignature(sample.signature(), e.model);
-      } catch (const std::invalid_argument& error) {
-        throw std::invalid_argument("training set: material '" + m.name() + "' sample " +
-                                    std::to_string(i) + ": " + error.what());
-      }
+      e.model = sample.model();
+      e.signature = sample.signature();
       e.table = ResponseTable(ToBrdf(e.signature, e.model));
       entries_.push_back(std::move(e));
-      names.insert(m.name());
     }
+    if (m.samples_size() > 0) ++num_materials_;
   }
-  num_materials_ = names.size();
 }
 
 Classification TrainingIndex::Classify(const Signature& query, ReflectanceModel model,
@@ -62,10 +59,28 @@ Classification TrainingIndex::Classify(const Signature& query, ReflectanceModel 
                                        const ClassifyOptions& options) const {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("classify options: " + e);
   model = Normalise(model);
-  const Signature canonical = CanonicalSignature(query, model);  // validates
   const bool brdf_metric = options.metric == ClassifyOptions::Metric::kBrdf;
   Classification out;
   out.set_metric(brdf_metric ? "brdf" : "parameter");
+  auto unknown = [&](const std::string& reason, double confidence) {
+    out.set_status("unknown");
+    out.set_reason(reason);
+    out.set_confidence(std::clamp(confidence, 0.0, 1.0));
+    return out;
+  };
+  // Too little data: decided by rule before any comparison, so the answer
+  // "unknown" is certain.
+  if (evidence.points >= 0 && evidence.points < options.min_points) {
+    return unknown("region has " + std::to_string(evidence.points) + " points, fewer than " +
+                       std::to_string(options.min_points),
+                   1.0);
+  }
+  if (evidence.observations >= 0 && evidence.observations < options.min_observations) {
+    return unknown("region has " + std::to_string(evidence.observations) +
+                       " usable observations, fewer than " + std::to_string(options.min_observations),
+                   1.0);
+  }
+  const Signature canonical = CanonicalSignature(query, model);  // validates
 
   // Nearest sample of each material.
   const std::vector<double> table = brdf_metric ? ResponseTable(ToBrdf(canonical, model))
@@ -92,26 +107,9 @@ Classification TrainingIndex::Classify(const Signature& query, ReflectanceModel 
     *out.add_nearest() = ranked[i];
   }
 
-  auto unknown = [&](const std::string& reason, double confidence) {
-    out.set_status("unknown");
-    out.set_reason(reason);
-    out.set_confidence(std::clamp(confidence, 0.0, 1.0));
-    return out;
-  };
   if (!ranked.empty()) {
     out.set_material(ranked[0].material());
     out.set_distance(ranked[0].distance());
-  }
-  // Too little data: decided by rule, so the answer "unknown" is certain.
-  if (evidence.points >= 0 && evidence.points < options.min_points) {
-    return unknown("region has " + std::to_string(evidence.points) + " points, fewer than " +
-                       std::to_string(options.min_points),
-                   1.0);
-  }
-  if (evidence.observations >= 0 && evidence.observations < options.min_observations) {
-    return unknown("region has " + std::to_string(evidence.observations) +
-                       " usable observations, fewer than " + std::to_string(options.min_observations),
-                   1.0);
   }
   if (ranked.empty()) {
     return unknown(std::string("the training set has no ") +

@@ -20,8 +20,13 @@ constexpr int kBlock = 256;  // observations per vectorised block
 // Lobes start a little inside the box (peak 0.95, not 1): a parameter that
 // starts on a bound makes Ceres's projected steps poor predictors of the cost.
 constexpr double kAtomPeak = 0.95;
+// The prior's total weight relative to the real observations (AppendBrdfPrior).
+constexpr double kPriorWeight = 1e-4;
 // The least relative cost reduction for which the initialisation adds a lobe.
 constexpr double kLobeGain = 0.01;
+// A lobe must reach a tenth of its peak on at least this many observations
+// (and 0.2% of them) to be kept.
+constexpr size_t kMinLobeSupport = 8;
 constexpr double kMaxLogExponent = 9.2103403719761836;  // ln(1e4)
 
 // Bounds of the nonlinear parameters. With |cxy| <= 1 and cz <= 1 no lobe base
@@ -139,6 +144,47 @@ std::vector<size_t> ChooseSubsample(const Samples& s, size_t budget) {
   }
   std::sort(out.begin(), out.end());
   return out;
+}
+
+// Appends the weak prior of the radiometric fit: virtual observations of
+// colour 0 at ComparisonDirections(), whose total weight is kPriorWeight of
+// the real observations'. Where the capture saw the surface they change
+// nothing measurable; where it saw nothing they pick, among the fits that
+// explain the data equally well, the one that does not invent reflectance -
+// without them a lobe can grow without bound towards directions no
+// observation covers (grazing forward scatter on a flat swatch, say) and two
+// captures of one material extrapolate to different signatures.
+void AppendBrdfPrior(Samples* s) {
+  double sum_w2 = 0;
+  for (double w : s->w) sum_w2 += w * w;
+  const auto& pairs = ComparisonDirections();
+  double sum_uz2 = 0;
+  for (const DirectionPair& p : pairs) sum_uz2 += p.u.z * p.u.z;
+  const double e = std::sqrt(kPriorWeight * sum_w2 / sum_uz2);
+  for (const DirectionPair& p : pairs) {
+    s->a.push_back(p.u.x * p.v.x + p.u.y * p.v.y);
+    s->b.push_back(p.u.z * p.v.z);
+    s->log_b.push_back(std::log(std::max(p.u.z * p.v.z, 1e-12)));
+    s->w.push_back(e * p.u.z);
+    s->y.insert(s->y.end(), {0.0, 0.0, 0.0});
+  }
+}
+
+// 1/2 the sum of squared colour residuals of `p` over `s`.
+double SamplesCost(const Samples& s, const BrdfParams& p) {
+  double sum = 0;
+  for (size_t k = 0; k < s.size(); ++k) {
+    const double fs = SpecularTerm(p, s.a[k], s.b[k]);
+    const double fd = DiffuseTerm(p, s.b[k]);
+    for (int c = 0; c < 3; ++c) {
+      const double predicted = p.model == BLEND
+                                   ? (fs * p.specular[c] + fd * p.diffuse[c]) / (fs + fd)
+                                   : s.w[k] * (fs * p.specular[c] + fd * p.diffuse[c]);
+      const double r = s.y[3 * k + c] - predicted;
+      sum += r * r;
+    }
+  }
+  return 0.5 * sum;
 }
 
 // Where each nonlinear parameter lives in the vector Ceres optimises:
@@ -696,6 +742,47 @@ std::vector<std::vector<double>> HeuristicStarts(const ReducedProblem& reduced,
   return starts;
 }
 
+// Observations on which lobe i reaches a tenth of its largest value there.
+size_t LobeSupport(const Layout& layout, const std::vector<double>& theta, const Samples& samples,
+                   int i) {
+  const size_t m = samples.size();
+  std::vector<double> lobe(m), log_base(m);
+  kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), theta[3 * i],
+               theta[3 * i + 1], std::exp(theta[3 * i + 2]), lobe.data(), log_base.data(), nullptr);
+  double peak = 0;
+  for (double v : lobe) peak = std::max(peak, v);
+  if (!(peak > 0)) return 0;
+  size_t support = 0;
+  for (double v : lobe) support += v >= 0.1 * peak;
+  return support;
+}
+
+// Lobes positive somewhere with at least `min_support` supporting observations.
+int LiveLobes(const Layout& layout, const std::vector<double>& theta, const Samples& samples,
+              size_t min_support) {
+  int live = 0;
+  for (int i = 0; i < layout.lobes; ++i) {
+    if (theta[3 * i] == 0 && theta[3 * i + 1] == 0) continue;
+    if (LobeSupport(layout, theta, samples, i) > min_support) ++live;
+  }
+  return live;
+}
+
+// Kills (cxy = cz = 0) every lobe with less support; true if any was killed.
+bool PruneUnsupportedLobes(const Layout& layout, const Samples& samples, size_t min_support,
+                           std::vector<double>* theta) {
+  bool pruned = false;
+  for (int i = 0; i < layout.lobes; ++i) {
+    if ((*theta)[3 * i] == 0 && (*theta)[3 * i + 1] == 0) continue;
+    if (LobeSupport(layout, *theta, samples, i) < min_support) {
+      (*theta)[3 * i] = 0;
+      (*theta)[3 * i + 1] = 0;
+      pruned = true;
+    }
+  }
+  return pruned;
+}
+
 Signature SignatureFrom(const Layout& layout, const std::vector<double>& theta, const Linear& x) {
   BrdfParams p;
   p.model = layout.model;
@@ -779,20 +866,32 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
   }
 
   Layout layout{options.model == BLEND ? BLEND : RADIOMETRIC, options.num_lobes};
-  const ReducedProblem full(samples, layout, /*non_negative=*/true);
+  const bool prior = layout.model == RADIOMETRIC;
+  Samples problem_samples = samples;
+  if (prior) AppendBrdfPrior(&problem_samples);
+  const ReducedProblem full(problem_samples, layout, /*non_negative=*/true);
   const std::vector<size_t> index = ChooseSubsample(samples, options.start_subsample);
   const bool subsampled = index.size() < samples.size();
-  const Samples sub = subsampled ? Subset(samples, index) : Samples();
-  const Samples& start_samples = subsampled ? sub : samples;
+  Samples sub = subsampled ? Subset(samples, index) : samples;
+  if (prior) AppendBrdfPrior(&sub);
+  const Samples& start_samples = sub;
   const ReducedProblem start_problem(start_samples, layout, /*non_negative=*/false);
 
   uint32_t iterations = 0;
   SolveOutcome best;
   best.cost = std::numeric_limits<double>::infinity();
   uint32_t num_starts = 0;
+  // Starts compete on cost with a price per live lobe: a start that needs an
+  // extra lobe must beat the others by kLobeGain (the greedy start's rule).
+  double best_score = std::numeric_limits<double>::infinity();
   auto consider = [&](SolveOutcome outcome) {
     ++num_starts;
-    if (std::isfinite(outcome.cost) && outcome.cost < best.cost) best = std::move(outcome);
+    const double score =
+        outcome.cost * (1 + kLobeGain * LiveLobes(layout, outcome.theta, start_samples, 0));
+    if (std::isfinite(score) && score < best_score) {
+      best_score = score;
+      best = std::move(outcome);
+    }
   };
   if (layout.model == RADIOMETRIC) {
     int greedy_iterations = 0;
@@ -823,15 +922,24 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
   }
   SolveOutcome final_outcome = Solve(full, best.theta, options.max_iterations, 1e-7);
   iterations += final_outcome.iterations;
+  // A lobe that is significant on only a handful of observations fits noise
+  // (a needle on one highlight pixel) and extrapolates wildly: drop it and
+  // refine what is left.
+  const size_t min_support = std::max<size_t>(kMinLobeSupport, samples.size() / 500);
+  if (PruneUnsupportedLobes(layout, samples, min_support, &final_outcome.theta)) {
+    final_outcome = Solve(full, final_outcome.theta, options.max_iterations, 1e-7);
+    iterations += final_outcome.iterations;
+  }
   report.set_iterations(iterations);
 
   Linear x;
-  const double cost = full.Evaluate(final_outcome.theta.data(), &x, nullptr, nullptr);
+  const double objective = full.Evaluate(final_outcome.theta.data(), &x, nullptr, nullptr);
   const Signature raw = SignatureFrom(layout, final_outcome.theta, x);
-  if (!std::isfinite(cost) || !SignatureFinite(raw)) {
+  if (!std::isfinite(objective) || !SignatureFinite(raw)) {
     return finish(FitStatus::kFailed, "the solver produced non-finite values: " + final_outcome.message);
   }
   result.signature = CanonicalSignature(raw, layout.model);
+  const double cost = SamplesCost(samples, ToBrdf(raw, layout.model));
   double signal = 0;
   for (double v : samples.y) signal += v * v;
   const double n3 = 3.0 * static_cast<double>(samples.size());
@@ -851,24 +959,8 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
 
 double FitCost(const RegionObservations& observations, const Signature& signature,
                const FitOptions& options) {
-  const Samples s = SelectObservations(observations, options, nullptr);
-  const BrdfParams p = ToBrdf(signature, options.model);
-  double sum = 0;
-  for (size_t k = 0; k < s.size(); ++k) {
-    const double fs = SpecularTerm(p, s.a[k], s.b[k]);
-    const double fd = DiffuseTerm(p, s.b[k]);
-    for (int c = 0; c < 3; ++c) {
-      double predicted;
-      if (p.model == BLEND) {
-        predicted = (fs * p.specular[c] + fd * p.diffuse[c]) / (fs + fd);
-      } else {
-        predicted = s.w[k] * (fs * p.specular[c] + fd * p.diffuse[c]);
-      }
-      const double r = s.y[3 * k + c] - predicted;
-      sum += r * r;
-    }
-  }
-  return 0.5 * sum;
+  return SamplesCost(SelectObservations(observations, options, nullptr),
+                     ToBrdf(signature, options.model));
 }
 
 }  // namespace matscan

@@ -1,0 +1,136 @@
+#include "ops/cli/cli.h"
+
+#include <cerrno>
+#include <cstdio>
+#include <cstdlib>
+
+namespace matscan::cli {
+namespace {
+
+bool IsFlag(const std::string& s) { return s.size() > 2 && s.compare(0, 2, "--") == 0; }
+
+}  // namespace
+
+Args::Args(std::vector<std::string> argv) {
+  for (std::string& a : argv) {
+    // --name=value becomes two items.
+    const size_t eq = a.find('=');
+    if (IsFlag(a) && eq != std::string::npos) {
+      items_.push_back({a.substr(0, eq)});
+      items_.push_back({a.substr(eq + 1)});
+    } else {
+      items_.push_back({std::move(a)});
+    }
+  }
+}
+
+int Args::Find(const std::string& flag) const {
+  for (size_t i = 0; i < items_.size(); ++i) {
+    if (items_[i].text == flag) return static_cast<int>(i);
+  }
+  return -1;
+}
+
+bool Args::Has(const std::string& flag) const { return Find(flag) >= 0; }
+
+bool Args::Flag(const std::string& flag) {
+  const int i = Find(flag);
+  if (i < 0) return false;
+  items_[i].used = true;
+  return true;
+}
+
+std::optional<std::string> Args::Value(const std::string& flag) {
+  const int i = Find(flag);
+  if (i < 0) return std::nullopt;
+  items_[i].used = true;
+  if (i + 1 >= static_cast<int>(items_.size()) || IsFlag(items_[i + 1].text)) {
+    throw UsageError(flag + " needs a value");
+  }
+  items_[i + 1].used = true;
+  return items_[i + 1].text;
+}
+
+std::string Args::Value(const std::string& flag, const std::string& fallback) {
+  return Value(flag).value_or(fallback);
+}
+
+std::string Args::Require(const std::string& flag) {
+  std::optional<std::string> v = Value(flag);
+  if (!v) throw UsageError(flag + " is required");
+  return *v;
+}
+
+std::vector<std::string> Args::Values(const std::string& flag) {
+  std::vector<std::string> out;
+  const int i = Find(flag);
+  if (i < 0) return out;
+  items_[i].used = true;
+  for (size_t j = i + 1; j < items_.size() && !IsFlag(items_[j].text); ++j) {
+    items_[j].used = true;
+    out.push_back(items_[j].text);
+  }
+  if (out.empty()) throw UsageError(flag + " needs at least one value");
+  return out;
+}
+
+double Args::Double(const std::string& flag, double fallback) {
+  const std::optional<std::string> v = Value(flag);
+  if (!v) return fallback;
+  char* end = nullptr;
+  errno = 0;
+  const double d = std::strtod(v->c_str(), &end);
+  if (v->empty() || *end != '\0' || errno == ERANGE) {
+    throw UsageError(flag + ": '" + *v + "' is not a number");
+  }
+  return d;
+}
+
+long long Args::Int(const std::string& flag, long long fallback) {
+  const std::optional<std::string> v = Value(flag);
+  if (!v) return fallback;
+  char* end = nullptr;
+  errno = 0;
+  const long long n = std::strtoll(v->c_str(), &end, 10);
+  if (v->empty() || *end != '\0' || errno == ERANGE) {
+    throw UsageError(flag + ": '" + *v + "' is not an integer");
+  }
+  return n;
+}
+
+std::vector<std::string> Args::Positionals() {
+  std::vector<std::string> out;
+  for (Item& item : items_) {
+    if (item.used) continue;
+    if (IsFlag(item.text)) break;
+    item.used = true;
+    out.push_back(item.text);
+  }
+  return out;
+}
+
+void Args::Finish() {
+  for (const Item& item : items_) {
+    if (item.used) continue;
+    throw UsageError(IsFlag(item.text) ? "unknown flag " + item.text
+                                       : "unexpected argument '" + item.text + "'");
+  }
+}
+
+std::string DatabasePath(Args& args) {
+  if (std::optional<std::string> db = args.Value("--db")) return *db;
+  if (const char* env = std::getenv("MATSCAN_DB"); env && *env) return env;
+  return "matscan.db";
+}
+
+bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text) {
+  for (const std::string& a : args) {
+    if (a == "--help" || a == "-h") {
+      std::fputs(text, stdout);
+      return true;
+    }
+  }
+  return false;
+}
+
+}  // namespace matscan::cli
