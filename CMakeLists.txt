@@ -31,10 +31,17 @@ find_package(Protobuf REQUIRED)   # FindProtobuf: Debian ships no config package
 find_package(SQLite3 REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(Ceres REQUIRED)
+# The simulated rig: gray-code patterns and PNGs (OpenCV), the controller (libmodbus),
+# the camera endpoint (ZeroMQ; cppzmq is the header-only zmq.hpp).
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs structured_light)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
+pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 
 add_subdirectory(proto)
 add_subdirectory(storage)
 add_subdirectory(worker)
+add_subdirectory(rig_agent)
 add_subdirectory(ops)
 
 if(MATSCAN_BUILD_TESTS)

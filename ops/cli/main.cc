@@ -17,6 +17,7 @@ const std::vector<Command>& Commands() {
       {"classify", "name the material of a signature or of a region's observations", RunClassify},
       {"train", "list, add, remove, import and export the training set", RunTrain},
       {"demo", "the main job: train on the default swatches, classify held-out ones", RunDemo},
+      {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
   };
   return commands;
 }
