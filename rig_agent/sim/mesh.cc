@@ -399,8 +399,9 @@ TriangleMesh TessellateRevolution(const Revolution& rev) {
         q[k] = 0.5 * (2 * p1[k] + (-p0[k] + p2[k]) * t + (2 * p0[k] - 5 * p1[k] + 4 * p2[k] - p3[k]) * t2 +
                       (-p0[k] + 3 * p1[k] - 3 * p2[k] + p3[k]) * t3);
       }
-      // The spline must not cross the axis; the end points stay exact.
-      q[0] = std::max(0.0, q[0]);
+      // No overshoot past the segment's ends (a corner stays a corner, r
+      // never crosses the axis); the end points stay exact.
+      for (int k = 0; k < 2; ++k) q[k] = std::clamp(q[k], std::min(p1[k], p2[k]), std::max(p1[k], p2[k]));
       if (s == 0) q = p1;
       profile.push_back(q);
     }

@@ -259,8 +259,8 @@ std::string ValidateScene(const Scene& s) {
     if (object.parts().empty()) return oname + ": no parts";
     for (int p = 0; p < object.parts_size(); ++p) {
       const Part& part = object.parts(p);
-      const std::string name = "objects[" + std::to_string(o) + "].parts[" + std::to_string(p) + "]" +
-                               (part.name().empty() ? "" : " (" + part.name() + ")");
+      const std::string name =
+          oname + ".parts[" + std::to_string(p) + "]" + (part.name().empty() ? "" : " (" + part.name() + ")");
       if (part.material().empty()) return name + ": no material";
       if (!materials.count(part.material())) {
         return name + ": material '" + part.material() + "' is not in the library";
