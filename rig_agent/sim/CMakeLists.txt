@@ -11,3 +11,11 @@ target_link_libraries(matscan_render
   PUBLIC matscan_scene
   PRIVATE matscan_reflectance Threads::Threads opencv_core opencv_imgcodecs opencv_structured_light)
 target_include_directories(matscan_render PRIVATE ${OpenCV_INCLUDE_DIRS})
+
+add_library(matscan_rig_sim rig_model.cc modbus_server.cc camera_server.cc rig_sim.cc)
+target_link_libraries(matscan_rig_sim
+  PUBLIC matscan_render
+  PRIVATE PkgConfig::MODBUS PkgConfig::ZMQ Threads::Threads)
+
+add_executable(matscan-rig-sim rig_sim_main.cc)
+target_link_libraries(matscan-rig-sim PRIVATE matscan_rig_sim)

@@ -11,3 +11,8 @@ matscan_add_test(rig_sim_scene_test
   LIBS matscan_render matscan_reflectance
   LABELS unit)
 target_compile_definitions(rig_sim_scene_test PRIVATE MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+matscan_add_test(rig_sim_model_test
+  SOURCES rig_model_test.cc
+  LIBS matscan_rig_sim
+  LABELS unit)

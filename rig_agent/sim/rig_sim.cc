@@ -1,0 +1,301 @@
+#include "rig_agent/sim/rig_sim.h"
+
+#include <poll.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+#include "rig_agent/sim/camera_server.h"
+#include "rig_agent/sim/modbus_server.h"
+#include "rig_agent/sim/render.h"
+#include "rig_agent/sim/rig_model.h"
+#include "rig_agent/sim/scene.h"
+
+namespace matscan {
+namespace {
+
+const char kHelp[] =
+    "usage: matscan-rig-sim --scene F [--modbus HOST:PORT] [--camera ENDPOINT] [--time-scale X] [flags]\n\n"
+    "The simulated turntable rig: a Modbus TCP rig controller (unit id 1, the register\n"
+    "map of ARCHITECTURE.md) and a ZeroMQ REP camera that renders the scene as the rig\n"
+    "physically shows it at each trigger. Prints each bound endpoint on a line of its\n"
+    "own, then serves until SIGINT/SIGTERM or 'quit' on stdin.\n\n"
+    "  --scene F              a matscan.Scene (rig_agent/sim/scenes/*.txtpb)\n"
+    "  --modbus HOST:PORT     controller address, dotted IPv4 (default 127.0.0.1:0 = a free port)\n"
+    "  --camera ENDPOINT      camera endpoint (default tcp://127.0.0.1:*)\n"
+    "  --time-scale X         multiply every physical duration of the rig by X (default 1;\n"
+    "                         0.01 = a hundred times faster). The watchdog stays in real ms.\n"
+    "  --size WxH             render at another size (intrinsics scaled), e.g. 640x480\n"
+    "  --threads N            render threads (default: all cores)\n"
+    "  --seed N               camera noise and controller randomness (default: the scene's seed)\n"
+    "  --initial-angle DEG    where the table stands at power-up, before homing (default: the scene's)\n"
+    "  --frame-log F          append one JSON line per capture: the rig state the frame shows\n"
+    "  --max-clients N        Modbus connections at once (default 16)\n"
+    "  --verbose              log refused Modbus frames to stderr\n"
+    "fault injection:\n"
+    "  --stall-probability P  each move stalls part way (fault 0x10, HOMED clears, POSITION slips)\n"
+    "  --drop-probability P   each request: the connection is closed instead of answered\n"
+    "  --delay-probability P  each request: the reply comes --delay-ms late (default 1500)\n"
+    "  --busy-probability P   each request: exception 0x06 (busy) without executing it\n"
+    "  --estop-after S        press the emergency stop S real seconds after start\n"
+    "console (stdin): estop on | estop off | stall | drop | status | quit\n\n"
+    "examples:\n"
+    "  matscan-rig-sim --scene rig_agent/sim/scenes/shoe.txtpb\n"
+    "  matscan-rig-sim --scene rig_agent/sim/scenes/robot_toy.txtpb --modbus 127.0.0.1:1502 \\\n"
+    "      --camera tcp://127.0.0.1:5560 --time-scale 0.05 --size 640x480\n"
+    "  matscan-rig-sim --scene shoe.txtpb --stall-probability 0.2 --busy-probability 0.05\n\n"
+    "exit status: 0 stopped by signal or quit, 1 bad scene or cannot bind, 2 bad usage\n";
+
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// --flag value pairs (and --flag=value); every flag takes a value but --verbose and --help.
+class Flags {
+ public:
+  explicit Flags(const std::vector<std::string>& args) {
+    for (size_t i = 0; i < args.size(); ++i) {
+      std::string a = args[i];
+      if (a.rfind("--", 0) != 0) throw UsageError("unexpected argument '" + a + "'");
+      std::string value;
+      const size_t eq = a.find('=');
+      if (eq != std::string::npos) {
+        value = a.substr(eq + 1);
+        a = a.substr(0, eq);
+      } else if (a == "--verbose" || a == "--help") {
+        value = "1";
+      } else {
+        if (i + 1 >= args.size()) throw UsageError(a + " needs a value");
+        value = args[++i];
+      }
+      if (!values_.emplace(a, value).second) throw UsageError(a + " given twice");
+    }
+  }
+  std::optional<std::string> Take(const std::string& flag) {
+    auto it = values_.find(flag);
+    if (it == values_.end()) return std::nullopt;
+    std::string v = it->second;
+    values_.erase(it);
+    return v;
+  }
+  double Double(const std::string& flag, double fallback) {
+    const auto v = Take(flag);
+    if (!v) return fallback;
+    char* end = nullptr;
+    errno = 0;
+    const double d = std::strtod(v->c_str(), &end);
+    if (v->empty() || *end || errno == ERANGE || !std::isfinite(d)) {
+      throw UsageError(flag + ": '" + *v + "' is not a number");
+    }
+    return d;
+  }
+  long long Int(const std::string& flag, long long fallback) {
+    const auto v = Take(flag);
+    if (!v) return fallback;
+    char* end = nullptr;
+    errno = 0;
+    const long long n = std::strtoll(v->c_str(), &end, 10);
+    if (v->empty() || *end || errno == ERANGE) throw UsageError(flag + ": '" + *v + "' is not an integer");
+    return n;
+  }
+  void Finish() {
+    if (!values_.empty()) throw UsageError("unknown flag " + values_.begin()->first);
+  }
+
+ private:
+  std::map<std::string, std::string> values_;
+};
+
+double Probability(Flags& flags, const std::string& flag) {
+  const double p = flags.Double(flag, 0);
+  if (!(p >= 0 && p <= 1)) throw UsageError(flag + " must be in 0..1");
+  return p;
+}
+
+std::atomic<bool> g_stop{false};
+extern "C" void OnSignal(int) { g_stop = true; }
+
+std::string Describe(const RigSnapshot& s) {
+  char buf[256];
+  std::snprintf(buf, sizeof(buf), "angle %.4f deg, POSITION %d, status 0x%02x, fault 0x%02x, last_done_seq %u%s",
+                s.angle_deg, s.position, s.status, s.fault_code, s.last_done_seq,
+                s.emergency_stop ? ", EMERGENCY STOP pressed" : "");
+  return buf;
+}
+
+}  // namespace
+
+int RunRigSim(const std::vector<std::string>& args) {
+  for (const std::string& a : args) {
+    if (a == "--help" || a == "-h") {
+      std::fputs(kHelp, stdout);
+      return 0;
+    }
+  }
+  std::unique_ptr<Renderer> renderer;
+  std::unique_ptr<RigModel> model;
+  std::unique_ptr<ModbusServer> modbus;
+  std::unique_ptr<CameraServer> camera;
+  double estop_after = -1;
+  try {
+    Flags flags(args);
+    const auto scene_path = flags.Take("--scene");
+    if (!scene_path) throw UsageError("--scene is required");
+    const std::string modbus_address = flags.Take("--modbus").value_or("127.0.0.1:0");
+    const std::string camera_endpoint = flags.Take("--camera").value_or("tcp://127.0.0.1:*");
+    const double time_scale = flags.Double("--time-scale", 1.0);
+    if (!(time_scale > 0 && time_scale <= 1000)) throw UsageError("--time-scale must be in (0, 1000]");
+    uint32_t width = 0, height = 0;
+    if (const auto size = flags.Take("--size")) {
+      char x = 0, extra = 0;
+      if (std::sscanf(size->c_str(), "%u%c%u%c", &width, &x, &height, &extra) != 3 || x != 'x' || !width ||
+          !height || width > 16384 || height > 16384) {
+        throw UsageError("--size: '" + *size + "' is not WIDTHxHEIGHT");
+      }
+    }
+    const long long threads = flags.Int("--threads", 0);
+    if (threads < 0 || threads > 256) throw UsageError("--threads must be in 0..256");
+    const long long seed_flag = flags.Int("--seed", -1);
+    const double initial_angle = flags.Double("--initial-angle", -1);
+    const std::string frame_log = flags.Take("--frame-log").value_or("");
+    const long long max_clients = flags.Int("--max-clients", 16);
+    const bool verbose = flags.Take("--verbose").has_value();
+    ModbusFaults faults;
+    faults.drop_probability = Probability(flags, "--drop-probability");
+    faults.delay_probability = Probability(flags, "--delay-probability");
+    faults.delay_ms = flags.Double("--delay-ms", 1500);
+    faults.busy_probability = Probability(flags, "--busy-probability");
+    const double stall = Probability(flags, "--stall-probability");
+    estop_after = flags.Double("--estop-after", -1);
+    flags.Finish();
+
+    const size_t colon = modbus_address.rfind(':');
+    if (colon == std::string::npos) throw UsageError("--modbus: '" + modbus_address + "' is not HOST:PORT");
+    ModbusServerOptions modbus_options;
+    modbus_options.host = modbus_address.substr(0, colon);
+    char* end = nullptr;
+    const long port = std::strtol(modbus_address.c_str() + colon + 1, &end, 10);
+    if (*end || colon + 1 == modbus_address.size()) throw UsageError("--modbus: bad port in '" + modbus_address + "'");
+    modbus_options.port = static_cast<int>(port);
+    modbus_options.max_clients = static_cast<int>(max_clients);
+    modbus_options.verbose = verbose;
+    if (std::string e = modbus_options.Check(); !e.empty()) throw UsageError("--modbus: " + e);
+
+    const Scene scene = LoadScene(*scene_path, width, height);  // SceneError: exit 1
+    const uint64_t seed = seed_flag >= 0 ? static_cast<uint64_t>(seed_flag) : scene.seed();
+    faults.seed = seed + 1;
+    modbus_options.faults = faults;
+    if (std::string e = faults.Check(); !e.empty()) throw UsageError("fault flags: " + e);
+
+    RenderOptions render_options;
+    render_options.threads = static_cast<int>(threads);
+    renderer = std::make_unique<Renderer>(scene, render_options);
+
+    RigModelOptions model_options;
+    model_options.lights = scene.calibration().lights_size();
+    model_options.patterns = renderer->pattern_count();
+    model_options.time_scale = time_scale;
+    model_options.projector_settle_ms = scene.controller().projector_settle_ms();
+    model_options.initial_angle_deg = initial_angle >= 0 ? initial_angle : scene.controller().initial_angle_deg();
+    model_options.light_ramp_ms = static_cast<uint16_t>(scene.controller().light_ramp_ms());
+    model_options.stall_probability = stall;
+    model_options.seed = seed;
+    if (std::string e = model_options.Check(); !e.empty()) throw UsageError(e);
+    const auto start = std::chrono::steady_clock::now();
+    model = std::make_unique<RigModel>(model_options, [start] {
+      return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    });
+
+    modbus = std::make_unique<ModbusServer>(model.get(), modbus_options);
+    CameraServerOptions camera_options;
+    camera_options.endpoint = camera_endpoint;
+    camera_options.frame_log = frame_log;
+    camera_options.seed = seed;
+    camera = std::make_unique<CameraServer>(model.get(), renderer.get(), camera_options);
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "matscan-rig-sim: %s (see matscan-rig-sim --help)\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "matscan-rig-sim: %s\n", e.what());
+    return 1;
+  }
+
+  ::signal(SIGPIPE, SIG_IGN);
+  struct sigaction action {};
+  action.sa_handler = OnSignal;
+  ::sigaction(SIGINT, &action, nullptr);
+  ::sigaction(SIGTERM, &action, nullptr);
+
+  std::printf("modbus %s\ncamera %s\n", modbus->endpoint().c_str(), camera->endpoint().c_str());
+  std::fflush(stdout);
+
+  const auto started = std::chrono::steady_clock::now();
+  bool estop_done = estop_after < 0;
+  bool stdin_open = true;
+  std::string pending;
+  while (!g_stop) {
+    if (!estop_done &&
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count() >= estop_after) {
+      model->SetEmergencyStop(true);
+      estop_done = true;
+      std::fprintf(stderr, "matscan-rig-sim: emergency stop pressed (--estop-after)\n");
+    }
+    pollfd p{0, POLLIN, 0};
+    const int rc = stdin_open ? ::poll(&p, 1, 50) : (std::this_thread::sleep_for(std::chrono::milliseconds(50)), 0);
+    if (rc <= 0) continue;
+    char buf[256];
+    const ssize_t n = ::read(0, buf, sizeof(buf));
+    if (n <= 0) {
+      stdin_open = false;  // no console: serve on
+      continue;
+    }
+    pending.append(buf, static_cast<size_t>(n));
+    size_t newline;
+    while ((newline = pending.find('\n')) != std::string::npos) {
+      std::istringstream line(pending.substr(0, newline));
+      pending.erase(0, newline + 1);
+      std::string word, arg;
+      line >> word >> arg;
+      if (word.empty()) continue;
+      if (word == "quit" || word == "exit") {
+        g_stop = true;
+      } else if (word == "estop" && (arg == "on" || arg == "off")) {
+        model->SetEmergencyStop(arg == "on");
+        std::printf("ok estop %s\n", arg.c_str());
+      } else if (word == "stall") {
+        model->StallNow();
+        std::printf("ok stall\n");
+      } else if (word == "drop") {
+        modbus->DropAllConnections();
+        std::printf("ok drop\n");
+      } else if (word == "status") {
+        const ModbusServerStats s = modbus->stats();
+        std::printf("ok %s; modbus requests %llu exceptions %llu malformed %llu; captures %llu\n",
+                    Describe(model->Snapshot()).c_str(), static_cast<unsigned long long>(s.requests),
+                    static_cast<unsigned long long>(s.exceptions), static_cast<unsigned long long>(s.malformed),
+                    static_cast<unsigned long long>(camera->captures()));
+      } else {
+        std::printf("error unknown command '%s' (estop on|off, stall, drop, status, quit)\n", word.c_str());
+      }
+      std::fflush(stdout);
+    }
+    if (pending.size() > 4096) pending.clear();
+  }
+  camera->Stop();
+  modbus->Stop();
+  return 0;
+}
+
+}  // namespace matscan
