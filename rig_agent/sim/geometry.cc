@@ -356,11 +356,9 @@ int DiscCandidates(double radius, V3 o, V3 d, Candidate* out) {
 
 }  // namespace
 
-bool IntersectShape(const PlacedShape& s, V3 og, V3 dg, double t0, double t1, bool any, ShapeHit* hit) {
-  if (!s.unbounded) {
-    const V3 inv = {1.0 / dg.x, 1.0 / dg.y, 1.0 / dg.z};
-    if (!s.bounds.Hit(og, inv, t0, t1)) return false;
-  }
+bool IntersectShape(const PlacedShape& s, V3 og, V3 dg, V3 inv_d, double t0, double t1, bool any,
+                    ShapeHit* hit) {
+  if (!s.unbounded && !s.bounds.Hit(og, inv_d, t0, t1)) return false;
   // The ray in the part's frame; an affine map keeps the ray parameter.
   const V3 o = s.from_group.Apply(og);
   const V3 d = s.from_group.a * dg;

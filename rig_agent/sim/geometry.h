@@ -135,9 +135,11 @@ struct ShapeHit {
   int material = -1;        // a clip plane's material, or -1 for the part's own
 };
 
-// Intersects ray o + t d (group frame; d need not be unit) with the shape,
-// keeping the closest hit with t in (t0, t1) that no clip plane cuts away.
-// With `any`, returns at the first such hit.
-bool IntersectShape(const PlacedShape& shape, V3 o, V3 d, double t0, double t1, bool any, ShapeHit* hit);
+// Intersects ray o + t d (group frame; d need not be unit; inv_d = 1 / d per
+// component, computed once per ray) with the shape, keeping the closest hit
+// with t in (t0, t1) that no clip plane cuts away. With `any`, returns at the
+// first such hit.
+bool IntersectShape(const PlacedShape& shape, V3 o, V3 d, V3 inv_d, double t0, double t1, bool any,
+                    ShapeHit* hit);
 
 }  // namespace matscan::sim

@@ -15,13 +15,20 @@ cv::Mat ToBgrMat(const Frame& f) {
   const bool deep = f.bit_depth > 8;
   cv::Mat m(f.height, f.width, deep ? CV_16UC3 : CV_8UC3);
   for (int y = 0; y < f.height; ++y) {
-    for (int x = 0; x < f.width; ++x) {
-      const uint16_t* p = &f.pixels[(static_cast<size_t>(y) * f.width + x) * 3];
-      if (deep) {
-        m.at<cv::Vec3w>(y, x) = cv::Vec3w(p[2], p[1], p[0]);
-      } else {
-        m.at<cv::Vec3b>(y, x) = cv::Vec3b(static_cast<uint8_t>(p[2]), static_cast<uint8_t>(p[1]),
-                                          static_cast<uint8_t>(p[0]));
+    const uint16_t* p = &f.pixels[static_cast<size_t>(y) * f.width * 3];
+    if (deep) {
+      uint16_t* o = m.ptr<uint16_t>(y);
+      for (int x = 0; x < 3 * f.width; x += 3) {
+        o[x] = p[x + 2];
+        o[x + 1] = p[x + 1];
+        o[x + 2] = p[x];
+      }
+    } else {
+      uint8_t* o = m.ptr<uint8_t>(y);
+      for (int x = 0; x < 3 * f.width; x += 3) {
+        o[x] = static_cast<uint8_t>(p[x + 2]);
+        o[x + 1] = static_cast<uint8_t>(p[x + 1]);
+        o[x + 2] = static_cast<uint8_t>(p[x]);
       }
     }
   }

@@ -156,6 +156,18 @@ bool ModbusServer::Roll(std::mt19937_64& rng, double probability) {
   return std::uniform_real_distribution<double>(0, 1)(rng) < probability;
 }
 
+void ModbusServer::ReapLocked() {
+  for (auto it = connections_.begin(); it != connections_.end();) {
+    if ((*it)->done) {
+      if ((*it)->thread.joinable()) (*it)->thread.join();
+      ::close((*it)->fd);
+      it = connections_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+}
+
 void ModbusServer::AcceptLoop() {
   while (!stopping_) {
     pollfd p{listen_fd_, POLLIN, 0};
@@ -165,18 +177,19 @@ void ModbusServer::AcceptLoop() {
     if (fd < 0) continue;
     const int one = 1;
     ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
-    std::lock_guard<std::mutex> lock(mutex_);
-    // Reap the connections that ended.
-    for (auto it = connections_.begin(); it != connections_.end();) {
-      if ((*it)->done) {
-        if ((*it)->thread.joinable()) (*it)->thread.join();
-        ::close((*it)->fd);
-        it = connections_.erase(it);
-      } else {
-        ++it;
+    // At the limit, give connections whose peers hung up a moment to notice
+    // (their threads may not have run yet on a busy machine) before refusing.
+    bool full = true;
+    for (int wait = 0; wait < 50 && full && !stopping_; ++wait) {
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        ReapLocked();
+        full = static_cast<int>(connections_.size()) >= options_.max_clients;
       }
+      if (full) std::this_thread::sleep_for(std::chrono::milliseconds(5));
     }
-    if (static_cast<int>(connections_.size()) >= options_.max_clients) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (full) {
       ++stats_.refused_clients;
       ::close(fd);
       continue;
@@ -376,6 +389,8 @@ void ModbusServer::Serve(std::shared_ptr<Connection> connection) {
       if (sent < 0) break;  // the peer went away
     }
   }
+  logged = 0;
+  log("closed");
   if (map) modbus_mapping_free(map);
   if (ctx) modbus_free(ctx);  // not modbus_close: the socket is ours
   // Closed when reaped, under the mutex, so no one shuts down a reused fd.

@@ -82,6 +82,7 @@ class ModbusServer {
  private:
   struct Connection;
   void AcceptLoop();
+  void ReapLocked();  // joins and closes the connections that ended; mutex_ held
   void Serve(std::shared_ptr<Connection> connection);
   bool Roll(std::mt19937_64& rng, double probability);
 

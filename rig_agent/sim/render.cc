@@ -258,6 +258,14 @@ struct Renderer::Impl {
   std::vector<MaterialEval> materials;
   std::vector<CompiledPart> parts;
   std::vector<int> groups[2];  // part indices per group
+  // Per group, the parts of each object under one bounding box, so a ray
+  // that misses an object tests one box instead of every part of it.
+  struct Cluster {
+    sim::Aabb bounds;
+    bool unbounded = false;
+    std::vector<int> parts;
+  };
+  std::vector<Cluster> clusters[2];
   PinholeDevice camera, projector;
   ProjectorImages patterns;
   std::vector<V3> light_positions;  // at table angle 0
@@ -312,14 +320,18 @@ struct Renderer::Impl {
         og = centre + f.object_from_rig * (o - centre);
         dg = f.object_from_rig * d;
       }
-      for (int index : groups[g]) {
-        ShapeHit h;
-        if (!sim::IntersectShape(parts[index].shape, og, dg, t0, t1, any, &h)) continue;
-        found = true;
-        t1 = h.t;
-        hit->shape = h;
-        hit->part = index;
-        if (any) return true;
+      const V3 inv_d = {1.0 / dg.x, 1.0 / dg.y, 1.0 / dg.z};
+      for (const Cluster& cluster : clusters[g]) {
+        if (!cluster.unbounded && !cluster.bounds.Hit(og, inv_d, t0, t1)) continue;
+        for (int index : cluster.parts) {
+          ShapeHit h;
+          if (!sim::IntersectShape(parts[index].shape, og, dg, inv_d, t0, t1, any, &h)) continue;
+          found = true;
+          t1 = h.t;
+          hit->shape = h;
+          hit->part = index;
+          if (any) return true;
+        }
       }
     }
     return found;
@@ -419,20 +431,26 @@ struct Renderer::Impl {
       for (int y = y0; y < y1; ++y) {
         for (int x = 0; x < w; ++x) {
           const size_t pixel = static_cast<size_t>(y) * w + x;
-          for (int k = 0; k < spp_n; ++k) {
-            // Sub-pixel offsets on an n x n grid centred in the pixel.
-            const double dx = n == 1 ? 0 : ((k % n) + 0.5) / n - 0.5;
-            const double dy = n == 1 ? 0 : ((k / n) + 0.5) / n - 0.5;
-            const V3 d = camera.Ray(x + dx, y + dy);
-            Hit hit;
-            if (Trace(f, camera.centre, d, 1e-6, kInf, false, &hit)) {
-              samples[pixel * spp_n + k] = Shade(f, hit, camera.centre, d);
-            }
-          }
-          // Ground truth from the centre ray.
           const V3 d = camera.Ray(x, y);
           Hit hit;
-          if (Trace(f, camera.centre, d, 1e-6, kInf, false, &hit)) {
+          bool centre_hit = false;
+          for (int k = 0; k < spp_n; ++k) {
+            // Sub-pixel offsets on an n x n grid centred in the pixel; with
+            // one ray, it is the centre ray of the ground truth as well.
+            const double dx = n == 1 ? 0 : ((k % n) + 0.5) / n - 0.5;
+            const double dy = n == 1 ? 0 : ((k / n) + 0.5) / n - 0.5;
+            const V3 ds = n == 1 ? d : camera.Ray(x + dx, y + dy);
+            Hit sample_hit;
+            if (Trace(f, camera.centre, ds, 1e-6, kInf, false, &sample_hit)) {
+              samples[pixel * spp_n + k] = Shade(f, sample_hit, camera.centre, ds);
+              if (n == 1) {
+                hit = sample_hit;
+                centre_hit = true;
+              }
+            }
+          }
+          if (n > 1) centre_hit = Trace(f, camera.centre, d, 1e-6, kInf, false, &hit);
+          if (centre_hit) {
             const SurfaceSample s = n == 1 ? samples[pixel] : Shade(f, hit, camera.centre, d);
             const CompiledPart& part = parts[hit.part];
             // The smooth normal, before any bump: the shape's true normal.
@@ -538,6 +556,7 @@ Renderer::Renderer(const Scene& resolved, const RenderOptions& options) : impl_(
   for (const SceneObject& object : resolved.objects()) {
     const Affine object_placement = FromPlacement(object.placement());
     const int group = (object.fixed() || m.light_spin) ? 0 : 1;
+    Impl::Cluster cluster;
     for (const Part& p : object.parts()) {
       CompiledPart part;
       part.name = p.name();
@@ -596,8 +615,12 @@ Renderer::Renderer(const Scene& resolved, const RenderOptions& options) : impl_(
         part.noise = std::make_unique<ValueNoise>(seed, n.octaves() == 0 ? 3 : static_cast<int>(n.octaves()));
       }
       m.groups[group].push_back(static_cast<int>(m.parts.size()));
+      cluster.parts.push_back(static_cast<int>(m.parts.size()));
+      cluster.unbounded |= part.shape.unbounded;
+      cluster.bounds.Add(part.shape.bounds);
       m.parts.push_back(std::move(part));
     }
+    m.clusters[group].push_back(std::move(cluster));
   }
   if (m.parts.size() > 30000) throw SceneError("objects: more than 30000 parts");
   m.light_keys.assign(m.light_positions.size(), std::numeric_limits<double>::quiet_NaN());
@@ -683,13 +706,25 @@ Frame Renderer::Render(const RigView& view, bool with_truth) {
   frame.width = w;
   frame.height = h;
   frame.bit_depth = static_cast<int>(sensor.bit_depth());
-  frame.pixels.assign(static_cast<size_t>(w) * h * 3, 0);
-  frame.linear.assign(static_cast<size_t>(w) * h * 3, 0.f);
+  frame.pixels.resize(static_cast<size_t>(w) * h * 3);
+  if (m.options.keep_linear) frame.linear.resize(static_cast<size_t>(w) * h * 3);
   std::vector<std::pair<const uint8_t*, double>> shown;
   for (const ProjectorShowing& p : view.projector) {
     if (p.weight > 0 && p.pattern != 0) shown.push_back({m.patterns.images[p.pattern].data(), p.weight / 255.0});
   }
   const uint64_t seed = Mix(view.noise_seed ^ 0x5ca1ab1e0ddba11ull);
+  const bool keep_linear = m.options.keep_linear;
+  if (!keep_linear) frame.linear.clear();
+  std::vector<const float*> lights_on;
+  std::vector<double> lights_level;
+  for (size_t l = 0; l < levels.size(); ++l) {
+    if (levels[l] <= 0) continue;
+    lights_on.push_back(m.light_transport[l].data());
+    lights_level.push_back(levels[l]);
+  }
+  const double scale = exposure / spp_n;
+  // The sum over sources of level x transport, from the arrays alone: a
+  // sample that hit nothing has zero transport and no projector pixel.
   ParallelFor(h, m.threads, [&](int y0, int y1) {
     for (int y = y0; y < y1; ++y) {
       for (int x = 0; x < w; ++x) {
@@ -697,29 +732,30 @@ Frame Renderer::Render(const RigView& view, bool with_truth) {
         double sum[3] = {0, 0, 0};
         for (int k = 0; k < spp_n; ++k) {
           const size_t i = pixel * spp_n + k;
-          if (m.samples[i].material < 0) continue;
-          for (size_t l = 0; l < levels.size(); ++l) {
-            if (levels[l] <= 0) continue;
-            const float* t = &m.light_transport[l][i * 3];
-            for (int c = 0; c < 3; ++c) sum[c] += levels[l] * t[c];
+          for (size_t l = 0; l < lights_on.size(); ++l) {
+            const float* t = lights_on[l] + i * 3;
+            for (int c = 0; c < 3; ++c) sum[c] += lights_level[l] * t[c];
           }
-          if (!shown.empty() && m.projector_pixel[i] >= 0) {
-            double value = 0;
-            for (const auto& [image, weight] : shown) value += weight * image[m.projector_pixel[i]];
-            const float* t = &m.projector_transport[i * 3];
-            for (int c = 0; c < 3; ++c) sum[c] += value * t[c];
+          if (!shown.empty()) {
+            const int32_t p = m.projector_pixel[i];
+            if (p >= 0) {
+              double value = 0;
+              for (const auto& [image, weight] : shown) value += weight * image[p];
+              const float* t = &m.projector_transport[i * 3];
+              for (int c = 0; c < 3; ++c) sum[c] += value * t[c];
+            }
           }
         }
         for (int c = 0; c < 3; ++c) {
-          const double clean = exposure * sum[c] / spp_n;
-          frame.linear[pixel * 3 + c] = static_cast<float>(clean);
+          const double clean = scale * sum[c];
+          if (keep_linear) frame.linear[pixel * 3 + c] = static_cast<float>(clean);
           double value = clean;
           if (noisy) {
             const double sigma = std::sqrt(std::max(0.0, clean) * inv_full_well + read2);
-            value += sigma * Gaussian(Mix(seed ^ Mix(pixel * 3 + c)));
+            value += sigma * Gaussian(Mix(seed + pixel * 3 + c));
           }
           value = std::clamp(value, 0.0, 1.0);  // the sensor clips at black and white
-          frame.pixels[pixel * 3 + c] = static_cast<uint16_t>(std::lround(value * max_value));
+          frame.pixels[pixel * 3 + c] = static_cast<uint16_t>(value * max_value + 0.5);
         }
       }
     }

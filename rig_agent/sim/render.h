@@ -38,6 +38,8 @@ struct RenderOptions {
   int samples_per_axis = 1;
   // Keep the last angle's surface points and light transport (see above).
   bool cache = true;
+  // Fill Frame::linear (the camera endpoint does without it).
+  bool keep_linear = true;
 
   // Empty when valid; else one line naming the field.
   std::string Check() const;
@@ -81,7 +83,8 @@ struct Frame {
   // RGB interleaved, row-major, 0 .. 2^bit_depth - 1.
   std::vector<uint16_t> pixels;
   // The same before noise and quantisation, in sensor units (1 = white), not
-  // clipped: what the model predicts the sensor sees.
+  // clipped: what the model predicts the sensor sees. Empty unless
+  // RenderOptions::keep_linear.
   std::vector<float> linear;
   GroundTruthMaps truth;  // filled when asked for
 };

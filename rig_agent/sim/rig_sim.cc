@@ -201,6 +201,7 @@ int RunRigSim(const std::vector<std::string>& args) {
 
     RenderOptions render_options;
     render_options.threads = static_cast<int>(threads);
+    render_options.keep_linear = false;  // the camera sends pixels only
     renderer = std::make_unique<Renderer>(scene, render_options);
 
     RigModelOptions model_options;
@@ -282,10 +283,15 @@ int RunRigSim(const std::vector<std::string>& args) {
         std::printf("ok drop\n");
       } else if (word == "status") {
         const ModbusServerStats s = modbus->stats();
-        std::printf("ok %s; modbus requests %llu exceptions %llu malformed %llu; captures %llu\n",
-                    Describe(model->Snapshot()).c_str(), static_cast<unsigned long long>(s.requests),
-                    static_cast<unsigned long long>(s.exceptions), static_cast<unsigned long long>(s.malformed),
-                    static_cast<unsigned long long>(camera->captures()));
+        std::printf(
+            "ok %s; modbus connections %llu refused %llu requests %llu exceptions %llu other_unit %llu "
+            "malformed %llu dropped %llu delayed %llu busy %llu; captures %llu\n",
+            Describe(model->Snapshot()).c_str(), static_cast<unsigned long long>(s.connections),
+            static_cast<unsigned long long>(s.refused_clients), static_cast<unsigned long long>(s.requests),
+            static_cast<unsigned long long>(s.exceptions), static_cast<unsigned long long>(s.other_unit),
+            static_cast<unsigned long long>(s.malformed), static_cast<unsigned long long>(s.dropped),
+            static_cast<unsigned long long>(s.delayed), static_cast<unsigned long long>(s.busy_injected),
+            static_cast<unsigned long long>(camera->captures()));
       } else {
         std::printf("error unknown command '%s' (estop on|off, stall, drop, status, quit)\n", word.c_str());
       }

@@ -1,0 +1,206 @@
+// Fault injection as flagged, and a fuzzed stream of frames that must not
+// bring the controller down. Bounded rounds; label slow.
+
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+
+#include <chrono>
+#include <filesystem>
+#include <random>
+#include <thread>
+
+#include "proto/message_io.h"
+#include "tests/rig_sim/sim_fixtures.h"
+#include "tests/rig_sim/sim_process.h"
+
+namespace matscan {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::RigClient;
+using testing::SimProcess;
+using Clock = std::chrono::steady_clock;
+
+std::string ScenePath() {
+  static const std::string path = [] {
+    Scene s = testing::MakeScene(32, 24);
+    *s.add_materials() = testing::DefaultMaterial("cotton");
+    testing::AddPart(&s, "floor", "plane", "cotton")->mutable_disc()->set_radius(0.2);
+    const fs::path dir = fs::temp_directory_path() / ("matscan_faults_" + std::to_string(::getpid()));
+    fs::create_directories(dir);
+    const std::string file = (dir / "scene.txtpb").string();
+    WriteMessage(file, s);
+    return file;
+  }();
+  return path;
+}
+
+std::vector<std::string> Args(std::vector<std::string> extra) {
+  std::vector<std::string> args = {"--scene", ScenePath(), "--threads", "1", "--time-scale", "0.01"};
+  args.insert(args.end(), extra.begin(), extra.end());
+  return args;
+}
+
+TEST(FaultsTest, BusyProbabilityOneAnswersBusyToEverything) {
+  SimProcess sim(Args({"--busy-probability", "1"}));
+  RigClient c(sim.modbus_host(), sim.modbus_port());
+  uint16_t v;
+  for (int i = 0; i < 20; ++i) {
+    EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
+    EXPECT_EQ(errno, EMBXSBUSY);
+  }
+  EXPECT_EQ(c.Write(3, 100), -1);
+  EXPECT_EQ(errno, EMBXSBUSY);
+}
+
+TEST(FaultsTest, SpuriousBusyIsRareAndRetriesGetThrough) {
+  SimProcess sim(Args({"--busy-probability", "0.3"}));
+  RigClient c(sim.modbus_host(), sim.modbus_port());
+  int busy = 0;
+  for (int i = 0; i < 300; ++i) {
+    uint16_t v = 0;
+    if (c.ReadInput(6, 1, &v) == 1) {
+      EXPECT_EQ(v, 1);
+    } else {
+      EXPECT_EQ(errno, EMBXSBUSY);
+      ++busy;
+    }
+  }
+  EXPECT_GT(busy, 45);
+  EXPECT_LT(busy, 135);
+  // A busy answer executed nothing: a write retried until taken lands once.
+  int tries = 0;
+  while (c.Write(5, 4242) != 1 && ++tries < 50) {
+  }
+  uint16_t seq = 0;
+  while (c.ReadHolding(5, 1, &seq) != 1) {
+  }
+  EXPECT_EQ(seq, 4242);
+}
+
+TEST(FaultsTest, DroppedConnectionsFailTheRequestAndTheNextConnectionWorks) {
+  SimProcess sim(Args({"--drop-probability", "1"}));
+  RigClient c(sim.modbus_host(), sim.modbus_port(), 0.5);
+  uint16_t v;
+  EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
+  EXPECT_NE(errno, ETIMEDOUT);  // closed, not silent
+  modbus_close(c.ctx());
+  ASSERT_EQ(modbus_connect(c.ctx()), 0);  // the server still accepts
+  EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
+}
+
+TEST(FaultsTest, DelayedRepliesArriveAfterTheClientsTimeout) {
+  SimProcess sim(Args({"--delay-probability", "1", "--delay-ms", "700"}));
+  RigClient c(sim.modbus_host(), sim.modbus_port(), 0.3);
+  uint16_t v;
+  EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
+  EXPECT_EQ(errno, ETIMEDOUT);
+  // The late reply still comes; a client must flush it before going on.
+  std::this_thread::sleep_for(std::chrono::milliseconds(600));
+  modbus_flush(c.ctx());
+  c.SetTimeout(2.0);
+  const auto start = Clock::now();
+  ASSERT_EQ(c.ReadInput(6, 1, &v), 1);
+  EXPECT_EQ(v, 1);
+  EXPECT_GE(std::chrono::duration<double>(Clock::now() - start).count(), 0.7);
+}
+
+TEST(FaultsTest, StallProbabilityOneStallsEveryMove) {
+  SimProcess sim(Args({"--stall-probability", "1"}));
+  RigClient c(sim.modbus_host(), sim.modbus_port());
+  ASSERT_EQ(c.Write(0, 2), 1);  // homing stalls too
+  ASSERT_TRUE(c.WaitStatus(16, 16, 2.0));
+  EXPECT_EQ(c.Input(3), 0x10);
+  EXPECT_FALSE(c.Status() & 2);  // HOMED
+  EXPECT_FALSE(c.Status() & 4);  // stopped
+}
+
+TEST(FaultsTest, EmergencyStopAfterAGivenTime) {
+  SimProcess sim(Args({"--estop-after", "0.3"}));
+  RigClient c(sim.modbus_host(), sim.modbus_port());
+  EXPECT_EQ(c.Input(3), 0);
+  ASSERT_TRUE(c.WaitStatus(16, 16, 3.0));
+  EXPECT_EQ(c.Input(3), 0x50);
+  uint8_t pressed = 0;
+  ASSERT_EQ(modbus_read_input_bits(c.ctx(), 0, 1, &pressed), 1);
+  EXPECT_EQ(pressed, 1);
+}
+
+int Connect(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  timeval tv{0, 20000};
+  ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+  return fd;
+}
+
+// Random frames of every kind: garbage, bad headers, every function code with
+// random bodies, wrong counts and byte counts, other units, truncations,
+// valid requests in between. The server may answer or hang up; it must keep
+// serving.
+TEST(FaultsTest, FuzzedFramesDoNotBringTheServerDown) {
+  SimProcess sim(Args({}));
+  std::mt19937 rng(20240607);
+  auto byte = [&] { return static_cast<uint8_t>(rng() & 0xff); };
+  int fd = Connect(sim.modbus_port());
+  ASSERT_GE(fd, 0);
+  int frames = 0, reconnects = 0;
+  for (int round = 0; round < 3000; ++round) {
+    std::vector<uint8_t> f;
+    const int kind = static_cast<int>(rng() % 7);
+    const uint8_t functions[] = {1, 2, 3, 4, 5, 6, 15, 16, 0x17, 0x16, 0x11, 0x2b, 0x08, 0, 0x80, 0xff};
+    const uint8_t fc = kind == 6 ? byte() : functions[rng() % 16];
+    std::vector<uint8_t> pdu = {fc};
+    const int body = static_cast<int>(rng() % (kind == 3 ? 260 : 12));
+    for (int i = 0; i < body; ++i) pdu.push_back(kind == 2 ? static_cast<uint8_t>(rng() % 3) : byte());
+    if (kind == 4 && (fc == 15 || fc == 16) && pdu.size() >= 6) pdu[5] = byte();  // byte count lies
+    int length = static_cast<int>(pdu.size()) + 1;
+    if (kind == 5) length += static_cast<int>(rng() % 5) - 2;  // length lies
+    if (kind == 0) {
+      for (int i = 0, n = static_cast<int>(rng() % 40); i < n; ++i) f.push_back(byte());  // garbage
+    } else {
+      f = {byte(), byte(), 0, static_cast<uint8_t>(kind == 1 ? byte() : 0), static_cast<uint8_t>(length >> 8),
+           static_cast<uint8_t>(length), static_cast<uint8_t>(rng() % 8 == 0 ? byte() : 1)};
+      for (uint8_t b : pdu) f.push_back(b);
+    }
+    if (rng() % 10 == 0 && f.size() > 2) f.resize(rng() % f.size());  // truncated
+    if (fd < 0 || ::send(fd, f.data(), f.size(), MSG_NOSIGNAL) < 0 || rng() % 25 == 0) {
+      // Hang up (mid-frame, sometimes) and come back.
+      if (fd >= 0) ::close(fd);
+      fd = Connect(sim.modbus_port());
+      ++reconnects;
+      ASSERT_GE(fd, 0) << "the server stopped accepting at round " << round;
+      continue;
+    }
+    ++frames;
+    uint8_t reply[512];
+    while (::recv(fd, reply, sizeof(reply), MSG_DONTWAIT) > 0) {
+    }
+    if (round % 500 == 499) {
+      RigClient c(sim.modbus_host(), sim.modbus_port(), 2.0);
+      ASSERT_EQ(c.Input(6), 1) << "round " << round << ": " << sim.Console("status");
+    }
+  }
+  if (fd >= 0) ::close(fd);
+  EXPECT_GT(frames, 2000);
+  EXPECT_GT(reconnects, 50);
+  ASSERT_TRUE(sim.Alive());
+  RigClient c(sim.modbus_host(), sim.modbus_port(), 2.0);
+  EXPECT_EQ(c.Input(6), 1);
+  EXPECT_EQ(c.Input(5), 1);  // LIGHT_COUNT of this scene
+  const std::string status = sim.Console("status");
+  EXPECT_NE(status.find("malformed"), std::string::npos) << status;
+  EXPECT_EQ(sim.Stop(), 0);
+}
+
+}  // namespace
+}  // namespace matscan
