@@ -16,6 +16,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "proto/message_io.h"
 #include "rig_agent/sim/camera_server.h"
 #include "rig_agent/sim/modbus_server.h"
 #include "rig_agent/sim/render.h"
@@ -41,6 +42,7 @@ const char kHelp[] =
     "  --seed N               camera noise and controller randomness (default: the scene's seed)\n"
     "  --initial-angle DEG    where the table stands at power-up, before homing (default: the scene's)\n"
     "  --frame-log F          append one JSON line per capture: the rig state the frame shows\n"
+    "  --write-calibration F  write the calibration the camera renders with (.txtpb/.json/.pb)\n"
     "  --max-clients N        Modbus connections at once (default 16)\n"
     "  --verbose              log refused Modbus frames to stderr\n"
     "fault injection:\n"
@@ -170,6 +172,7 @@ int RunRigSim(const std::vector<std::string>& args) {
     const long long seed_flag = flags.Int("--seed", -1);
     const double initial_angle = flags.Double("--initial-angle", -1);
     const std::string frame_log = flags.Take("--frame-log").value_or("");
+    const std::string calibration_out = flags.Take("--write-calibration").value_or("");
     const long long max_clients = flags.Int("--max-clients", 16);
     const bool verbose = flags.Take("--verbose").has_value();
     ModbusFaults faults;
@@ -194,6 +197,7 @@ int RunRigSim(const std::vector<std::string>& args) {
     if (std::string e = modbus_options.Check(); !e.empty()) throw UsageError("--modbus: " + e);
 
     const Scene scene = LoadScene(*scene_path, width, height);  // SceneError: exit 1
+    if (!calibration_out.empty()) WriteMessage(calibration_out, scene.calibration());
     const uint64_t seed = seed_flag >= 0 ? static_cast<uint64_t>(seed_flag) : scene.seed();
     faults.seed = seed + 1;
     modbus_options.faults = faults;

@@ -40,3 +40,11 @@ matscan_rig_sim_process_test(rig_sim_faults_test
   SOURCES faults_test.cc
   LIBS matscan_scene matscan_reflectance
   LABELS slow)
+
+matscan_add_test(rig_sim_cli_render_test
+  SOURCES cli_render_test.cc
+  LIBS matscan_render
+  LABELS integration)
+target_compile_definitions(rig_sim_cli_render_test PRIVATE
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>" MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(rig_sim_cli_render_test matscan)
