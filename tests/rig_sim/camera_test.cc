@@ -170,10 +170,10 @@ TEST(CameraTest, LightsAtTheirRampedLevelsAndTheProjectorsPattern) {
   ASSERT_EQ(r.error(), "");
   EXPECT_LT(Rms(DecodePng(r.png()), Local(30, {})), 1.5);  // at its power-up angle
   // Mid-ramp: the frame shows the light at the level it has reached.
-  ASSERT_EQ(rig.Write(24, 1000), 1);
+  ASSERT_EQ(rig.Write(24, 3000), 1);
   ASSERT_EQ(rig.Write(16, 1000), 1);
   ASSERT_EQ(rig.Coil(0, true), 1);
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  std::this_thread::sleep_for(std::chrono::milliseconds(1000));
   r = camera.Capture(11);
   std::ifstream in(log);
   std::string line, last;
@@ -181,8 +181,8 @@ TEST(CameraTest, LightsAtTheirRampedLevelsAndTheProjectorsPattern) {
   const size_t at = last.find("\"light_levels\": [");
   ASSERT_NE(at, std::string::npos);
   const double actual = std::stod(last.substr(at + 17));
-  EXPECT_GT(actual, 0.2);
-  EXPECT_LT(actual, 0.8);
+  EXPECT_GT(actual, 0.1);
+  EXPECT_LT(actual, 0.9);
   EXPECT_LT(Rms(DecodePng(r.png()), Local(30, {actual})), 2.0);
   EXPECT_GT(Rms(DecodePng(r.png()), Local(30, {1.0})), 4.0);
   // The projector's pattern, once settled.

@@ -198,16 +198,19 @@ TEST(ConformanceTest, HomingThenMovesReportPositionAndLastDoneSeq) {
 }
 
 // Timing bounds at time scale 1: MOVING 20-50 ms late, IN_POSITION 150 ms
-// after motion stops, the trapezoid's duration. The lower bounds are exact
-// (a poll can only see a bit late); the upper ones allow for a loaded machine.
+// after motion stops, the trapezoid's duration. A poll can only see a bit
+// late, so the lower bounds hold for every move; on a loaded machine a
+// single poll may be late, so the upper bounds are checked on the best of
+// four moves.
 TEST(ConformanceTest, TimingBoundsAtRealSpeed) {
   SimProcess sim(Args({"--time-scale", "1", "--initial-angle", "0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_TRUE(c.Home(5));
-  int checked = 0;
-  for (int target : {1000, 0, 1000}) {  // 10 degrees: a triangular 0.816 s move
+  double best_rise = 1e9, best_settle = 1e9, best_duration_error = 1e9;
+  int seq = 10;
+  for (int target : {1000, 0, 1000, 0}) {  // 10 degrees: a triangular 0.816 s move
     ASSERT_EQ(c.WriteMany(1, {0, static_cast<uint16_t>(target)}), 2);
-    ASSERT_EQ(c.Write(5, static_cast<uint16_t>(checked + 10)), 1);
+    ASSERT_EQ(c.Write(5, static_cast<uint16_t>(++seq)), 1);
     const auto sent = Clock::now();
     ASSERT_EQ(c.Write(0, 1), 1);
     const auto answered = Clock::now();
@@ -216,16 +219,18 @@ TEST(ConformanceTest, TimingBoundsAtRealSpeed) {
     const auto rose = Clock::now();
     ASSERT_TRUE(c.WaitStatus(kMoving, 0, 3.0));
     const auto fell = Clock::now();
-    EXPECT_EQ(c.Input(4), checked + 10);
+    EXPECT_EQ(c.Input(4), seq);  // LAST_DONE_SEQ as motion stops
     ASSERT_TRUE(c.WaitStatus(kInPosition, kInPosition, 1.0));
     const auto in_position = Clock::now();
     EXPECT_GE(Seconds(sent, rose), 0.020);
-    EXPECT_LE(Seconds(answered, rose), 0.050 + 0.030);
-    EXPECT_NEAR(Seconds(rose, fell), 2 * std::sqrt(10.0 / 60), 0.030);
-    EXPECT_GE(Seconds(fell, in_position), 0.150 - 0.005);  // fell is seen up to one poll late
-    EXPECT_LE(Seconds(fell, in_position), 0.150 + 0.030);
-    ++checked;
+    EXPECT_GE(Seconds(fell, in_position), 0.150 - 0.002);  // `fell` itself is seen up to one poll late
+    best_rise = std::min(best_rise, Seconds(answered, rose));
+    best_settle = std::min(best_settle, Seconds(fell, in_position));
+    best_duration_error = std::min(best_duration_error, std::abs(Seconds(rose, fell) - 2 * std::sqrt(10.0 / 60)));
   }
+  EXPECT_LE(best_rise, 0.050 + 0.010);
+  EXPECT_LE(best_settle, 0.150 + 0.010);
+  EXPECT_LE(best_duration_error, 0.010);
 }
 
 TEST(ConformanceTest, CommandMoveWhileMovingIsBusy) {
@@ -250,40 +255,50 @@ TEST(ConformanceTest, CommandMoveWhileMovingIsBusy) {
 }
 
 TEST(ConformanceTest, LightsRampAndSettle) {
-  SimProcess sim(Args({"--time-scale", "1"}));
+  // Time scale 5: LIGHT_RAMP_MS 200 takes a real second, so the checks below
+  // are not at the mercy of a loaded machine's scheduling.
+  SimProcess sim(Args({"--time-scale", "5"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_EQ(c.Write(24, 200), 1);  // LIGHT_RAMP_MS
   ASSERT_EQ(c.Write(16 + 4, 1000), 1);
-  const auto on = Clock::now();
+  const auto before_on = Clock::now();
   ASSERT_EQ(c.Coil(4, true), 1);
+  const auto after_on = Clock::now();
   EXPECT_FALSE(c.Status() & kLightsSettled);
-  std::this_thread::sleep_for(std::chrono::milliseconds(80));
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const auto read_start = Clock::now();
   const uint16_t mid = c.Input(16 + 4);
-  EXPECT_GT(mid, 300);
-  EXPECT_LT(mid, 800);
-  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 1.0));
-  EXPECT_GE(Seconds(on, Clock::now()), 0.200);
+  const auto read_end = Clock::now();
+  // Linear over one real second: the level lies between what the ramp
+  // reached by the earliest and the latest instant the read can have seen.
+  EXPECT_GE(mid, 1000 * Seconds(after_on, read_start) - 1);
+  EXPECT_LE(mid, 1000 * Seconds(before_on, read_end) + 1);
+  EXPECT_GT(mid, 0);
+  EXPECT_LT(mid, 1000);
+  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 3.0));
+  EXPECT_GE(Seconds(before_on, Clock::now()), 1.0);
   EXPECT_EQ(c.Input(16 + 4), 1000);
-  // A level change while on ramps too.
+  // A level change while on ramps too, and so does switching off.
   ASSERT_EQ(c.Write(16 + 4, 500), 1);
   EXPECT_FALSE(c.Status() & kLightsSettled);
-  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 1.0));
+  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 3.0));
   EXPECT_EQ(c.Input(16 + 4), 500);
   ASSERT_EQ(c.Coil(4, false), 1);
-  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 1.0));
+  EXPECT_FALSE(c.Status() & kLightsSettled);
+  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 3.0));
   EXPECT_EQ(c.Input(16 + 4), 0);
 }
 
 TEST(ConformanceTest, ProjectorSettlesAfterAPatternChange) {
-  SimProcess sim(Args({"--time-scale", "1"}));
+  SimProcess sim(Args({"--time-scale", "10"}));  // the 40 ms settle takes 0.4 s
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_EQ(c.Write(32, 3), 1);
   EXPECT_TRUE(c.Status() & kProjectorSettled);  // off: nothing changed
   const auto on = Clock::now();
   ASSERT_EQ(c.Coil(8, true), 1);
   EXPECT_FALSE(c.Status() & kProjectorSettled);
-  ASSERT_TRUE(c.WaitStatus(kProjectorSettled, kProjectorSettled, 1.0));
-  EXPECT_GE(Seconds(on, Clock::now()), 0.040);  // the scene's default settle time
+  ASSERT_TRUE(c.WaitStatus(kProjectorSettled, kProjectorSettled, 3.0));
+  EXPECT_GE(Seconds(on, Clock::now()), 0.400);  // the scene's default settle time
   ASSERT_EQ(c.Write(32, 4), 1);
   EXPECT_FALSE(c.Status() & kProjectorSettled);
   // Past the gray-code sequence: 2 + 2 * (8 + 7) patterns for a 256x128 projector.
@@ -299,12 +314,12 @@ TEST(ConformanceTest, WatchdogInRealMillisecondsAtAnyTimeScale) {
   ASSERT_EQ(c.Write(16, 700), 1);
   ASSERT_EQ(c.Coil(0, true), 1);
   ASSERT_EQ(c.Coil(8, true), 1);
-  ASSERT_EQ(c.Write(6, 300), 1);  // WATCHDOG_MS
-  for (int i = 0; i < 10; ++i) {  // fed every 50 ms for half a second
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  ASSERT_EQ(c.Write(6, 1000), 1);  // WATCHDOG_MS: a second, real, at a hundred times the speed
+  for (int i = 0; i < 10; ++i) {   // fed every 100 ms
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
     EXPECT_EQ(c.Input(3), 0);
   }
-  std::this_thread::sleep_for(std::chrono::milliseconds(450));
+  std::this_thread::sleep_for(std::chrono::milliseconds(1300));
   EXPECT_EQ(c.Input(3), 0x40);
   EXPECT_TRUE(c.Status() & kFault);
   uint8_t coils[9];

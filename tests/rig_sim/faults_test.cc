@@ -118,7 +118,7 @@ TEST(FaultsTest, StallProbabilityOneStallsEveryMove) {
 }
 
 TEST(FaultsTest, EmergencyStopAfterAGivenTime) {
-  SimProcess sim(Args({"--estop-after", "0.3"}));
+  SimProcess sim(Args({"--estop-after", "1.0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   EXPECT_EQ(c.Input(3), 0);
   ASSERT_TRUE(c.WaitStatus(16, 16, 3.0));
