@@ -34,6 +34,7 @@ find_package(Ceres REQUIRED)
 # The simulated rig: gray-code patterns and PNGs (OpenCV), the controller (libmodbus),
 # the camera endpoint (ZeroMQ; cppzmq is the header-only zmq.hpp).
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs structured_light)
+find_package(PNG REQUIRED)  # the camera's fast PNG encoder (rig_agent/sim/image_io.cc)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)

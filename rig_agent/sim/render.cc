@@ -57,13 +57,38 @@ inline uint64_t Mix(uint64_t x) {
   return x ^ (x >> 31);
 }
 
-// A standard normal deviate from one hash: the sum of four 16-bit uniforms
-// (Irwin-Hall), rescaled. Tails end at 3.5 sigma, which is all a sensor model
-// needs, and it costs no transcendental function.
-inline double Gaussian(uint64_t h) {
-  const double sum = static_cast<double>(h & 0xffff) + static_cast<double>((h >> 16) & 0xffff) +
-                     static_cast<double>((h >> 32) & 0xffff) + static_cast<double>(h >> 48);
-  return (sum / 65535.0 - 2.0) * 1.7320508075688772;  // var of U(0,1) sum of 4 is 1/3
+// The standard normal quantile (Acklam's rational approximation, relative
+// error below 1.2e-9), for the table below.
+double NormalQuantile(double p) {
+  static const double a[] = {-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02,
+                             1.383577518672690e+02,  -3.066479806614716e+01, 2.506628277459239e+00};
+  static const double b[] = {-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
+                             6.680131188771972e+01,  -1.328068155288572e+01};
+  static const double c[] = {-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
+                             -2.549732539343734e+00, 4.374664141464968e+00,  2.938163982698783e+00};
+  static const double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
+                             3.754408661907416e+00};
+  if (p < 0.02425) {
+    const double q = std::sqrt(-2 * std::log(p));
+    return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
+           ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
+  }
+  if (p > 1 - 0.02425) return -NormalQuantile(1 - p);
+  const double q = p - 0.5, r = q * q;
+  return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
+         (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
+}
+
+// Standard normal deviates from 16 bits of a hash: the quantiles of 65536
+// equal-probability cells (tails to 4.3 sigma). One hash gives a pixel's
+// three channels, and the sensor model costs a table lookup per channel.
+const float* NormalTable() {
+  static const std::vector<float> table = [] {
+    std::vector<float> t(65536);
+    for (int i = 0; i < 65536; ++i) t[i] = static_cast<float>(NormalQuantile((i + 0.5) / 65536.0));
+    return t;
+  }();
+  return table.data();
 }
 
 // Fractal value noise in [-1, 1], deterministic per seed.
@@ -723,6 +748,7 @@ Frame Renderer::Render(const RigView& view, bool with_truth) {
     lights_level.push_back(levels[l]);
   }
   const double scale = exposure / spp_n;
+  const float* normal = NormalTable();
   // The sum over sources of level x transport, from the arrays alone: a
   // sample that hit nothing has zero transport and no projector pixel.
   ParallelFor(h, m.threads, [&](int y0, int y1) {
@@ -746,13 +772,14 @@ Frame Renderer::Render(const RigView& view, bool with_truth) {
             }
           }
         }
+        const uint64_t hash = noisy ? Mix(seed + pixel) : 0;
         for (int c = 0; c < 3; ++c) {
           const double clean = scale * sum[c];
           if (keep_linear) frame.linear[pixel * 3 + c] = static_cast<float>(clean);
           double value = clean;
           if (noisy) {
-            const double sigma = std::sqrt(std::max(0.0, clean) * inv_full_well + read2);
-            value += sigma * Gaussian(Mix(seed + pixel * 3 + c));
+            const float sigma = std::sqrt(static_cast<float>(std::max(0.0, clean) * inv_full_well + read2));
+            value += sigma * normal[(hash >> (16 * c)) & 0xffff];
           }
           value = std::clamp(value, 0.0, 1.0);  // the sensor clips at black and white
           frame.pixels[pixel * 3 + c] = static_cast<uint16_t>(value * max_value + 0.5);

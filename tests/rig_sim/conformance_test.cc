@@ -233,6 +233,25 @@ TEST(ConformanceTest, TimingBoundsAtRealSpeed) {
   EXPECT_LE(best_duration_error, 0.010);
 }
 
+TEST(ConformanceTest, SpeedAndAccelShapeTheMove) {
+  SimProcess sim(Args({"--time-scale", "0.25", "--initial-angle", "0"}));
+  RigClient c(sim.modbus_host(), sim.modbus_port());
+  ASSERT_TRUE(c.Home(5));
+  ASSERT_EQ(c.Write(3, 600), 1);  // SPEED 60 deg/s
+  ASSERT_EQ(c.Write(4, 120), 1);  // ACCEL 120 deg/s^2
+  // 90 degrees: 0.5 s up to speed (15 deg), 1 s cruising, 0.5 s braking = 2 s, 0.5 s here.
+  double best = 1e9;
+  for (int target : {9000, 0, 9000}) {
+    ASSERT_EQ(c.Move(target, static_cast<uint16_t>(target + 1)), 1);
+    ASSERT_TRUE(c.WaitStatus(kMoving, kMoving, 1.0));
+    const auto rose = Clock::now();
+    ASSERT_TRUE(c.WaitStatus(kMoving, 0, 3.0));
+    best = std::min(best, std::abs(Seconds(rose, Clock::now()) - 0.5));
+    EXPECT_EQ(c.Position(), target);
+  }
+  EXPECT_LE(best, 0.010);
+}
+
 TEST(ConformanceTest, CommandMoveWhileMovingIsBusy) {
   SimProcess sim(Args({"--time-scale", "0.2"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
