@@ -99,6 +99,33 @@ TEST(RenderTest, PlaneUnderPointLightMatchesTheModelPixelForPixel) {
   }
 }
 
+TEST(RenderTest, BlendFormMaterialsShowEquationSixSixTimesTheLevel) {
+  Scene s = MakeScene();
+  SceneMaterial m = testing::DefaultMaterial("vinyl");
+  m.set_name("vinyl blend");
+  m.set_model(BLEND);
+  *s.add_materials() = m;
+  AddPart(&s, "floor", "plane", "vinyl blend")->mutable_disc();
+  s = ResolveScene(s, "");
+  const BrdfParams brdf = ToBrdf(m.signature(), BLEND);
+  Renderer renderer(s, {.threads = 2});
+  const Frame f = renderer.Render(View({0.5}), true);
+  const V3 eye = GetVec(s.calibration().camera_pose().translation());
+  int checked = 0;
+  for (int y = 0; y < f.height; y += 3) {
+    for (int x = 0; x < f.width; x += 3) {
+      const size_t i = static_cast<size_t>(y) * f.width + x;
+      if (!f.truth.material_id[i]) continue;
+      const V3 p = eye + f.truth.depth[i] * PixelRay(s.calibration(), x, y);
+      // The irradiance does not enter the blend form: any value gives the same colour.
+      const Color expected = PlaneColor(s, brdf, p, 0, 123.0);
+      for (int k = 0; k < 3; ++k) ASSERT_NEAR(f.linear[3 * i + k], 0.5 * expected[k], 1e-6);
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 100);
+}
+
 TEST(RenderTest, NoiseHasTheSensorModelsStatistics) {
   Scene s = PlaneScene("cotton");
   s.mutable_sensor()->set_noise_free(false);
