@@ -1,0 +1,1 @@
+matscan_add_test(matscan_message_io_test SOURCES message_io_test.cc LIBS matscan_proto)

@@ -1,0 +1,1 @@
+matscan_add_test(matscan_storage_test SOURCES database_test.cc LIBS matscan_storage matscan_reflectance)
