@@ -21,9 +21,9 @@ constexpr int kBlock = 256;  // observations per vectorised block
 // starts on a bound makes Ceres's projected steps poor predictors of the cost.
 constexpr double kAtomPeak = 0.95;
 // The prior's total weight relative to the real observations (AppendBrdfPrior).
-constexpr double kPriorWeight = 1e-4;
+constexpr double kPriorWeight = 1e-6;
 // The least relative cost reduction for which the initialisation adds a lobe.
-constexpr double kLobeGain = 0.01;
+constexpr double kLobeGain = 0.002;
 // A lobe must reach a tenth of its peak on at least this many observations
 // (and 0.2% of them) to be kept.
 constexpr size_t kMinLobeSupport = 8;
@@ -573,101 +573,114 @@ double FreeLeastSquares(const Eigen::Matrix3d& gram, const Eigen::Matrix3d& rhs,
   return rss;
 }
 
-// Adds lobes one at a time (matching pursuit over LobeDictionary()): each
-// candidate is scored with its own free colour next to the lobes already
-// placed and the diffuse term; the best is folded into the shared specular
-// colour at its relative weight, and Levenberg-Marquardt polishes the lobes
-// placed so far before the next is chosen. Radiometric form only (in the
-// blend form the lobes do not enter as added columns).
-std::vector<double> GreedyStart(const ReducedProblem& reduced, const Samples& samples,
-                                int iterations, int* used_iterations,
-                                std::vector<double> (*solve)(const ReducedProblem&,
-                                                             std::vector<double>, int, int*)) {
+bool IsLive(const std::vector<double>& theta, int i) {
+  return theta[3 * i] != 0 || theta[3 * i + 1] != 0;
+}
+
+// One step of matching pursuit over LobeDictionary(): every candidate lobe is
+// scored with its own free colour next to the live lobes of `theta` and the
+// diffuse term; the best is put in the dead slot `slot`, folded into the
+// shared specular colour at its relative weight, and Levenberg-Marquardt
+// polishes all lobes. False when no candidate helps. Radiometric form only (in
+// the blend form lobes do not enter as added columns).
+bool AddBestLobe(const ReducedProblem& reduced, const Samples& samples, int slot, int iterations,
+                 double tolerance, int* used_iterations, std::vector<double>* theta_io) {
+  std::vector<double>& theta = *theta_io;
   const Layout& layout = reduced.layout();
   const size_t m = samples.size();
-  std::vector<double> theta(layout.size(), 0.0);  // every lobe dead (cxy = cz = 0)
-  std::vector<double> lobe(m), log_base(m), fixed(m), diffuse(m);
+  std::vector<double> lobe(m), log_base(m), fixed(m, 0.0), diffuse(m);
   double yy = 0;
   for (double v : samples.y) yy += v * v;
+  bool any_live = false;
+  for (int i = 0; i < layout.lobes; ++i) {
+    if (i == slot || !IsLive(theta, i)) continue;
+    any_live = true;
+    kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), theta[3 * i],
+                 theta[3 * i + 1], std::exp(theta[3 * i + 2]), lobe.data(), log_base.data(), nullptr);
+    for (size_t k = 0; k < m; ++k) fixed[k] += lobe[k];
+  }
+  kernel::Power(samples.log_b.data(), static_cast<int>(m), theta[layout.nd()], diffuse.data());
+  // Gram entries of the fixed columns: the live lobes and the diffuse term.
+  double ff = 0, fd = 0, dd = 0;
+  Eigen::Vector3d fy = Eigen::Vector3d::Zero(), dy = Eigen::Vector3d::Zero();
+  for (size_t k = 0; k < m; ++k) {
+    fixed[k] *= samples.w[k];
+    diffuse[k] *= samples.w[k];
+    ff += fixed[k] * fixed[k];
+    fd += fixed[k] * diffuse[k];
+    dd += diffuse[k] * diffuse[k];
+    for (int c = 0; c < 3; ++c) {
+      fy[c] += fixed[k] * samples.y[3 * k + c];
+      dy[c] += diffuse[k] * samples.y[3 * k + c];
+    }
+  }
+  double best_rss = std::numeric_limits<double>::infinity();
+  StartLobe best_atom{};
+  double best_ratio = 0;
+  for (const StartLobe& atom : LobeDictionary()) {
+    kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), atom.cxy, atom.cz, atom.n,
+                 lobe.data(), log_base.data(), nullptr);
+    double aa = 0, af = 0, ad = 0;
+    Eigen::Vector3d ay = Eigen::Vector3d::Zero();
+    for (size_t k = 0; k < m; ++k) {
+      const double v = samples.w[k] * lobe[k];
+      aa += v * v;
+      af += v * fixed[k];
+      ad += v * diffuse[k];
+      for (int c = 0; c < 3; ++c) ay[c] += v * samples.y[3 * k + c];
+    }
+    if (!(aa > 1e-300)) continue;  // never seen: a dead lobe
+    // Column order: candidate, diffuse, live lobes (when there are any).
+    Eigen::Matrix3d gram, rhs, coef;
+    gram << aa, ad, af, ad, dd, fd, af, fd, ff;
+    rhs.row(0) = ay.transpose();
+    rhs.row(1) = dy.transpose();
+    rhs.row(2) = fy.transpose();
+    const double rss = FreeLeastSquares(gram, rhs, yy, any_live ? 3 : 2, &coef);
+    const double candidate_color = coef.row(0).sum();
+    if (!(candidate_color > 0) || !(rss < best_rss)) continue;
+    const double placed_color = any_live ? coef.row(2).sum() : 0.0;
+    best_rss = rss;
+    best_atom = atom;
+    best_ratio = placed_color > 0 ? candidate_color / placed_color : -1;
+  }
+  if (!std::isfinite(best_rss)) return false;
+  // Fold the candidate's weight relative to the live lobes into lobe scales:
+  // (s C)^n = s^n C^n, keeping every lobe's peak below 1.
+  double atom_scale = kAtomPeak;
+  if (any_live && best_ratio > 0 && best_ratio < 1) {
+    atom_scale = kAtomPeak * std::pow(best_ratio, 1 / best_atom.n);
+  } else if (any_live && best_ratio >= 1) {
+    for (int i = 0; i < layout.lobes; ++i) {
+      if (i == slot || !IsLive(theta, i)) continue;
+      const double s = std::pow(kAtomPeak / best_ratio, 1 / std::exp(theta[3 * i + 2]));
+      theta[3 * i] *= s;
+      theta[3 * i + 1] *= s;
+    }
+  }
+  theta[3 * slot] = best_atom.cxy * atom_scale;
+  theta[3 * slot + 1] = best_atom.cz * atom_scale;
+  theta[3 * slot + 2] = std::log(best_atom.n);
+  SolveOutcome outcome = Solve(reduced, theta, iterations, tolerance);
+  *used_iterations += outcome.iterations;
+  theta = std::move(outcome.theta);
+  return true;
+}
+
+// The greedy initialisation: lobes added one at a time (AddBestLobe) while
+// each earns its place.
+std::vector<double> GreedyStart(const ReducedProblem& reduced, const Samples& samples,
+                                int iterations, int* used_iterations) {
+  const Layout& layout = reduced.layout();
+  std::vector<double> theta(layout.size(), 0.0);  // every lobe dead (cxy = cz = 0)
   double cost = std::numeric_limits<double>::infinity();
   for (int stage = 0; stage < layout.lobes; ++stage) {
-    // Columns of the lobes placed so far and of the diffuse term.
-    std::fill(fixed.begin(), fixed.end(), 0.0);
-    for (int i = 0; i < stage; ++i) {
-      kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), theta[3 * i],
-                   theta[3 * i + 1], std::exp(theta[3 * i + 2]), lobe.data(), log_base.data(),
-                   nullptr);
-      for (size_t k = 0; k < m; ++k) fixed[k] += lobe[k];
-    }
-    kernel::Power(samples.log_b.data(), static_cast<int>(m), theta[layout.nd()], diffuse.data());
-    for (size_t k = 0; k < m; ++k) {
-      fixed[k] *= samples.w[k];
-      diffuse[k] *= samples.w[k];
-    }
-    // Gram entries of the fixed columns: index 0 = placed lobes, 2 = diffuse.
-    double ff = 0, fd = 0, dd = 0;
-    Eigen::Vector3d fy = Eigen::Vector3d::Zero(), dy = Eigen::Vector3d::Zero();
-    for (size_t k = 0; k < m; ++k) {
-      ff += fixed[k] * fixed[k];
-      fd += fixed[k] * diffuse[k];
-      dd += diffuse[k] * diffuse[k];
-      for (int c = 0; c < 3; ++c) {
-        fy[c] += fixed[k] * samples.y[3 * k + c];
-        dy[c] += diffuse[k] * samples.y[3 * k + c];
-      }
-    }
-    double best_rss = std::numeric_limits<double>::infinity();
-    StartLobe best_atom{};
-    double best_ratio = 0;
-    for (const StartLobe& atom : LobeDictionary()) {
-      kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), atom.cxy, atom.cz,
-                   atom.n, lobe.data(), log_base.data(), nullptr);
-      double aa = 0, af = 0, ad = 0;
-      Eigen::Vector3d ay = Eigen::Vector3d::Zero();
-      for (size_t k = 0; k < m; ++k) {
-        const double v = samples.w[k] * lobe[k];
-        aa += v * v;
-        af += v * fixed[k];
-        ad += v * diffuse[k];
-        for (int c = 0; c < 3; ++c) ay[c] += v * samples.y[3 * k + c];
-      }
-      if (!(aa > 1e-300)) continue;  // never seen: a dead lobe
-      // Column order: candidate, diffuse, placed lobes (when there are any).
-      Eigen::Matrix3d gram, rhs, coef;
-      gram << aa, ad, af, ad, dd, fd, af, fd, ff;
-      rhs.row(0) = ay.transpose();
-      rhs.row(1) = dy.transpose();
-      rhs.row(2) = fy.transpose();
-      const double rss = FreeLeastSquares(gram, rhs, yy, stage == 0 ? 2 : 3, &coef);
-      const double candidate_color = coef.row(0).sum();
-      if (!(candidate_color > 0) || !(rss < best_rss)) continue;
-      const double placed_color = stage == 0 ? 0.0 : coef.row(2).sum();
-      best_rss = rss;
-      best_atom = atom;
-      best_ratio = placed_color > 0 ? candidate_color / placed_color : -1;
-    }
-    if (!std::isfinite(best_rss)) break;  // nothing helps: leave the rest dead
-    // Fold the candidate's weight relative to the placed lobes into lobe
-    // scales: (s C)^n = s^n C^n, keeping every lobe's peak at most 1.
-    double atom_scale = kAtomPeak;
-    if (stage > 0 && best_ratio > 0 && best_ratio < 1) {
-      atom_scale = kAtomPeak * std::pow(best_ratio, 1 / best_atom.n);
-    } else if (stage > 0 && best_ratio >= 1) {
-      for (int i = 0; i < stage; ++i) {
-        const double s = std::pow(kAtomPeak / best_ratio, 1 / std::exp(theta[3 * i + 2]));
-        theta[3 * i] *= s;
-        theta[3 * i + 1] *= s;
-      }
-    }
     std::vector<double> next = theta;
-    next[3 * stage] = best_atom.cxy * atom_scale;
-    next[3 * stage + 1] = best_atom.cz * atom_scale;
-    next[3 * stage + 2] = std::log(best_atom.n);
-    next = solve(reduced, next, iterations, used_iterations);
+    if (!AddBestLobe(reduced, samples, stage, iterations, 1e-6, used_iterations, &next)) break;
     const double next_cost = reduced.Evaluate(next.data(), nullptr, nullptr, nullptr);
     // A lobe must earn its place: one that lowers the cost by less than
     // kLobeGain stays dead. Redundant lobes only slow the solver down (flat
-    // directions) and extrapolate where the capture saw nothing.
+    // directions) and fit noise.
     if (stage > 0 && !(next_cost < (1 - kLobeGain) * cost)) break;
     theta = std::move(next);
     cost = next_cost;
@@ -895,16 +908,9 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
   };
   if (layout.model == RADIOMETRIC) {
     int greedy_iterations = 0;
-    std::string greedy_message;
-    auto solve = [](const ReducedProblem& problem, std::vector<double> theta, int max_iterations,
-                    int* used) {
-      SolveOutcome o = Solve(problem, std::move(theta), max_iterations, 1e-6);
-      *used += o.iterations;
-      return o.theta;
-    };
     SolveOutcome greedy;
     greedy.theta = GreedyStart(start_problem, start_samples, options.start_iterations,
-                               &greedy_iterations, solve);
+                               &greedy_iterations);
     greedy.cost = start_problem.Evaluate(greedy.theta.data(), nullptr, nullptr, nullptr);
     iterations += greedy_iterations;
     consider(std::move(greedy));
