@@ -1,0 +1,6 @@
+matscan_add_test(matscan_cli_test SOURCES cli_test.cc LIBS matscan_reflectance LABELS integration)
+target_compile_definitions(matscan_cli_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_cli_test matscan)
+matscan_add_test(matscan_demo_test SOURCES demo_test.cc LIBS matscan_reflectance LABELS e2e)
+target_compile_definitions(matscan_demo_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_demo_test matscan)
