@@ -883,6 +883,7 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
   Samples problem_samples = samples;
   if (prior) AppendBrdfPrior(&problem_samples);
   const ReducedProblem full(problem_samples, layout, /*non_negative=*/true);
+  const ReducedProblem full_free(problem_samples, layout, /*non_negative=*/false);
   const std::vector<size_t> index = ChooseSubsample(samples, options.start_subsample);
   const bool subsampled = index.size() < samples.size();
   Samples sub = subsampled ? Subset(samples, index) : samples;
@@ -915,19 +916,36 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
     iterations += greedy_iterations;
     consider(std::move(greedy));
   }
-  for (const std::vector<double>& start :
-       HeuristicStarts(start_problem, start_samples, options.multi_start)) {
-    SolveOutcome outcome = Solve(start_problem, start, options.start_iterations, 1e-6);
-    iterations += outcome.iterations;
-    consider(std::move(outcome));
+  if (layout.model == BLEND || !options.multi_start) {
+    for (const std::vector<double>& start :
+         HeuristicStarts(start_problem, start_samples, options.multi_start)) {
+      SolveOutcome outcome = Solve(start_problem, start, options.start_iterations, 1e-6);
+      iterations += outcome.iterations;
+      consider(std::move(outcome));
+    }
   }
   report.set_starts(num_starts);
   if (!std::isfinite(best.cost)) {
     report.set_iterations(iterations);
     return finish(FitStatus::kFailed, "every start failed: " + best.message);
   }
-  SolveOutcome final_outcome = Solve(full, best.theta, options.max_iterations, 1e-7);
+  // The refinement on every observation runs with free colours first: where
+  // the best colour of a lobe shape would be negative, non-negative least
+  // squares clamps it to zero and with it every lobe gradient, and the solver
+  // stalls. Only an optimum with a negative colour is refined again under the
+  // constraint.
+  SolveOutcome final_outcome = Solve(full_free, best.theta, options.max_iterations, 1e-7);
   iterations += final_outcome.iterations;
+  {
+    Linear free_colors;
+    full_free.Evaluate(final_outcome.theta.data(), &free_colors, nullptr, nullptr);
+    bool negative = false;
+    for (int c = 0; c < 3; ++c) negative |= free_colors.xs[c] < 0 || free_colors.xd[c] < 0;
+    if (negative) {
+      final_outcome = Solve(full, final_outcome.theta, options.max_iterations, 1e-7);
+      iterations += final_outcome.iterations;
+    }
+  }
   // A lobe that is significant on only a handful of observations fits noise
   // (a needle on one highlight pixel) and extrapolates wildly: drop it and
   // refine what is left.

@@ -3,16 +3,26 @@
 // with Ceres.
 //
 // The formulation is separable: for fixed lobe shapes the six colour values
-// enter linearly, so they are solved in closed form (non-negative least
-// squares, per channel) inside every evaluation, and Ceres only sees the lobe
-// parameters (variable projection with Kaufman's Jacobian). The observations
-// are reduced to the normal equations of that small problem in one pass, so a
+// enter linearly, so they are solved in closed form (least squares, per
+// channel; non-negative in the final answer) inside every evaluation, and
+// Ceres only sees the lobe parameters (variable projection with Kaufman's
+// Jacobian). All observations are reduced in one vectorised pass to the normal
+// equations of that small problem, handed to Ceres as a single residual block
+// of P + 1 residuals with the same normal equations and the exact cost, so a
 // Levenberg-Marquardt step costs the same for 1,000 or 100,000 observations
-// apart from that pass. Exponents are fitted as log n, lobe directions are
-// bounded so that no lobe exceeds 1 anywhere (pow can neither overflow nor see
-// a non-positive base), and several starts - a forward lobe among them, sized
-// by a scan of exponents - are run on a subsample before the best is refined
-// on all observations.
+// apart from that pass. Exponents are fitted as log n; lobe directions are
+// bounded so that no lobe exceeds 1 anywhere on the hemisphere (pow can
+// neither overflow nor see a non-positive base).
+//
+// Initialisation is matching pursuit on a subsample: lobes are placed one at
+// a time from a dictionary of shapes (forward - the mirror lobe among them -,
+// upward, retro-reflective and grazing, from broad to mirror-like), each
+// scored with the colours solved exactly, polished by Levenberg-Marquardt and
+// kept only if it earns its place; dead lobes never enter. The best start is
+// refined on all observations; lobes that only a handful of observations
+// support are pruned. A weak prior (virtual black observations at the
+// comparison directions, 1e-6 of the data's weight) keeps the fit from
+// inventing reflectance where the capture saw nothing.
 
 #include <string>
 
