@@ -31,6 +31,10 @@ find_package(Protobuf REQUIRED)   # FindProtobuf: Debian ships no config package
 find_package(SQLite3 REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(Ceres REQUIRED)
+find_package(OpenSSL REQUIRED)   # SHA-256 of stored frames
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs structured_light)
+# PCL pulls VTK, whose MPI target needs the C language (enabled in project()).
+find_package(PCL REQUIRED COMPONENTS common kdtree search features surface io)
 
 add_subdirectory(proto)
 add_subdirectory(storage)

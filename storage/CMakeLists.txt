@@ -1,4 +1,5 @@
-# SQLite storage: schema, migrations and the data access layer. No protocol code.
-add_library(matscan_storage database.cc)
+# SQLite storage: schema, migrations and the data access layer; checksums of
+# stored files. No protocol code.
+add_library(matscan_storage database.cc checksum.cc)
 target_include_directories(matscan_storage PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(matscan_storage PUBLIC matscan_proto PRIVATE SQLite::SQLite3)
+target_link_libraries(matscan_storage PUBLIC matscan_proto PRIVATE SQLite::SQLite3 OpenSSL::Crypto)

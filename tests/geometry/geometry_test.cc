@@ -1,0 +1,290 @@
+// Geometry of a turntable scan against an analytic world: a sphere on the
+// table, seen by a pinhole camera and lit by a pinhole projector casting
+// OpenCV's gray code, rendered in closed form here (the simulated rig renders
+// the real scenes).
+
+#include <gtest/gtest.h>
+
+#include <opencv2/structured_light.hpp>
+
+#include <cmath>
+
+#include "worker/geometry/dataset_builder.h"
+
+namespace matscan::geometry {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+void SetVec3(Vec3* v, double x, double y, double z) {
+  v->set_x(x);
+  v->set_y(y);
+  v->set_z(z);
+}
+
+// A pose looking from `eye` at `target`, y down in the image.
+Pose LookAt(Eigen::Vector3d eye, Eigen::Vector3d target) {
+  const Eigen::Vector3d z = (target - eye).normalized();
+  const Eigen::Vector3d x = z.cross(Eigen::Vector3d(0, 0, 1)).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  Pose p;
+  Eigen::Matrix3d r;
+  r.col(0) = x;
+  r.col(1) = y;
+  r.col(2) = z;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) p.add_rotation(r(i, j));
+  }
+  SetVec3(p.mutable_translation(), eye.x(), eye.y(), eye.z());
+  return p;
+}
+
+struct World {
+  RigCalibration calibration;
+  Eigen::Vector3d sphere_center{0.01, 0.005, 0.06};  // object frame, off the axis
+  double radius = 0.05;
+
+  World() {
+    Intrinsics* cam = calibration.mutable_camera();
+    cam->set_width(320);
+    cam->set_height(240);
+    cam->set_fx(600);
+    cam->set_fy(600);
+    cam->set_cx(159.5);
+    cam->set_cy(119.5);
+    *calibration.mutable_camera_pose() = LookAt({0, -0.6, 0.25}, {0, 0, 0.06});
+    Intrinsics* proj = calibration.mutable_projector();
+    proj->set_width(256);
+    proj->set_height(128);
+    proj->set_fx(420);
+    proj->set_fy(420);
+    proj->set_cx(127.5);
+    proj->set_cy(63.5);
+    *calibration.mutable_projector_pose() = LookAt({0.18, -0.55, 0.3}, {0, 0, 0.06});
+    LightSource* light = calibration.add_lights();
+    SetVec3(light->mutable_position(), -0.4, -0.4, 0.5);
+    light->set_intensity(1.0);
+    SetVec3(calibration.mutable_turntable_axis(), 0, 0, 1);
+    SetVec3(calibration.mutable_turntable_center(), 0, 0, 0);
+  }
+
+  // First hit of a rig-frame ray with the sphere at table angle `a`.
+  bool Hit(const Turntable& t, double a, const Eigen::Vector3d& o, const Eigen::Vector3d& d, Eigen::Vector3d* p) const {
+    const Eigen::Vector3d c = t.ObjectToRig(sphere_center, a);
+    const Eigen::Vector3d oc = o - c;
+    const double b = oc.dot(d), cc = oc.squaredNorm() - radius * radius;
+    const double disc = b * b - cc;
+    if (disc < 0) return false;
+    const double s = -b - std::sqrt(disc);
+    if (s <= 0) return false;
+    *p = o + s * d;
+    return true;
+  }
+};
+
+// The frames of one view: dark, white, every gray-code image, one light.
+CaptureManifest Capture(const World& w, std::vector<image::Image>* frames) {
+  CaptureManifest m;
+  m.set_object("sphere");
+  m.set_state(CaptureManifest::COMPLETE);
+  *m.mutable_calibration() = w.calibration;
+  const PinholeDevice cam = PinholeDevice::FromCalibration(w.calibration.camera(), w.calibration.camera_pose(), "camera");
+  const PinholeDevice proj = PinholeDevice::FromCalibration(w.calibration.projector(), w.calibration.projector_pose(), "projector");
+  const Turntable table(w.calibration);
+  cv::structured_light::GrayCodePattern::Params params;
+  params.width = proj.width();
+  params.height = proj.height();
+  auto gray = cv::structured_light::GrayCodePattern::create(params);
+  std::vector<cv::Mat> codes;
+  gray->generate(codes);
+  for (int view = 0; view < 8; ++view) {
+    const double angle = 45.0 * view;
+    // Per camera pixel: the projector pixel lighting it (or none) and the shade.
+    std::vector<cv::Point> lit(cam.width() * cam.height(), cv::Point(-1, -1));
+    std::vector<double> shade(cam.width() * cam.height(), 0);
+    const Eigen::Vector3d light_pos(-0.4, -0.4, 0.5);
+    for (int y = 0; y < cam.height(); ++y) {
+      for (int x = 0; x < cam.width(); ++x) {
+        Eigen::Vector3d p;
+        if (!w.Hit(table, angle, cam.center(), cam.Ray({x, y}), &p)) continue;
+        const Eigen::Vector3d n = (p - table.ObjectToRig(w.sphere_center, angle)).normalized();
+        shade[y * cam.width() + x] = 0.8 * std::max(0.0, n.dot((light_pos - p).normalized()));
+        Eigen::Vector2d pp;
+        double depth;
+        if (!proj.Project(p, &pp, &depth)) continue;
+        Eigen::Vector3d back;
+        // Shadow: the projector must see this point first.
+        if (!w.Hit(table, angle, proj.center(), (p - proj.center()).normalized(), &back) || (back - p).norm() > 1e-6) continue;
+        const int px = static_cast<int>(std::lround(pp.x())), py = static_cast<int>(std::lround(pp.y()));
+        if (px < 0 || py < 0 || px >= proj.width() || py >= proj.height()) continue;
+        lit[y * cam.width() + x] = {px, py};
+      }
+    }
+    auto frame = [&](CapturedFrame::Kind kind, int pattern, auto value) {
+      image::Image im;
+      im.width = cam.width();
+      im.height = cam.height();
+      im.bit_depth = 8;
+      im.rgb.resize(im.pixels() * 3);
+      for (int i = 0; i < cam.width() * cam.height(); ++i) {
+        const uint16_t v = static_cast<uint16_t>(std::clamp(value(i), 0.0, 255.0));
+        im.rgb[3 * i] = im.rgb[3 * i + 1] = im.rgb[3 * i + 2] = v;
+      }
+      frames->push_back(std::move(im));
+      CapturedFrame* f = m.add_frames();
+      f->set_view(view);
+      f->set_angle_deg(angle);
+      f->set_kind(kind);
+      f->set_pattern(pattern);
+      f->set_level(1000);
+      f->set_file("v" + std::to_string(view) + "_" + std::to_string(frames->size()) + ".png");
+    };
+    frame(CapturedFrame::PATTERN, 0, [&](int) { return 10.0; });
+    frame(CapturedFrame::PATTERN, 1, [&](int i) { return lit[i].x >= 0 ? 230.0 : 10.0; });
+    for (size_t k = 0; k < codes.size(); ++k) {
+      frame(CapturedFrame::PATTERN, static_cast<int>(2 + k), [&](int i) {
+        if (lit[i].x < 0) return 10.0;
+        return codes[k].at<uint8_t>(lit[i].y, lit[i].x) ? 230.0 : 10.0;
+      });
+    }
+    frame(CapturedFrame::LIGHT, 0, [&](int i) { return 255.0 * shade[i]; });
+  }
+  return m;
+}
+
+TEST(Camera, ProjectsAndUnprojectsConsistentlyWithDistortion) {
+  World w;
+  Intrinsics k = w.calibration.camera();
+  for (double d : {-0.12, 0.05, 0.001, -0.002, 0.01}) k.add_distortion(d);
+  const PinholeDevice cam = PinholeDevice::FromCalibration(k, w.calibration.camera_pose(), "camera");
+  for (double u : {10.0, 160.0, 300.5}) {
+    for (double v : {5.0, 119.5, 230.0}) {
+      const Eigen::Vector3d p = cam.center() + 0.7 * cam.Ray({u, v});
+      Eigen::Vector2d px;
+      double depth;
+      ASSERT_TRUE(cam.Project(p, &px, &depth));
+      EXPECT_NEAR(px.x(), u, 1e-6);
+      EXPECT_NEAR(px.y(), v, 1e-6);
+    }
+  }
+  Intrinsics bad = k;
+  bad.set_fx(0);
+  EXPECT_THROW(PinholeDevice::FromCalibration(bad, w.calibration.camera_pose(), "camera"), std::invalid_argument);
+  Pose skew = w.calibration.camera_pose();
+  skew.set_rotation(0, 2.0);
+  EXPECT_THROW(PinholeDevice::FromCalibration(k, skew, "camera"), std::invalid_argument);
+}
+
+TEST(Turntable, TurnsCounterClockwiseAboutItsAxis) {
+  World w;
+  const Turntable t(w.calibration);
+  const Eigen::Vector3d p = t.ObjectToRig({1, 0, 0.5}, 90);
+  EXPECT_NEAR(p.x(), 0, 1e-12);
+  EXPECT_NEAR(p.y(), 1, 1e-12);
+  EXPECT_NEAR(p.z(), 0.5, 1e-12);
+  const Eigen::Vector3d back = t.RigToObject(p, 90);
+  EXPECT_NEAR(back.x(), 1, 1e-12);
+}
+
+TEST(Dataset, SphereGeometryMatchesTheTruth) {
+  World w;
+  std::vector<image::Image> frames;
+  const CaptureManifest m = Capture(w, &frames);
+  DatasetOptions options;
+  options.fusion.voxel_size = 0.002;
+  DatasetReport report;
+  const Dataset d = BuildDatasetFromFrames(m, frames, options, &report);
+  ASSERT_EQ(d.views_size(), 8);
+  const size_t n = d.points_size() / 3;
+  ASSERT_GT(n, 1000u);
+  ASSERT_EQ(d.normals_size(), d.points_size());
+  EXPECT_GT(d.triangles_size(), 3 * static_cast<int>(n));  // about two triangles per point
+  double sq = 0, angle_sum = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d p(d.points(3 * i), d.points(3 * i + 1), d.points(3 * i + 2));
+    const Eigen::Vector3d nn(d.normals(3 * i), d.normals(3 * i + 1), d.normals(3 * i + 2));
+    const double r = (p - w.sphere_center).norm() - w.radius;
+    sq += r * r;
+    const Eigen::Vector3d truth = (p - w.sphere_center).normalized();
+    angle_sum += std::acos(std::clamp(nn.normalized().dot(truth), -1.0, 1.0)) * 180 / kPi;
+  }
+  const double rms = std::sqrt(sq / n);
+  EXPECT_LT(rms, 0.005 * 2 * w.radius) << "RMS point-to-surface error " << rms;
+  EXPECT_LT(angle_sum / n, 3.0) << "mean normal error in degrees";
+  // Coverage: the fused points cover the sphere's upper, seen part densely.
+  int bins_hit = 0, bins = 0;
+  for (int t = 0; t < 6; ++t) {      // polar bands 0..~60 degrees from the top
+    for (int a = 0; a < 12; ++a) {   // 30-degree azimuth sectors
+      ++bins;
+      for (size_t i = 0; i < n; ++i) {
+        const Eigen::Vector3d q = (Eigen::Vector3d(d.points(3 * i), d.points(3 * i + 1), d.points(3 * i + 2)) - w.sphere_center).normalized();
+        const double polar = std::acos(q.z()) * 180 / kPi, az = std::atan2(q.y(), q.x()) * 180 / kPi + 180;
+        if (polar >= 10 * t && polar < 10 * (t + 1) && az >= 30 * a && az < 30 * (a + 1)) {
+          ++bins_hit;
+          break;
+        }
+      }
+    }
+  }
+  EXPECT_GE(bins_hit, bins * 9 / 10);
+}
+
+TEST(Dataset, MapsOnlyVisiblePointsWithTheirColours) {
+  World w;
+  std::vector<image::Image> frames;
+  const CaptureManifest m = Capture(w, &frames);
+  DatasetOptions options;
+  options.fusion.voxel_size = 0.002;
+  const Dataset d = BuildDatasetFromFrames(m, frames, options);
+  const PinholeDevice cam = PinholeDevice::FromCalibration(w.calibration.camera(), w.calibration.camera_pose(), "camera");
+  const Turntable table(w.calibration);
+  int colours = 0, off = 0;
+  for (const CameraView& v : d.views()) {
+    ASSERT_GT(v.point_index_size(), 100);
+    ASSERT_EQ(v.pixel_size(), 2 * v.point_index_size());
+    ASSERT_EQ(v.light_positions_size(), 1);
+    ASSERT_EQ(v.color_observations_size(), 1);
+    ASSERT_EQ(v.color_observations(0).rgb_size(), 3 * v.point_index_size());
+    const Eigen::Vector3d eye(v.camera_position().x(), v.camera_position().y(), v.camera_position().z());
+    for (int j = 0; j < v.point_index_size(); ++j) {
+      const uint32_t i = v.point_index(j);
+      const Eigen::Vector3d p(d.points(3 * i), d.points(3 * i + 1), d.points(3 * i + 2));
+      // No occluded point: on a sphere, visible means its true normal faces the camera.
+      EXPECT_GT((p - w.sphere_center).normalized().dot((eye - p).normalized()), -0.05);
+      // The pixel is where the camera sees the point.
+      Eigen::Vector2d px;
+      double depth;
+      ASSERT_TRUE(cam.Project(table.ObjectToRig(p, v.turntable_angle_deg()), &px, &depth));
+      EXPECT_NEAR(px.x(), v.pixel(2 * j), 0.01);
+      // The colour is the point's shade under the light (Lambertian 0.8).
+      const Eigen::Vector3d lp(v.light_positions(0).x(), v.light_positions(0).y(), v.light_positions(0).z());
+      const double expected = 0.8 * std::max(0.0, (p - w.sphere_center).normalized().dot((lp - p).normalized()));
+      ++colours;
+      off += std::abs(v.color_observations(0).rgb(3 * j) - expected) > 0.06;
+    }
+  }
+  // Bilinear samples straddling the silhouette may mix in the background:
+  // allow a few in a thousand.
+  EXPECT_LT(off, colours / 200) << off << " of " << colours << " colours off by more than 0.06";
+}
+
+TEST(Dataset, RefusesIncompleteAndLightSpinCaptures) {
+  World w;
+  std::vector<image::Image> frames;
+  CaptureManifest m = Capture(w, &frames);
+  CaptureManifest spin = m;
+  spin.mutable_plan()->set_mode(LIGHT_SPIN);
+  EXPECT_THROW(BuildDatasetFromFrames(spin, frames, {}), std::runtime_error);
+  // A view missing one gray-code frame.
+  CaptureManifest missing = m;
+  missing.mutable_frames(5)->set_pattern(1);
+  try {
+    BuildDatasetFromFrames(missing, frames, {});
+    FAIL();
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("incomplete"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace matscan::geometry

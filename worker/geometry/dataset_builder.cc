@@ -1,0 +1,239 @@
+#include "worker/geometry/dataset_builder.h"
+
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <stdexcept>
+
+#include "proto/message_io.h"
+#include "storage/checksum.h"
+
+namespace matscan::geometry {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+Eigen::Vector3d ToEigen(const Vec3& v) { return {v.x(), v.y(), v.z()}; }
+void SetVec3(const Eigen::Vector3d& e, Vec3* v) {
+  v->set_x(e.x());
+  v->set_y(e.y());
+  v->set_z(e.z());
+}
+
+// Linear colour at a sub-pixel position (bilinear), in [0, 1].
+void Sample(const image::Image& im, const Eigen::Vector2d& px, float* rgb) {
+  const double x = std::clamp(px.x(), 0.0, im.width - 1.0), y = std::clamp(px.y(), 0.0, im.height - 1.0);
+  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
+  const int x1 = std::min(x0 + 1, im.width - 1), y1 = std::min(y0 + 1, im.height - 1);
+  const double fx = x - x0, fy = y - y0;
+  for (int c = 0; c < 3; ++c) {
+    const double v = (1 - fx) * (1 - fy) * im.Linear(x0, y0, c) + fx * (1 - fy) * im.Linear(x1, y0, c) +
+                     (1 - fx) * fy * im.Linear(x0, y1, c) + fx * fy * im.Linear(x1, y1, c);
+    rgb[c] = static_cast<float>(v);
+  }
+}
+
+struct ViewFrames {
+  std::vector<int> patterns;  // frame index per gray-code image k
+  int white = -1, dark = -1;
+  std::vector<int> lights;    // frame indices of LIGHT frames
+  double angle_sum = 0;
+  int angle_count = 0;
+};
+
+}  // namespace
+
+std::string DatasetOptions::Check() const {
+  for (const std::string& e : {decode.Check(), triangulation.Check(), fusion.Check(), surface.Check(),
+                               visibility.Check()}) {
+    if (!e.empty()) return e;
+  }
+  return "";
+}
+
+CaptureManifest ReadCaptureManifest(const std::string& dir) {
+  CaptureManifest manifest;
+  try {
+    ReadMessage(dir + "/capture.txtpb", &manifest);
+  } catch (const MessageIoError& e) {
+    throw std::runtime_error(std::string("capture manifest: ") + e.what());
+  }
+  return manifest;
+}
+
+Dataset BuildDataset(const std::string& dir, const DatasetOptions& options, DatasetReport* report) {
+  const CaptureManifest manifest = ReadCaptureManifest(dir);
+  if (manifest.state() != CaptureManifest::COMPLETE) {
+    throw std::runtime_error(dir + ": capture is not complete (" +
+                             CaptureManifest::State_Name(manifest.state()) +
+                             (manifest.abort_reason().empty() ? "" : ": " + manifest.abort_reason()) + ")");
+  }
+  std::vector<image::Image> frames;
+  frames.reserve(manifest.frames_size());
+  for (const CapturedFrame& f : manifest.frames()) {
+    const std::string path = dir + "/" + f.file();
+    std::string bytes;
+    try {
+      bytes = ReadFileToString(path);
+    } catch (const MessageIoError& e) {
+      throw std::runtime_error(e.what());
+    }
+    if (options.verify_checksums && !f.sha256().empty() && Sha256Hex(bytes) != f.sha256()) {
+      throw std::runtime_error(path + ": checksum does not match the manifest (altered or corrupt frame)");
+    }
+    try {
+      frames.push_back(image::DecodePng(bytes, path));
+    } catch (const image::ImageError& e) {
+      throw std::runtime_error(e.what());
+    }
+  }
+  return BuildDatasetFromFrames(manifest, frames, options, report);
+}
+
+Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vector<image::Image>& frames,
+                               const DatasetOptions& options, DatasetReport* report) {
+  if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("dataset options: " + e);
+  const auto t0 = Clock::now();
+  const std::string what = "capture of '" + manifest.object() + "'";
+  if (manifest.plan().mode() == LIGHT_SPIN || manifest.calibration().mode() == LIGHT_SPIN) {
+    throw std::runtime_error(what + ": a light-spin capture has no 3D geometry (it is an image stack)");
+  }
+  if (frames.size() != static_cast<size_t>(manifest.frames_size())) {
+    throw std::invalid_argument(what + ": frames and manifest differ in number");
+  }
+  const RigCalibration& cal = manifest.calibration();
+  const PinholeDevice camera = PinholeDevice::FromCalibration(cal.camera(), cal.camera_pose(), "calibration camera");
+  const PinholeDevice projector =
+      PinholeDevice::FromCalibration(cal.projector(), cal.projector_pose(), "calibration projector");
+  const Turntable turntable(cal);
+  const int num_codes = GrayCodeImageCount(projector.width(), projector.height());
+
+  std::map<uint32_t, ViewFrames> views;
+  for (int i = 0; i < manifest.frames_size(); ++i) {
+    const CapturedFrame& f = manifest.frames(i);
+    const image::Image& im = frames[i];
+    if (im.width != camera.width() || im.height != camera.height()) {
+      throw std::runtime_error(what + ": frame " + f.file() + " is " + std::to_string(im.width) + "x" +
+                               std::to_string(im.height) + ", the camera " + std::to_string(camera.width()) +
+                               "x" + std::to_string(camera.height()));
+    }
+    ViewFrames& v = views[f.view()];
+    v.angle_sum += f.angle_deg();
+    ++v.angle_count;
+    if (f.kind() == CapturedFrame::LIGHT) {
+      v.lights.push_back(i);
+    } else if (f.kind() == CapturedFrame::PATTERN) {
+      if (f.pattern() == 0) {
+        v.dark = i;
+      } else if (f.pattern() == 1) {
+        v.white = i;
+      } else {
+        const uint32_t k = f.pattern() - 2;
+        if (k >= static_cast<uint32_t>(num_codes)) {
+          throw std::runtime_error(what + ": frame " + f.file() + " shows pattern " +
+                                   std::to_string(f.pattern()) + ", beyond the projector's sequence");
+        }
+        if (v.patterns.size() <= k) v.patterns.resize(k + 1, -1);
+        v.patterns[k] = i;
+      }
+    }
+  }
+
+  // Per view: decode, triangulate, into the object frame.
+  std::vector<std::vector<Eigen::Vector3d>> object_points;
+  std::vector<double> angles;
+  std::vector<const ViewFrames*> view_frames;
+  DatasetReport local;
+  DatasetReport& rep = report ? *report : local;
+  rep = DatasetReport();
+  for (const auto& [index, v] : views) {
+    const double angle = v.angle_sum / v.angle_count;
+    const std::string view_name = what + " view " + std::to_string(index);
+    if (v.white < 0 || v.dark < 0 || static_cast<int>(v.patterns.size()) != num_codes ||
+        std::count(v.patterns.begin(), v.patterns.end(), -1) > 0) {
+      throw std::runtime_error(view_name + ": the gray-code sequence is incomplete (need dark, white and " +
+                               std::to_string(num_codes) + " patterns)");
+    }
+    std::vector<image::Image> codes;
+    for (int k : v.patterns) codes.push_back(frames[k]);
+    const Correspondences c = DecodeGrayCode(codes, frames[v.white], frames[v.dark], projector.width(),
+                                             projector.height(), options.decode);
+    const std::vector<ViewPoint> points = Triangulate(c, camera, projector, options.triangulation);
+    std::vector<Eigen::Vector3d> obj;
+    obj.reserve(points.size());
+    for (const ViewPoint& p : points) obj.push_back(turntable.RigToObject(p.position, angle));
+    DatasetReport::View vr;
+    vr.angle_deg = angle;
+    vr.decoded_pixels = c.decoded();
+    vr.points = obj.size();
+    rep.views.push_back(vr);
+    object_points.push_back(std::move(obj));
+    angles.push_back(angle);
+    view_frames.push_back(&v);
+  }
+  rep.decode_seconds = Since(t0);
+
+  const auto t1 = Clock::now();
+  const FusedCloud cloud = FusePoints(object_points, options.fusion);
+  if (cloud.points.empty()) throw std::runtime_error(what + ": no 3D points (nothing decoded)");
+  std::vector<Eigen::Vector3d> viewpoints(cloud.points.size());
+  for (size_t i = 0; i < cloud.points.size(); ++i) {
+    viewpoints[i] = turntable.RigToObject(camera.center(), angles[cloud.view[i]]);
+  }
+  const Surface surface = EstimateSurface(cloud.points, viewpoints, options.fusion.voxel_size, options.surface);
+  rep.fused_points = cloud.points.size();
+  rep.triangles = surface.triangles.size();
+  rep.surface_seconds = Since(t1);
+
+  Dataset out;
+  out.set_object(manifest.object());
+  *out.mutable_calibration() = cal;
+  out.mutable_points()->Reserve(3 * cloud.points.size());
+  out.mutable_normals()->Reserve(3 * cloud.points.size());
+  for (size_t i = 0; i < cloud.points.size(); ++i) {
+    for (int k = 0; k < 3; ++k) {
+      out.add_points(static_cast<float>(cloud.points[i][k]));
+      out.add_normals(static_cast<float>(surface.normals[i][k]));
+    }
+  }
+  for (const auto& t : surface.triangles) {
+    for (uint32_t k : t) out.add_triangles(k);
+  }
+
+  const auto t2 = Clock::now();
+  for (size_t vi = 0; vi < angles.size(); ++vi) {
+    const double angle = angles[vi];
+    const ViewMapping mapping = VisiblePoints(cloud.points, surface.normals, surface.triangles, camera,
+                                              turntable, angle, options.visibility);
+    CameraView* view = out.add_views();
+    view->set_turntable_angle_deg(angle);
+    SetVec3(turntable.RigToObject(camera.center(), angle), view->mutable_camera_position());
+    view->mutable_point_index()->Reserve(static_cast<int>(mapping.point_index.size()));
+    for (size_t j = 0; j < mapping.point_index.size(); ++j) {
+      view->add_point_index(mapping.point_index[j]);
+      view->add_pixel(static_cast<float>(mapping.pixel[j].x()));
+      view->add_pixel(static_cast<float>(mapping.pixel[j].y()));
+    }
+    for (int fi : view_frames[vi]->lights) {
+      const CapturedFrame& f = manifest.frames(fi);
+      if (f.light() >= static_cast<uint32_t>(cal.lights_size())) {
+        throw std::runtime_error(what + ": frame " + f.file() + " uses light " + std::to_string(f.light()) +
+                                 ", the calibration has " + std::to_string(cal.lights_size()));
+      }
+      const LightSource& light = cal.lights(static_cast<int>(f.light()));
+      SetVec3(turntable.RigToObject(ToEigen(light.position()), angle), view->add_light_positions());
+      view->add_light_intensities(light.intensity() * f.level() / 1000.0);
+      ColorObservations* colors = view->add_color_observations();
+      colors->mutable_rgb()->Resize(static_cast<int>(3 * mapping.pixel.size()), 0.0f);
+      float* rgb = colors->mutable_rgb()->mutable_data();
+      for (size_t j = 0; j < mapping.pixel.size(); ++j) Sample(frames[fi], mapping.pixel[j], rgb + 3 * j);
+    }
+    rep.views[vi].visible = mapping.point_index.size();
+  }
+  rep.visibility_seconds = Since(t2);
+  rep.total_seconds = Since(t0);
+  return out;
+}
+
+}  // namespace matscan::geometry

@@ -1,0 +1,59 @@
+#pragma once
+// From a capture directory to the capture Dataset of thesis Figure 7-1: per
+// view, decode the gray code and triangulate; fuse the views in the object
+// frame; normals and mesh; for every view the visible points, their pixels
+// and their colours under each light.
+
+#include <string>
+#include <vector>
+
+#include "capture.pb.h"
+#include "dataset.pb.h"
+#include "worker/geometry/fusion.h"
+#include "worker/geometry/structured_light.h"
+#include "worker/geometry/surface.h"
+#include "worker/geometry/visibility.h"
+
+namespace matscan::geometry {
+
+struct DatasetOptions {
+  DecodeOptions decode;
+  TriangulationOptions triangulation;
+  FusionOptions fusion;
+  SurfaceOptions surface;
+  VisibilityOptions visibility;
+  // Check every frame's SHA-256 against the manifest.
+  bool verify_checksums = true;
+  std::string Check() const;
+};
+
+struct DatasetReport {
+  struct View {
+    double angle_deg = 0;
+    size_t decoded_pixels = 0;
+    size_t points = 0;
+    size_t visible = 0;
+  };
+  std::vector<View> views;
+  size_t fused_points = 0;
+  size_t triangles = 0;
+  double decode_seconds = 0, surface_seconds = 0, visibility_seconds = 0, total_seconds = 0;
+};
+
+// The manifest of a capture directory (capture.txtpb). Throws
+// std::runtime_error naming the directory when it is missing or unreadable.
+CaptureManifest ReadCaptureManifest(const std::string& capture_dir);
+
+// Builds the Dataset. Throws std::runtime_error with a one-line message
+// naming the capture and the problem: not complete (in progress or aborted,
+// with the device's reason), not a turntable capture, a missing, corrupt or
+// altered frame, a frame of another size, no 3D points.
+Dataset BuildDataset(const std::string& capture_dir, const DatasetOptions& options,
+                     DatasetReport* report = nullptr);
+
+// Builds the Dataset from a manifest and its frames already in memory
+// (`frames[i]` is the PNG of manifest.frames(i)).
+Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vector<image::Image>& frames,
+                               const DatasetOptions& options, DatasetReport* report = nullptr);
+
+}  // namespace matscan::geometry

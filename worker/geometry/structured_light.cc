@@ -1,0 +1,149 @@
+#include "worker/geometry/structured_light.h"
+
+#include <opencv2/core.hpp>
+#include <opencv2/structured_light.hpp>
+
+#include <cmath>
+#include <stdexcept>
+#include <unordered_map>
+
+namespace matscan::geometry {
+namespace {
+
+// 8-bit grey, as OpenCV's decoder reads its images.
+cv::Mat Grey8(const image::Image& im) {
+  cv::Mat m(im.height, im.width, CV_8U);
+  const double scale = 255.0 / (3.0 * im.max_value());
+  for (int y = 0; y < im.height; ++y) {
+    uint8_t* row = m.ptr<uint8_t>(y);
+    const uint16_t* src = &im.rgb[3 * static_cast<size_t>(y) * im.width];
+    for (int x = 0; x < im.width; ++x) {
+      row[x] = static_cast<uint8_t>(std::lround((src[3 * x] + src[3 * x + 1] + src[3 * x + 2]) * scale));
+    }
+  }
+  return m;
+}
+
+cv::Ptr<cv::structured_light::GrayCodePattern> MakePattern(int w, int h) {
+  cv::structured_light::GrayCodePattern::Params params;
+  params.width = w;
+  params.height = h;
+  return cv::structured_light::GrayCodePattern::create(params);
+}
+
+}  // namespace
+
+std::string DecodeOptions::Check() const {
+  if (!(min_white_dark > 0 && min_white_dark < 1)) return "min_white_dark must be in (0, 1)";
+  if (!(min_bit_contrast >= 0 && min_bit_contrast < 1)) return "min_bit_contrast must be in [0, 1)";
+  return "";
+}
+
+std::string TriangulationOptions::Check() const {
+  if (!(max_ray_gap > 0)) return "max_ray_gap must be > 0";
+  if (min_camera_pixels < 1) return "min_camera_pixels must be >= 1";
+  return "";
+}
+
+size_t Correspondences::decoded() const {
+  size_t n = 0;
+  for (int32_t p : projector_pixel) n += p >= 0;
+  return n;
+}
+
+int GrayCodeImageCount(int w, int h) {
+  if (w < 2 || h < 2) throw std::invalid_argument("projector size must be at least 2 x 2");
+  return static_cast<int>(MakePattern(w, h)->getNumberOfPatternImages());
+}
+
+Correspondences DecodeGrayCode(const std::vector<image::Image>& patterns, const image::Image& white,
+                               const image::Image& dark, int pw, int ph, const DecodeOptions& options) {
+  if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("decode options: " + e);
+  const int expected = GrayCodeImageCount(pw, ph);
+  if (static_cast<int>(patterns.size()) != expected) {
+    throw std::invalid_argument("gray code: " + std::to_string(patterns.size()) + " pattern frames, a " +
+                                std::to_string(pw) + "x" + std::to_string(ph) + " projector needs " +
+                                std::to_string(expected));
+  }
+  const int w = white.width, h = white.height;
+  auto same_size = [&](const image::Image& im, const std::string& what) {
+    if (im.width != w || im.height != h) {
+      throw std::invalid_argument("gray code: " + what + " is " + std::to_string(im.width) + "x" +
+                                  std::to_string(im.height) + ", the white frame " + std::to_string(w) +
+                                  "x" + std::to_string(h));
+    }
+  };
+  same_size(dark, "the dark frame");
+  std::vector<cv::Mat> grey;
+  grey.reserve(patterns.size());
+  for (size_t i = 0; i < patterns.size(); ++i) {
+    same_size(patterns[i], "pattern frame " + std::to_string(i));
+    grey.push_back(Grey8(patterns[i]));
+  }
+  const cv::Mat white8 = Grey8(white), dark8 = Grey8(dark);
+  auto pattern = MakePattern(pw, ph);
+  pattern->setWhiteThreshold(static_cast<size_t>(std::lround(options.min_bit_contrast * 255)));
+  const int min_white_dark = static_cast<int>(std::lround(options.min_white_dark * 255));
+
+  Correspondences out;
+  out.width = w;
+  out.height = h;
+  out.projector_width = pw;
+  out.projector_height = ph;
+  out.projector_pixel.assign(static_cast<size_t>(w) * h, -1);
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* wr = white8.ptr<uint8_t>(y);
+    const uint8_t* dr = dark8.ptr<uint8_t>(y);
+    for (int x = 0; x < w; ++x) {
+      if (wr[x] - dr[x] < min_white_dark) continue;  // not lit by the projector: shadow
+      cv::Point proj;
+      if (pattern->getProjPixel(grey, x, y, proj)) continue;  // true means error
+      if (proj.x < 0 || proj.x >= pw || proj.y < 0 || proj.y >= ph) continue;
+      out.projector_pixel[static_cast<size_t>(y) * w + x] = proj.y * pw + proj.x;
+    }
+  }
+  return out;
+}
+
+std::vector<ViewPoint> Triangulate(const Correspondences& c, const PinholeDevice& camera,
+                                   const PinholeDevice& projector, const TriangulationOptions& options) {
+  if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("triangulation options: " + e);
+  struct Sum {
+    double x = 0, y = 0;
+    int n = 0;
+  };
+  std::unordered_map<int32_t, Sum> sums;
+  sums.reserve(c.decoded());
+  for (int y = 0; y < c.height; ++y) {
+    for (int x = 0; x < c.width; ++x) {
+      const int32_t p = c.projector_pixel[static_cast<size_t>(y) * c.width + x];
+      if (p < 0) continue;
+      Sum& s = sums[p];
+      s.x += x;
+      s.y += y;
+      ++s.n;
+    }
+  }
+  std::vector<ViewPoint> out;
+  out.reserve(sums.size());
+  const Eigen::Vector3d oc = camera.center(), op = projector.center();
+  for (const auto& [p, s] : sums) {
+    if (s.n < options.min_camera_pixels) continue;
+    const Eigen::Vector2d cam_px(s.x / s.n, s.y / s.n);
+    const Eigen::Vector2d proj_px(p % c.projector_width, p / c.projector_width);
+    const Eigen::Vector3d dc = camera.Ray(cam_px), dp = projector.Ray(proj_px);
+    // Closest approach of oc + t dc and op + u dp.
+    const Eigen::Vector3d w0 = oc - op;
+    const double b = dc.dot(dp), d = dc.dot(w0), e = dp.dot(w0);
+    const double denom = 1 - b * b;
+    if (!(denom > 1e-6)) continue;  // nearly parallel rays: no depth
+    const double t = (b * e - d) / denom, u = (e - b * d) / denom;
+    if (!(t > 0) || !(u > 0)) continue;
+    const Eigen::Vector3d pc = oc + t * dc, pp = op + u * dp;
+    if ((pc - pp).norm() > options.max_ray_gap) continue;
+    out.push_back({0.5 * (pc + pp), cam_px, p});
+  }
+  return out;
+}
+
+}  // namespace matscan::geometry

@@ -1,0 +1,92 @@
+#include "worker/geometry/surface.h"
+
+#include <pcl/features/normal_3d_omp.h>
+#include <pcl/point_types.h>
+#include <pcl/search/kdtree.h>
+#include <pcl/surface/gp3.h>
+
+#include <cmath>
+#include <stdexcept>
+#include <thread>
+
+namespace matscan::geometry {
+
+std::string SurfaceOptions::Check() const {
+  if (normal_neighbours < 3) return "normal_neighbours must be >= 3";
+  if (!(mesh_radius > 1)) return "mesh_radius must be > 1 (a multiple of the spacing)";
+  if (!(mesh_mu > 1)) return "mesh_mu must be > 1";
+  if (mesh_neighbours < 3) return "mesh_neighbours must be >= 3";
+  if (threads < 0) return "threads must be >= 0";
+  return "";
+}
+
+Surface EstimateSurface(const std::vector<Eigen::Vector3d>& points,
+                        const std::vector<Eigen::Vector3d>& viewpoints, double spacing,
+                        const SurfaceOptions& options) {
+  if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("surface options: " + e);
+  if (viewpoints.size() != points.size()) throw std::invalid_argument("surface: one viewpoint per point");
+  Surface out;
+  if (points.size() < static_cast<size_t>(options.normal_neighbours)) {
+    throw std::invalid_argument("surface: " + std::to_string(points.size()) +
+                                " points, too few for normals (need " +
+                                std::to_string(options.normal_neighbours) + ")");
+  }
+  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+  cloud->reserve(points.size());
+  for (const Eigen::Vector3d& p : points) {
+    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  }
+  pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
+  pcl::NormalEstimationOMP<pcl::PointXYZ, pcl::Normal> ne;
+  ne.setNumberOfThreads(options.threads > 0 ? options.threads
+                                            : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+  ne.setInputCloud(cloud);
+  ne.setSearchMethod(tree);
+  ne.setKSearch(options.normal_neighbours);
+  pcl::PointCloud<pcl::Normal> normals;
+  ne.compute(normals);
+
+  pcl::PointCloud<pcl::PointNormal>::Ptr with_normals(new pcl::PointCloud<pcl::PointNormal>);
+  with_normals->reserve(points.size());
+  out.normals.resize(points.size());
+  for (size_t i = 0; i < points.size(); ++i) {
+    Eigen::Vector3d n(normals[i].normal_x, normals[i].normal_y, normals[i].normal_z);
+    if (!n.allFinite() || n.norm() < 0.5) n = (viewpoints[i] - points[i]).normalized();  // degenerate neighbourhood
+    // Oriented towards the camera that saw the point.
+    if (n.dot(viewpoints[i] - points[i]) < 0) n = -n;
+    n.normalize();
+    out.normals[i] = n;
+    pcl::PointNormal pn;
+    pn.x = cloud->points[i].x;
+    pn.y = cloud->points[i].y;
+    pn.z = cloud->points[i].z;
+    pn.normal_x = static_cast<float>(n.x());
+    pn.normal_y = static_cast<float>(n.y());
+    pn.normal_z = static_cast<float>(n.z());
+    with_normals->push_back(pn);
+  }
+
+  pcl::search::KdTree<pcl::PointNormal>::Ptr tree2(new pcl::search::KdTree<pcl::PointNormal>);
+  tree2->setInputCloud(with_normals);
+  pcl::GreedyProjectionTriangulation<pcl::PointNormal> gp3;
+  gp3.setSearchRadius(options.mesh_radius * spacing);
+  gp3.setMu(options.mesh_mu);
+  gp3.setMaximumNearestNeighbors(options.mesh_neighbours);
+  gp3.setMaximumSurfaceAngle(M_PI / 4);
+  gp3.setMinimumAngle(M_PI / 18);
+  gp3.setMaximumAngle(2 * M_PI / 3);
+  gp3.setNormalConsistency(true);
+  gp3.setInputCloud(with_normals);
+  gp3.setSearchMethod(tree2);
+  std::vector<pcl::Vertices> polygons;
+  gp3.reconstruct(polygons);
+  out.triangles.reserve(polygons.size());
+  for (const pcl::Vertices& poly : polygons) {
+    if (poly.vertices.size() != 3) continue;
+    out.triangles.push_back({static_cast<uint32_t>(poly.vertices[0]), static_cast<uint32_t>(poly.vertices[1]),
+                             static_cast<uint32_t>(poly.vertices[2])});
+  }
+  return out;
+}
+
+}  // namespace matscan::geometry

@@ -1,0 +1,38 @@
+#pragma once
+// Normals and the triangle mesh of a fused cloud (PCL, inside surface.cc
+// only: its headers are heavy).
+
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace matscan::geometry {
+
+struct SurfaceOptions {
+  // Neighbours of the normal estimate (PCL NormalEstimationOMP, k-search).
+  int normal_neighbours = 24;
+  // Greedy projection triangulation: search radius as a multiple of the
+  // point spacing, mu, neighbours.
+  double mesh_radius = 3.0;
+  double mesh_mu = 2.5;
+  int mesh_neighbours = 100;
+  // 0 = one per core.
+  int threads = 0;
+  std::string Check() const;
+};
+
+struct Surface {
+  std::vector<Eigen::Vector3d> normals;              // unit, parallel to the points
+  std::vector<std::array<uint32_t, 3>> triangles;    // indices into the points
+};
+
+// `viewpoints[i]`: a position from which point i was seen (object frame); its
+// normal is turned to face it. `spacing`: the typical distance between
+// neighbouring points (the fusion voxel).
+Surface EstimateSurface(const std::vector<Eigen::Vector3d>& points,
+                        const std::vector<Eigen::Vector3d>& viewpoints, double spacing,
+                        const SurfaceOptions& options);
+
+}  // namespace matscan::geometry

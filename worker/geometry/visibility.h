@@ -1,0 +1,39 @@
+#pragma once
+// Which points of the fused cloud a view sees, and where (thesis ch. 7: the
+// 3D point -> pixel mappings of each camera view): a point is visible when
+// its normal faces the camera and nothing of the mesh lies in front of it
+// (a depth test against the mesh rasterised into the camera).
+
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "worker/geometry/camera_model.h"
+
+namespace matscan::geometry {
+
+struct VisibilityOptions {
+  // A point is hidden when the surface in front of it is nearer by more
+  // than this (metres).
+  double depth_tolerance = 0.002;
+  // The normal must face the camera: cos(normal, to camera) above this.
+  double min_facing = 0.05;
+  std::string Check() const;
+};
+
+struct ViewMapping {
+  std::vector<uint32_t> point_index;
+  std::vector<Eigen::Vector2d> pixel;
+};
+
+// Points, normals and triangles in the object frame; the view is the table at
+// `angle_deg`.
+ViewMapping VisiblePoints(const std::vector<Eigen::Vector3d>& points,
+                          const std::vector<Eigen::Vector3d>& normals,
+                          const std::vector<std::array<uint32_t, 3>>& triangles,
+                          const PinholeDevice& camera, const Turntable& turntable, double angle_deg,
+                          const VisibilityOptions& options);
+
+}  // namespace matscan::geometry

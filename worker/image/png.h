@@ -1,0 +1,45 @@
+#pragma once
+// PNG images as the rig's camera delivers them: RGB (grey expanded), 8 or 16
+// bits per channel, kept as 16-bit numbers with their bit depth. OpenCV's
+// imgcodecs stays in png.cc.
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace matscan::image {
+
+class ImageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct Image {
+  int width = 0, height = 0;
+  int bit_depth = 8;             // 8 or 16
+  std::vector<uint16_t> rgb;     // r g b per pixel, row-major
+
+  size_t pixels() const { return static_cast<size_t>(width) * height; }
+  double max_value() const { return bit_depth == 16 ? 65535.0 : 255.0; }
+  // Channel c of pixel (x, y) as a linear value in [0, 1].
+  double Linear(int x, int y, int c) const {
+    return rgb[3 * (static_cast<size_t>(y) * width + x) + c] / max_value();
+  }
+  // Mean of the three channels in [0, 1].
+  double Grey(int x, int y) const {
+    const uint16_t* p = &rgb[3 * (static_cast<size_t>(y) * width + x)];
+    return (p[0] + p[1] + p[2]) / (3.0 * max_value());
+  }
+};
+
+// Decodes PNG bytes; `what` names the source in errors (a file, a frame).
+// Throws ImageError for anything but a 1-, 3- or 4-channel (alpha dropped)
+// 8- or 16-bit PNG.
+Image DecodePng(const std::string& bytes, const std::string& what);
+Image ReadPng(const std::string& path);
+std::string EncodePng(const Image& image, int compression = 3);
+// Atomic: written beside `path`, then renamed over it.
+void WritePng(const std::string& path, const Image& image, int compression = 3);
+
+}  // namespace matscan::image
