@@ -74,6 +74,9 @@ int RunFit(const std::vector<std::string>& args);
 int RunClassify(const std::vector<std::string>& args);
 int RunTrain(const std::vector<std::string>& args);
 int RunDemo(const std::vector<std::string>& args);
+int RunDataset(const std::vector<std::string>& args);
+int RunExportCloud(const std::vector<std::string>& args);
+int RunObservations(const std::vector<std::string>& args);
 
 // Prints `text` when --help/-h is among `args`; returns true if it did.
 bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text);

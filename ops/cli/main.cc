@@ -17,6 +17,9 @@ const std::vector<Command>& Commands() {
       {"classify", "name the material of a signature or of a region's observations", RunClassify},
       {"train", "list, add, remove, import and export the training set", RunTrain},
       {"demo", "the main job: train on the default swatches, classify held-out ones", RunDemo},
+      {"dataset", "turn a capture directory into the capture Dataset (3D points, observations)", RunDataset},
+      {"export-cloud", "write a Dataset's point cloud as PLY", RunExportCloud},
+      {"observations", "write the observations of a Dataset's points (input of fit)", RunObservations},
   };
   return commands;
 }
@@ -30,7 +33,7 @@ void PrintUsage(FILE* out) {
                "matscan: material segmentation and classification (J. L. Wong, MIT 2013)\n\n"
                "usage: matscan <command> [flags]    (matscan <command> --help for its flags)\n\n"
                "commands:\n");
-  for (const auto& c : matscan::cli::Commands()) std::fprintf(out, "  %-10s %s\n", c.name, c.summary);
+  for (const auto& c : matscan::cli::Commands()) std::fprintf(out, "  %-13s %s\n", c.name, c.summary);
   std::fprintf(out,
                "\nexamples:\n"
                "  matscan train import --default\n"

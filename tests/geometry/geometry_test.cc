@@ -9,7 +9,10 @@
 
 #include <cmath>
 
+#include <unistd.h>
+
 #include "worker/geometry/dataset_builder.h"
+#include "worker/geometry/dataset_views.h"
 
 namespace matscan::geometry {
 namespace {
@@ -284,6 +287,62 @@ TEST(Dataset, RefusesIncompleteAndLightSpinCaptures) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("incomplete"), std::string::npos) << e.what();
   }
+}
+
+}  // namespace
+}  // namespace matscan::geometry
+
+namespace matscan::geometry {
+namespace {
+
+TEST(Dataset, ObservationsAreInTheLocalFrame) {
+  World w;
+  std::vector<image::Image> frames;
+  const CaptureManifest m = Capture(w, &frames);
+  DatasetOptions options;
+  options.fusion.voxel_size = 0.002;
+  const Dataset d = BuildDatasetFromFrames(m, frames, options);
+  const RegionObservations obs = ObservationsOfPoints(d, {});
+  ASSERT_GT(obs.observations_size(), 1000);
+  // The test's light frame is 0.8 cos(light, normal): the local light
+  // direction's z is that cosine.
+  int checked = 0, off = 0;
+  for (const Observation& o : obs.observations()) {
+    EXPECT_NEAR(std::hypot(o.light().x(), o.light().y(), o.light().z()), 1, 1e-9);
+    EXPECT_GT(o.view().z(), 0);  // only points facing the camera were mapped
+    EXPECT_GT(o.irradiance(), 0);
+    if (o.light().z() > 0.2 && o.color().r() > 0.05) {
+      ++checked;
+      off += std::abs(o.color().r() / 0.8 - o.light().z()) > 0.08;
+    }
+  }
+  EXPECT_GT(checked, 500);
+  EXPECT_LT(off, checked / 50);
+  EXPECT_THROW(ObservationsOfPoints(d, {static_cast<uint32_t>(d.points_size())}), std::invalid_argument);
+}
+
+TEST(Ply, RoundTripsWithMaterialsAndFaces) {
+  PlyCloud c;
+  c.vertices.resize(3);
+  c.vertices[1].x = 1.5f;
+  c.vertices[2].red = 200;
+  c.vertices[2].region = 7;
+  c.vertices[2].material = 3;
+  c.faces.push_back({0, 1, 2});
+  c.materials[3] = "faux suede";
+  const std::string path = "/tmp/matscan_ply_test_" + std::to_string(::getpid()) + ".ply";
+  WritePly(path, c);
+  const PlyCloud back = ReadPly(path);
+  ASSERT_EQ(back.vertices.size(), 3u);
+  EXPECT_EQ(back.vertices[1].x, 1.5f);
+  EXPECT_EQ(back.vertices[2].red, 200);
+  EXPECT_EQ(back.vertices[2].region, 7);
+  EXPECT_EQ(back.materials.at(3), "faux suede");
+  ASSERT_EQ(back.faces.size(), 1u);
+  EXPECT_EQ(back.faces[0][2], 2u);
+  std::remove(path.c_str());
+  c.faces.push_back({0, 1, 9});
+  EXPECT_THROW(WritePly(path, c), std::runtime_error);
 }
 
 }  // namespace

@@ -1,0 +1,29 @@
+#pragma once
+// What the later stages read out of a capture Dataset: the observations of a
+// set of points in each point's local frame (the input of a fit), and the
+// cloud for looking at (PLY).
+
+#include <cstdint>
+#include <vector>
+
+#include "dataset.pb.h"
+#include "observations.pb.h"
+#include "worker/geometry/ply.h"
+
+namespace matscan::geometry {
+
+// Every colour observation of the given points (all points when `points` is
+// empty): light and view directions in the point's local frame (eq. 6.7,
+// normal and an adjacent mesh edge), the colour, and the irradiance
+// intensity / distance^2. Throws std::invalid_argument when the Dataset's
+// arrays are inconsistent (naming the field) or a point id is out of range.
+RegionObservations ObservationsOfPoints(const Dataset& dataset, const std::vector<uint32_t>& points);
+
+// The Dataset's points with normals, faces, and each point's mean observed
+// colour (8-bit); region and material 0.
+PlyCloud CloudOfDataset(const Dataset& dataset);
+
+// Throws std::invalid_argument naming the first inconsistent field.
+void CheckDataset(const Dataset& dataset);
+
+}  // namespace matscan::geometry
