@@ -35,10 +35,16 @@ find_package(OpenSSL REQUIRED)   # SHA-256 of stored frames
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs structured_light)
 # PCL pulls VTK, whose MPI target needs the C language (enabled in project()).
 find_package(PCL REQUIRED COMPONENTS common kdtree search features surface io)
+# The rig: the controller (libmodbus), the camera endpoint (ZeroMQ; cppzmq is
+# the header-only zmq.hpp).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
+pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 
 add_subdirectory(proto)
 add_subdirectory(storage)
 add_subdirectory(worker)
+add_subdirectory(rig_agent)
 add_subdirectory(ops)
 
 if(MATSCAN_BUILD_TESTS)

@@ -30,8 +30,8 @@ MessageFormat FormatForPath(const std::string& path);
 // have (the usual sign of a file of another message type).
 void ReadMessage(const std::string& path, google::protobuf::Message* message);
 
-// Writes atomically: to a temporary file beside `path`, then renamed over it,
-// so a crash never leaves a half-written file under the final name.
+// Writes atomically and durably (WriteStringToFileAtomic): a crash never
+// leaves a half-written file under the final name.
 void WriteMessage(const std::string& path, const google::protobuf::Message& message);
 
 // Canonical JSON with proto field names and every field printed.
@@ -47,7 +47,8 @@ std::string ToText(const google::protobuf::Message& message);
 
 // Reads a whole file into a string; throws MessageIoError naming the file.
 std::string ReadFileToString(const std::string& path);
-// Writes a whole file atomically (temporary + rename); throws MessageIoError.
+// Writes a whole file atomically and durably: a temporary file beside it,
+// fsync, rename, fsync of the directory. Throws MessageIoError.
 void WriteStringToFileAtomic(const std::string& path, const std::string& data);
 
 }  // namespace matscan

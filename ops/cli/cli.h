@@ -1,61 +1,12 @@
 #pragma once
-// The `matscan` operator CLI: shared pieces of the subcommands.
-//
-// Conventions (ARCHITECTURE.md "Programs"): exit 0 on success, 2 on bad usage
-// (UsageError), 1 on failure (any other exception); the error is one line
-// naming what was wrong.
+// The `matscan` operator CLI: its subcommands (flags: ops/cli/args.h).
 
-#include <map>
-#include <optional>
-#include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "ops/cli/args.h"
+
 namespace matscan::cli {
-
-// Bad usage: unknown flag, missing value, unparsable number. Exit code 2.
-class UsageError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-// A failure that is not the user's usage: bad file contents, a failed fit,
-// a database error. Exit code 1. (Other exceptions are treated the same.)
-class Failure : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-// Flags of one subcommand: `--name value`, `--name=value`, repeated values
-// (`--images a.png b.png`), boolean `--json`. Every flag a command reads is
-// consumed; Finish() rejects whatever is left.
-class Args {
- public:
-  explicit Args(std::vector<std::string> argv);
-
-  bool Has(const std::string& flag) const;
-  // A boolean flag (no value).
-  bool Flag(const std::string& flag);
-  std::optional<std::string> Value(const std::string& flag);
-  std::string Value(const std::string& flag, const std::string& fallback);
-  std::string Require(const std::string& flag);
-  // Every value after the flag up to the next flag.
-  std::vector<std::string> Values(const std::string& flag);
-  double Double(const std::string& flag, double fallback);
-  long long Int(const std::string& flag, long long fallback);
-  // The positional words (not flags) in order, consumed.
-  std::vector<std::string> Positionals();
-  // Throws UsageError naming the first argument nobody consumed.
-  void Finish();
-
- private:
-  struct Item {
-    std::string text;
-    bool used = false;
-  };
-  int Find(const std::string& flag) const;
-  std::vector<Item> items_;
-};
 
 // The database path: --db, else $MATSCAN_DB, else ./matscan.db.
 std::string DatabasePath(Args& args);
@@ -77,8 +28,5 @@ int RunDemo(const std::vector<std::string>& args);
 int RunDataset(const std::vector<std::string>& args);
 int RunExportCloud(const std::vector<std::string>& args);
 int RunObservations(const std::vector<std::string>& args);
-
-// Prints `text` when --help/-h is among `args`; returns true if it did.
-bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text);
 
 }  // namespace matscan::cli

@@ -1,8 +1,9 @@
-#include "ops/cli/cli.h"
+#include "ops/cli/args.h"
 
 #include <cerrno>
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
 
 namespace matscan::cli {
 namespace {
@@ -117,12 +118,6 @@ void Args::Finish() {
   }
 }
 
-std::string DatabasePath(Args& args) {
-  if (std::optional<std::string> db = args.Value("--db")) return *db;
-  if (const char* env = std::getenv("MATSCAN_DB"); env && *env) return env;
-  return "matscan.db";
-}
-
 bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text) {
   for (const std::string& a : args) {
     if (a == "--help" || a == "-h") {
@@ -131,6 +126,19 @@ bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text) {
     }
   }
   return false;
+}
+
+int RunProgram(const char* program, int (*body)(const std::vector<std::string>&), int argc, char** argv) {
+  const std::vector<std::string> args(argv + 1, argv + argc);
+  try {
+    return body(args);
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "%s: %s (see %s --help)\n", program, e.what(), program);
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: %s\n", program, e.what());
+    return 1;
+  }
 }
 
 }  // namespace matscan::cli
