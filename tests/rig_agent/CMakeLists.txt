@@ -1,0 +1,1 @@
+matscan_add_test(matscan_rig_agent_test SOURCES plan_spool_test.cc LIBS matscan_rig_agent matscan_geometry matscan_storage)
