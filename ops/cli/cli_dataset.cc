@@ -13,7 +13,7 @@ namespace matscan::cli {
 namespace {
 
 const char kDatasetHelp[] =
-    "usage: matscan dataset --capture DIR --out dataset.pb|.json [--voxel M] [--json]\n\n"
+    "usage: matscan dataset --capture DIR --out dataset.pb|.json [--voxel M] [--min-height M] [--json]\n\n"
     "Turns a complete turntable capture (a directory with capture.txtpb and its\n"
     "frames, as matscan-rig-agent --out writes it) into the capture Dataset of thesis\n"
     "Figure 7-1: per view the gray code is decoded (OpenCV) and triangulated against\n"
@@ -24,6 +24,7 @@ const char kDatasetHelp[] =
     "  --capture DIR   the capture directory (required)\n"
     "  --out F         the Dataset (.pb or .json; .pb is far smaller) (required)\n"
     "  --voxel M       fusion voxel edge in metres [0.001]\n"
+    "  --min-height M  drop points within M of the table's surface (the table) [0.002]\n"
     "  --json          print the report as JSON\n\n"
     "example:\n"
     "  matscan dataset --capture scans/shoe-0001 --out shoe.pb\n\n"
@@ -67,6 +68,7 @@ int RunDataset(const std::vector<std::string>& argv) {
   const std::string out = args.Require("--out");
   geometry::DatasetOptions options;
   options.fusion.voxel_size = args.Double("--voxel", options.fusion.voxel_size);
+  options.min_height = args.Double("--min-height", options.min_height);
   const bool json = args.Flag("--json");
   args.Finish();
   if (std::string e = options.Check(); !e.empty()) throw UsageError(e);

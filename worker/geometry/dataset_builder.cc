@@ -45,6 +45,7 @@ struct ViewFrames {
 }  // namespace
 
 std::string DatasetOptions::Check() const {
+  if (!(min_height >= 0)) return "min_height must be >= 0";
   for (const std::string& e : {decode.Check(), triangulation.Check(), fusion.Check(), surface.Check(),
                                visibility.Check()}) {
     if (!e.empty()) return e;
@@ -108,6 +109,8 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
       PinholeDevice::FromCalibration(cal.projector(), cal.projector_pose(), "calibration projector");
   const Turntable turntable(cal);
   const int num_codes = GrayCodeImageCount(projector.width(), projector.height());
+  const Eigen::Vector3d axis = ToEigen(cal.turntable_axis()).normalized();
+  const Eigen::Vector3d center = ToEigen(cal.turntable_center());
 
   std::map<uint32_t, ViewFrames> views;
   for (int i = 0; i < manifest.frames_size(); ++i) {
@@ -162,7 +165,11 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
     const std::vector<ViewPoint> points = Triangulate(c, camera, projector, options.triangulation);
     std::vector<Eigen::Vector3d> obj;
     obj.reserve(points.size());
-    for (const ViewPoint& p : points) obj.push_back(turntable.RigToObject(p.position, angle));
+    for (const ViewPoint& p : points) {
+      const Eigen::Vector3d q = turntable.RigToObject(p.position, angle);
+      if (options.min_height > 0 && (q - center).dot(axis) < options.min_height) continue;  // the table
+      obj.push_back(q);
+    }
     DatasetReport::View vr;
     vr.angle_deg = angle;
     vr.decoded_pixels = c.decoded();

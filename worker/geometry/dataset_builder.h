@@ -22,6 +22,10 @@ struct DatasetOptions {
   FusionOptions fusion;
   SurfaceOptions surface;
   VisibilityOptions visibility;
+  // Points closer than this to the table's surface (the plane through
+  // turntable_center normal to the axis), or below it, are the table, not the
+  // object: dropped. Metres; 0 keeps them.
+  double min_height = 0.002;
   // Check every frame's SHA-256 against the manifest.
   bool verify_checksums = true;
   std::string Check() const;

@@ -12,7 +12,7 @@ namespace matscan::geometry {
 
 struct SurfaceOptions {
   // Neighbours of the normal estimate (PCL NormalEstimationOMP, k-search).
-  int normal_neighbours = 24;
+  int normal_neighbours = 48;
   // Greedy projection triangulation: search radius as a multiple of the
   // point spacing, mu, neighbours.
   double mesh_radius = 3.0;
