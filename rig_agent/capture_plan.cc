@@ -23,7 +23,9 @@ int GrayCodeImageCount(int w, int h) {
 CapturePlan CompletePlan(const CapturePlan& in, const RigCalibration& calibration) {
   CapturePlan p = in;
   if (p.mode() == RIG_MODE_UNSPECIFIED) p.set_mode(calibration.mode() == LIGHT_SPIN ? LIGHT_SPIN : TURNTABLE);
-  if (p.exposure_ms() == 0) p.set_exposure_ms(33);
+  if (p.exposure_ms() == 0) {
+    p.set_exposure_ms(calibration.reference_exposure_ms() > 0 ? calibration.reference_exposure_ms() : 10);
+  }
   if (!(p.exposure_ms() > 0)) throw std::invalid_argument("plan: exposure_ms must be > 0");
   if (p.lights_size() == 0) {
     for (uint32_t i = 0; i < 6; ++i) {

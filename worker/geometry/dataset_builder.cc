@@ -109,6 +109,10 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
       PinholeDevice::FromCalibration(cal.projector(), cal.projector_pose(), "calibration projector");
   const Turntable turntable(cal);
   const int num_codes = GrayCodeImageCount(projector.width(), projector.height());
+  // Pixel values scale with the exposure; the lights' intensities are
+  // calibrated at the reference exposure.
+  const double reference_ms = cal.reference_exposure_ms() > 0 ? cal.reference_exposure_ms() : 10.0;
+  const double exposure_gain = manifest.plan().exposure_ms() > 0 ? manifest.plan().exposure_ms() / reference_ms : 1.0;
   const Eigen::Vector3d axis = ToEigen(cal.turntable_axis()).normalized();
   const Eigen::Vector3d center = ToEigen(cal.turntable_center());
 
@@ -230,7 +234,7 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
       }
       const LightSource& light = cal.lights(static_cast<int>(f.light()));
       SetVec3(turntable.RigToObject(ToEigen(light.position()), angle), view->add_light_positions());
-      view->add_light_intensities(light.intensity() * f.level() / 1000.0);
+      view->add_light_intensities(exposure_gain * light.intensity() * f.level() / 1000.0);
       ColorObservations* colors = view->add_color_observations();
       colors->mutable_rgb()->Resize(static_cast<int>(3 * mapping.pixel.size()), 0.0f);
       float* rgb = colors->mutable_rgb()->mutable_data();
