@@ -31,6 +31,7 @@ find_package(Protobuf REQUIRED)   # FindProtobuf: Debian ships no config package
 find_package(SQLite3 REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(Ceres REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ximgproc)
 
 add_subdirectory(proto)
 add_subdirectory(storage)

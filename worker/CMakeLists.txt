@@ -24,6 +24,9 @@ target_link_libraries(matscan_reflectance
 # The transcendental loops: fast-math for glibc's vector exp/log (see lobe_kernel.h).
 set_source_files_properties(reflectance/lobe_kernel.cc PROPERTIES COMPILE_OPTIONS "-O3;-ffast-math")
 
+# Image-stack segmentation and HAC region merging (thesis ch. 2.1.2, 4, 5).
+add_subdirectory(segmentation)
+
 # The worker library: everything a worker process runs.
 add_library(matscan_worker INTERFACE)
-target_link_libraries(matscan_worker INTERFACE matscan_reflectance)
+target_link_libraries(matscan_worker INTERFACE matscan_reflectance matscan_segmentation)

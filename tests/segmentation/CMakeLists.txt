@@ -1,0 +1,11 @@
+# Segmentation and HAC: unit tests against plain reference implementations,
+# and CLI tests that run the real matscan binary.
+add_library(matscan_segmentation_reference STATIC reference_felzenszwalb.cc)
+target_include_directories(matscan_segmentation_reference PUBLIC ${PROJECT_SOURCE_DIR})
+# The reference must round like the original program too (no FMA contraction).
+target_compile_options(matscan_segmentation_reference PRIVATE -ffp-contract=off)
+
+matscan_add_test(matscan_segmentation_test
+  SOURCES graph_segmentation_test.cc
+  LIBS matscan_segmentation matscan_segmentation_reference
+  LABELS unit)

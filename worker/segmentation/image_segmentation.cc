@@ -1,0 +1,396 @@
+#include "worker/segmentation/image_segmentation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "worker/segmentation/felzenszwalb_core.h"
+
+// This file is compiled with -ffp-contract=off (see CMakeLists.txt): the
+// smoothing and the differences must round exactly like the original
+// program's float arithmetic, or edges that tie or nearly tie would sort
+// differently and the partition would not be the original's.
+
+namespace matscan::segmentation {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// Offsets of the four edges of pixel (x, y): right, down, down-right, up-right.
+constexpr int kDx[4] = {1, 0, 1, 1};
+constexpr int kDy[4] = {0, 1, 1, -1};
+
+// Smooths horizontal bands of one image, planar float output. The order of
+// the float operations per output value is the original program's (two
+// passes of convolve_even: along x, then along y), so the values are
+// bit-identical; the loops run over whole rows so that they vectorise.
+class BandSmoother {
+ public:
+  BandSmoother(int width, int height, std::vector<float> mask)
+      : width_(width), height_(height), mask_(std::move(mask)), len_(static_cast<int>(mask_.size())) {
+    padded_.resize(width_ + 2 * (len_ - 1));
+  }
+
+  // Smooths rows [r0, r1) of `rgb` into out[(row - r0) * 3 + c][x].
+  void Smooth(const uint8_t* rgb, int r0, int r1, std::vector<float>* out) {
+    const int h0 = std::max(0, r0 - (len_ - 1));
+    const int h1 = std::min(height_, r1 + (len_ - 1));
+    horizontal_.resize(static_cast<size_t>(h1 - h0) * 3 * width_);
+    for (int y = h0; y < h1; ++y) {
+      for (int c = 0; c < 3; ++c) Horizontal(rgb, y, c, &horizontal_[((y - h0) * 3 + c) * size_t(width_)]);
+    }
+    out->resize(static_cast<size_t>(r1 - r0) * 3 * width_);
+    for (int y = r0; y < r1; ++y) {
+      for (int c = 0; c < 3; ++c) {
+        float* dst = &(*out)[((y - r0) * 3 + c) * size_t(width_)];
+        auto hrow = [&](int yy) {
+          yy = std::clamp(yy, 0, height_ - 1);
+          return &horizontal_[((yy - h0) * 3 + c) * size_t(width_)];
+        };
+        const float* centre = hrow(y);
+        const float m0 = mask_[0];
+        for (int x = 0; x < width_; ++x) dst[x] = m0 * centre[x];
+        for (int i = 1; i < len_; ++i) {
+          const float* up = hrow(y - i);
+          const float* down = hrow(y + i);
+          const float mi = mask_[i];
+          for (int x = 0; x < width_; ++x) dst[x] += mi * (up[x] + down[x]);
+        }
+      }
+    }
+  }
+
+ private:
+  void Horizontal(const uint8_t* rgb, int y, int c, float* dst) {
+    const int pad = len_ - 1;
+    const uint8_t* row = rgb + static_cast<size_t>(y) * width_ * 3 + c;
+    float* p = padded_.data();
+    // Replicated borders are the original's clamped indices.
+    for (int i = 0; i < pad; ++i) p[i] = row[0];
+    for (int x = 0; x < width_; ++x) p[pad + x] = row[3 * x];
+    for (int i = 0; i < pad; ++i) p[pad + width_ + i] = row[3 * (width_ - 1)];
+    const float* centre = p + pad;
+    const float m0 = mask_[0];
+    for (int x = 0; x < width_; ++x) dst[x] = m0 * centre[x];
+    for (int i = 1; i < len_; ++i) {
+      const float mi = mask_[i];
+      const float* left = centre - i;
+      const float* right = centre + i;
+      for (int x = 0; x < width_; ++x) dst[x] += mi * (left[x] + right[x]);
+    }
+  }
+
+  int width_;
+  int height_;
+  std::vector<float> mask_;
+  int len_;
+  std::vector<float> padded_;
+  std::vector<float> horizontal_;
+};
+
+// The colour differences of one image along one edge direction of row y:
+// d[x] = |S(x, y) - S(x + dx, y + dy)| for x in [0, count).
+void RowDifferences(const float* const a[3], const float* const b[3], int count, float* d) {
+  for (int x = 0; x < count; ++x) {
+    const float dr = a[0][x] - b[0][x];
+    const float dg = a[1][x] - b[1][x];
+    const float db = a[2][x] - b[2][x];
+    d[x] = std::sqrt(dr * dr + dg * dg + db * db);
+  }
+}
+
+// Median of v[0..n), n >= 1; reorders v. Even n: the mean of the middle two.
+float Median(float* v, int n) {
+  std::sort(v, v + n);
+  return (n & 1) ? v[n / 2] : 0.5f * (v[n / 2 - 1] + v[n / 2]);
+}
+
+std::string SizeText(int w, int h) { return std::to_string(w) + "x" + std::to_string(h); }
+
+}  // namespace
+
+const char* StackMetricName(StackMetric metric) {
+  switch (metric) {
+    case StackMetric::kMean: return "mean";
+    case StackMetric::kMedian: return "median";
+    case StackMetric::kMax: return "max";
+  }
+  return "?";
+}
+
+bool ParseStackMetric(const std::string& name, StackMetric* metric) {
+  if (name == "mean") *metric = StackMetric::kMean;
+  else if (name == "median") *metric = StackMetric::kMedian;
+  else if (name == "max") *metric = StackMetric::kMax;
+  else return false;
+  return true;
+}
+
+std::string StackSegmentationOptions::Check() const {
+  if (!(sigma >= 0) || !std::isfinite(sigma) || sigma > 100) return "sigma must be in [0, 100]";
+  if (std::string e = graph().Check(); !e.empty()) return e;
+  if (metric != StackMetric::kMean && metric != StackMetric::kMedian && metric != StackMetric::kMax) {
+    return "metric must be mean, median or max";
+  }
+  if (skip_dark > 255) return "skip_dark must be <= 255 (< 0 turns dark skipping off)";
+  if (skip_bright < 0) return "skip_bright must be >= 0 (> 255 turns bright skipping off)";
+  if (skip_dark >= 0 && skip_bright <= 255 && skip_bright <= skip_dark) {
+    return "skip_bright must be greater than skip_dark (or every pixel is skipped)";
+  }
+  if (bilateral) {
+    if (bilateral_diameter < 1 || bilateral_diameter > 31) return "bilateral_diameter must be in [1, 31]";
+    if (!(bilateral_sigma_color > 0)) return "bilateral_sigma_color must be > 0";
+    if (!(bilateral_sigma_space > 0)) return "bilateral_sigma_space must be > 0";
+  }
+  return "";
+}
+
+std::vector<float> SmoothingMask(float sigma) {
+  // The original program's make_fgauss and normalize, operation for operation.
+  sigma = std::max(sigma, 0.01F);
+  const int len = static_cast<int>(std::ceil(sigma * 4.0)) + 1;
+  std::vector<float> mask(len);
+  for (int i = 0; i < len; ++i) {
+    const float r = i / sigma;
+    mask[i] = static_cast<float>(std::exp(-0.5 * (r * r)));
+  }
+  float sum = 0;
+  for (int i = 1; i < len; ++i) sum += std::fabs(mask[i]);
+  sum = 2 * sum + std::fabs(mask[0]);
+  for (int i = 0; i < len; ++i) mask[i] /= sum;
+  return mask;
+}
+
+StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask* mask,
+                                    const StackSegmentationOptions& options) {
+  if (std::string e = options.Check(); !e.empty()) {
+    throw std::invalid_argument("segmentation options: " + e);
+  }
+  const Clock::time_point t_start = Clock::now();
+  StackSegmentation result;
+  auto refuse = [&](std::string message) {
+    result.status = SegmentationStatus::kBadInput;
+    result.message = std::move(message);
+    return result;
+  };
+  if (images.empty()) return refuse("no images");
+  const int width = images[0].width;
+  const int height = images[0].height;
+  if (width <= 0 || height <= 0) return refuse("image 1 is empty");
+  if (images.size() > 65535) return refuse("more than 65535 images");
+  if (static_cast<uint64_t>(width) * height > (uint64_t{1} << 30)) {
+    return refuse("image 1 has more than 2^30 pixels");
+  }
+  for (size_t i = 0; i < images.size(); ++i) {
+    const RgbImage& im = images[i];
+    if (im.width != width || im.height != height) {
+      return refuse("image " + std::to_string(i + 1) + " is " + SizeText(im.width, im.height) +
+                    ", image 1 is " + SizeText(width, height));
+    }
+    if (im.rgb.size() != im.pixels() * 3) {
+      return refuse("image " + std::to_string(i + 1) + " has " + std::to_string(im.rgb.size()) +
+                    " bytes, not 3 per pixel");
+    }
+  }
+  if (mask && (mask->width != width || mask->height != height ||
+               mask->inside.size() != static_cast<size_t>(width) * height)) {
+    return refuse("the mask is " + SizeText(mask->width, mask->height) + ", the images are " +
+                  SizeText(width, height));
+  }
+  const size_t num_pixels = static_cast<size_t>(width) * height;
+  const int n_images = static_cast<int>(images.size());
+
+  // Bilateral pre-filter: the Gaussian and the differences then read the
+  // filtered copies; skipping still judges the input pixels.
+  std::vector<RgbImage> filtered;
+  std::vector<const uint8_t*> source(n_images);
+  for (int i = 0; i < n_images; ++i) source[i] = images[i].rgb.data();
+  if (options.bilateral) {
+    const Clock::time_point t0 = Clock::now();
+    filtered.resize(n_images);
+    for (int i = 0; i < n_images; ++i) {
+      filtered[i] = {width, height, std::vector<uint8_t>(num_pixels * 3)};
+      const cv::Mat in(height, width, CV_8UC3, const_cast<uint8_t*>(images[i].rgb.data()));
+      cv::Mat out(height, width, CV_8UC3, filtered[i].rgb.data());
+      cv::bilateralFilter(in, out, options.bilateral_diameter, options.bilateral_sigma_color,
+                          options.bilateral_sigma_space, cv::BORDER_REPLICATE);
+      source[i] = filtered[i].rgb.data();
+    }
+    result.timings.filter_seconds = Since(t0);
+  }
+
+  const Clock::time_point t_weights = Clock::now();
+  const bool skip_dark = options.skip_dark >= 0;
+  const bool skip_bright = options.skip_bright <= 255;
+  const bool skipping = skip_dark || skip_bright;
+  const StackMetric metric = n_images == 1 ? StackMetric::kMax : options.metric;
+  const bool median = metric == StackMetric::kMedian;
+
+  // Bands of rows keep the working set in cache; for the median every
+  // image's differences of the band are held at once, so its bands shrink
+  // with the stack to stay near 32 MB.
+  int band = 32;
+  if (median) {
+    const size_t per_row = size_t(n_images) * 4 * width * sizeof(float);
+    band = static_cast<int>(std::clamp<size_t>((size_t{32} << 20) / per_row, 1, 32));
+  }
+  const size_t band_edges = size_t(band) * width;  // per direction
+
+  BandSmoother smoother(width, height, SmoothingMask(static_cast<float>(options.sigma)));
+  std::vector<float> smoothed;
+  std::vector<uint8_t> skipped;                // per pixel of the smoothed rows
+  std::vector<float> diff(width);
+  // Accumulators, [direction][row in band * width + x].
+  std::vector<float> acc_all(4 * band_edges), acc_kept, values;
+  std::vector<uint16_t> kept_count;
+  std::vector<uint8_t> kept_flags;
+  if (skipping && !median) {
+    acc_kept.resize(4 * band_edges);
+    kept_count.resize(4 * band_edges);
+  }
+  if (median) {
+    values.resize(size_t(n_images) * 4 * band_edges);
+    if (skipping) kept_flags.resize(size_t(n_images) * 4 * band_edges);
+  }
+  std::vector<float> gather(n_images);
+
+  std::vector<uint64_t> items;
+  items.reserve(num_pixels * 4);
+  for (int y0 = 0; y0 < height; y0 += band) {
+    const int y1 = std::min(height, y0 + band);
+    const int r0 = std::max(0, y0 - 1);
+    const int r1 = std::min(height, y1 + 1);
+    std::fill(acc_all.begin(), acc_all.begin() + 4 * band_edges, 0.0f);
+    if (!acc_kept.empty()) {
+      std::fill(acc_kept.begin(), acc_kept.end(), metric == StackMetric::kMax ? -1.0f : 0.0f);
+      std::fill(kept_count.begin(), kept_count.end(), 0);
+    }
+    for (int i = 0; i < n_images; ++i) {
+      smoother.Smooth(source[i], r0, r1, &smoothed);
+      if (skipping) {
+        skipped.resize(size_t(r1 - r0) * width);
+        const uint8_t* raw = images[i].rgb.data() + size_t(r0) * width * 3;
+        for (size_t p = 0; p < skipped.size(); ++p) {
+          const int v = std::max({raw[3 * p], raw[3 * p + 1], raw[3 * p + 2]});
+          skipped[p] = (skip_dark && v <= options.skip_dark) || (skip_bright && v >= options.skip_bright);
+        }
+      }
+      for (int y = y0; y < y1; ++y) {
+        for (int dir = 0; dir < 4; ++dir) {
+          const int yn = y + kDy[dir];
+          if (yn < 0 || yn >= height) continue;
+          const int count = width - kDx[dir];
+          if (count <= 0) continue;
+          const float* a[3];
+          const float* b[3];
+          for (int c = 0; c < 3; ++c) {
+            a[c] = &smoothed[((y - r0) * 3 + c) * size_t(width)];
+            b[c] = &smoothed[((yn - r0) * 3 + c) * size_t(width)] + kDx[dir];
+          }
+          const size_t base = dir * band_edges + size_t(y - y0) * width;
+          float* out = median ? &values[(size_t(i) * 4) * band_edges + base] : diff.data();
+          RowDifferences(a, b, count, out);
+          const uint8_t* skip_a = skipping ? &skipped[size_t(y - r0) * width] : nullptr;
+          const uint8_t* skip_b = skipping ? &skipped[size_t(yn - r0) * width] + kDx[dir] : nullptr;
+          if (median) {
+            if (skipping) {
+              uint8_t* flags = &kept_flags[(size_t(i) * 4) * band_edges + base];
+              for (int x = 0; x < count; ++x) flags[x] = !(skip_a[x] | skip_b[x]);
+            }
+            continue;
+          }
+          float* all = &acc_all[base];
+          if (metric == StackMetric::kMean) {
+            for (int x = 0; x < count; ++x) all[x] += out[x];
+          } else {
+            for (int x = 0; x < count; ++x) all[x] = std::max(all[x], out[x]);
+          }
+          if (skipping) {
+            float* kept = &acc_kept[base];
+            uint16_t* n_kept = &kept_count[base];
+            for (int x = 0; x < count; ++x) {
+              if (skip_a[x] | skip_b[x]) continue;
+              kept[x] = metric == StackMetric::kMean ? kept[x] + out[x] : std::max(kept[x], out[x]);
+              ++n_kept[x];
+            }
+          }
+        }
+      }
+    }
+    // The band's final weights, emitted in edge-id order (pixel, direction)
+    // so that the stable sort breaks ties the documented way.
+    for (int y = y0; y < y1; ++y) {
+      for (int x = 0; x < width; ++x) {
+        const size_t pixel = size_t(y) * width + x;
+        const size_t local = size_t(y - y0) * width + x;
+        for (int dir = 0; dir < 4; ++dir) {
+          const int xn = x + kDx[dir];
+          const int yn = y + kDy[dir];
+          if (xn >= width || yn < 0 || yn >= height) continue;
+          const size_t neighbour = size_t(yn) * width + xn;
+          if (mask && (!mask->inside[pixel] || !mask->inside[neighbour])) continue;
+          const size_t e = dir * band_edges + local;
+          float w;
+          if (median) {
+            int n = 0;
+            if (skipping) {
+              for (int i = 0; i < n_images; ++i) {
+                const size_t at = (size_t(i) * 4) * band_edges + e;
+                if (kept_flags[at]) gather[n++] = values[at];
+              }
+            }
+            if (n == 0) {
+              for (int i = 0; i < n_images; ++i) gather[n++] = values[(size_t(i) * 4) * band_edges + e];
+            }
+            w = Median(gather.data(), n);
+          } else if (skipping && kept_count[e] > 0) {
+            w = metric == StackMetric::kMean ? acc_kept[e] / kept_count[e] : acc_kept[e];
+          } else {
+            w = metric == StackMetric::kMean ? acc_all[e] / static_cast<float>(n_images) : acc_all[e];
+          }
+          items.push_back(internal::PackEdge(w, static_cast<uint32_t>(pixel * 4 + dir)));
+        }
+      }
+    }
+  }
+  result.timings.weights_seconds = Since(t_weights);
+
+  const Clock::time_point t_sort = Clock::now();
+  std::vector<uint64_t> scratch;
+  internal::SortByKey(items, scratch);
+  scratch = {};
+  result.timings.sort_seconds = Since(t_sort);
+
+  const Clock::time_point t_merge = Clock::now();
+  const float k = static_cast<float>(options.k);
+  internal::Forest forest(static_cast<uint32_t>(num_pixels), k);
+  const int32_t offset[4] = {1, width, width + 1, 1 - width};
+  internal::SegmentSorted(
+      forest, items,
+      [&](uint32_t id, uint32_t* a, uint32_t* b) {
+        *a = id >> 2;
+        *b = static_cast<uint32_t>(static_cast<int32_t>(*a) + offset[id & 3]);
+      },
+      k, options.min_size);
+  std::vector<uint32_t> component;
+  internal::NumberComponents(
+      forest, [&](uint32_t v) { return !mask || mask->inside[v]; }, &component, &result.sizes);
+  result.labels.width = width;
+  result.labels.height = height;
+  result.labels.labels.resize(num_pixels);
+  for (size_t p = 0; p < num_pixels; ++p) {
+    result.labels.labels[p] = component[p] == internal::kNone ? 0 : component[p] + 1;
+  }
+  result.timings.merge_seconds = Since(t_merge);
+  result.timings.total_seconds = Since(t_start);
+  result.status = SegmentationStatus::kOk;
+  return result;
+}
+
+}  // namespace matscan::segmentation
