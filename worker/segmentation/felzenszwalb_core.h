@@ -11,10 +11,31 @@
 
 #include <bit>
 #include <cstdint>
+#include <cstdlib>
+#include <new>
 #include <span>
 #include <vector>
 
 namespace matscan::segmentation::internal {
+
+// Allocates large buffers on 2 MB boundaries and asks Linux for transparent
+// huge pages (the system default here is "madvise"). The forest and the sort
+// buffers are accessed at random over tens of MB: with 4 KB pages nearly
+// every access is also a TLB miss.
+void* AllocateLarge(size_t bytes);
+template <class T>
+struct LargeAllocator {
+  using value_type = T;
+  LargeAllocator() = default;
+  template <class U>
+  LargeAllocator(const LargeAllocator<U>&) {}
+  T* allocate(size_t n) { return static_cast<T*>(AllocateLarge(n * sizeof(T))); }
+  void deallocate(T* p, size_t) { std::free(p); }
+  template <class U>
+  bool operator==(const LargeAllocator<U>&) const { return true; }
+};
+template <class T>
+using LargeVector = std::vector<T, LargeAllocator<T>>;
 
 // Order-preserving map of a finite float to uint32 (the usual sign flip):
 // a < b  <=>  FloatKey(a) < FloatKey(b); -0 sorts just below +0.
@@ -31,7 +52,7 @@ inline float EdgeWeight(uint64_t packed) { return KeyFloat(static_cast<uint32_t>
 
 // Sorts `items` by their high 32 bits, stably (equal keys keep their order).
 // `scratch` is resized as needed and its contents are unspecified afterwards.
-void SortByKey(std::vector<uint64_t>& items, std::vector<uint64_t>& scratch);
+void SortByKey(LargeVector<uint64_t>& items, LargeVector<uint64_t>& scratch);
 
 // The disjoint-set forest with each root's size and merge threshold in one
 // 12-byte record, so that testing an edge touches one cache line per end.
@@ -55,6 +76,7 @@ class Forest {
     nodes_[a].size += nodes_[b].size;
     return a;
   }
+  uint32_t Parent(uint32_t x) const { return nodes_[x].parent; }
   uint32_t Size(uint32_t root) const { return nodes_[root].size; }
   float& Threshold(uint32_t root) { return nodes_[root].threshold; }
   const void* Address(uint32_t x) const { return &nodes_[x]; }
@@ -66,7 +88,7 @@ class Forest {
     uint32_t size;
     float threshold;
   };
-  std::vector<Node> nodes_;
+  LargeVector<Node> nodes_;
 };
 
 // Runs both phases of the algorithm over edges already in (weight, id)
@@ -75,16 +97,25 @@ class Forest {
 template <class Ends>
 void SegmentSorted(Forest& forest, std::span<const uint64_t> sorted, Ends ends, float k,
                    int min_size) {
-  // Sorted edges visit vertices in no spatial order: fetch the records of the
-  // edge kPrefetch ahead while testing this one, so the cache misses overlap.
-  constexpr size_t kPrefetch = 12;
+  // Sorted edges visit vertices in no spatial order: fetch records ahead of
+  // use so that the cache misses overlap.
+  // Two stages: the vertices' records kFar edges ahead, and their parents'
+  // records (usually the roots) kNear edges ahead, once the first arrived.
+  constexpr size_t kFar = 32;
+  constexpr size_t kNear = 16;
   const size_t m = sorted.size();
   for (size_t i = 0; i < m; ++i) {
-    if (i + kPrefetch < m) {
+    if (i + kFar < m) {
       uint32_t pa, pb;
-      ends(EdgeId(sorted[i + kPrefetch]), &pa, &pb);
+      ends(EdgeId(sorted[i + kFar]), &pa, &pb);
       __builtin_prefetch(forest.Address(pa), 1);
       __builtin_prefetch(forest.Address(pb), 1);
+    }
+    if (i + kNear < m) {
+      uint32_t pa, pb;
+      ends(EdgeId(sorted[i + kNear]), &pa, &pb);
+      __builtin_prefetch(forest.Address(forest.Parent(pa)), 1);
+      __builtin_prefetch(forest.Address(forest.Parent(pb)), 1);
     }
     uint32_t va, vb;
     ends(EdgeId(sorted[i]), &va, &vb);

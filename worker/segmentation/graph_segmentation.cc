@@ -1,15 +1,33 @@
 #include "worker/segmentation/graph_segmentation.h"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <stdexcept>
+
+#include <sys/mman.h>
 
 #include "worker/segmentation/felzenszwalb_core.h"
 
 namespace matscan::segmentation {
 namespace internal {
 
-void SortByKey(std::vector<uint64_t>& items, std::vector<uint64_t>& scratch) {
+void* AllocateLarge(size_t bytes) {
+  constexpr size_t kHuge = size_t{2} << 20;
+  if (bytes < kHuge) {
+    if (void* p = std::malloc(bytes ? bytes : 1)) return p;
+    throw std::bad_alloc();
+  }
+  const size_t rounded = (bytes + kHuge - 1) / kHuge * kHuge;
+  void* p = std::aligned_alloc(kHuge, rounded);
+  if (!p) throw std::bad_alloc();
+#ifdef MADV_HUGEPAGE
+  madvise(p, rounded, MADV_HUGEPAGE);  // advice only: failure changes nothing
+#endif
+  return p;
+}
+
+void SortByKey(LargeVector<uint64_t>& items, LargeVector<uint64_t>& scratch) {
   // Three passes of 11 bits cover the 32-bit key; 2,048 counters per pass fit
   // in L1 and the scatter has few enough streams to stay cache-friendly.
   constexpr int kBits = 11;
@@ -68,7 +86,7 @@ GraphPartition SegmentGraph(uint32_t num_vertices, std::span<const GraphEdge> ed
   if (edges.size() >= (uint64_t{1} << 32)) {
     throw std::invalid_argument("graph segmentation: 2^32 edges or more");
   }
-  std::vector<uint64_t> sorted;
+  internal::LargeVector<uint64_t> sorted;
   sorted.reserve(edges.size());
   for (size_t i = 0; i < edges.size(); ++i) {
     const GraphEdge& e = edges[i];
@@ -82,7 +100,7 @@ GraphPartition SegmentGraph(uint32_t num_vertices, std::span<const GraphEdge> ed
     }
     sorted.push_back(internal::PackEdge(e.weight, static_cast<uint32_t>(i)));
   }
-  std::vector<uint64_t> scratch;
+  internal::LargeVector<uint64_t> scratch;
   internal::SortByKey(sorted, scratch);
 
   const float k = static_cast<float>(options.k);

@@ -111,6 +111,37 @@ float Median(float* v, int n) {
   return (n & 1) ? v[n / 2] : 0.5f * (v[n / 2 - 1] + v[n / 2]);
 }
 
+// The forest stores pixels in 4x4 tiles (a tile's 16 vertices are adjacent
+// in memory), so the two ends of an edge, and usually their roots, share
+// cache lines: the merge phase visits edges in weight order, which is no
+// spatial order at all, and is bound by cache misses.
+class TiledGrid {
+ public:
+  TiledGrid(int width, int height) : tiles_x_((width + 3) / 4), tiles_y_((height + 3) / 4) {
+    // The step to each neighbour depends only on the direction and the
+    // position in the tile: a table, so that decoding an edge never
+    // branches (sorted edges come in random directions and positions).
+    for (int dir = 0; dir < 4; ++dir) {
+      for (int local = 0; local < 16; ++local) {
+        const int x = 4 + (local & 3), y = 4 + (local >> 2);  // a tile away from the border
+        const int64_t from = Vertex(x, y);
+        step_[dir * 16 + local] = static_cast<int32_t>(Vertex(x + kDx[dir], y + kDy[dir]) - from);
+      }
+    }
+  }
+  uint32_t vertices() const { return static_cast<uint32_t>(tiles_x_) * tiles_y_ * 16; }
+  uint32_t Vertex(int x, int y) const {
+    return ((static_cast<uint32_t>(y >> 2) * tiles_x_ + (x >> 2)) << 4) | ((y & 3) << 2) | (x & 3);
+  }
+  // The neighbour of vertex t in direction dir (right, down, down-right, up-right).
+  uint32_t Neighbour(uint32_t t, int dir) const { return t + step_[dir * 16 + (t & 15)]; }
+
+ private:
+  uint32_t tiles_x_;
+  uint32_t tiles_y_;
+  int32_t step_[64];
+};
+
 std::string SizeText(int w, int h) { return std::to_string(w) + "x" + std::to_string(h); }
 
 }  // namespace
@@ -204,6 +235,7 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
                   SizeText(width, height));
   }
   const size_t num_pixels = static_cast<size_t>(width) * height;
+  const TiledGrid grid(width, height);
   const int n_images = static_cast<int>(images.size());
 
   // Bilateral pre-filter: the Gaussian and the differences then read the
@@ -260,7 +292,7 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   }
   std::vector<float> gather(n_images);
 
-  std::vector<uint64_t> items;
+  internal::LargeVector<uint64_t> items;
   items.reserve(num_pixels * 4);
   for (int y0 = 0; y0 < height; y0 += band) {
     const int y1 = std::min(height, y0 + band);
@@ -354,7 +386,9 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
           } else {
             w = metric == StackMetric::kMean ? acc_all[e] / static_cast<float>(n_images) : acc_all[e];
           }
-          items.push_back(internal::PackEdge(w, static_cast<uint32_t>(pixel * 4 + dir)));
+          // Emitted in raster order, so ties sort in raster order; the
+          // payload names the edge by its tiled vertex.
+          items.push_back(internal::PackEdge(w, grid.Vertex(x, y) * 4 + dir));
         }
       }
     }
@@ -362,30 +396,39 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   result.timings.weights_seconds = Since(t_weights);
 
   const Clock::time_point t_sort = Clock::now();
-  std::vector<uint64_t> scratch;
+  internal::LargeVector<uint64_t> scratch;
   internal::SortByKey(items, scratch);
   scratch = {};
   result.timings.sort_seconds = Since(t_sort);
 
   const Clock::time_point t_merge = Clock::now();
   const float k = static_cast<float>(options.k);
-  internal::Forest forest(static_cast<uint32_t>(num_pixels), k);
-  const int32_t offset[4] = {1, width, width + 1, 1 - width};
+  internal::Forest forest(grid.vertices(), k);
   internal::SegmentSorted(
       forest, items,
       [&](uint32_t id, uint32_t* a, uint32_t* b) {
         *a = id >> 2;
-        *b = static_cast<uint32_t>(static_cast<int32_t>(*a) + offset[id & 3]);
+        *b = grid.Neighbour(*a, id & 3);
       },
       k, options.min_size);
-  std::vector<uint32_t> component;
-  internal::NumberComponents(
-      forest, [&](uint32_t v) { return !mask || mask->inside[v]; }, &component, &result.sizes);
+  items = {};
+  // Regions numbered 1.. in raster order of their first pixel.
   result.labels.width = width;
   result.labels.height = height;
-  result.labels.labels.resize(num_pixels);
-  for (size_t p = 0; p < num_pixels; ++p) {
-    result.labels.labels[p] = component[p] == internal::kNone ? 0 : component[p] + 1;
+  result.labels.labels.assign(num_pixels, 0);
+  std::vector<uint32_t> id_of_root(grid.vertices(), 0);
+  for (int y = 0; y < height; ++y) {
+    for (int x = 0; x < width; ++x) {
+      const size_t p = size_t(y) * width + x;
+      if (mask && !mask->inside[p]) continue;
+      uint32_t& id = id_of_root[forest.Find(grid.Vertex(x, y))];
+      if (id == 0) {
+        result.sizes.push_back(0);
+        id = static_cast<uint32_t>(result.sizes.size());
+      }
+      result.labels.labels[p] = id;
+      ++result.sizes[id - 1];
+    }
   }
   result.timings.merge_seconds = Since(t_merge);
   result.timings.total_seconds = Since(t_start);

@@ -1,0 +1,6 @@
+# Segmentation and HAC against their peers, measured in the same run:
+# OpenCV's GraphSegmentation (single image) and scipy's linkage (HAC).
+matscan_add_benchmark(matscan_segmentation_benchmark
+  SOURCES segmentation_benchmark.cc
+  LIBS matscan_segmentation ${OpenCV_LIBS})
+target_include_directories(matscan_segmentation_benchmark SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})

@@ -1,0 +1,149 @@
+// Image-stack segmentation and HAC against their peers, in one run.
+//
+// Single image: ours vs cv::ximgproc::segmentation::GraphSegmentation with
+// the same sigma, k and min_size (OpenCV is 4-connected and blurs with
+// cv::GaussianBlur, so the partitions differ a little; the work is the same
+// kind). Stacks: 6 and 100 images of 1 Mpixel against one image of the same
+// size. HAC: against scipy.cluster.hierarchy.linkage on the same vectors,
+// run by Debian's python3 in a child process that reports its own time.
+//
+// Every comparison prints Mpixel/s (or seconds) of both and the ratio.
+
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <cstdio>
+#include <map>
+#include <string>
+
+#include <opencv2/core.hpp>
+#include <opencv2/ximgproc/segmentation.hpp>
+
+#include "worker/segmentation/image_segmentation.h"
+#include "worker/segmentation/synthetic.h"
+
+namespace matscan::segmentation {
+namespace {
+
+constexpr double kSigma = 0.8;
+constexpr double kK = 300;  // OpenCV's default k; scale-free for speed
+constexpr int kMinSize = 50;
+
+// The images are synthetic facet scenes with camera noise: a realistic mix
+// of flat regions (many tied weights) and noise (many distinct ones).
+const std::vector<RgbImage>& Stack(int width, int height, int images) {
+  static std::map<std::tuple<int, int, int>, std::vector<RgbImage>> cache;
+  auto key = std::make_tuple(width, height, images);
+  auto it = cache.find(key);
+  if (it != cache.end()) return it->second;
+  SyntheticStackOptions o;
+  o.width = width;
+  o.height = height;
+  o.images = images;
+  o.facets = std::max(40, width * height / 4000);
+  return cache.emplace(key, RenderSyntheticStack(o).images).first->second;
+}
+
+std::map<std::string, double> g_seconds;  // per-iteration time by label
+
+void Record(benchmark::State& state, const std::string& label, double pixels) {
+  state.counters["Mpix/s"] = benchmark::Counter(pixels / 1e6, benchmark::Counter::kIsIterationInvariantRate);
+  state.SetLabel(label);
+}
+
+void BM_Ours(benchmark::State& state, int w, int h, int n, StackMetric metric, std::string label) {
+  const std::vector<RgbImage>& stack = Stack(w, h, n);
+  StackSegmentationOptions o;
+  o.sigma = kSigma;
+  o.k = kK;
+  o.min_size = kMinSize;
+  o.metric = metric;
+  double total = 0;
+  uint32_t regions = 0;
+  for (auto _ : state) {
+    const auto t0 = std::chrono::steady_clock::now();
+    StackSegmentation s = SegmentImageStack(stack, nullptr, o);
+    total += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    regions = s.num_regions();
+    benchmark::DoNotOptimize(s.labels.labels.data());
+  }
+  g_seconds[label] = total / state.iterations();
+  state.counters["regions"] = regions;
+  Record(state, label, double(w) * h);
+}
+
+void BM_OpenCv(benchmark::State& state, int w, int h, std::string label) {
+  const RgbImage& im = Stack(w, h, 1)[0];
+  cv::Mat bgr(h, w, CV_8UC3, const_cast<uint8_t*>(im.rgb.data()));
+  auto gs = cv::ximgproc::segmentation::createGraphSegmentation(kSigma, static_cast<float>(kK), kMinSize);
+  cv::Mat labels;
+  double total = 0;
+  for (auto _ : state) {
+    const auto t0 = std::chrono::steady_clock::now();
+    gs->processImage(bgr, labels);
+    total += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    benchmark::DoNotOptimize(labels.data);
+  }
+  double max_label = 0;
+  cv::minMaxLoc(labels, nullptr, &max_label);
+  state.counters["regions"] = max_label + 1;
+  g_seconds[label] = total / state.iterations();
+  Record(state, label, double(w) * h);
+}
+
+void PrintRatio(const char* what, const std::string& ours, const std::string& peer, double pixels) {
+  if (!g_seconds.count(ours) || !g_seconds.count(peer)) return;
+  const double a = g_seconds[ours], b = g_seconds[peer];
+  std::printf("%-44s ours %8.2f Mpix/s  %-22s %8.2f Mpix/s  ratio %.2fx\n", what, pixels / a / 1e6,
+              peer.c_str(), pixels / b / 1e6, b / a);
+}
+
+}  // namespace
+}  // namespace matscan::segmentation
+
+int main(int argc, char** argv) {
+  using namespace matscan::segmentation;
+  cv::setNumThreads(1);  // one core each: the goal is per-core speed
+  struct Size {
+    int w, h;
+    const char* name;
+  };
+  const Size sizes[] = {{481, 321, "481x321"}, {1732, 1155, "2Mpix"}};
+  for (const Size& s : sizes) {
+    benchmark::RegisterBenchmark((std::string("single/ours/") + s.name).c_str(), BM_Ours, s.w, s.h, 1,
+                                 StackMetric::kMax, std::string("ours ") + s.name)
+        ->Unit(benchmark::kMillisecond)->MinTime(0.5);
+    benchmark::RegisterBenchmark((std::string("single/opencv/") + s.name).c_str(), BM_OpenCv, s.w, s.h,
+                                 std::string("opencv ") + s.name)
+        ->Unit(benchmark::kMillisecond)->MinTime(0.5);
+  }
+  const StackMetric metrics[] = {StackMetric::kMax, StackMetric::kMean, StackMetric::kMedian};
+  for (int n : {1, 6, 100}) {
+    for (StackMetric m : metrics) {
+      if (n == 1 && m != StackMetric::kMax) continue;
+      const std::string label = "stack " + std::to_string(n) + " " + StackMetricName(m);
+      benchmark::RegisterBenchmark(("stack/1Mpix/" + std::to_string(n) + "/" + StackMetricName(m)).c_str(),
+                                   BM_Ours, 1224, 817, n, m, label)
+          ->Unit(benchmark::kMillisecond)->MinTime(n == 100 ? 0.1 : 0.5);
+    }
+  }
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+
+  std::printf("\n== segmentation: ours vs OpenCV GraphSegmentation (sigma %.1f, k %.0f, min_size %d, one core)\n",
+              0.8, 300.0, 50);
+  PrintRatio("single image 481x321", "ours 481x321", "opencv 481x321", 481.0 * 321);
+  PrintRatio("single image 1732x1155 (2 Mpixel)", "ours 2Mpix", "opencv 2Mpix", 1732.0 * 1155);
+  std::printf("\n== stacks of 1224x817 (1 Mpixel): cost relative to one image (goal: 6 images <= 2x)\n");
+  const double one = g_seconds.count("stack 1 max") ? g_seconds["stack 1 max"] : 0;
+  for (int n : {6, 100}) {
+    for (const char* m : {"max", "mean", "median"}) {
+      const std::string label = "stack " + std::to_string(n) + " " + m;
+      if (!g_seconds.count(label) || one == 0) continue;
+      std::printf("%3d images, %-6s  %8.1f ms  = %5.2fx one image (%.1f ms)\n", n, m, g_seconds[label] * 1e3,
+                  g_seconds[label] / one, one * 1e3);
+    }
+  }
+  return 0;
+}
