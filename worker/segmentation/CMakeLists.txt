@@ -4,7 +4,11 @@
 add_library(matscan_segmentation
   graph_segmentation.cc
   image_segmentation.cc
-  synthetic.cc)
+  synthetic.cc
+  hac.cc
+  region_stats.cc
+  image_io.cc
+  visualize.cc)
 target_include_directories(matscan_segmentation PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_segmentation PRIVATE ${OpenCV_LIBS})
 target_include_directories(matscan_segmentation SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
@@ -14,3 +18,5 @@ target_include_directories(matscan_segmentation SYSTEM PRIVATE ${OpenCV_INCLUDE_
 # the original program's (the reference tests compare partitions exactly).
 set_source_files_properties(graph_segmentation.cc image_segmentation.cc
   PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno;-ffp-contract=off")
+# HAC distance kernels: -O3 to vectorise (results do not depend on it).
+set_source_files_properties(hac.cc PROPERTIES COMPILE_OPTIONS "-O3;-ffp-contract=off")
