@@ -9,3 +9,12 @@ matscan_add_test(matscan_segmentation_test
   SOURCES graph_segmentation_test.cc
   LIBS matscan_segmentation matscan_segmentation_reference
   LABELS unit)
+
+add_library(matscan_hac_reference STATIC reference_hac.cc)
+target_include_directories(matscan_hac_reference PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_hac_reference PUBLIC matscan_segmentation)
+
+matscan_add_test(matscan_hac_test
+  SOURCES hac_test.cc
+  LIBS matscan_segmentation matscan_hac_reference
+  LABELS unit)
