@@ -74,6 +74,8 @@ int RunFit(const std::vector<std::string>& args);
 int RunClassify(const std::vector<std::string>& args);
 int RunTrain(const std::vector<std::string>& args);
 int RunDemo(const std::vector<std::string>& args);
+int RunSegment(const std::vector<std::string>& args);
+int RunCluster(const std::vector<std::string>& args);
 
 // Prints `text` when --help/-h is among `args`; returns true if it did.
 bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text);

@@ -17,6 +17,8 @@ const std::vector<Command>& Commands() {
       {"classify", "name the material of a signature or of a region's observations", RunClassify},
       {"train", "list, add, remove, import and export the training set", RunTrain},
       {"demo", "the main job: train on the default swatches, classify held-out ones", RunDemo},
+      {"segment", "segment an image stack into likely-same-material regions", RunSegment},
+      {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
   };
   return commands;
 }

@@ -180,6 +180,21 @@ RgbImage ClusterPicture(const RegionStrips& s, const std::vector<uint32_t>& clus
       Fill(im, x0 + b * cell, a * cell, cell, cell, c);
     }
   }
+  // Outline every cluster's square so that neighbouring clusters of similar
+  // colour stay apart.
+  const Colour kOutline = {235, 235, 235};
+  for (int a = 0; a < rows;) {
+    int b = a;
+    while (b < rows && cluster[g.rows[b]] == cluster[g.rows[a]]) ++b;
+    const int x = x0 + a * cell, y = a * cell, side = (b - a) * cell;
+    if (b - a > 1 || cell >= 4) {
+      Fill(im, x, y, side, 1, kOutline);
+      Fill(im, x, y + side - 1, side, 1, kOutline);
+      Fill(im, x, y, 1, side, kOutline);
+      Fill(im, x + side - 1, y, 1, side, kOutline);
+    }
+    a = b;
+  }
   return im;
 }
 

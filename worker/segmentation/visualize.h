@@ -59,7 +59,7 @@ RgbImage StripPlot(const RegionStrips& strips, const std::vector<uint32_t>* clus
 // Fig. 5-4: the clustered strip plot and, to its right on the same rows, the
 // distance matrix of the regions (grey: brighter = more distant, scaled to
 // the largest distance shown) with every cluster's diagonal square filled
-// with its regions' mean-image colours, a row each.
+// with its regions' mean-image colours, a row each, and outlined.
 RgbImage ClusterPicture(const RegionStrips& strips, const std::vector<uint32_t>& cluster_of_region,
                         StripDistance distance, const StripPlotStyle& style = {});
 
