@@ -6,7 +6,7 @@ target_include_directories(matscan_segmentation_reference PUBLIC ${PROJECT_SOURC
 target_compile_options(matscan_segmentation_reference PRIVATE -ffp-contract=off)
 
 matscan_add_test(matscan_segmentation_test
-  SOURCES graph_segmentation_test.cc
+  SOURCES graph_segmentation_test.cc stack_segmentation_test.cc
   LIBS matscan_segmentation matscan_segmentation_reference
   LABELS unit)
 

@@ -274,9 +274,15 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   }
   const size_t band_edges = size_t(band) * width;  // per direction
 
-  BandSmoother smoother(width, height, SmoothingMask(static_cast<float>(options.sigma)));
+  const std::vector<float> gauss = SmoothingMask(static_cast<float>(options.sigma));
+  BandSmoother smoother(width, height, gauss);
+  // How far a pixel's smoothed value reaches: the last nonzero tap.
+  int reach = 0;
+  for (int t = 0; t < static_cast<int>(gauss.size()); ++t) {
+    if (gauss[t] > 0) reach = t;
+  }
   std::vector<float> smoothed;
-  std::vector<uint8_t> skipped;                // per pixel of the smoothed rows
+  std::vector<uint8_t> skipped, raw_flags, row_flags;  // per pixel
   std::vector<float> diff(width);
   // Accumulators, [direction][row in band * width + x].
   std::vector<float> acc_all(4 * band_edges), acc_kept, values;
@@ -306,11 +312,37 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
     for (int i = 0; i < n_images; ++i) {
       smoother.Smooth(source[i], r0, r1, &smoothed);
       if (skipping) {
-        skipped.resize(size_t(r1 - r0) * width);
-        const uint8_t* raw = images[i].rgb.data() + size_t(r0) * width * 3;
-        for (size_t p = 0; p < skipped.size(); ++p) {
+        // A pixel is skipped when any input pixel its smoothed value draws
+        // on is dark or bright: the Gaussian spreads a saturated highlight
+        // or a black shadow over its neighbours, whose values are then no
+        // more reliable than the pixel's own.
+        const int q0 = std::max(0, r0 - reach), q1 = std::min(height, r1 + reach);
+        raw_flags.assign(size_t(q1 - q0) * width, 0);
+        const uint8_t* raw = images[i].rgb.data() + size_t(q0) * width * 3;
+        for (size_t p = 0; p < raw_flags.size(); ++p) {
           const int v = std::max({raw[3 * p], raw[3 * p + 1], raw[3 * p + 2]});
-          skipped[p] = (skip_dark && v <= options.skip_dark) || (skip_bright && v >= options.skip_bright);
+          raw_flags[p] = (skip_dark && v <= options.skip_dark) || (skip_bright && v >= options.skip_bright);
+        }
+        // Dilate by `reach`: along rows with a running count, then across.
+        row_flags.assign(raw_flags.size(), 0);
+        for (int y = q0; y < q1; ++y) {
+          const uint8_t* in = &raw_flags[size_t(y - q0) * width];
+          uint8_t* out = &row_flags[size_t(y - q0) * width];
+          int count = 0;
+          for (int x = 0; x < std::min(width, reach); ++x) count += in[x];
+          for (int x = 0; x < width; ++x) {
+            if (x + reach < width) count += in[x + reach];
+            if (x - reach - 1 >= 0) count -= in[x - reach - 1];
+            out[x] = count > 0;
+          }
+        }
+        skipped.assign(size_t(r1 - r0) * width, 0);
+        for (int y = r0; y < r1; ++y) {
+          uint8_t* out = &skipped[size_t(y - r0) * width];
+          for (int yy = std::max(q0, y - reach); yy <= std::min(q1 - 1, y + reach); ++yy) {
+            const uint8_t* in = &row_flags[size_t(yy - q0) * width];
+            for (int x = 0; x < width; ++x) out[x] |= in[x];
+          }
         }
       }
       for (int y = y0; y < y1; ++y) {

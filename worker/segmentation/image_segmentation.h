@@ -53,7 +53,9 @@ struct StackSegmentationOptions {
   // skipping were off, so a region that is dark in every image is still
   // segmented by what little it shows. skip_dark < 0 and skip_bright > 255
   // turn skipping off (the defaults). Judged on the input pixels, before any
-  // filtering.
+  // filtering; a pixel is also skipped when a skipped pixel lies within the
+  // reach of the Gaussian (the last nonzero tap, ceil(4 sigma) pixels), since
+  // smoothing mixes the unreliable value into its own.
   int skip_dark = -1;
   int skip_bright = 256;
   // Bilateral pre-filter of every image (thesis 4.5: a little effective, not
