@@ -18,3 +18,12 @@ matscan_add_test(matscan_hac_test
   SOURCES hac_test.cc
   LIBS matscan_segmentation matscan_hac_reference
   LABELS unit)
+
+# The real binary, on images the tests write.
+matscan_add_test(matscan_segmentation_cli_test
+  SOURCES cli_test.cc
+  LIBS matscan_segmentation ${OpenCV_LIBS}
+  LABELS integration)
+target_include_directories(matscan_segmentation_cli_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_compile_definitions(matscan_segmentation_cli_test PRIVATE MATSCAN_BINARY="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_segmentation_cli_test matscan)

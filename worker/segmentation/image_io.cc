@@ -1,6 +1,9 @@
 #include "worker/segmentation/image_io.h"
 
 #include <algorithm>
+#include <array>
+#include <fstream>
+#include <iterator>
 #include <cstdio>
 #include <filesystem>
 #include <system_error>
@@ -15,13 +18,58 @@ namespace fs = std::filesystem;
 
 std::string SizeText(int w, int h) { return std::to_string(w) + "x" + std::to_string(h); }
 
+uint32_t Crc32(const uint8_t* data, size_t n) {
+  static const std::array<uint32_t, 256> table = [] {
+    std::array<uint32_t, 256> t{};
+    for (uint32_t i = 0; i < 256; ++i) {
+      uint32_t c = i;
+      for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+      t[i] = c;
+    }
+    return t;
+  }();
+  uint32_t c = 0xffffffffu;
+  for (size_t i = 0; i < n; ++i) c = table[(c ^ data[i]) & 0xff] ^ (c >> 8);
+  return c ^ 0xffffffffu;
+}
+
+// Walks a PNG's chunks (lengths, CRCs, IEND) before decoding. libpng reports
+// a truncated or damaged file on stderr by itself, which would break the
+// one-line error contract; damage is found here first and named.
+void CheckPngStructure(const std::string& path, const std::string& bytes) {
+  static const char kSignature[] = "\x89PNG\r\n\x1a\n";
+  if (bytes.size() < 8 || bytes.compare(0, 8, kSignature, 8) != 0) return;  // not a PNG: the decoder decides
+  const auto* b = reinterpret_cast<const uint8_t*>(bytes.data());
+  size_t at = 8;
+  for (;;) {
+    if (at + 12 > bytes.size()) throw ImageIoError(path + ": cannot be decoded (truncated PNG)");
+    const uint32_t length = (uint32_t{b[at]} << 24) | (uint32_t{b[at + 1]} << 16) | (uint32_t{b[at + 2]} << 8) | b[at + 3];
+    if (length > bytes.size() - at - 12) throw ImageIoError(path + ": cannot be decoded (truncated PNG)");
+    const uint32_t stored = (uint32_t{b[at + 8 + length]} << 24) | (uint32_t{b[at + 9 + length]} << 16) |
+                            (uint32_t{b[at + 10 + length]} << 8) | b[at + 11 + length];
+    if (Crc32(b + at + 4, length + 4) != stored) {
+      throw ImageIoError(path + ": cannot be decoded (corrupt PNG: checksum mismatch in chunk " +
+                         bytes.substr(at + 4, 4) + ")");
+    }
+    const bool end = bytes.compare(at + 4, 4, "IEND") == 0;
+    at += 12 + length;
+    if (end) return;
+  }
+}
+
 cv::Mat ReadUnchanged(const std::string& path) {
   std::error_code ec;
   if (!fs::exists(path, ec)) throw ImageIoError(path + ": no such file");
   if (fs::is_directory(path, ec)) throw ImageIoError(path + ": is a directory, not an image");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw ImageIoError(path + ": cannot be opened");
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (bytes.empty()) throw ImageIoError(path + ": is empty");
+  CheckPngStructure(path, bytes);
   cv::Mat m;
   try {
-    m = cv::imread(path, cv::IMREAD_UNCHANGED);
+    const cv::Mat buffer(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<char*>(bytes.data()));
+    m = cv::imdecode(buffer, cv::IMREAD_UNCHANGED);
   } catch (const cv::Exception&) {
     m.release();
   }
