@@ -13,12 +13,18 @@
 
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <map>
+#include <random>
+#include <sstream>
 #include <string>
+#include <unistd.h>
 
 #include <opencv2/core.hpp>
 #include <opencv2/ximgproc/segmentation.hpp>
 
+#include "worker/segmentation/hac.h"
 #include "worker/segmentation/image_segmentation.h"
 #include "worker/segmentation/synthetic.h"
 
@@ -91,6 +97,106 @@ void BM_OpenCv(benchmark::State& state, int w, int h, std::string label) {
   Record(state, label, double(w) * h);
 }
 
+// HAC input like a segmentation's: regions of a few materials (cluster
+// centres) with per-region variation, unit sizes (so that average linkage is
+// scipy's UPGMA).
+HacInput HacData(int n, int dims, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  const int centres = std::max(3, n / 30);
+  std::vector<double> c(size_t(centres) * dims);
+  for (double& v : c) v = 0.1 + 0.8 * u(rng);
+  HacInput in;
+  in.num_regions = n;
+  in.dims = dims;
+  in.channels = 3;
+  for (int r = 0; r < n; ++r) {
+    const int k = static_cast<int>(rng() % centres);
+    for (int j = 0; j < dims; ++j) in.strips.push_back(std::clamp(c[size_t(k) * dims + j] + 0.4 * (u(rng) - 0.5), 0.0, 1.0));
+    in.sizes.push_back(1);
+  }
+  return in;
+}
+
+struct HacCase {
+  int n, dims;
+  Linkage linkage;
+  StripDistance distance;
+  std::string name() const {
+    return std::to_string(n) + "x" + std::to_string(dims) + " " + LinkageName(linkage) + " " + StripDistanceName(distance);
+  }
+};
+struct HacOutcome {
+  double ours = 0, scipy = -1;
+  uint32_t clusters = 0;
+  std::string agreement = "not run";
+};
+std::map<std::string, HacOutcome> g_hac;
+constexpr double kHacThreshold = 0.9;
+
+std::vector<uint32_t> Canonical(const std::vector<uint32_t>& labels) {
+  std::map<uint32_t, uint32_t> id;
+  std::vector<uint32_t> out;
+  for (uint32_t l : labels) out.push_back(id.emplace(l, static_cast<uint32_t>(id.size())).first->second);
+  return out;
+}
+
+// Runs scipy on the same vectors in a child process; fills scipy seconds and
+// compares its flat clusters with ours.
+void RunScipy(const HacCase& c, const HacInput& in, const std::vector<uint32_t>& ours, HacOutcome* outcome) {
+  const std::string path = (std::filesystem::temp_directory_path() /
+                            ("matscan_hac_" + std::to_string(::getpid()) + ".f64")).string();
+  {
+    std::ofstream f(path, std::ios::binary);
+    f.write(reinterpret_cast<const char*>(in.strips.data()), std::streamsize(in.strips.size() * sizeof(double)));
+  }
+  char t_d[64];
+  std::snprintf(t_d, sizeof t_d, "%.17g", DistanceThreshold(kHacThreshold, 3, c.distance));
+  const std::string cmd = std::string("/usr/bin/python3 ") + MATSCAN_SCIPY_SCRIPT + " " + path + " " +
+                          std::to_string(c.n) + " " + std::to_string(c.dims) + " " + LinkageName(c.linkage) + " " +
+                          StripDistanceName(c.distance) + " " + t_d + " 2>/dev/null";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string text;
+  if (p) {
+    char buf[1 << 16];
+    size_t got;
+    while ((got = fread(buf, 1, sizeof buf, p)) > 0) text.append(buf, got);
+    pclose(p);
+  }
+  std::filesystem::remove(path);
+  std::istringstream ss(text);
+  std::string word;
+  if (!(ss >> word) || word != "seconds" || !(ss >> outcome->scipy)) {
+    outcome->agreement = "scipy unavailable (install python3-scipy)";
+    outcome->scipy = -1;
+    return;
+  }
+  std::vector<uint32_t> theirs;
+  for (uint32_t l; ss >> l;) theirs.push_back(l);
+  outcome->agreement = Canonical(theirs) == Canonical(ours) ? "same clusters" : "CLUSTERS DIFFER";
+}
+
+void BM_Hac(benchmark::State& state, HacCase c) {
+  const HacInput in = HacData(c.n, c.dims, 42 + c.n + c.dims);
+  HacOptions o;
+  o.linkage = c.linkage;
+  o.distance = c.distance;
+  o.threshold = kHacThreshold;
+  HacResult r;
+  double total = 0;
+  for (auto _ : state) {
+    const auto t0 = std::chrono::steady_clock::now();
+    r = ClusterRegions(in, o);
+    total += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  }
+  HacOutcome& out = g_hac[c.name()];
+  out.ours = total / state.iterations();
+  out.clusters = r.num_clusters;
+  state.counters["clusters"] = r.num_clusters;
+  RunScipy(c, in, r.cluster_of_region, &out);
+  state.SetLabel(out.agreement);
+}
+
 void PrintRatio(const char* what, const std::string& ours, const std::string& peer, double pixels) {
   if (!g_seconds.count(ours) || !g_seconds.count(peer)) return;
   const double a = g_seconds[ours], b = g_seconds[peer];
@@ -127,6 +233,19 @@ int main(int argc, char** argv) {
           ->Unit(benchmark::kMillisecond)->MinTime(n == 100 ? 0.1 : 0.5);
     }
   }
+  std::vector<HacCase> hac_cases;
+  for (int n : {300, 3000, 10000}) {
+    for (int dims : {18, 300}) {
+      for (Linkage l : {Linkage::kComplete, Linkage::kAverage}) {
+        for (StripDistance d : {StripDistance::kSsd, StripDistance::kCosine}) {
+          hac_cases.push_back({n, dims, l, d});
+          benchmark::RegisterBenchmark(("hac/" + hac_cases.back().name()).c_str(), BM_Hac, hac_cases.back())
+              ->Unit(benchmark::kMillisecond)
+              ->Iterations(n >= 3000 ? 1 : 5);
+        }
+      }
+    }
+  }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();
@@ -143,6 +262,21 @@ int main(int argc, char** argv) {
       if (!g_seconds.count(label) || one == 0) continue;
       std::printf("%3d images, %-6s  %8.1f ms  = %5.2fx one image (%.1f ms)\n", n, m, g_seconds[label] * 1e3,
                   g_seconds[label] / one, one * 1e3);
+    }
+  }
+  std::printf("\n== HAC: ours vs scipy.cluster.hierarchy.linkage (pdist + linkage + fcluster), similarity %.2f\n",
+              kHacThreshold);
+  std::printf("%-34s %10s %10s %8s %9s  %s\n", "regions x dims, linkage, distance", "ours s", "scipy s", "ratio",
+              "clusters", "agreement");
+  for (const HacCase& c : hac_cases) {
+    if (!g_hac.count(c.name())) continue;
+    const HacOutcome& h = g_hac[c.name()];
+    if (h.scipy < 0) {
+      std::printf("%-34s %10.3f %10s %8s %9u  %s\n", c.name().c_str(), h.ours, "-", "-", h.clusters,
+                  h.agreement.c_str());
+    } else {
+      std::printf("%-34s %10.3f %10.3f %7.2fx %9u  %s\n", c.name().c_str(), h.ours, h.scipy, h.scipy / h.ours,
+                  h.clusters, h.agreement.c_str());
     }
   }
   return 0;
