@@ -188,6 +188,12 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
           const std::vector<uint32_t> ref = reference::Hac(in, o);
           ASSERT_EQ(fast.cluster_of_region, ref)
               << "trial " << trial << " " << LinkageName(l) << " " << StripDistanceName(d) << " t " << t;
+          // The condensed-triangle path, taken when the square matrix does
+          // not fit the budget, must agree as well.
+          o.max_matrix_bytes = uint64_t(n) * (n - 1) / 2 * sizeof(double);
+          const HacResult condensed = ClusterRegions(in, o);
+          ASSERT_TRUE(condensed.ok()) << condensed.message;
+          ASSERT_EQ(condensed.cluster_of_region, ref) << "condensed, trial " << trial;
           ++compared;
           nontrivial += fast.num_clusters > 1 && fast.num_clusters < static_cast<uint32_t>(n);
         }

@@ -6,6 +6,8 @@
 #include <numeric>
 #include <stdexcept>
 
+#include "worker/segmentation/felzenszwalb_core.h"  // LargeVector: huge pages
+
 namespace matscan::segmentation {
 namespace {
 
@@ -44,16 +46,49 @@ __attribute__((target_clones("avx2", "default"))) double Dot(const double* x, co
 class Condensed {
  public:
   explicit Condensed(size_t n) : n_(n), v_(n * (n - 1) / 2) {}
-  double& at(size_t i, size_t j) {  // i != j
+  double get(size_t i, size_t j) const { return v_[Index(i, j)]; }
+  void set(size_t i, size_t j, double x) { v_[Index(i, j)] = x; }
+  void SetUpper(size_t i, size_t j, double x) { set(i, j, x); }
+  void Symmetrize() {}
+
+ private:
+  size_t Index(size_t i, size_t j) const {  // i != j
     if (i > j) std::swap(i, j);
-    return v_[i * (2 * n_ - i - 1) / 2 + (j - i - 1)];
+    return i * (2 * n_ - i - 1) / 2 + (j - i - 1);
   }
-  // Row i's entries j = i+1..n-1, contiguous.
-  double* row(size_t i) { return &v_[i * (2 * n_ - i - 1) / 2]; }
 
  private:
   size_t n_;
-  std::vector<double> v_;
+  internal::LargeVector<double> v_;
+};
+
+// The full n x n matrix, both halves kept equal: twice the memory of
+// Condensed, but the rows a merge reads are contiguous and only the column
+// it writes is strided. Used while it fits the memory budget.
+class Square {
+ public:
+  explicit Square(size_t n) : n_(n), v_(n * n) {}
+  double get(size_t i, size_t j) const { return v_[i * n_ + j]; }
+  void set(size_t i, size_t j, double x) { v_[i * n_ + j] = x, v_[j * n_ + i] = x; }
+  // Filling: the upper triangle, then the lower one from it in tiles (not
+  // one strided write per entry).
+  void SetUpper(size_t i, size_t j, double x) { v_[i * n_ + j] = x; }
+  void Symmetrize() {
+    constexpr size_t kTile = 64;
+    for (size_t i0 = 0; i0 < n_; i0 += kTile) {
+      for (size_t j0 = i0; j0 < n_; j0 += kTile) {
+        for (size_t i = i0; i < std::min(n_, i0 + kTile); ++i) {
+          for (size_t j = std::max(j0, i + 1); j < std::min(n_, j0 + kTile); ++j) v_[j * n_ + i] = v_[i * n_ + j];
+        }
+      }
+    }
+  }
+  const double* row(size_t i) const { return &v_[i * n_]; }
+
+ private:
+  size_t n_;
+  // Huge pages: a merge writes one column, a page per entry with 4 KB pages.
+  internal::LargeVector<double> v_;
 };
 
 // A binary min-heap of indices keyed by key[i], ties to the lower index,
@@ -119,6 +154,143 @@ class IndexedHeap {
 double CosineFromGram(double g_xy, double g_xx, double g_yy) {
   if (!(g_xx > 0) || !(g_yy > 0)) return 1.0;
   return 1.0 - g_xy / (std::sqrt(g_xx) * std::sqrt(g_yy));
+}
+
+// Muellner's generic algorithm on matrix `m` (Square or Condensed); records
+// merges in `result` and joins merged regions in `parent`.
+template <class Matrix>
+void RunGeneric(const HacInput& in, const HacOptions& options, Matrix& m, HacResult* out,
+                std::vector<uint32_t>& parent) {
+  HacResult& result = *out;
+  const int n = in.num_regions, d = in.dims;
+  auto find = [&](uint32_t x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  const int channels = in.channels;
+  const double images = d / channels;
+  const StripDistance kind = options.distance;
+  const Linkage linkage = options.linkage;
+  const double t_d = DistanceThreshold(options.threshold, channels, kind);
+  // Centroid + cosine works on the Gram matrix of the cluster strips (the
+  // strips merge linearly, eq. 5.1, so the Gram matrix updates linearly);
+  // everything else on distances.
+  const bool gram = linkage == Linkage::kCentroid && kind == StripDistance::kCosine;
+  std::vector<double> norm2(n);  // gram: |strip|^2 of every cluster
+  {
+    // Unit strips for cosine (a zero strip stays zero: similarity 0).
+    std::vector<double> unit;
+    const double* rows = in.strips.data();
+    if (kind == StripDistance::kCosine) {
+      unit = in.strips;
+      for (int i = 0; i < n; ++i) {
+        const double nn = Dot(&in.strips[size_t(i) * d], &in.strips[size_t(i) * d], d);
+        norm2[i] = nn;
+        const double inv = nn > 0 ? 1.0 / std::sqrt(nn) : 0.0;
+        for (int k = 0; k < d; ++k) unit[size_t(i) * d + k] *= inv;
+      }
+      if (!gram) rows = unit.data();
+    }
+    // Tiles of 64 x 64 pairs: both tiles' strips stay in L2 and every
+    // matrix row is written in runs of 64.
+    constexpr int kTile = 64;
+    for (int i0 = 0; i0 < n; i0 += kTile) {
+      const int i1 = std::min(n, i0 + kTile);
+      for (int j0 = i0; j0 < n; j0 += kTile) {
+        const int j1 = std::min(n, j0 + kTile);
+        for (int i = i0; i < i1; ++i) {
+          const double* x = rows + size_t(i) * d;
+          for (int j = std::max(j0, i + 1); j < j1; ++j) {
+            const double* y = rows + size_t(j) * d;
+            double v;
+            if (gram) v = Dot(x, y, d);
+            else if (kind == StripDistance::kSsd) v = SquaredDistance(x, y, d) / images;
+            else v = 1.0 - Dot(x, y, d);
+            m.SetUpper(i, j, v);
+          }
+        }
+      }
+    }
+    m.Symmetrize();
+  }
+  auto dist = [&](uint32_t i, uint32_t j) {
+    const double v = m.get(i, j);
+    return gram ? CosineFromGram(v, norm2[i], norm2[j]) : v;
+  };
+
+  std::vector<double> size(in.sizes);
+  std::vector<uint32_t> regions(n, 1);
+  std::vector<uint32_t> label(n);  // scipy-style cluster id of each slot
+  std::iota(label.begin(), label.end(), 0u);
+  std::vector<uint8_t> active(n, 1);
+  std::vector<uint32_t> nn(n, 0);
+  std::vector<double> mind(n, HUGE_VAL);
+  IndexedHeap heap(mind);
+  // Nearest active neighbour of i among the slots after it.
+  auto recompute = [&](uint32_t i) {
+    double best = HUGE_VAL;
+    uint32_t arg = i;
+    for (uint32_t j = i + 1; j < static_cast<uint32_t>(n); ++j) {
+      if (!active[j]) continue;
+      const double v = dist(i, j);
+      if (v < best) best = v, arg = j;
+    }
+    nn[i] = arg;
+    mind[i] = best;
+    if (arg == i) heap.Remove(i);
+    else heap.Update(i);
+  };
+  for (uint32_t i = 0; i + 1 < static_cast<uint32_t>(n); ++i) recompute(i);
+
+  while (!heap.empty()) {
+    const uint32_t i = heap.top();
+    // mind[] is a lower bound of every slot's nearest distance: once the
+    // smallest exceeds the threshold, no pair merges any more.
+    if (mind[i] > t_d) break;
+    const uint32_t j = nn[i];
+    if (!active[j] || dist(i, j) != mind[i]) {
+      recompute(i);  // stale: the neighbour merged or moved away
+      continue;
+    }
+    const double dij = mind[i];
+    result.merges.push_back({label[i], label[j], dij, SimilarityOf(dij, channels, kind), regions[i] + regions[j]});
+    parent[find(i)] = find(j);
+    // The merged cluster takes slot j; slot i leaves.
+    active[i] = 0;
+    heap.Remove(i);
+    const double si = size[i], sj = size[j], s = si + sj;
+    if (gram) norm2[j] = (si * si * norm2[i] + 2 * si * sj * m.get(i, j) + sj * sj * norm2[j]) / (s * s);
+    for (uint32_t k = 0; k < static_cast<uint32_t>(n); ++k) {
+      if (!active[k] || k == j) continue;
+      const double dik = m.get(i, k), djk = m.get(j, k);
+      double v;
+      switch (linkage) {
+        case Linkage::kComplete: v = std::max(dik, djk); break;
+        case Linkage::kAverage: v = (si * dik + sj * djk) / s; break;
+        default:
+          // Centroid: on the Gram matrix the merged strip (si xi + sj xj) / s
+          // is linear; on squared distances Lance-Williams' centroid formula.
+          v = gram ? (si * dik + sj * djk) / s : (si * dik + sj * djk) / s - si * sj * dij / (s * s);
+          break;
+      }
+      m.set(j, k, v);
+      // Slots before j whose nearest distance dropped below their bound take
+      // the new cluster; the others keep a valid lower bound (their old
+      // neighbour's distance), checked lazily when they reach the top.
+      if (k < j) {
+        const double dk = gram ? CosineFromGram(v, norm2[k], norm2[j]) : v;
+        if (dk < mind[k] || (dk == mind[k] && j < nn[k])) {
+          mind[k] = dk;
+          nn[k] = j;
+          heap.Update(k);
+        }
+      }
+    }
+    size[j] = s;
+    regions[j] += regions[i];
+    label[j] = static_cast<uint32_t>(n + result.merges.size() - 1);
+    recompute(j);
+  }
 }
 
 }  // namespace
@@ -227,126 +399,15 @@ HacResult ClusterRegions(const HacInput& in, const HacOptions& options) {
   };
   if (n < 2) return finish();
 
-  const int channels = in.channels;
-  const double images = d / channels;
-  const StripDistance kind = options.distance;
-  const Linkage linkage = options.linkage;
-  const double t_d = DistanceThreshold(options.threshold, channels, kind);
-  // Centroid + cosine works on the Gram matrix of the cluster strips (the
-  // strips merge linearly, eq. 5.1, so the Gram matrix updates linearly);
-  // everything else on distances.
-  const bool gram = linkage == Linkage::kCentroid && kind == StripDistance::kCosine;
-
-  Condensed m(n);
-  std::vector<double> norm2(n);  // gram: |strip|^2 of every cluster
-  {
-    // Unit strips for cosine (a zero strip stays zero: similarity 0).
-    std::vector<double> unit;
-    const double* rows = in.strips.data();
-    if (kind == StripDistance::kCosine) {
-      unit = in.strips;
-      for (int i = 0; i < n; ++i) {
-        const double nn = Dot(&in.strips[size_t(i) * d], &in.strips[size_t(i) * d], d);
-        norm2[i] = nn;
-        const double inv = nn > 0 ? 1.0 / std::sqrt(nn) : 0.0;
-        for (int k = 0; k < d; ++k) unit[size_t(i) * d + k] *= inv;
-      }
-      if (!gram) rows = unit.data();
-    }
-    // Blocks of rows that stay in L2 while the rows after them stream past.
-    const int block = std::max(1, static_cast<int>((256 * 1024) / (sizeof(double) * std::max(1, d))));
-    for (int i0 = 0; i0 < n; i0 += block) {
-      const int i1 = std::min(n, i0 + block);
-      for (int j = i0 + 1; j < n; ++j) {
-        const double* y = rows + size_t(j) * d;
-        for (int i = i0; i < std::min(i1, j); ++i) {
-          const double* x = rows + size_t(i) * d;
-          double v;
-          if (gram) v = Dot(x, y, d);
-          else if (kind == StripDistance::kSsd) v = SquaredDistance(x, y, d) / images;
-          else v = 1.0 - Dot(x, y, d);
-          m.row(i)[j - i - 1] = v;
-        }
-      }
-    }
-  }
-  auto dist = [&](uint32_t i, uint32_t j) {
-    const double v = m.at(i, j);
-    return gram ? CosineFromGram(v, norm2[i], norm2[j]) : v;
-  };
-
-  std::vector<double> size(in.sizes);
-  std::vector<uint32_t> regions(n, 1);
-  std::vector<uint32_t> label(n);  // scipy-style cluster id of each slot
-  std::iota(label.begin(), label.end(), 0u);
-  std::vector<uint8_t> active(n, 1);
-  std::vector<uint32_t> nn(n, 0);
-  std::vector<double> mind(n, HUGE_VAL);
-  IndexedHeap heap(mind);
-  // Nearest active neighbour of i among the slots after it.
-  auto recompute = [&](uint32_t i) {
-    double best = HUGE_VAL;
-    uint32_t arg = i;
-    for (uint32_t j = i + 1; j < static_cast<uint32_t>(n); ++j) {
-      if (!active[j]) continue;
-      const double v = dist(i, j);
-      if (v < best) best = v, arg = j;
-    }
-    nn[i] = arg;
-    mind[i] = best;
-    if (arg == i) heap.Remove(i);
-    else heap.Update(i);
-  };
-  for (uint32_t i = 0; i + 1 < static_cast<uint32_t>(n); ++i) recompute(i);
-
-  while (!heap.empty()) {
-    const uint32_t i = heap.top();
-    // mind[] is a lower bound of every slot's nearest distance: once the
-    // smallest exceeds the threshold, no pair merges any more.
-    if (mind[i] > t_d) break;
-    const uint32_t j = nn[i];
-    if (!active[j] || dist(i, j) != mind[i]) {
-      recompute(i);  // stale: the neighbour merged or moved away
-      continue;
-    }
-    const double dij = mind[i];
-    result.merges.push_back({label[i], label[j], dij, SimilarityOf(dij, channels, kind), regions[i] + regions[j]});
-    parent[find(i)] = find(j);
-    // The merged cluster takes slot j; slot i leaves.
-    active[i] = 0;
-    heap.Remove(i);
-    const double si = size[i], sj = size[j], s = si + sj;
-    if (gram) norm2[j] = (si * si * norm2[i] + 2 * si * sj * m.at(i, j) + sj * sj * norm2[j]) / (s * s);
-    for (uint32_t k = 0; k < static_cast<uint32_t>(n); ++k) {
-      if (!active[k] || k == j) continue;
-      const double dik = m.at(i, k), djk = m.at(j, k);
-      double v;
-      switch (linkage) {
-        case Linkage::kComplete: v = std::max(dik, djk); break;
-        case Linkage::kAverage: v = (si * dik + sj * djk) / s; break;
-        default:
-          // Centroid: on the Gram matrix the merged strip (si xi + sj xj) / s
-          // is linear; on squared distances Lance-Williams' centroid formula.
-          v = gram ? (si * dik + sj * djk) / s : (si * dik + sj * djk) / s - si * sj * dij / (s * s);
-          break;
-      }
-      m.at(j, k) = v;
-      // Slots before j whose nearest distance dropped below their bound take
-      // the new cluster; the others keep a valid lower bound (their old
-      // neighbour's distance), checked lazily when they reach the top.
-      if (k < j) {
-        const double dk = gram ? CosineFromGram(v, norm2[k], norm2[j]) : v;
-        if (dk < mind[k] || (dk == mind[k] && j < nn[k])) {
-          mind[k] = dk;
-          nn[k] = j;
-          heap.Update(k);
-        }
-      }
-    }
-    size[j] = s;
-    regions[j] += regions[i];
-    label[j] = static_cast<uint32_t>(n + result.merges.size() - 1);
-    recompute(j);
+  // The square matrix while it fits the budget (faster merges), else the
+  // condensed triangle.
+  const uint64_t square_bytes = uint64_t(n) * n * sizeof(double);
+  if (square_bytes <= options.max_matrix_bytes && square_bytes <= (uint64_t{2} << 30)) {
+    Square m(n);
+    RunGeneric(in, options, m, &result, parent);
+  } else {
+    Condensed m(n);
+    RunGeneric(in, options, m, &result, parent);
   }
   return finish();
 }
