@@ -119,11 +119,12 @@ void SegmentSorted(Forest& forest, std::span<const uint64_t> sorted, Ends ends, 
     }
     uint32_t va, vb;
     ends(EdgeId(sorted[i]), &va, &vb);
-    uint32_t a = forest.Find(va);
-    uint32_t b = forest.Find(vb);
-    if (a == b) continue;
+    const uint32_t a = forest.Find(va);
+    const uint32_t b = forest.Find(vb);
     const float w = EdgeWeight(sorted[i]);
-    if (w <= forest.Threshold(a) && w <= forest.Threshold(b)) {
+    // One branch instead of three: which way it goes is as good as random
+    // in weight order, and mispredictions are what this loop is bound by.
+    if ((a != b) & (w <= forest.Threshold(a)) & (w <= forest.Threshold(b))) {
       const uint32_t root = forest.Join(a, b);
       forest.Threshold(root) = w + k / static_cast<float>(forest.Size(root));
     }
