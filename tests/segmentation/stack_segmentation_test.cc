@@ -118,6 +118,26 @@ TEST(StackSegmentation, EdgeVisibleUnderOneLightIsFoundByTheStack) {
   EXPECT_TRUE(SomeRegionStraddles(Segment(stack, o)));
 }
 
+TEST(StackSegmentation, MedianFollowsTheMajorityOfImages) {
+  // 11 and 12 images (odd and even counts, past the small-stack sort): the
+  // edge shows in some of them. The median separates the halves exactly
+  // when more than half of the images show the edge.
+  for (int images : {11, 12}) {
+    for (int showing : {images / 2 - 1, images / 2 + 2}) {
+      std::vector<RgbImage> stack;
+      for (int i = 0; i < images; ++i) {
+        std::vector<RgbImage> one = OneLightEdgeStack(1, i < showing ? 0 : -1, 40);
+        stack.push_back(std::move(one[0]));
+      }
+      StackSegmentationOptions o;
+      o.k = 100;
+      o.metric = StackMetric::kMedian;
+      EXPECT_EQ(SomeRegionStraddles(Segment(stack, o)), showing < images / 2)
+          << images << " images, " << showing << " showing the edge";
+    }
+  }
+}
+
 TEST(StackSegmentation, EveryMetricOnStacksOf1_2_6_100) {
   for (int n : {1, 2, 6, 100}) {
     SyntheticStackOptions so;

@@ -107,8 +107,15 @@ void RowDifferences(const float* const a[3], const float* const b[3], int count,
 
 // Median of v[0..n), n >= 1; reorders v. Even n: the mean of the middle two.
 float Median(float* v, int n) {
-  std::sort(v, v + n);
-  return (n & 1) ? v[n / 2] : 0.5f * (v[n / 2 - 1] + v[n / 2]);
+  if (n <= 8) {
+    std::sort(v, v + n);
+    return (n & 1) ? v[n / 2] : 0.5f * (v[n / 2 - 1] + v[n / 2]);
+  }
+  // Selection, not sorting: a 100-image stack has 100 values per edge.
+  std::nth_element(v, v + n / 2, v + n);
+  const float upper = v[n / 2];
+  if (n & 1) return upper;
+  return 0.5f * (*std::max_element(v, v + n / 2) + upper);
 }
 
 // The forest stores pixels in 4x4 tiles (a tile's 16 vertices are adjacent

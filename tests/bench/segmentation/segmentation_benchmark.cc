@@ -66,6 +66,9 @@ void BM_Ours(benchmark::State& state, int w, int h, int n, StackMetric metric, s
   o.metric = metric;
   double total = 0;
   uint32_t regions = 0;
+  // One untimed run first, for both programs: the first touch of fresh
+  // memory (page faults, huge-page clearing) is not the algorithm.
+  SegmentImageStack(stack, nullptr, o);
   for (auto _ : state) {
     const auto t0 = std::chrono::steady_clock::now();
     StackSegmentation s = SegmentImageStack(stack, nullptr, o);
@@ -84,6 +87,7 @@ void BM_OpenCv(benchmark::State& state, int w, int h, std::string label) {
   auto gs = cv::ximgproc::segmentation::createGraphSegmentation(kSigma, static_cast<float>(kK), kMinSize);
   cv::Mat labels;
   double total = 0;
+  gs->processImage(bgr, labels);  // untimed, as for ours
   for (auto _ : state) {
     const auto t0 = std::chrono::steady_clock::now();
     gs->processImage(bgr, labels);
