@@ -97,6 +97,10 @@ class IndexedHeap {
  public:
   explicit IndexedHeap(const std::vector<double>& key) : key_(key), pos_(key.size(), kAbsent) {}
   bool empty() const { return heap_.empty(); }
+  void Clear() {
+    for (uint32_t i : heap_) pos_[i] = kAbsent;
+    heap_.clear();
+  }
   uint32_t top() const { return heap_[0]; }
   void Push(uint32_t i) {
     pos_[i] = heap_.size();
@@ -177,6 +181,19 @@ void RunGeneric(const HacInput& in, const HacOptions& options, Matrix& m, HacRes
   // everything else on distances.
   const bool gram = linkage == Linkage::kCentroid && kind == StripDistance::kCosine;
   std::vector<double> norm2(n);  // gram: |strip|^2 of every cluster
+  // Complete and average linkage are weighted means or maxima of region
+  // distances, so two clusters can only come within t_d if some region pair
+  // across them is: clusters never span two components of the graph of
+  // region pairs within t_d. Each component is clustered on its own, and a
+  // merge then costs the component's size, not n. (Centroid distances can
+  // drop below every region pair's: one component.)
+  const bool split = linkage != Linkage::kCentroid;
+  std::vector<uint32_t> group(n);
+  std::iota(group.begin(), group.end(), 0u);
+  auto group_of = [&](uint32_t x) {
+    while (group[x] != x) x = group[x] = group[group[x]];
+    return x;
+  };
   {
     // Unit strips for cosine (a zero strip stays zero: similarity 0).
     std::vector<double> unit;
@@ -207,6 +224,10 @@ void RunGeneric(const HacInput& in, const HacOptions& options, Matrix& m, HacRes
             else if (kind == StripDistance::kSsd) v = SquaredDistance(x, y, d) / images;
             else v = 1.0 - Dot(x, y, d);
             m.SetUpper(i, j, v);
+            if (split && v <= t_d) {
+              const uint32_t a = group_of(i), b = group_of(j);
+              if (a != b) group[std::max(a, b)] = std::min(a, b);
+            }
           }
         }
       }
@@ -226,70 +247,115 @@ void RunGeneric(const HacInput& in, const HacOptions& options, Matrix& m, HacRes
   std::vector<uint32_t> nn(n, 0);
   std::vector<double> mind(n, HUGE_VAL);
   IndexedHeap heap(mind);
-  // Nearest active neighbour of i among the slots after it.
-  auto recompute = [&](uint32_t i) {
-    double best = HUGE_VAL;
-    uint32_t arg = i;
-    for (uint32_t j = i + 1; j < static_cast<uint32_t>(n); ++j) {
-      if (!active[j]) continue;
-      const double v = dist(i, j);
-      if (v < best) best = v, arg = j;
-    }
-    nn[i] = arg;
-    mind[i] = best;
-    if (arg == i) heap.Remove(i);
-    else heap.Update(i);
-  };
-  for (uint32_t i = 0; i + 1 < static_cast<uint32_t>(n); ++i) recompute(i);
 
-  while (!heap.empty()) {
-    const uint32_t i = heap.top();
-    // mind[] is a lower bound of every slot's nearest distance: once the
-    // smallest exceeds the threshold, no pair merges any more.
-    if (mind[i] > t_d) break;
-    const uint32_t j = nn[i];
-    if (!active[j] || dist(i, j) != mind[i]) {
-      recompute(i);  // stale: the neighbour merged or moved away
-      continue;
-    }
-    const double dij = mind[i];
-    result.merges.push_back({label[i], label[j], dij, SimilarityOf(dij, channels, kind), regions[i] + regions[j]});
-    parent[find(i)] = find(j);
-    // The merged cluster takes slot j; slot i leaves.
-    active[i] = 0;
-    heap.Remove(i);
-    const double si = size[i], sj = size[j], s = si + sj;
-    if (gram) norm2[j] = (si * si * norm2[i] + 2 * si * sj * m.get(i, j) + sj * sj * norm2[j]) / (s * s);
-    for (uint32_t k = 0; k < static_cast<uint32_t>(n); ++k) {
-      if (!active[k] || k == j) continue;
-      const double dik = m.get(i, k), djk = m.get(j, k);
-      double v;
-      switch (linkage) {
-        case Linkage::kComplete: v = std::max(dik, djk); break;
-        case Linkage::kAverage: v = (si * dik + sj * djk) / s; break;
-        default:
-          // Centroid: on the Gram matrix the merged strip (si xi + sj xj) / s
-          // is linear; on squared distances Lance-Williams' centroid formula.
-          v = gram ? (si * dik + sj * djk) / s : (si * dik + sj * djk) / s - si * sj * dij / (s * s);
-          break;
+  // The components, each its slots in ascending order.
+  std::vector<std::vector<uint32_t>> groups;
+  {
+    std::vector<int32_t> index(n, -1);
+    for (int x = 0; x < n; ++x) {
+      const uint32_t g = split ? group_of(x) : 0;
+      if (index[g] < 0) {
+        index[g] = static_cast<int32_t>(groups.size());
+        groups.emplace_back();
       }
-      m.set(j, k, v);
-      // Slots before j whose nearest distance dropped below their bound take
-      // the new cluster; the others keep a valid lower bound (their old
-      // neighbour's distance), checked lazily when they reach the top.
-      if (k < j) {
-        const double dk = gram ? CosineFromGram(v, norm2[k], norm2[j]) : v;
-        if (dk < mind[k] || (dk == mind[k] && j < nn[k])) {
-          mind[k] = dk;
-          nn[k] = j;
-          heap.Update(k);
+      groups[index[g]].push_back(x);
+    }
+  }
+  std::vector<uint32_t> position(n, 0);  // of a slot in its group
+
+  for (const std::vector<uint32_t>& members : groups) {
+    if (members.size() < 2) continue;
+    for (size_t p = 0; p < members.size(); ++p) position[members[p]] = static_cast<uint32_t>(p);
+    heap.Clear();
+    // Nearest active neighbour of i among the slots after it.
+    auto recompute = [&](uint32_t i) {
+      double best = HUGE_VAL;
+      uint32_t arg = i;
+      for (size_t p = position[i] + 1; p < members.size(); ++p) {
+        const uint32_t j = members[p];
+        if (!active[j]) continue;
+        const double v = dist(i, j);
+        if (v < best) best = v, arg = j;
+      }
+      nn[i] = arg;
+      mind[i] = best;
+      if (arg == i) heap.Remove(i);
+      else heap.Update(i);
+    };
+    for (size_t p = 0; p + 1 < members.size(); ++p) recompute(members[p]);
+
+    while (!heap.empty()) {
+      const uint32_t i = heap.top();
+      // mind[] is a lower bound of every slot's nearest distance: once the
+      // smallest exceeds the threshold, no pair merges any more.
+      if (mind[i] > t_d) break;
+      const uint32_t j = nn[i];
+      if (!active[j] || dist(i, j) != mind[i]) {
+        recompute(i);  // stale: the neighbour merged or moved away
+        continue;
+      }
+      const double dij = mind[i];
+      result.merges.push_back({label[i], label[j], dij, SimilarityOf(dij, channels, kind), regions[i] + regions[j]});
+      parent[find(i)] = find(j);
+      // The merged cluster takes slot j; slot i leaves.
+      active[i] = 0;
+      heap.Remove(i);
+      const double si = size[i], sj = size[j], s = si + sj;
+      if (gram) norm2[j] = (si * si * norm2[i] + 2 * si * sj * m.get(i, j) + sj * sj * norm2[j]) / (s * s);
+      for (const uint32_t k : members) {
+        if (!active[k] || k == j) continue;
+        const double dik = m.get(i, k), djk = m.get(j, k);
+        double v;
+        switch (linkage) {
+          case Linkage::kComplete: v = std::max(dik, djk); break;
+          case Linkage::kAverage: v = (si * dik + sj * djk) / s; break;
+          default:
+            // Centroid: on the Gram matrix the merged strip (si xi + sj xj) / s
+            // is linear; on squared distances Lance-Williams' centroid formula.
+            v = gram ? (si * dik + sj * djk) / s : (si * dik + sj * djk) / s - si * sj * dij / (s * s);
+            break;
+        }
+        m.set(j, k, v);
+        // Slots before j whose nearest distance dropped below their bound
+        // take the new cluster; the others keep a valid lower bound (their
+        // old neighbour's distance), checked lazily when they reach the top.
+        if (k < j) {
+          const double dk = gram ? CosineFromGram(v, norm2[k], norm2[j]) : v;
+          if (dk < mind[k] || (dk == mind[k] && j < nn[k])) {
+            mind[k] = dk;
+            nn[k] = j;
+            heap.Update(k);
+          }
         }
       }
+      size[j] = s;
+      regions[j] += regions[i];
+      label[j] = static_cast<uint32_t>(n + result.merges.size() - 1);
+      recompute(j);
     }
-    size[j] = s;
-    regions[j] += regions[i];
-    label[j] = static_cast<uint32_t>(n + result.merges.size() - 1);
-    recompute(j);
+  }
+
+  // Components were clustered one after the other; list the merges closest
+  // first, as one run over all of them would (merge distances of complete
+  // and average linkage never decrease, so children still precede parents;
+  // the stable sort keeps equal distances in creation order), renumbering
+  // the cluster ids.
+  if (groups.size() > 1 && result.merges.size() > 1) {
+    std::vector<uint32_t> order(result.merges.size());
+    std::iota(order.begin(), order.end(), 0u);
+    std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+      return result.merges[a].distance < result.merges[b].distance;
+    });
+    std::vector<uint32_t> renamed(order.size());
+    for (size_t q = 0; q < order.size(); ++q) renamed[order[q]] = static_cast<uint32_t>(q);
+    std::vector<HacMerge> sorted(order.size());
+    auto id = [&](uint32_t c) { return c < static_cast<uint32_t>(n) ? c : n + renamed[c - n]; };
+    for (size_t q = 0; q < order.size(); ++q) {
+      sorted[q] = result.merges[order[q]];
+      sorted[q].a = id(sorted[q].a);
+      sorted[q].b = id(sorted[q].b);
+    }
+    result.merges = std::move(sorted);
   }
 }
 

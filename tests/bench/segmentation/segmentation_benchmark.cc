@@ -7,11 +7,14 @@
 // size. HAC: against scipy.cluster.hierarchy.linkage on the same vectors,
 // run by Debian's python3 in a child process that reports its own time.
 //
-// Every comparison prints Mpixel/s (or seconds) of both and the ratio.
+// Every comparison prints Mpixel/s (or seconds) of both and the ratio. Times
+// are the thread's CPU time (scipy: its process's), so that other work on a
+// shared machine does not count; both sides run on one core.
 
 #include <benchmark/benchmark.h>
 
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -30,6 +33,12 @@
 
 namespace matscan::segmentation {
 namespace {
+
+double CpuSeconds() {
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return t.tv_sec + 1e-9 * t.tv_nsec;
+}
 
 constexpr double kSigma = 0.8;
 constexpr double kK = 300;  // OpenCV's default k; scale-free for speed
@@ -70,9 +79,9 @@ void BM_Ours(benchmark::State& state, int w, int h, int n, StackMetric metric, s
   // memory (page faults, huge-page clearing) is not the algorithm.
   SegmentImageStack(stack, nullptr, o);
   for (auto _ : state) {
-    const auto t0 = std::chrono::steady_clock::now();
+    const double t0 = CpuSeconds();
     StackSegmentation s = SegmentImageStack(stack, nullptr, o);
-    total += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    total += CpuSeconds() - t0;
     regions = s.num_regions();
     benchmark::DoNotOptimize(s.labels.labels.data());
   }
@@ -89,9 +98,9 @@ void BM_OpenCv(benchmark::State& state, int w, int h, std::string label) {
   double total = 0;
   gs->processImage(bgr, labels);  // untimed, as for ours
   for (auto _ : state) {
-    const auto t0 = std::chrono::steady_clock::now();
+    const double t0 = CpuSeconds();
     gs->processImage(bgr, labels);
-    total += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    total += CpuSeconds() - t0;
     benchmark::DoNotOptimize(labels.data);
   }
   double max_label = 0;
@@ -189,9 +198,9 @@ void BM_Hac(benchmark::State& state, HacCase c) {
   HacResult r;
   double total = 0;
   for (auto _ : state) {
-    const auto t0 = std::chrono::steady_clock::now();
+    const double t0 = CpuSeconds();
     r = ClusterRegions(in, o);
-    total += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    total += CpuSeconds() - t0;
   }
   HacOutcome& out = g_hac[c.name()];
   out.ours = total / state.iterations();
