@@ -47,7 +47,10 @@ struct HacOptions {
   // Complete is the thesis's choice for its final results (Fig. 5-7) and the
   // strict one: over-merging is worse than under-merging.
   Linkage linkage = Linkage::kComplete;
-  StripDistance distance = StripDistance::kCosine;
+  // SSD/n, because cosine is blind to brightness: a dark region and a bright
+  // one lit the same way have the same strip direction and merge (a black
+  // and a grey material, or the dark background and a neutral surface).
+  StripDistance distance = StripDistance::kSsd;
   // Clusters merge while their linkage similarity is >= threshold. 0.90 is
   // the strict end of the thesis's 0.85-0.90.
   double threshold = 0.90;
