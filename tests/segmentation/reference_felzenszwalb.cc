@@ -141,6 +141,76 @@ std::vector<uint32_t> SegmentImage(const RgbImage& image, float sigma, float c, 
   return Canonical(SegmentGraph(width * height, std::move(edges), c, min_size));
 }
 
+std::vector<uint32_t> SegmentStack(const std::vector<RgbImage>& images, float sigma, float c, int min_size,
+                                   int metric, int skip_dark, int skip_bright) {
+  const int width = images[0].width, height = images[0].height, n = (int)images.size();
+  std::vector<FloatImage> sr, sg, sb;
+  std::vector<std::vector<bool>> skipped(n, std::vector<bool>(size_t(width) * height, false));
+  std::vector<float> mask = MakeGauss(sigma);
+  Normalize(mask);
+  int reach = 0;
+  for (int i = 0; i < (int)mask.size(); i++) {
+    if (mask[i] > 0) reach = i;
+  }
+  for (int i = 0; i < n; i++) {
+    FloatImage r(width, height), g(width, height), b(width, height);
+    for (int y = 0; y < height; y++) {
+      for (int x = 0; x < width; x++) {
+        r.at(x, y) = images[i].pixel(x, y)[0];
+        g.at(x, y) = images[i].pixel(x, y)[1];
+        b.at(x, y) = images[i].pixel(x, y)[2];
+      }
+    }
+    sr.push_back(Smooth(r, sigma));
+    sg.push_back(Smooth(g, sigma));
+    sb.push_back(Smooth(b, sigma));
+    for (int y = 0; y < height; y++) {
+      for (int x = 0; x < width; x++) {
+        bool skip = false;
+        for (int yy = std::max(0, y - reach); yy <= std::min(height - 1, y + reach); yy++) {
+          for (int xx = std::max(0, x - reach); xx <= std::min(width - 1, x + reach); xx++) {
+            const uint8_t* p = images[i].pixel(xx, yy);
+            const int v = std::max({p[0], p[1], p[2]});
+            if ((skip_dark >= 0 && v <= skip_dark) || (skip_bright <= 255 && v >= skip_bright)) skip = true;
+          }
+        }
+        skipped[i][size_t(y) * width + x] = skip;
+      }
+    }
+  }
+  auto combine = [&](std::vector<float> v) {
+    if (metric == 0) {
+      float sum = 0;
+      for (float x : v) sum += x;
+      return sum / v.size();
+    }
+    if (metric == 2) return *std::max_element(v.begin(), v.end());
+    std::sort(v.begin(), v.end());
+    const size_t m = v.size();
+    return (m & 1) ? v[m / 2] : 0.5f * (v[m / 2 - 1] + v[m / 2]);
+  };
+  auto weight = [&](int x1, int y1, int x2, int y2) {
+    std::vector<float> all, kept;
+    for (int i = 0; i < n; i++) {
+      const float d = Diff(sr[i], sg[i], sb[i], x1, y1, x2, y2);
+      all.push_back(d);
+      if (!skipped[i][size_t(y1) * width + x1] && !skipped[i][size_t(y2) * width + x2]) kept.push_back(d);
+    }
+    return combine(kept.empty() ? all : kept);
+  };
+  std::vector<Edge> edges;
+  for (int y = 0; y < height; y++) {
+    for (int x = 0; x < width; x++) {
+      const int p = y * width + x;
+      if (x < width - 1) edges.push_back({p, p + 1, weight(x, y, x + 1, y)});
+      if (y < height - 1) edges.push_back({p, p + width, weight(x, y, x, y + 1)});
+      if (x < width - 1 && y < height - 1) edges.push_back({p, p + width + 1, weight(x, y, x + 1, y + 1)});
+      if (x < width - 1 && y > 0) edges.push_back({p, p - width + 1, weight(x, y, x + 1, y - 1)});
+    }
+  }
+  return Canonical(SegmentGraph(width * height, std::move(edges), c, min_size));
+}
+
 std::vector<uint32_t> Canonical(const std::vector<int>& representative) {
   std::map<int, uint32_t> id;
   std::vector<uint32_t> out(representative.size());

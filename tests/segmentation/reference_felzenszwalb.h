@@ -29,6 +29,15 @@ std::vector<int> SegmentGraph(int num_vertices, std::vector<Edge> edges, float c
 // 1..R numbered in raster order of their first pixel (as the library does).
 std::vector<uint32_t> SegmentImage(const RgbImage& image, float sigma, float c, int min_size);
 
+// The image-stack extension (thesis ch. 4), as plainly: every image smoothed
+// as above, the difference of each edge in each image, a pixel skipped in an
+// image when a pixel within the Gaussian's reach is dark (max channel <=
+// skip_dark) or bright (>= skip_bright) there, the metric over the kept
+// images (mean in image order, median by sorting, max), all images when none
+// is kept. metric: 0 mean, 1 median, 2 max.
+std::vector<uint32_t> SegmentStack(const std::vector<RgbImage>& images, float sigma, float c, int min_size,
+                                   int metric, int skip_dark, int skip_bright);
+
 // Numbers representatives 1..R in order of first appearance.
 std::vector<uint32_t> Canonical(const std::vector<int>& representative);
 

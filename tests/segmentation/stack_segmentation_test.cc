@@ -118,6 +118,41 @@ TEST(StackSegmentation, EdgeVisibleUnderOneLightIsFoundByTheStack) {
   EXPECT_TRUE(SomeRegionStraddles(Segment(stack, o)));
 }
 
+TEST(StackSegmentation, EveryMetricAndSkipRuleMatchesThePlainReference) {
+  // Random small stacks (1..20 images, odd and even counts, so that the
+  // median's sorting network and the kept-subset medians are exercised),
+  // every metric, skipping off, dark, bright and both: partitions identical.
+  std::mt19937_64 rng(17);
+  int compared = 0;
+  for (int trial = 0; trial < 36; ++trial) {
+    SyntheticStackOptions so;
+    so.width = 20 + static_cast<int>(rng() % 30);
+    so.height = 12 + static_cast<int>(rng() % 25);
+    so.images = 1 + static_cast<int>(rng() % 20);
+    so.facets = 6;
+    so.noise = 3;
+    so.seed = rng();
+    const SyntheticStack stack = RenderSyntheticStack(so);
+    const int metric = trial % 3;
+    const int skip_dark = (trial / 3) % 2 ? 20 : -1;
+    const int skip_bright = (trial / 6) % 2 ? 120 : 256;
+    StackSegmentationOptions o;
+    o.metric = metric == 0 ? StackMetric::kMean : metric == 1 ? StackMetric::kMedian : StackMetric::kMax;
+    o.skip_dark = skip_dark;
+    o.skip_bright = skip_bright;
+    o.sigma = trial % 4 == 0 ? 0.0 : 0.6;
+    o.k = 50;
+    o.min_size = 5;
+    const StackSegmentation s = Segment(stack.images, o);
+    const std::vector<uint32_t> ref = reference::SegmentStack(
+        stack.images, static_cast<float>(o.sigma), 50, 5, metric, skip_dark, skip_bright);
+    ASSERT_EQ(s.labels.labels, ref) << "trial " << trial << ": " << so.images << " images, metric "
+                                    << StackMetricName(o.metric) << ", skip " << skip_dark << "/" << skip_bright;
+    ++compared;
+  }
+  EXPECT_EQ(compared, 36);
+}
+
 TEST(StackSegmentation, MedianFollowsTheMajorityOfImages) {
   // 11 and 12 images (odd and even counts, past the small-stack sort): the
   // edge shows in some of them. The median separates the halves exactly

@@ -105,17 +105,27 @@ void RowDifferences(const float* const a[3], const float* const b[3], int count,
   }
 }
 
-// Median of v[0..n), n >= 1; reorders v. Even n: the mean of the middle two.
-float Median(float* v, int n) {
-  if (n <= 8) {
-    std::sort(v, v + n);
-    return (n & 1) ? v[n / 2] : 0.5f * (v[n / 2 - 1] + v[n / 2]);
+// The comparators of a sorting network for n inputs: Batcher's merge
+// exchange (Knuth, TAOCP 5.2.2 Algorithm M), any n. Applying (a, b) as
+// (min, max) in order sorts; about n log^2 n / 4 comparators.
+std::vector<std::pair<int, int>> SortingNetwork(int n) {
+  std::vector<std::pair<int, int>> out;
+  if (n < 2) return out;
+  int t = 0;
+  while ((1 << t) < n) ++t;
+  for (int p = 1 << (t - 1); p > 0; p >>= 1) {
+    int q = 1 << (t - 1), r = 0, d = p;
+    for (;;) {
+      for (int i = 0; i + d < n; ++i) {
+        if ((i & p) == r) out.emplace_back(i, i + d);
+      }
+      if (q == p) break;
+      d = q - p;
+      q >>= 1;
+      r = p;
+    }
   }
-  // Selection, not sorting: a 100-image stack has 100 values per edge.
-  std::nth_element(v, v + n / 2, v + n);
-  const float upper = v[n / 2];
-  if (n & 1) return upper;
-  return 0.5f * (*std::max_element(v, v + n / 2) + upper);
+  return out;
 }
 
 // The forest stores pixels in 4x4 tiles (a tile's 16 vertices are adjacent
@@ -303,7 +313,9 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
     values.resize(size_t(n_images) * 4 * band_edges);
     if (skipping) kept_flags.resize(size_t(n_images) * 4 * band_edges);
   }
-  std::vector<float> gather(n_images);
+  std::vector<float> chunk_values(median && skipping ? size_t(256) * n_images : 0);
+  std::vector<int> chunk_count(median && skipping ? 256 : 0);
+  const std::vector<std::pair<int, int>> network = median ? SortingNetwork(n_images) : std::vector<std::pair<int, int>>{};
 
   internal::LargeVector<uint64_t> items;
   items.reserve(num_pixels * 4);
@@ -394,6 +406,61 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
         }
       }
     }
+    if (median) {
+      // The medians of the band, into acc_all. A sorting network (Batcher's
+      // merge exchange) runs over the images' rows of differences, chunk by
+      // chunk so that a chunk of every image stays in L2: min and max of
+      // two rows, which vectorises across edges, where a per-edge sort or
+      // selection branches unpredictably on every comparison. With
+      // skipping, a second pass sorts the kept values (the others as +inf)
+      // and takes the middle of the kept ones.
+      constexpr size_t kChunk = 256;
+      const size_t total = 4 * band_edges;
+      for (size_t c0 = 0; c0 < total; c0 += kChunk) {
+        const size_t chunk = std::min(kChunk, total - c0);
+        auto row = [&](int i) { return &values[size_t(i) * total + c0]; };
+        if (skipping) {
+          // The kept count per edge, and the skipped values out of the way.
+          for (size_t x = 0; x < chunk; ++x) chunk_count[x] = 0;
+          for (int i = 0; i < n_images; ++i) {
+            const uint8_t* f = &kept_flags[size_t(i) * total + c0];
+            const float* v = row(i);
+            float* k = &chunk_values[size_t(i) * kChunk];
+            for (size_t x = 0; x < chunk; ++x) {
+              k[x] = f[x] ? v[x] : HUGE_VALF;
+              chunk_count[x] += f[x];
+            }
+          }
+          for (const auto& [a, b] : network) {
+            float* u = &chunk_values[size_t(a) * kChunk];
+            float* w = &chunk_values[size_t(b) * kChunk];
+            for (size_t x = 0; x < chunk; ++x) {
+              const float lo = std::min(u[x], w[x]), hi = std::max(u[x], w[x]);
+              u[x] = lo, w[x] = hi;
+            }
+          }
+        }
+        for (const auto& [a, b] : network) {
+          float* u = row(a);
+          float* w = row(b);
+          for (size_t x = 0; x < chunk; ++x) {
+            const float lo = std::min(u[x], w[x]), hi = std::max(u[x], w[x]);
+            u[x] = lo, w[x] = hi;
+          }
+        }
+        const float* mid = row(n_images / 2);
+        const float* below = row((n_images - 1) / 2);
+        for (size_t x = 0; x < chunk; ++x) {
+          float w = (n_images & 1) ? mid[x] : 0.5f * (below[x] + mid[x]);
+          const int k = skipping ? chunk_count[x] : 0;
+          if (k > 0) {
+            const float m = chunk_values[size_t(k / 2) * kChunk + x];
+            w = (k & 1) ? m : 0.5f * (chunk_values[size_t(k / 2 - 1) * kChunk + x] + m);
+          }
+          acc_all[c0 + x] = w;
+        }
+      }
+    }
     // The band's final weights, emitted in edge-id order (pixel, direction)
     // so that the stable sort breaks ties the documented way.
     for (int y = y0; y < y1; ++y) {
@@ -409,17 +476,7 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
           const size_t e = dir * band_edges + local;
           float w;
           if (median) {
-            int n = 0;
-            if (skipping) {
-              for (int i = 0; i < n_images; ++i) {
-                const size_t at = (size_t(i) * 4) * band_edges + e;
-                if (kept_flags[at]) gather[n++] = values[at];
-              }
-            }
-            if (n == 0) {
-              for (int i = 0; i < n_images; ++i) gather[n++] = values[(size_t(i) * 4) * band_edges + e];
-            }
-            w = Median(gather.data(), n);
+            w = acc_all[e];
           } else if (skipping && kept_count[e] > 0) {
             w = metric == StackMetric::kMean ? acc_kept[e] / kept_count[e] : acc_kept[e];
           } else {
