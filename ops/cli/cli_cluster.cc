@@ -96,13 +96,9 @@ int RunCluster(const std::vector<std::string>& argv) {
   const seg::HacResult hac = seg::ClusterRegions(input, o);
   if (!hac.ok()) throw Failure(labels_path + ": " + hac.message);
 
-  // Cluster ids in the merged image: 1..C; a lookup by label id.
   uint32_t max_label = 0;
   for (uint32_t l : strips.label_ids) max_label = std::max(max_label, l);
-  std::vector<uint32_t> cluster_of_label(size_t(max_label) + 1, 0);
-  for (int r = 0; r < strips.num_regions(); ++r) cluster_of_label[strips.label_ids[r]] = hac.cluster_of_region[r] + 1;
-  seg::LabelImage merged{labels.width, labels.height, std::vector<uint32_t>(labels.pixels())};
-  for (size_t p = 0; p < labels.pixels(); ++p) merged.labels[p] = cluster_of_label[labels.labels[p]];
+  const seg::LabelImage merged = seg::MergeLabels(labels, strips, hac.cluster_of_region);
   if (out) seg::WriteLabelImage(*out, merged);
 
   if (viz) {

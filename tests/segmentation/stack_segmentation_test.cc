@@ -330,6 +330,8 @@ TEST(RegionStrips, MeansPerImageAndMeanImageColour) {
   EXPECT_EQ(s.strips, (std::vector<double>{1, 0, 0, 0, 0, 0, 0, 0, 1, 0.2, 0.2, 0.2}));
   EXPECT_DOUBLE_EQ(s.mean_colour[0][0], 0.5);
   EXPECT_DOUBLE_EQ(s.mean_colour[1][2], 0.6);
+  const LabelImage merged = MergeLabels(LabelImage{3, 1, {2, 0, 1}}, s, {0, 0});
+  EXPECT_EQ(merged.labels, (std::vector<uint32_t>{1, 0, 1}));
   LabelImage wrong{3, 1, {1, 1, 1}};
   EXPECT_FALSE(ComputeRegionStrips(wrong, std::vector<RgbImage>{a}, &s, &error));
   EXPECT_NE(error.find("3x1"), std::string::npos);

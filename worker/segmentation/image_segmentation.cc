@@ -315,7 +315,8 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   }
   std::vector<float> chunk_values(median && skipping ? size_t(256) * n_images : 0);
   std::vector<int> chunk_count(median && skipping ? 256 : 0);
-  const std::vector<std::pair<int, int>> network = median ? SortingNetwork(n_images) : std::vector<std::pair<int, int>>{};
+  const std::vector<std::pair<int, int>> network =
+      median ? SortingNetwork(n_images) : std::vector<std::pair<int, int>>{};
 
   internal::LargeVector<uint64_t> items;
   items.reserve(num_pixels * 4);

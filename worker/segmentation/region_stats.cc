@@ -1,5 +1,6 @@
 #include "worker/segmentation/region_stats.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace matscan::segmentation {
@@ -61,6 +62,20 @@ bool ComputeRegionStrips(const LabelImage& labels, std::span<const RgbImage> ima
     }
   }
   return true;
+}
+
+LabelImage MergeLabels(const LabelImage& labels, const RegionStrips& strips,
+                       const std::vector<uint32_t>& cluster_of_region) {
+  uint32_t max_label = 0;
+  for (uint32_t l : strips.label_ids) max_label = std::max(max_label, l);
+  std::vector<uint32_t> cluster_of_label(size_t(max_label) + 1, 0);
+  for (int r = 0; r < strips.num_regions(); ++r) cluster_of_label[strips.label_ids[r]] = cluster_of_region[r] + 1;
+  LabelImage merged{labels.width, labels.height, std::vector<uint32_t>(labels.pixels(), 0)};
+  for (size_t p = 0; p < labels.pixels(); ++p) {
+    const uint32_t l = labels.labels[p];
+    if (l < cluster_of_label.size()) merged.labels[p] = cluster_of_label[l];
+  }
+  return merged;
 }
 
 RgbImage MeanImage(std::span<const RgbImage> images) {

@@ -34,6 +34,12 @@ struct RegionStrips {
 bool ComputeRegionStrips(const LabelImage& labels, std::span<const RgbImage> images, RegionStrips* out,
                          std::string* error);
 
+// The merged label image of a clustering: every pixel of region r gets
+// cluster_of_region[r] + 1 (clusters 1..C), label 0 stays 0. `strips` names
+// the regions (label_ids) the clustering was computed on.
+LabelImage MergeLabels(const LabelImage& labels, const RegionStrips& strips,
+                       const std::vector<uint32_t>& cluster_of_region);
+
 // The pixel-wise mean of the stack (Fig. 5-2), rounded. Images of equal size.
 RgbImage MeanImage(std::span<const RgbImage> images);
 
