@@ -194,6 +194,21 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
           const HacResult condensed = ClusterRegions(in, o);
           ASSERT_TRUE(condensed.ok()) << condensed.message;
           ASSERT_EQ(condensed.cluster_of_region, ref) << "condensed, trial " << trial;
+          // The merge list is a dendrogram: every merge joins two clusters
+          // that exist and were not merged yet; for complete and average
+          // linkage the distances never decrease.
+          std::vector<uint8_t> alive(size_t(n) + fast.merges.size(), 0);
+          std::fill(alive.begin(), alive.begin() + n, 1);
+          for (size_t m = 0; m < fast.merges.size(); ++m) {
+            const HacMerge& g = fast.merges[m];
+            ASSERT_LT(g.a, n + m);
+            ASSERT_LT(g.b, n + m);
+            ASSERT_TRUE(alive[g.a] && alive[g.b]) << "merge " << m;
+            alive[g.a] = alive[g.b] = 0;
+            alive[n + m] = 1;
+            if (m > 0 && l != Linkage::kCentroid) ASSERT_GE(g.distance, fast.merges[m - 1].distance);
+          }
+          EXPECT_EQ(fast.merges.size(), size_t(n) - fast.num_clusters);
           ++compared;
           nontrivial += fast.num_clusters > 1 && fast.num_clusters < static_cast<uint32_t>(n);
         }
