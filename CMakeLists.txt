@@ -32,7 +32,7 @@ find_package(SQLite3 REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(Ceres REQUIRED)
 find_package(OpenSSL REQUIRED)   # SHA-256 of stored frames
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs structured_light)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ximgproc structured_light)
 # PCL pulls VTK, whose MPI target needs the C language (enabled in project()).
 find_package(PCL REQUIRED COMPONENTS common kdtree search features surface io)
 # The rig: the controller (libmodbus), the camera endpoint (ZeroMQ; cppzmq is

@@ -26,7 +26,9 @@ set_source_files_properties(reflectance/lobe_kernel.cc PROPERTIES COMPILE_OPTION
 
 add_subdirectory(image)
 add_subdirectory(geometry)
+# Image-stack segmentation and HAC region merging (thesis ch. 2.1.2, 4, 5).
+add_subdirectory(segmentation)
 
 # The worker library: everything a worker process runs.
 add_library(matscan_worker INTERFACE)
-target_link_libraries(matscan_worker INTERFACE matscan_reflectance matscan_geometry)
+target_link_libraries(matscan_worker INTERFACE matscan_reflectance matscan_geometry matscan_segmentation)

@@ -28,5 +28,7 @@ int RunDemo(const std::vector<std::string>& args);
 int RunDataset(const std::vector<std::string>& args);
 int RunExportCloud(const std::vector<std::string>& args);
 int RunObservations(const std::vector<std::string>& args);
+int RunSegment(const std::vector<std::string>& args);
+int RunCluster(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

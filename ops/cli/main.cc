@@ -20,6 +20,8 @@ const std::vector<Command>& Commands() {
       {"dataset", "turn a capture directory into the capture Dataset (3D points, observations)", RunDataset},
       {"export-cloud", "write a Dataset's point cloud as PLY", RunExportCloud},
       {"observations", "write the observations of a Dataset's points (input of fit)", RunObservations},
+      {"segment", "segment an image stack into likely-same-material regions", RunSegment},
+      {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
   };
   return commands;
 }
