@@ -206,7 +206,9 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
             ASSERT_TRUE(alive[g.a] && alive[g.b]) << "merge " << m;
             alive[g.a] = alive[g.b] = 0;
             alive[n + m] = 1;
-            if (m > 0 && l != Linkage::kCentroid) ASSERT_GE(g.distance, fast.merges[m - 1].distance);
+            if (m > 0 && l != Linkage::kCentroid) {
+              ASSERT_GE(g.distance, fast.merges[m - 1].distance);
+            }
           }
           EXPECT_EQ(fast.merges.size(), size_t(n) - fast.num_clusters);
           ++compared;
