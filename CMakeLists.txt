@@ -31,10 +31,13 @@ find_package(Protobuf REQUIRED)   # FindProtobuf: Debian ships no config package
 find_package(SQLite3 REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(Ceres REQUIRED)
-# The simulated rig: gray-code patterns and PNGs (OpenCV), the controller (libmodbus),
-# the camera endpoint (ZeroMQ; cppzmq is the header-only zmq.hpp).
-find_package(OpenCV REQUIRED COMPONENTS core imgcodecs structured_light)
-find_package(PNG REQUIRED)  # the camera's fast PNG encoder (rig_agent/sim/image_io.cc)
+find_package(OpenSSL REQUIRED)   # SHA-256 of stored frames
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ximgproc structured_light)
+# PCL pulls VTK, whose MPI target needs the C language (enabled in project()).
+find_package(PCL REQUIRED COMPONENTS common kdtree search features surface io)
+find_package(PNG REQUIRED)  # the simulated camera's fast PNG encoder (rig_agent/sim/image_io.cc)
+# The rig: the controller (libmodbus), the camera endpoint (ZeroMQ; cppzmq is
+# the header-only zmq.hpp).
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)

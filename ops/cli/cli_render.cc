@@ -29,7 +29,7 @@ const char kHelp[] =
     "  --gt DIR         also write the ground truth: material.png part.png depth.png normal.png\n"
     "                   (16-bit ids, depth in 0.1 mm) and ground_truth.pb\n"
     "  --calibration F  also write the calibration the frame was rendered with (.txtpb/.json/.pb)\n"
-    "  --exposure MS    exposure in ms (default: the sensor's reference exposure)\n"
+    "  --exposure MS    exposure in ms (default: the calibration's reference exposure)\n"
     "  --size WxH       render at another size (intrinsics scaled), e.g. 640x480\n"
     "  --seed N         noise seed (default 0)\n"
     "  --noise-free     no shot or read noise\n"

@@ -15,7 +15,7 @@ target_include_directories(matscan_render PRIVATE ${OpenCV_INCLUDE_DIRS})
 add_library(matscan_rig_sim rig_model.cc modbus_server.cc camera_server.cc rig_sim.cc)
 target_link_libraries(matscan_rig_sim
   PUBLIC matscan_render
-  PRIVATE PkgConfig::MODBUS PkgConfig::ZMQ Threads::Threads)
+  PRIVATE matscan_args PkgConfig::MODBUS PkgConfig::ZMQ Threads::Threads)
 
 add_executable(matscan-rig-sim rig_sim_main.cc)
-target_link_libraries(matscan-rig-sim PRIVATE matscan_rig_sim)
+target_link_libraries(matscan-rig-sim PRIVATE matscan_rig_sim matscan_args)

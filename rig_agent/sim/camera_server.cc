@@ -137,7 +137,7 @@ void CameraServer::Loop() {
     } else if (!std::isfinite(request.exposure_ms()) || request.exposure_ms() < 0 ||
                request.exposure_ms() > options_.max_exposure_ms) {
       error = "exposure_ms must be in 0.." + std::to_string(static_cast<int>(options_.max_exposure_ms)) +
-              " (0 = the sensor's reference exposure)";
+              " (0 = the calibration's reference exposure)";
     }
     reply.set_request_id(request.request_id());
     if (error.empty()) {

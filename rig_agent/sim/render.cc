@@ -722,7 +722,8 @@ Frame Renderer::Render(const RigView& view, bool with_truth) {
   }
 
   const Sensor& sensor = m.scene.sensor();
-  const double exposure = view.exposure_ms > 0 ? view.exposure_ms / sensor.reference_exposure_ms() : 1.0;
+  const double exposure =
+      view.exposure_ms > 0 ? view.exposure_ms / m.scene.calibration().reference_exposure_ms() : 1.0;
   const bool noisy = !view.noise_free && !sensor.noise_free();
   const double max_value = std::pow(2.0, sensor.bit_depth()) - 1;
   const double inv_full_well = 1.0 / sensor.full_well(), read2 = sensor.read_noise() * sensor.read_noise();
@@ -810,7 +811,7 @@ GroundTruth Renderer::TruthMessage(const RigView& view, const GroundTruthMaps& m
     s->set_pattern(static_cast<uint32_t>(p.pattern));
     s->set_weight(p.weight);
   }
-  gt.set_exposure_ms(view.exposure_ms > 0 ? view.exposure_ms : m.scene.sensor().reference_exposure_ms());
+  gt.set_exposure_ms(view.exposure_ms > 0 ? view.exposure_ms : m.scene.calibration().reference_exposure_ms());
   for (const MaterialEval& e : m.materials) gt.add_materials(e.name);
   for (const CompiledPart& p : m.parts) {
     GroundTruthPart* part = gt.add_parts();

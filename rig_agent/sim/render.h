@@ -61,7 +61,7 @@ struct RigView {
   std::vector<double> light_levels;
   // Empty: the projector is off.
   std::vector<ProjectorShowing> projector;
-  // 0 = the sensor's reference exposure.
+  // 0 = the calibration's reference exposure.
   double exposure_ms = 0;
   uint64_t noise_seed = 0;
   // No shot or read noise (the scene's sensor.noise_free also turns it off).

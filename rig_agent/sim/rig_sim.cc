@@ -16,6 +16,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "ops/cli/args.h"
 #include "proto/message_io.h"
 #include "rig_agent/sim/camera_server.h"
 #include "rig_agent/sim/modbus_server.h"
@@ -59,69 +60,10 @@ const char kHelp[] =
     "  matscan-rig-sim --scene shoe.txtpb --stall-probability 0.2 --busy-probability 0.05\n\n"
     "exit status: 0 stopped by signal or quit, 1 bad scene or cannot bind, 2 bad usage\n";
 
-class UsageError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
+using cli::UsageError;
 
-// --flag value pairs (and --flag=value); every flag takes a value but --verbose and --help.
-class Flags {
- public:
-  explicit Flags(const std::vector<std::string>& args) {
-    for (size_t i = 0; i < args.size(); ++i) {
-      std::string a = args[i];
-      if (a.rfind("--", 0) != 0) throw UsageError("unexpected argument '" + a + "'");
-      std::string value;
-      const size_t eq = a.find('=');
-      if (eq != std::string::npos) {
-        value = a.substr(eq + 1);
-        a = a.substr(0, eq);
-      } else if (a == "--verbose" || a == "--help") {
-        value = "1";
-      } else {
-        if (i + 1 >= args.size()) throw UsageError(a + " needs a value");
-        value = args[++i];
-      }
-      if (!values_.emplace(a, value).second) throw UsageError(a + " given twice");
-    }
-  }
-  std::optional<std::string> Take(const std::string& flag) {
-    auto it = values_.find(flag);
-    if (it == values_.end()) return std::nullopt;
-    std::string v = it->second;
-    values_.erase(it);
-    return v;
-  }
-  double Double(const std::string& flag, double fallback) {
-    const auto v = Take(flag);
-    if (!v) return fallback;
-    char* end = nullptr;
-    errno = 0;
-    const double d = std::strtod(v->c_str(), &end);
-    if (v->empty() || *end || errno == ERANGE || !std::isfinite(d)) {
-      throw UsageError(flag + ": '" + *v + "' is not a number");
-    }
-    return d;
-  }
-  long long Int(const std::string& flag, long long fallback) {
-    const auto v = Take(flag);
-    if (!v) return fallback;
-    char* end = nullptr;
-    errno = 0;
-    const long long n = std::strtoll(v->c_str(), &end, 10);
-    if (v->empty() || *end || errno == ERANGE) throw UsageError(flag + ": '" + *v + "' is not an integer");
-    return n;
-  }
-  void Finish() {
-    if (!values_.empty()) throw UsageError("unknown flag " + values_.begin()->first);
-  }
-
- private:
-  std::map<std::string, std::string> values_;
-};
-
-double Probability(Flags& flags, const std::string& flag) {
-  const double p = flags.Double(flag, 0);
+double Probability(cli::Args& args, const std::string& flag) {
+  const double p = args.Double(flag, 0);
   if (!(p >= 0 && p <= 1)) throw UsageError(flag + " must be in 0..1");
   return p;
 }
@@ -139,103 +81,85 @@ std::string Describe(const RigSnapshot& s) {
 
 }  // namespace
 
-int RunRigSim(const std::vector<std::string>& args) {
-  for (const std::string& a : args) {
-    if (a == "--help" || a == "-h") {
-      std::fputs(kHelp, stdout);
-      return 0;
+int RunRigSim(const std::vector<std::string>& argv) {
+  if (cli::PrintHelpIfAsked(argv, kHelp)) return 0;
+  cli::Args args(argv);
+  const std::string scene_path = args.Require("--scene");
+  const std::string modbus_address = args.Value("--modbus", "127.0.0.1:0");
+  const std::string camera_endpoint = args.Value("--camera", "tcp://127.0.0.1:*");
+  const double time_scale = args.Double("--time-scale", 1.0);
+  if (!(time_scale > 0 && time_scale <= 1000)) throw UsageError("--time-scale must be in (0, 1000]");
+  uint32_t width = 0, height = 0;
+  if (const auto size = args.Value("--size")) {
+    char x = 0, extra = 0;
+    if (std::sscanf(size->c_str(), "%u%c%u%c", &width, &x, &height, &extra) != 3 || x != 'x' || !width || !height ||
+        width > 16384 || height > 16384) {
+      throw UsageError("--size: '" + *size + "' is not WIDTHxHEIGHT");
     }
   }
-  std::unique_ptr<Renderer> renderer;
-  std::unique_ptr<RigModel> model;
-  std::unique_ptr<ModbusServer> modbus;
-  std::unique_ptr<CameraServer> camera;
-  double estop_after = -1;
-  try {
-    Flags flags(args);
-    const auto scene_path = flags.Take("--scene");
-    if (!scene_path) throw UsageError("--scene is required");
-    const std::string modbus_address = flags.Take("--modbus").value_or("127.0.0.1:0");
-    const std::string camera_endpoint = flags.Take("--camera").value_or("tcp://127.0.0.1:*");
-    const double time_scale = flags.Double("--time-scale", 1.0);
-    if (!(time_scale > 0 && time_scale <= 1000)) throw UsageError("--time-scale must be in (0, 1000]");
-    uint32_t width = 0, height = 0;
-    if (const auto size = flags.Take("--size")) {
-      char x = 0, extra = 0;
-      if (std::sscanf(size->c_str(), "%u%c%u%c", &width, &x, &height, &extra) != 3 || x != 'x' || !width ||
-          !height || width > 16384 || height > 16384) {
-        throw UsageError("--size: '" + *size + "' is not WIDTHxHEIGHT");
-      }
-    }
-    const long long threads = flags.Int("--threads", 0);
-    if (threads < 0 || threads > 256) throw UsageError("--threads must be in 0..256");
-    const long long seed_flag = flags.Int("--seed", -1);
-    const double initial_angle = flags.Double("--initial-angle", -1);
-    const std::string frame_log = flags.Take("--frame-log").value_or("");
-    const std::string calibration_out = flags.Take("--write-calibration").value_or("");
-    const long long max_clients = flags.Int("--max-clients", 16);
-    const bool verbose = flags.Take("--verbose").has_value();
-    ModbusFaults faults;
-    faults.drop_probability = Probability(flags, "--drop-probability");
-    faults.delay_probability = Probability(flags, "--delay-probability");
-    faults.delay_ms = flags.Double("--delay-ms", 1500);
-    faults.busy_probability = Probability(flags, "--busy-probability");
-    const double stall = Probability(flags, "--stall-probability");
-    estop_after = flags.Double("--estop-after", -1);
-    flags.Finish();
+  const long long threads = args.Int("--threads", 0);
+  if (threads < 0 || threads > 256) throw UsageError("--threads must be in 0..256");
+  const long long seed_flag = args.Int("--seed", -1);
+  const double initial_angle = args.Double("--initial-angle", -1);
+  const std::string frame_log = args.Value("--frame-log", "");
+  const std::string calibration_out = args.Value("--write-calibration", "");
+  const long long max_clients = args.Int("--max-clients", 16);
+  const bool verbose = args.Flag("--verbose");
+  ModbusFaults faults;
+  faults.drop_probability = Probability(args, "--drop-probability");
+  faults.delay_probability = Probability(args, "--delay-probability");
+  faults.delay_ms = args.Double("--delay-ms", 1500);
+  faults.busy_probability = Probability(args, "--busy-probability");
+  const double stall = Probability(args, "--stall-probability");
+  const double estop_after = args.Double("--estop-after", -1);
+  args.Finish();
 
-    const size_t colon = modbus_address.rfind(':');
-    if (colon == std::string::npos) throw UsageError("--modbus: '" + modbus_address + "' is not HOST:PORT");
-    ModbusServerOptions modbus_options;
-    modbus_options.host = modbus_address.substr(0, colon);
-    char* end = nullptr;
-    const long port = std::strtol(modbus_address.c_str() + colon + 1, &end, 10);
-    if (*end || colon + 1 == modbus_address.size()) throw UsageError("--modbus: bad port in '" + modbus_address + "'");
-    modbus_options.port = static_cast<int>(port);
-    modbus_options.max_clients = static_cast<int>(max_clients);
-    modbus_options.verbose = verbose;
-    if (std::string e = modbus_options.Check(); !e.empty()) throw UsageError("--modbus: " + e);
+  const size_t colon = modbus_address.rfind(':');
+  if (colon == std::string::npos) throw UsageError("--modbus: '" + modbus_address + "' is not HOST:PORT");
+  ModbusServerOptions modbus_options;
+  modbus_options.host = modbus_address.substr(0, colon);
+  char* end = nullptr;
+  const long port = std::strtol(modbus_address.c_str() + colon + 1, &end, 10);
+  if (*end || colon + 1 == modbus_address.size()) throw UsageError("--modbus: bad port in '" + modbus_address + "'");
+  modbus_options.port = static_cast<int>(port);
+  modbus_options.max_clients = static_cast<int>(max_clients);
+  modbus_options.verbose = verbose;
+  if (std::string e = modbus_options.Check(); !e.empty()) throw UsageError("--modbus: " + e);
 
-    const Scene scene = LoadScene(*scene_path, width, height);  // SceneError: exit 1
-    if (!calibration_out.empty()) WriteMessage(calibration_out, scene.calibration());
-    const uint64_t seed = seed_flag >= 0 ? static_cast<uint64_t>(seed_flag) : scene.seed();
-    faults.seed = seed + 1;
-    modbus_options.faults = faults;
-    if (std::string e = faults.Check(); !e.empty()) throw UsageError("fault flags: " + e);
+  // From here on a failure is the scene's or the machine's: exit 1.
+  const Scene scene = LoadScene(scene_path, width, height);
+  if (!calibration_out.empty()) WriteMessage(calibration_out, scene.calibration());
+  const uint64_t seed = seed_flag >= 0 ? static_cast<uint64_t>(seed_flag) : scene.seed();
+  faults.seed = seed + 1;
+  modbus_options.faults = faults;
+  if (std::string e = faults.Check(); !e.empty()) throw UsageError("fault flags: " + e);
 
-    RenderOptions render_options;
-    render_options.threads = static_cast<int>(threads);
-    render_options.keep_linear = false;  // the camera sends pixels only
-    renderer = std::make_unique<Renderer>(scene, render_options);
+  RenderOptions render_options;
+  render_options.threads = static_cast<int>(threads);
+  render_options.keep_linear = false;  // the camera sends pixels only
+  Renderer renderer(scene, render_options);
 
-    RigModelOptions model_options;
-    model_options.lights = scene.calibration().lights_size();
-    model_options.patterns = renderer->pattern_count();
-    model_options.time_scale = time_scale;
-    model_options.projector_settle_ms = scene.controller().projector_settle_ms();
-    model_options.initial_angle_deg = initial_angle >= 0 ? initial_angle : scene.controller().initial_angle_deg();
-    model_options.light_ramp_ms = static_cast<uint16_t>(scene.controller().light_ramp_ms());
-    model_options.stall_probability = stall;
-    model_options.seed = seed;
-    if (std::string e = model_options.Check(); !e.empty()) throw UsageError(e);
-    const auto start = std::chrono::steady_clock::now();
-    model = std::make_unique<RigModel>(model_options, [start] {
-      return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    });
+  RigModelOptions model_options;
+  model_options.lights = scene.calibration().lights_size();
+  model_options.patterns = renderer.pattern_count();
+  model_options.time_scale = time_scale;
+  model_options.projector_settle_ms = scene.controller().projector_settle_ms();
+  model_options.initial_angle_deg = initial_angle >= 0 ? initial_angle : scene.controller().initial_angle_deg();
+  model_options.light_ramp_ms = static_cast<uint16_t>(scene.controller().light_ramp_ms());
+  model_options.stall_probability = stall;
+  model_options.seed = seed;
+  if (std::string e = model_options.Check(); !e.empty()) throw UsageError(e);
+  const auto start = std::chrono::steady_clock::now();
+  RigModel rig(model_options, [start] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  });
 
-    modbus = std::make_unique<ModbusServer>(model.get(), modbus_options);
-    CameraServerOptions camera_options;
-    camera_options.endpoint = camera_endpoint;
-    camera_options.frame_log = frame_log;
-    camera_options.seed = seed;
-    camera = std::make_unique<CameraServer>(model.get(), renderer.get(), camera_options);
-  } catch (const UsageError& e) {
-    std::fprintf(stderr, "matscan-rig-sim: %s (see matscan-rig-sim --help)\n", e.what());
-    return 2;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "matscan-rig-sim: %s\n", e.what());
-    return 1;
-  }
+  ModbusServer modbus(&rig, modbus_options);
+  CameraServerOptions camera_options;
+  camera_options.endpoint = camera_endpoint;
+  camera_options.frame_log = frame_log;
+  camera_options.seed = seed;
+  CameraServer camera(&rig, &renderer, camera_options);
 
   ::signal(SIGPIPE, SIG_IGN);
   struct sigaction action {};
@@ -243,7 +167,7 @@ int RunRigSim(const std::vector<std::string>& args) {
   ::sigaction(SIGINT, &action, nullptr);
   ::sigaction(SIGTERM, &action, nullptr);
 
-  std::printf("modbus %s\ncamera %s\n", modbus->endpoint().c_str(), camera->endpoint().c_str());
+  std::printf("modbus %s\ncamera %s\n", modbus.endpoint().c_str(), camera.endpoint().c_str());
   std::fflush(stdout);
 
   const auto started = std::chrono::steady_clock::now();
@@ -253,7 +177,7 @@ int RunRigSim(const std::vector<std::string>& args) {
   while (!g_stop) {
     if (!estop_done &&
         std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count() >= estop_after) {
-      model->SetEmergencyStop(true);
+      rig.SetEmergencyStop(true);
       estop_done = true;
       std::fprintf(stderr, "matscan-rig-sim: emergency stop pressed (--estop-after)\n");
     }
@@ -277,25 +201,25 @@ int RunRigSim(const std::vector<std::string>& args) {
       if (word == "quit" || word == "exit") {
         g_stop = true;
       } else if (word == "estop" && (arg == "on" || arg == "off")) {
-        model->SetEmergencyStop(arg == "on");
+        rig.SetEmergencyStop(arg == "on");
         std::printf("ok estop %s\n", arg.c_str());
       } else if (word == "stall") {
-        model->StallNow();
+        rig.StallNow();
         std::printf("ok stall\n");
       } else if (word == "drop") {
-        modbus->DropAllConnections();
+        modbus.DropAllConnections();
         std::printf("ok drop\n");
       } else if (word == "status") {
-        const ModbusServerStats s = modbus->stats();
+        const ModbusServerStats s = modbus.stats();
         std::printf(
             "ok %s; modbus connections %llu refused %llu requests %llu exceptions %llu other_unit %llu "
             "malformed %llu dropped %llu delayed %llu busy %llu; captures %llu\n",
-            Describe(model->Snapshot()).c_str(), static_cast<unsigned long long>(s.connections),
+            Describe(rig.Snapshot()).c_str(), static_cast<unsigned long long>(s.connections),
             static_cast<unsigned long long>(s.refused_clients), static_cast<unsigned long long>(s.requests),
             static_cast<unsigned long long>(s.exceptions), static_cast<unsigned long long>(s.other_unit),
             static_cast<unsigned long long>(s.malformed), static_cast<unsigned long long>(s.dropped),
             static_cast<unsigned long long>(s.delayed), static_cast<unsigned long long>(s.busy_injected),
-            static_cast<unsigned long long>(camera->captures()));
+            static_cast<unsigned long long>(camera.captures()));
       } else {
         std::printf("error unknown command '%s' (estop on|off, stall, drop, status, quit)\n", word.c_str());
       }
@@ -303,8 +227,8 @@ int RunRigSim(const std::vector<std::string>& args) {
     }
     if (pending.size() > 4096) pending.clear();
   }
-  camera->Stop();
-  modbus->Stop();
+  camera.Stop();
+  modbus.Stop();
   return 0;
 }
 

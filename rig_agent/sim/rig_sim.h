@@ -9,7 +9,9 @@
 namespace matscan {
 
 // Runs the program with argv[1..]: parses the flags, serves until SIGINT,
-// SIGTERM or "quit" on stdin, returns the exit code (0, 1 failure, 2 usage).
+// SIGTERM or "quit" on stdin and returns 0. Throws cli::UsageError for bad
+// usage (exit 2 under cli::RunProgram) and any other exception for a bad
+// scene or an address it cannot bind (exit 1).
 int RunRigSim(const std::vector<std::string>& args);
 
 }  // namespace matscan

@@ -1,7 +1,5 @@
 // matscan-rig-sim: the simulated rig (rig_agent/sim/rig_sim.h).
-#include <string>
-#include <vector>
-
+#include "ops/cli/args.h"
 #include "rig_agent/sim/rig_sim.h"
 
-int main(int argc, char** argv) { return matscan::RunRigSim(std::vector<std::string>(argv + 1, argv + argc)); }
+int main(int argc, char** argv) { return matscan::cli::RunProgram("matscan-rig-sim", matscan::RunRigSim, argc, argv); }

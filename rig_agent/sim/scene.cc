@@ -191,7 +191,7 @@ Scene ResolveScene(const Scene& in, const std::string& base_dir, const std::stri
   // Defaults made explicit, so everything downstream reads one value.
   Sensor* sensor = s.mutable_sensor();
   if (sensor->bit_depth() == 0) sensor->set_bit_depth(SceneDefaults::kBitDepth);
-  if (!sensor->has_reference_exposure_ms()) sensor->set_reference_exposure_ms(SceneDefaults::kReferenceExposureMs);
+  if (cal->reference_exposure_ms() == 0) cal->set_reference_exposure_ms(SceneDefaults::kReferenceExposureMs);
   if (!sensor->has_full_well()) sensor->set_full_well(SceneDefaults::kFullWell);
   if (!sensor->has_read_noise()) sensor->set_read_noise(SceneDefaults::kReadNoise);
   if (!s.projector_light().has_intensity()) {
@@ -288,8 +288,8 @@ std::string ValidateScene(const Scene& s) {
 
   const Sensor& sensor = s.sensor();
   if (sensor.bit_depth() != 8 && sensor.bit_depth() != 16) return "sensor.bit_depth must be 8 or 16";
-  if (!(Finite(sensor.reference_exposure_ms()) && sensor.reference_exposure_ms() > 0)) {
-    return "sensor.reference_exposure_ms must be > 0";
+  if (!(Finite(cal.reference_exposure_ms()) && cal.reference_exposure_ms() > 0)) {
+    return "calibration.reference_exposure_ms must be > 0";
   }
   if (!(Finite(sensor.full_well()) && sensor.full_well() > 0)) return "sensor.full_well must be > 0";
   if (!(Finite(sensor.read_noise()) && sensor.read_noise() >= 0 && sensor.read_noise() < 1)) {

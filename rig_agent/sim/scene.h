@@ -41,7 +41,7 @@ std::string ValidateScene(const Scene& resolved);
 // Default values of the optional settings, applied where a scene leaves them 0.
 struct SceneDefaults {
   static constexpr unsigned kBitDepth = 8;
-  static constexpr double kReferenceExposureMs = 10;
+  static constexpr double kReferenceExposureMs = 10;  // calibration.reference_exposure_ms, as the agent reads 0
   static constexpr double kFullWell = 20000;
   static constexpr double kReadNoise = 0.002;
   static constexpr double kProjectorIntensity = 4;

@@ -391,12 +391,12 @@ TEST(RenderTest, ExposureScalesAndTheSensorClipsAtWhite) {
   RigView base;
   base.light_levels = {0.1};
   RigView doubled = base;
-  doubled.exposure_ms = 2 * s.sensor().reference_exposure_ms();
+  doubled.exposure_ms = 2 * s.calibration().reference_exposure_ms();
   const Frame a = renderer.Render(base), b = renderer.Render(doubled);
   for (size_t i = 0; i < a.linear.size(); ++i) ASSERT_NEAR(b.linear[i], 2 * a.linear[i], 1e-6 + 1e-6 * a.linear[i]);
   RigView blinding = base;
   blinding.light_levels = {1.0};
-  blinding.exposure_ms = 1000 * s.sensor().reference_exposure_ms();
+  blinding.exposure_ms = 1000 * s.calibration().reference_exposure_ms();
   const Frame c = renderer.Render(blinding, true);
   int white = 0;
   for (size_t i = 0; i < c.pixels.size(); ++i) {
