@@ -9,3 +9,6 @@ target_link_libraries(matscan_rig_agent
 
 add_executable(matscan-rig-agent main.cc)
 target_link_libraries(matscan-rig-agent PRIVATE matscan_rig_agent matscan_args)
+
+# The simulated rig the agent is tested against.
+add_subdirectory(sim)

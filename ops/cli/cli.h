@@ -30,5 +30,6 @@ int RunExportCloud(const std::vector<std::string>& args);
 int RunObservations(const std::vector<std::string>& args);
 int RunSegment(const std::vector<std::string>& args);
 int RunCluster(const std::vector<std::string>& args);
+int RunRender(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

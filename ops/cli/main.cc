@@ -22,6 +22,7 @@ const std::vector<Command>& Commands() {
       {"observations", "write the observations of a Dataset's points (input of fit)", RunObservations},
       {"segment", "segment an image stack into likely-same-material regions", RunSegment},
       {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
+      {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
   };
   return commands;
 }
