@@ -90,37 +90,6 @@ std::string EncodePng(const Frame& frame, int compression) {
   return out;
 }
 
-DecodedImage DecodePng(const std::string& png) {
-  const cv::Mat raw(1, static_cast<int>(png.size()), CV_8UC1, const_cast<char*>(png.data()));
-  cv::Mat m;
-  try {
-    m = cv::imdecode(raw, cv::IMREAD_UNCHANGED);
-  } catch (const cv::Exception& e) {
-    throw ImageIoError(std::string("not a decodable PNG: ") + e.what());
-  }
-  if (m.empty()) throw ImageIoError("not a decodable PNG");
-  const int channels = m.channels();
-  if (channels != 1 && channels != 3 && channels != 4) throw ImageIoError("PNG has an unusual channel count");
-  if (m.depth() != CV_8U && m.depth() != CV_16U) throw ImageIoError("PNG is neither 8 nor 16 bits");
-  DecodedImage out;
-  out.width = m.cols;
-  out.height = m.rows;
-  out.bit_depth = m.depth() == CV_16U ? 16 : 8;
-  out.channels = channels;
-  out.pixels.resize(static_cast<size_t>(m.cols) * m.rows * 3);
-  for (int y = 0; y < m.rows; ++y) {
-    for (int x = 0; x < m.cols; ++x) {
-      uint16_t* o = &out.pixels[(static_cast<size_t>(y) * m.cols + x) * 3];
-      for (int c = 0; c < 3; ++c) {
-        // BGR(A) in memory; grey repeats its one channel.
-        const int src = channels == 1 ? 0 : 2 - c;
-        o[c] = out.bit_depth == 16 ? m.ptr<uint16_t>(y)[x * channels + src] : m.ptr<uint8_t>(y)[x * channels + src];
-      }
-    }
-  }
-  return out;
-}
-
 void WriteFramePng(const std::string& path, const Frame& frame, int compression) {
   WriteBytes(path, EncodePng(frame, compression));
 }

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "rig_agent/sim/render.h"
+#include "worker/image/png.h"
 
 namespace matscan {
 
@@ -20,13 +21,8 @@ class ImageIoError : public std::runtime_error {
 // 0..9 (1 is fast; noisy images hardly compress further).
 std::string EncodePng(const Frame& frame, int compression = 1);
 
-// A decoded PNG, RGB interleaved (grey images are expanded), 8 or 16 bits.
-struct DecodedImage {
-  int width = 0, height = 0, bit_depth = 8, channels = 3;
-  std::vector<uint16_t> pixels;
-};
-// Throws ImageIoError when `png` is not a PNG of 1, 3 or 4 channels.
-DecodedImage DecodePng(const std::string& png);
+// Decoding is worker/image/png.h's image::DecodePng (one PNG reader in the
+// project); the camera's frames come back as image::Image.
 
 // Writes the frame as a PNG (atomically). Throws ImageIoError.
 void WriteFramePng(const std::string& path, const Frame& frame, int compression = 3);

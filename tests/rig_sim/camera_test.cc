@@ -97,13 +97,13 @@ double LoggedNumber(const std::string& log, const std::string& field, int line_f
 }
 
 // RMS difference (in 8-bit levels) between a captured PNG and a frame.
-double Rms(const DecodedImage& a, const Frame& b) {
+double Rms(const image::Image& a, const Frame& b) {
   double sum = 0;
-  for (size_t i = 0; i < a.pixels.size(); ++i) {
-    const double d = a.pixels[i] - b.pixels[i];
+  for (size_t i = 0; i < a.rgb.size(); ++i) {
+    const double d = a.rgb[i] - b.pixels[i];
     sum += d * d;
   }
-  return std::sqrt(sum / a.pixels.size());
+  return std::sqrt(sum / a.rgb.size());
 }
 
 Frame Local(double angle, std::vector<double> levels, std::vector<ProjectorShowing> projector = {}) {
@@ -144,7 +144,7 @@ TEST(CameraTest, ATriggerMidMoveRendersTheIntermediateAngle) {
   EXPECT_LT(angle * 100, after + 1);
   EXPECT_GT(angle, 5);
   EXPECT_LT(angle, 85);
-  const DecodedImage image = DecodePng(moving.png());
+  const image::Image image = image::DecodePng(moving.png(), "PNG");
   EXPECT_EQ(image.width, 96);
   // It shows that angle: within noise of a local render there, far from the ends.
   const double here = Rms(image, Local(angle, {1.0}));
@@ -156,7 +156,7 @@ TEST(CameraTest, ATriggerMidMoveRendersTheIntermediateAngle) {
   // Once in position, the frame is the target's.
   ASSERT_TRUE(rig.WaitStatus(kInPosition, kInPosition, 5));
   const CaptureReply done = camera.Capture(3);
-  EXPECT_LT(Rms(DecodePng(done.png()), Local(90, {1.0})), 2.5);
+  EXPECT_LT(Rms(image::DecodePng(done.png(), "PNG"), Local(90, {1.0})), 2.5);
   EXPECT_NEAR(LoggedNumber(log, "angle_deg"), 90, 1e-9);
 }
 
@@ -168,7 +168,7 @@ TEST(CameraTest, LightsAtTheirRampedLevelsAndTheProjectorsPattern) {
   // Dark: nothing on.
   CaptureReply r = camera.Capture(10);
   ASSERT_EQ(r.error(), "");
-  EXPECT_LT(Rms(DecodePng(r.png()), Local(30, {})), 1.5);  // at its power-up angle
+  EXPECT_LT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {})), 1.5);  // at its power-up angle
   // Mid-ramp: the frame shows the light at the level it has reached.
   ASSERT_EQ(rig.Write(24, 3000), 1);
   ASSERT_EQ(rig.Write(16, 1000), 1);
@@ -183,8 +183,8 @@ TEST(CameraTest, LightsAtTheirRampedLevelsAndTheProjectorsPattern) {
   const double actual = std::stod(last.substr(at + 17));
   EXPECT_GT(actual, 0.1);
   EXPECT_LT(actual, 0.9);
-  EXPECT_LT(Rms(DecodePng(r.png()), Local(30, {actual})), 2.0);
-  EXPECT_GT(Rms(DecodePng(r.png()), Local(30, {1.0})), 4.0);
+  EXPECT_LT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {actual})), 2.0);
+  EXPECT_GT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {1.0})), 4.0);
   // The projector's pattern, once settled.
   ASSERT_EQ(rig.Write(24, 0), 1);
   ASSERT_EQ(rig.Coil(0, false), 1);
@@ -192,8 +192,8 @@ TEST(CameraTest, LightsAtTheirRampedLevelsAndTheProjectorsPattern) {
   ASSERT_EQ(rig.Coil(8, true), 1);
   ASSERT_TRUE(rig.WaitStatus(kProjectorSettled | kLightsSettled, kProjectorSettled | kLightsSettled, 2));
   r = camera.Capture(12);
-  EXPECT_LT(Rms(DecodePng(r.png()), Local(30, {}, {{9, 1.0}})), 2.0);
-  EXPECT_GT(Rms(DecodePng(r.png()), Local(30, {}, {{10, 1.0}})), 3.0);
+  EXPECT_LT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {}, {{9, 1.0}})), 2.0);
+  EXPECT_GT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {}, {{10, 1.0}})), 3.0);
 }
 
 TEST(CameraTest, ExposureScalesTheFrame) {
@@ -203,13 +203,13 @@ TEST(CameraTest, ExposureScalesTheFrame) {
   ASSERT_EQ(rig.Write(24, 0), 1);
   ASSERT_EQ(rig.Write(16, 300), 1);
   ASSERT_EQ(rig.Coil(0, true), 1);
-  const DecodedImage normal = DecodePng(camera.Capture(1).png());
-  const DecodedImage longer = DecodePng(camera.Capture(2, 20).png());  // twice the reference
+  const image::Image normal = image::DecodePng(camera.Capture(1).png(), "PNG");
+  const image::Image longer = image::DecodePng(camera.Capture(2, 20).png(), "PNG");  // twice the reference
   double a = 0, b = 0;
-  for (size_t i = 0; i < normal.pixels.size(); ++i) {
-    if (longer.pixels[i] >= 250) continue;
-    a += normal.pixels[i];
-    b += longer.pixels[i];
+  for (size_t i = 0; i < normal.rgb.size(); ++i) {
+    if (longer.rgb[i] >= 250) continue;
+    a += normal.rgb[i];
+    b += longer.rgb[i];
   }
   EXPECT_NEAR(b / a, 2.0, 0.05);
 }
@@ -229,7 +229,7 @@ TEST(CameraTest, BadRequestsGetAnErrorReplyAndServingGoesOn) {
   EXPECT_EQ(r.error(), "");
   EXPECT_EQ(r.request_id(), 7u);
   EXPECT_GT(r.png().size(), 100u);
-  EXPECT_EQ(DecodePng(r.png()).channels, 3);
+  EXPECT_EQ(image::DecodePng(r.png(), "PNG").channels, 3);
 }
 
 }  // namespace

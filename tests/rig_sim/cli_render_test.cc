@@ -38,7 +38,7 @@ TEST_F(CliRenderTest, WritesTheFrameGroundTruthAndCalibration) {
   ASSERT_EQ(RunRender("--scene " + scene_ + " --angle 30 --light 1 3 --level 600 --size 160x120 --out " +
                 File("f.png") + " --gt " + File("gt") + " --calibration " + File("cal.json") + " --threads 2"),
             0);
-  const DecodedImage image = DecodePng(ReadFileToString(File("f.png")));
+  const image::Image image = image::DecodePng(ReadFileToString(File("f.png")), "PNG");
   EXPECT_EQ(image.width, 160);
   EXPECT_EQ(image.height, 120);
   EXPECT_EQ(image.channels, 3);

@@ -408,12 +408,12 @@ TEST(ImageIoTest, PngsKeepChannelOrderAndDepth) {
     f.bit_depth = bits;
     const uint16_t top = bits == 8 ? 255 : 65535;
     f.pixels = {top, 0, 0, 0, top, 0, 0, 0, top, 1, 2, 3, 7, 8, 9, top, top, top};
-    const DecodedImage d = DecodePng(EncodePng(f));
+    const image::Image d = image::DecodePng(EncodePng(f), "PNG");
     EXPECT_EQ(d.bit_depth, bits);
     EXPECT_EQ(d.channels, 3);
-    EXPECT_EQ(d.pixels, f.pixels);
+    EXPECT_EQ(d.rgb, f.pixels);
   }
-  EXPECT_THROW(DecodePng("not a png"), ImageIoError);
+  EXPECT_THROW(image::DecodePng("not a png", "PNG"), image::ImageError);
 }
 
 TEST(ImageIoTest, GroundTruthFilesMatchTheMaps) {
@@ -430,12 +430,12 @@ TEST(ImageIoTest, GroundTruthFilesMatchTheMaps) {
   EXPECT_EQ(back.width(), 160u);
   EXPECT_EQ(back.materials(0), "wood");
   EXPECT_EQ(back.parts(0).name(), "ball");
-  const DecodedImage material = DecodePng(ReadFileToString(dir.File("material.png")));
+  const image::Image material = image::DecodePng(ReadFileToString(dir.File("material.png")), "PNG");
   EXPECT_EQ(material.bit_depth, 16);
   EXPECT_EQ(material.channels, 1);
-  for (size_t i = 0; i < f.truth.material_id.size(); ++i) ASSERT_EQ(material.pixels[3 * i], f.truth.material_id[i]);
-  const DecodedImage depth = DecodePng(ReadFileToString(dir.File("depth.png")));
-  for (size_t i = 0; i < f.truth.depth.size(); ++i) ASSERT_NEAR(depth.pixels[3 * i] / 1e4, f.truth.depth[i], 1e-4);
+  for (size_t i = 0; i < f.truth.material_id.size(); ++i) ASSERT_EQ(material.rgb[3 * i], f.truth.material_id[i]);
+  const image::Image depth = image::DecodePng(ReadFileToString(dir.File("depth.png")), "PNG");
+  for (size_t i = 0; i < f.truth.depth.size(); ++i) ASSERT_NEAR(depth.rgb[3 * i] / 1e4, f.truth.depth[i], 1e-4);
 }
 
 }  // namespace

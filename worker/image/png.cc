@@ -29,6 +29,7 @@ Image DecodePng(const std::string& bytes, const std::string& what) {
   out.width = rgb.cols;
   out.height = rgb.rows;
   out.bit_depth = rgb.depth() == CV_16U ? 16 : 8;
+  out.channels = m.channels();
   out.rgb.resize(out.pixels() * 3);
   for (int y = 0; y < rgb.rows; ++y) {
     uint16_t* dst = &out.rgb[3 * static_cast<size_t>(y) * out.width];

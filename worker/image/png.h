@@ -18,6 +18,7 @@ class ImageError : public std::runtime_error {
 struct Image {
   int width = 0, height = 0;
   int bit_depth = 8;             // 8 or 16
+  int channels = 3;              // in the file: 1 (grey, expanded), 3, or 4 (alpha dropped)
   std::vector<uint16_t> rgb;     // r g b per pixel, row-major
 
   size_t pixels() const { return static_cast<size_t>(width) * height; }
