@@ -1,0 +1,331 @@
+// The rig agent against the simulated rig: real matscan-rig-sim and
+// matscan-rig-agent processes on loopback, ephemeral ports, time-scaled
+// physics. What each frame shows is read from the simulator's frame log (its
+// ground truth), what the agent wrote from its manifest.
+
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <thread>
+
+#include "capture.pb.h"
+#include "proto/message_io.h"
+#include "storage/checksum.h"
+#include "tests/rig_sim/sim_process.h"
+
+namespace matscan {
+namespace {
+namespace fs = std::filesystem;
+using testing::SimProcess;
+
+// A matscan-rig-agent run: stdout and stderr to files, stopped by its pid.
+class Agent {
+ public:
+  Agent(const std::vector<std::string>& args, const std::string& dir) : out_(dir + "/agent.out"), err_(dir + "/agent.err") {
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, 1, out_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&actions, 2, err_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    std::vector<std::string> all = {MATSCAN_RIG_AGENT_PATH};
+    all.insert(all.end(), args.begin(), args.end());
+    std::vector<char*> argv;
+    for (std::string& a : all) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    if (posix_spawn(&pid_, argv[0], &actions, nullptr, argv.data(), environ) != 0) {
+      throw std::runtime_error("cannot start matscan-rig-agent");
+    }
+    posix_spawn_file_actions_destroy(&actions);
+  }
+  ~Agent() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+  }
+  void Signal(int sig) { kill(pid_, sig); }
+  int Wait() {
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  }
+  std::string out() const { return ReadFileToString(out_); }
+  std::string err() const { return ReadFileToString(err_); }
+
+ private:
+  pid_t pid_ = -1;
+  std::string out_, err_;
+};
+
+std::string Scene(const std::string& name) { return std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/" + name; }
+
+// A number from one line of the frame log (flat JSON).
+double Field(const std::string& line, const std::string& key) {
+  const size_t at = line.find("\"" + key + "\": ");
+  if (at == std::string::npos) return std::nan("");
+  return std::strtod(line.c_str() + at + key.size() + 4, nullptr);
+}
+std::vector<std::string> List(const std::string& line, const std::string& key) {
+  const size_t at = line.find("\"" + key + "\": [");
+  std::vector<std::string> out;
+  if (at == std::string::npos) return out;
+  const size_t start = at + key.size() + 5, end = line.find(']', start);
+  std::stringstream s(line.substr(start, end - start));
+  std::string item;
+  while (std::getline(s, item, ',')) out.push_back(item.substr(item.find_first_not_of(' ')));
+  return out;
+}
+
+class AgentSim : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("matscan_agent_sim_" + std::to_string(::getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override {
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
+  std::string Path(const std::string& name) const { return (fs::path(dir_) / name).string(); }
+  std::string WritePlan(const std::string& text) {
+    const std::string path = Path("plan.txtpb");
+    std::ofstream(path) << text;
+    return path;
+  }
+  std::vector<std::string> AgentArgs(const SimProcess& sim, const std::string& plan, const std::string& out,
+                                     std::vector<std::string> extra = {}) {
+    std::vector<std::string> a = {"--rig", sim.modbus_host() + ":" + std::to_string(sim.modbus_port()),
+                                  "--camera", sim.camera(), "--plan", plan, "--calibration", Path("cal.txtpb"),
+                                  "--object", "thing", "--out", out, "--spool", Path("spool")};
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  }
+  CaptureManifest Spooled() {
+    CaptureManifest m;
+    ReadMessage(Path("spool/thing/capture.txtpb"), &m);
+    return m;
+  }
+  // Every light coil and the projector are off (read back over Modbus).
+  void ExpectEverythingOff(const SimProcess& sim) {
+    testing::RigClient rig(sim.modbus_host(), sim.modbus_port());
+    uint8_t coils[9];
+    ASSERT_EQ(modbus_read_bits(rig.ctx(), 0, 9, coils), 9);
+    for (int i = 0; i < 9; ++i) EXPECT_EQ(coils[i], 0) << (i < 8 ? "light " + std::to_string(i) : "projector");
+  }
+  std::vector<std::string> SimArgs(const std::string& scene, const std::string& size, std::vector<std::string> extra = {}) {
+    std::vector<std::string> a = {"--scene", Scene(scene), "--size", size, "--time-scale", "0.02",
+                                  "--write-calibration", Path("cal.txtpb"), "--frame-log", Path("frames.jsonl")};
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  }
+  std::string dir_;
+};
+
+// Every frame was taken at the planned angle (within 0.05 degrees),
+// stationary, with exactly the planned light on at its level - or the planned
+// pattern with every light off - and the rig was left dark.
+TEST_F(AgentSim, EveryFrameShowsWhatThePlanSays) {
+  SimProcess sim(SimArgs("swatch_wood.txtpb", "96x72"));
+  const std::string plan = WritePlan(
+      "angles_deg: [0, 135]\n"
+      "lights { light: 1 level: 700 }\n"
+      "lights { light: 3 level: 1000 }\n");
+  Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.state(), CaptureManifest::COMPLETE);
+  ASSERT_EQ(m.frames_size(), 2 * (2 + 40 + 2));
+  std::map<uint64_t, std::string> log;
+  std::ifstream in(Path("frames.jsonl"));
+  for (std::string line; std::getline(in, line);) log[static_cast<uint64_t>(Field(line, "request_id"))] = line;
+  for (const CapturedFrame& f : m.frames()) {
+    ASSERT_TRUE(log.count(f.request_id())) << f.file();
+    const std::string& shown = log[f.request_id()];
+    const double planned = m.plan().angles_deg(static_cast<int>(f.view()));
+    double gap = std::fmod(std::abs(Field(shown, "angle_deg") - planned), 360.0);
+    gap = std::min(gap, 360 - gap);
+    EXPECT_LE(gap, 0.05) << f.file();
+    EXPECT_EQ(Field(shown, "velocity_deg_s"), 0) << f.file();
+    EXPECT_EQ(static_cast<int>(Field(shown, "status")) & 8, 8) << f.file() << ": not IN_POSITION";
+    EXPECT_EQ(Field(shown, "fault_code"), 0);
+    const std::vector<std::string> on = List(shown, "light_on"), levels = List(shown, "light_levels");
+    for (size_t i = 0; i < on.size(); ++i) {
+      const bool want = f.kind() == CapturedFrame::LIGHT && i == f.light();
+      EXPECT_EQ(on[i] == "true", want) << f.file() << " light " << i;
+      EXPECT_NEAR(std::stod(levels[i]), want ? f.level() / 1000.0 : 0.0, 1e-9) << f.file() << " light " << i;
+    }
+    const bool projector = shown.find("\"projector_on\": true") != std::string::npos;
+    if (f.kind() == CapturedFrame::PATTERN) {
+      EXPECT_TRUE(projector) << f.file();
+      EXPECT_EQ(Field(shown, "projector_pattern"), f.pattern()) << f.file();
+      // Settled: the pattern shown alone at full weight (dark shows nothing).
+      const std::string settled = f.pattern() == 0 ? "\"projector_shown\": []"
+                                                   : "\"projector_shown\": [{\"pattern\": " + std::to_string(f.pattern()) +
+                                                         ", \"weight\": 1}]";
+      EXPECT_NE(shown.find(settled), std::string::npos) << shown;
+    } else {
+      EXPECT_FALSE(projector) << f.file();
+    }
+    EXPECT_EQ(Sha256Hex(ReadFileToString(Path("capture/" + f.file()))), f.sha256());
+  }
+  ExpectEverythingOff(sim);
+}
+
+std::string LightsOnlyPlan(int angles) {
+  std::string plan = "skip_structured_light: true\nangles_deg: [";
+  for (int i = 0; i < angles; ++i) plan += (i ? ", " : "") + std::to_string(360.0 * i / angles);
+  return plan + "]\nlights { light: 0 level: 1000 }\nlights { light: 2 level: 600 }\nlights { light: 4 level: 1000 }\n";
+}
+
+// Faults the rig recovers from: the capture completes.
+TEST_F(AgentSim, RecoversFromBusyDroppedAndDelayedReplies) {
+  struct Case {
+    std::vector<std::string> sim_flags;
+    std::vector<std::string> agent_flags;
+  };
+  const std::vector<Case> cases = {
+      {{"--busy-probability", "0.2"}, {}},
+      {{"--drop-probability", "0.05"}, {}},
+      {{"--delay-probability", "0.05", "--delay-ms", "700"}, {"--timeout-ms", "300"}},
+  };
+  int k = 0;
+  for (const Case& c : cases) {
+    SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", c.sim_flags));
+    const std::string plan = WritePlan(LightsOnlyPlan(3));
+    const std::string out = Path("capture" + std::to_string(k++));
+    Agent agent(AgentArgs(sim, plan, out, c.agent_flags), dir_);
+    EXPECT_EQ(agent.Wait(), 0) << c.sim_flags[0] << ": " << agent.err();
+    CaptureManifest m;
+    ReadMessage(out + "/capture.txtpb", &m);
+    EXPECT_EQ(m.state(), CaptureManifest::COMPLETE) << c.sim_flags[0];
+    EXPECT_EQ(m.frames_size(), 9) << c.sim_flags[0];
+    ExpectEverythingOff(sim);
+    fs::remove_all(Path("spool"));
+  }
+}
+
+// Faults that end the capture: stall and emergency stop. Lights off, the
+// spool says ABORTED with the device's reason, nothing is written to --out.
+TEST_F(AgentSim, StallAndEmergencyStopAbortSafely) {
+  struct Case {
+    std::vector<std::string> sim_flags;
+    std::string reason;
+  };
+  for (const Case& c : std::vector<Case>{{{"--stall-probability", "1"}, "stall"},
+                                         {{"--estop-after", "0.4"}, "emergency stop"}}) {
+    SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", c.sim_flags));
+    const std::string plan = WritePlan(LightsOnlyPlan(8));
+    Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+    EXPECT_EQ(agent.Wait(), 1) << c.reason;
+    const std::string err = agent.err();
+    EXPECT_NE(err.find(c.reason), std::string::npos) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+    const CaptureManifest m = Spooled();
+    EXPECT_EQ(m.state(), CaptureManifest::ABORTED);
+    EXPECT_NE(m.abort_reason().find(c.reason), std::string::npos) << m.abort_reason();
+    for (const CapturedFrame& f : m.frames()) {
+      EXPECT_EQ(Sha256Hex(ReadFileToString(Path("spool/thing/" + f.file()))), f.sha256());
+    }
+    EXPECT_FALSE(fs::exists(Path("capture")));
+    ExpectEverythingOff(sim);
+    fs::remove_all(Path("spool"));
+  }
+}
+
+// An agent that stops talking (here: stopped by SIGSTOP) trips the
+// controller's watchdog: the rig switches the lights off by itself and the
+// agent, when it wakes, aborts with the watchdog's reason.
+TEST_F(AgentSim, WatchdogSwitchesTheRigOffWhenTheAgentHangs) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
+  const std::string plan = WritePlan(LightsOnlyPlan(8));
+  Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= 2) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  agent.Signal(SIGSTOP);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1200));
+  ExpectEverythingOff(sim);  // the watchdog did it
+  agent.Signal(SIGCONT);
+  EXPECT_EQ(agent.Wait(), 1);
+  EXPECT_NE(agent.err().find("watchdog"), std::string::npos) << agent.err();
+  EXPECT_EQ(Spooled().state(), CaptureManifest::ABORTED);
+}
+
+// An agent killed mid-capture resumes where it stopped; an interrupted one
+// (SIGINT) switches everything off and leaves the capture to resume.
+TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
+  const std::string plan = WritePlan(LightsOnlyPlan(8));
+  auto wait_frames = [&](int n) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= n) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    FAIL() << "the agent did not reach " << n << " frames";
+  };
+  {
+    Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+    wait_frames(4);
+    agent.Signal(SIGKILL);
+    agent.Wait();
+  }
+  EXPECT_EQ(Spooled().state(), CaptureManifest::IN_PROGRESS);
+  EXPECT_FALSE(fs::exists(Path("capture")));
+  {
+    Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+    wait_frames(10);
+    agent.Signal(SIGINT);
+    EXPECT_EQ(agent.Wait(), 1);
+    EXPECT_NE(agent.err().find("interrupted"), std::string::npos) << agent.err();
+    ExpectEverythingOff(sim);
+  }
+  const int kept = Spooled().frames_size();
+  EXPECT_EQ(Spooled().state(), CaptureManifest::IN_PROGRESS);
+  Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  EXPECT_NE(agent.out().find(std::to_string(kept) + " resumed"), std::string::npos) << agent.out();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.state(), CaptureManifest::COMPLETE);
+  EXPECT_EQ(m.frames_size(), 24);
+  for (const CapturedFrame& f : m.frames()) {
+    EXPECT_EQ(Sha256Hex(ReadFileToString(Path("capture/" + f.file()))), f.sha256());
+  }
+}
+
+TEST_F(AgentSim, RefusesAControllerItCannotReachAndBadPlans) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
+  {
+    Agent agent({"--rig", "127.0.0.1:1", "--camera", sim.camera(), "--plan", WritePlan(LightsOnlyPlan(1)), "--object",
+                 "thing", "--out", Path("capture"), "--spool", Path("spool"), "--timeout-ms", "100"},
+                dir_);
+    EXPECT_EQ(agent.Wait(), 1);
+    EXPECT_NE(agent.err().find("cannot connect"), std::string::npos) << agent.err();
+  }
+  {
+    Agent agent(AgentArgs(sim, WritePlan("lights { light: 9 level: 10 }\n"), Path("capture")), dir_);
+    EXPECT_EQ(agent.Wait(), 1);
+    EXPECT_NE(agent.err().find("lights[0].light"), std::string::npos) << agent.err();
+  }
+  {
+    Agent agent(AgentArgs(sim, WritePlan(LightsOnlyPlan(1)), Path("capture"), {"--bogus"}), dir_);
+    EXPECT_EQ(agent.Wait(), 2);
+  }
+}
+
+}  // namespace
+}  // namespace matscan
