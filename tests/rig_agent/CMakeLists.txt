@@ -8,3 +8,14 @@ target_compile_definitions(matscan_agent_sim_test PRIVATE
   MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
   MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(matscan_agent_sim_test matscan-rig-sim matscan-rig-agent)
+
+# Whole scans of the scene library against the renderer's ground truth.
+matscan_add_test(matscan_scan_test SOURCES scan_test.cc
+  LIBS matscan_proto matscan_geometry matscan_render matscan_scene PkgConfig::MODBUS
+  LABELS slow)
+target_compile_definitions(matscan_scan_test PRIVATE
+  MATSCAN_RIG_SIM_PATH="$<TARGET_FILE:matscan-rig-sim>"
+  MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>"
+  MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(matscan_scan_test matscan-rig-sim matscan-rig-agent matscan)

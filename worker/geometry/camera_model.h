@@ -22,6 +22,8 @@ class PinholeDevice {
   int width() const { return width_; }
   int height() const { return height_; }
   const Eigen::Vector3d& center() const { return center_; }
+  // Metres per pixel at depth 1 (1 / focal length, the mean of x and y).
+  double pixel_angle() const { return 2.0 / (fx_ + fy_); }
   // The optical axis in the rig frame.
   Eigen::Vector3d axis() const { return rotation_.col(2); }
 

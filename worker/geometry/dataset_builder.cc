@@ -4,6 +4,7 @@
 #include <cmath>
 #include <map>
 #include <stdexcept>
+#include <unordered_map>
 
 #include "proto/message_io.h"
 #include "storage/checksum.h"
@@ -46,6 +47,7 @@ struct ViewFrames {
 
 std::string DatasetOptions::Check() const {
   if (!(min_height >= 0)) return "min_height must be >= 0";
+  if (outlier_neighbours < 0 || !(outlier_std_devs > 0)) return "outlier_neighbours must be >= 0 and outlier_std_devs > 0";
   for (const std::string& e : {decode.Check(), triangulation.Check(), fusion.Check(), surface.Check(),
                                visibility.Check()}) {
     if (!e.empty()) return e;
@@ -151,6 +153,7 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   std::vector<std::vector<Eigen::Vector3d>> object_points;
   std::vector<double> angles;
   std::vector<const ViewFrames*> view_frames;
+  std::vector<std::vector<float>> measured_depth;
   DatasetReport local;
   DatasetReport& rep = report ? *report : local;
   rep = DatasetReport();
@@ -167,6 +170,25 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
     const Correspondences c = DecodeGrayCode(codes, frames[v.white], frames[v.dark], projector.width(),
                                              projector.height(), options.decode);
     const std::vector<ViewPoint> points = Triangulate(c, camera, projector, options.triangulation);
+    // What this view measured, per camera pixel: the depth of the point its
+    // projector pixel triangulated to (visibility confirms against it).
+    {
+      std::unordered_map<int32_t, float> depth_of;
+      depth_of.reserve(points.size());
+      for (const ViewPoint& p : points) {
+        Eigen::Vector2d px;
+        double z;
+        if (camera.Project(p.position, &px, &z)) depth_of[p.projector_pixel] = static_cast<float>(z);
+      }
+      std::vector<float> measured(c.projector_pixel.size(), 0.0f);
+      for (size_t k = 0; k < measured.size(); ++k) {
+        const int32_t pp = c.projector_pixel[k];
+        if (pp < 0) continue;
+        auto it = depth_of.find(pp);
+        if (it != depth_of.end()) measured[k] = it->second;
+      }
+      measured_depth.push_back(std::move(measured));
+    }
     std::vector<Eigen::Vector3d> obj;
     obj.reserve(points.size());
     for (const ViewPoint& p : points) {
@@ -186,8 +208,20 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   rep.decode_seconds = Since(t0);
 
   const auto t1 = Clock::now();
-  const FusedCloud cloud = FusePoints(object_points, options.fusion);
+  FusedCloud cloud = FusePoints(object_points, options.fusion);
   if (cloud.points.empty()) throw std::runtime_error(what + ": no 3D points (nothing decoded)");
+  if (options.outlier_neighbours > 0) {
+    const std::vector<bool> keep = InlierMask(cloud.points, options.outlier_neighbours, options.outlier_std_devs);
+    FusedCloud kept;
+    for (size_t i = 0; i < keep.size(); ++i) {
+      if (!keep[i]) continue;
+      kept.points.push_back(cloud.points[i]);
+      kept.view.push_back(cloud.view[i]);
+      kept.support.push_back(cloud.support[i]);
+    }
+    rep.outliers = cloud.points.size() - kept.points.size();
+    cloud = std::move(kept);
+  }
   std::vector<Eigen::Vector3d> viewpoints(cloud.points.size());
   for (size_t i = 0; i < cloud.points.size(); ++i) {
     viewpoints[i] = turntable.RigToObject(camera.center(), angles[cloud.view[i]]);
@@ -216,7 +250,7 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   for (size_t vi = 0; vi < angles.size(); ++vi) {
     const double angle = angles[vi];
     const ViewMapping mapping = VisiblePoints(cloud.points, surface.normals, surface.triangles, camera,
-                                              turntable, angle, options.visibility);
+                                              turntable, angle, options.visibility, &measured_depth[vi]);
     CameraView* view = out.add_views();
     view->set_turntable_angle_deg(angle);
     SetVec3(turntable.RigToObject(camera.center(), angle), view->mutable_camera_position());

@@ -26,6 +26,10 @@ struct DatasetOptions {
   // turntable_center normal to the axis), or below it, are the table, not the
   // object: dropped. Metres; 0 keeps them.
   double min_height = 0.002;
+  // Statistical outlier removal of the fused cloud (InlierMask): neighbours
+  // and the threshold in standard deviations; 0 neighbours turns it off.
+  int outlier_neighbours = 16;
+  double outlier_std_devs = 2.5;
   // Check every frame's SHA-256 against the manifest.
   bool verify_checksums = true;
   std::string Check() const;
@@ -40,6 +44,7 @@ struct DatasetReport {
   };
   std::vector<View> views;
   size_t fused_points = 0;
+  size_t outliers = 0;  // removed from the fused cloud
   size_t triangles = 0;
   double decode_seconds = 0, surface_seconds = 0, visibility_seconds = 0, total_seconds = 0;
 };

@@ -18,10 +18,10 @@ namespace matscan::geometry {
 struct DecodeOptions {
   // A pixel is lit by the projector when white - dark reaches this, as a
   // fraction of full scale (OpenCV's black threshold; shadows fail it).
-  double min_white_dark = 0.06;
+  double min_white_dark = 0.015;
   // A bit decodes when |pattern - inverse| reaches this fraction of full
   // scale (OpenCV's white threshold).
-  double min_bit_contrast = 0.02;
+  double min_bit_contrast = 0.008;
   std::string Check() const;
 };
 

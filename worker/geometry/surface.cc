@@ -1,6 +1,7 @@
 #include "worker/geometry/surface.h"
 
 #include <pcl/features/normal_3d_omp.h>
+#include <pcl/filters/statistical_outlier_removal.h>
 #include <pcl/point_types.h>
 #include <pcl/search/kdtree.h>
 #include <pcl/surface/gp3.h>
@@ -18,6 +19,24 @@ std::string SurfaceOptions::Check() const {
   if (mesh_neighbours < 3) return "mesh_neighbours must be >= 3";
   if (threads < 0) return "threads must be >= 0";
   return "";
+}
+
+std::vector<bool> InlierMask(const std::vector<Eigen::Vector3d>& points, int neighbours, double std_devs) {
+  std::vector<bool> keep(points.size(), true);
+  if (points.size() <= static_cast<size_t>(neighbours)) return keep;
+  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+  cloud->reserve(points.size());
+  for (const Eigen::Vector3d& p : points) {
+    cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  }
+  pcl::StatisticalOutlierRemoval<pcl::PointXYZ> sor(/*extract_removed_indices=*/true);
+  sor.setInputCloud(cloud);
+  sor.setMeanK(neighbours);
+  sor.setStddevMulThresh(std_devs);
+  pcl::PointCloud<pcl::PointXYZ> filtered;
+  sor.filter(filtered);
+  for (int i : *sor.getRemovedIndices()) keep[static_cast<size_t>(i)] = false;
+  return keep;
 }
 
 Surface EstimateSurface(const std::vector<Eigen::Vector3d>& points,

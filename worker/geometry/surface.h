@@ -23,6 +23,12 @@ struct SurfaceOptions {
   std::string Check() const;
 };
 
+// Statistical outlier removal (PCL): a point whose mean distance to its
+// `neighbours` nearest is more than `std_devs` standard deviations above the
+// cloud's mean is a stray (a mis-decoded pixel at a depth edge, a mixed
+// pixel). Returns, per point, whether to keep it.
+std::vector<bool> InlierMask(const std::vector<Eigen::Vector3d>& points, int neighbours, double std_devs);
+
 struct Surface {
   std::vector<Eigen::Vector3d> normals;              // unit, parallel to the points
   std::vector<std::array<uint32_t, 3>> triangles;    // indices into the points

@@ -9,6 +9,7 @@ namespace matscan::geometry {
 
 std::string VisibilityOptions::Check() const {
   if (!(depth_tolerance > 0)) return "depth_tolerance must be > 0";
+  if (!(tolerance_pixels >= 0)) return "tolerance_pixels must be >= 0";
   if (!(min_facing >= 0 && min_facing < 1)) return "min_facing must be in [0, 1)";
   return "";
 }
@@ -17,9 +18,12 @@ ViewMapping VisiblePoints(const std::vector<Eigen::Vector3d>& points,
                           const std::vector<Eigen::Vector3d>& normals,
                           const std::vector<std::array<uint32_t, 3>>& triangles,
                           const PinholeDevice& camera, const Turntable& turntable, double angle_deg,
-                          const VisibilityOptions& options) {
+                          const VisibilityOptions& options, const std::vector<float>* measured_depth) {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("visibility options: " + e);
   if (normals.size() != points.size()) throw std::invalid_argument("visibility: one normal per point");
+  if (measured_depth && measured_depth->size() != static_cast<size_t>(camera.width()) * camera.height()) {
+    throw std::invalid_argument("visibility: the measured depth map is not the camera's size");
+  }
   const int w = camera.width(), h = camera.height();
   const size_t n = points.size();
   std::vector<Eigen::Vector2d> pixel(n);
@@ -68,7 +72,8 @@ ViewMapping VisiblePoints(const std::vector<Eigen::Vector3d>& points,
     if (x < 0 || y < 0 || x >= w || y >= h) continue;
     const Eigen::Vector3d to_eye = (eye - points[i]).normalized();
     if (normals[i].dot(to_eye) <= options.min_facing) continue;
-    if (depth[i] > zbuf[static_cast<size_t>(y) * w + x] + options.depth_tolerance) continue;
+    const double tolerance = std::max(options.depth_tolerance, options.tolerance_pixels * camera.pixel_angle() * depth[i]);
+    if (depth[i] > zbuf[static_cast<size_t>(y) * w + x] + tolerance) continue;
     // Colours are sampled bilinearly: the four pixels around the point must
     // all show this surface, not the background or an occluding edge.
     const int x0 = static_cast<int>(std::floor(pixel[i].x())), y0 = static_cast<int>(std::floor(pixel[i].y()));
@@ -76,10 +81,22 @@ ViewMapping VisiblePoints(const std::vector<Eigen::Vector3d>& points,
     for (int dy = 0; on_surface && dy < 2; ++dy) {
       for (int dx = 0; on_surface && dx < 2; ++dx) {
         const float z = zbuf[static_cast<size_t>(y0 + dy) * w + x0 + dx];
-        on_surface = std::abs(z - depth[i]) <= options.depth_tolerance;
+        on_surface = std::abs(z - depth[i]) <= tolerance;
       }
     }
     if (!on_surface) continue;
+    if (measured_depth) {
+      bool confirmed = false;
+      for (int dy = -1; dy <= 1 && !confirmed; ++dy) {
+        for (int dx = -1; dx <= 1 && !confirmed; ++dx) {
+          const int xx = x + dx, yy = y + dy;
+          if (xx < 0 || yy < 0 || xx >= w || yy >= h) continue;
+          const float m = (*measured_depth)[static_cast<size_t>(yy) * w + xx];
+          confirmed = m > 0 && std::abs(m - depth[i]) <= tolerance;
+        }
+      }
+      if (!confirmed) continue;
+    }
     out.point_index.push_back(static_cast<uint32_t>(i));
     out.pixel.push_back(pixel[i]);
   }

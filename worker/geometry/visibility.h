@@ -16,8 +16,11 @@ namespace matscan::geometry {
 
 struct VisibilityOptions {
   // A point is hidden when the surface in front of it is nearer by more
-  // than this (metres).
+  // than this (metres), or by more than `tolerance_pixels` camera pixels'
+  // footprint at its depth, whichever is larger (a coarse camera measures
+  // depth coarsely).
   double depth_tolerance = 0.002;
+  double tolerance_pixels = 3;
   // The normal must face the camera: cos(normal, to camera) above this.
   double min_facing = 0.05;
   std::string Check() const;
@@ -29,11 +32,17 @@ struct ViewMapping {
 };
 
 // Points, normals and triangles in the object frame; the view is the table at
-// `angle_deg`.
+// `angle_deg`. `measured_depth`, when given (camera z per pixel, 0 where
+// this view measured nothing), must confirm a point: some pixel around its
+// projection measured its depth within the tolerance. That catches
+// occluders the mesh lacks (a surface too dark for the projector in every
+// view) at the price of the colours of surfaces this view saw in the
+// projector's shadow.
 ViewMapping VisiblePoints(const std::vector<Eigen::Vector3d>& points,
                           const std::vector<Eigen::Vector3d>& normals,
                           const std::vector<std::array<uint32_t, 3>>& triangles,
                           const PinholeDevice& camera, const Turntable& turntable, double angle_deg,
-                          const VisibilityOptions& options);
+                          const VisibilityOptions& options,
+                          const std::vector<float>* measured_depth = nullptr);
 
 }  // namespace matscan::geometry
