@@ -25,6 +25,7 @@ const char kDatasetHelp[] =
     "  --out F         the Dataset (.pb or .json; .pb is far smaller) (required)\n"
     "  --voxel M       fusion voxel edge in metres [0.001]\n"
     "  --min-height M  drop points within M of the table's surface (the table) [0.002]\n"
+    "  --normal-neighbours K  neighbours of each normal estimate [48]\n"
     "  --json          print the report as JSON\n\n"
     "example:\n"
     "  matscan dataset --capture scans/shoe-0001 --out shoe.pb\n\n"
@@ -69,6 +70,7 @@ int RunDataset(const std::vector<std::string>& argv) {
   geometry::DatasetOptions options;
   options.fusion.voxel_size = args.Double("--voxel", options.fusion.voxel_size);
   options.min_height = args.Double("--min-height", options.min_height);
+  options.surface.normal_neighbours = static_cast<int>(args.Int("--normal-neighbours", options.surface.normal_neighbours));
   const bool json = args.Flag("--json");
   args.Finish();
   if (std::string e = options.Check(); !e.empty()) throw UsageError(e);

@@ -5,6 +5,10 @@
 #include <map>
 #include <stdexcept>
 #include <unordered_map>
+#include <atomic>
+#include <exception>
+#include <mutex>
+#include <thread>
 
 #include "proto/message_io.h"
 #include "storage/checksum.h"
@@ -33,6 +37,31 @@ void Sample(const image::Image& im, const Eigen::Vector2d& px, float* rgb) {
                      (1 - fx) * fy * im.Linear(x0, y1, c) + fx * fy * im.Linear(x1, y1, c);
     rgb[c] = static_cast<float>(v);
   }
+}
+
+// Runs fn(0) .. fn(n - 1) on one thread per core; the first exception is
+// rethrown once all have finished.
+template <typename F>
+void ParallelFor(size_t n, F fn) {
+  const size_t workers = std::max<size_t>(1, std::min<size_t>(n, std::thread::hardware_concurrency()));
+  std::atomic<size_t> next{0};
+  std::exception_ptr failure;
+  std::mutex failure_mutex;
+  std::vector<std::thread> pool;
+  for (size_t w = 0; w < workers; ++w) {
+    pool.emplace_back([&] {
+      for (size_t i; (i = next++) < n;) {
+        try {
+          fn(i);
+        } catch (...) {
+          std::lock_guard<std::mutex> lock(failure_mutex);
+          if (!failure) failure = std::current_exception();
+        }
+      }
+    });
+  }
+  for (std::thread& t : pool) t.join();
+  if (failure) std::rethrow_exception(failure);
 }
 
 struct ViewFrames {
@@ -72,9 +101,10 @@ Dataset BuildDataset(const std::string& dir, const DatasetOptions& options, Data
                              CaptureManifest::State_Name(manifest.state()) +
                              (manifest.abort_reason().empty() ? "" : ": " + manifest.abort_reason()) + ")");
   }
-  std::vector<image::Image> frames;
-  frames.reserve(manifest.frames_size());
-  for (const CapturedFrame& f : manifest.frames()) {
+  // Read, verify and decode the frames in parallel.
+  std::vector<image::Image> frames(static_cast<size_t>(manifest.frames_size()));
+  ParallelFor(frames.size(), [&](size_t i) {
+    const CapturedFrame& f = manifest.frames(static_cast<int>(i));
     const std::string path = dir + "/" + f.file();
     std::string bytes;
     try {
@@ -86,11 +116,11 @@ Dataset BuildDataset(const std::string& dir, const DatasetOptions& options, Data
       throw std::runtime_error(path + ": checksum does not match the manifest (altered or corrupt frame)");
     }
     try {
-      frames.push_back(image::DecodePng(bytes, path));
+      frames[i] = image::DecodePng(bytes, path);
     } catch (const image::ImageError& e) {
       throw std::runtime_error(e.what());
     }
-  }
+  });
   return BuildDatasetFromFrames(manifest, frames, options, report);
 }
 
@@ -157,14 +187,26 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   DatasetReport local;
   DatasetReport& rep = report ? *report : local;
   rep = DatasetReport();
+  // Per view, independently: decode, triangulate, the measured depth, into
+  // the object frame. The views run in parallel, one per core.
+  struct ViewResult {
+    std::vector<Eigen::Vector3d> points;
+    std::vector<float> measured;
+    DatasetReport::View report;
+  };
+  std::vector<std::pair<uint32_t, const ViewFrames*>> todo;
   for (const auto& [index, v] : views) {
-    const double angle = v.angle_sum / v.angle_count;
-    const std::string view_name = what + " view " + std::to_string(index);
     if (v.white < 0 || v.dark < 0 || static_cast<int>(v.patterns.size()) != num_codes ||
         std::count(v.patterns.begin(), v.patterns.end(), -1) > 0) {
-      throw std::runtime_error(view_name + ": the gray-code sequence is incomplete (need dark, white and " +
+      throw std::runtime_error(what + " view " + std::to_string(index) +
+                               ": the gray-code sequence is incomplete (need dark, white and " +
                                std::to_string(num_codes) + " patterns)");
     }
+    todo.emplace_back(index, &v);
+  }
+  auto process = [&](const ViewFrames& v) {
+    ViewResult r;
+    const double angle = v.angle_sum / v.angle_count;
     std::vector<image::Image> codes;
     for (int k : v.patterns) codes.push_back(frames[k]);
     const Correspondences c = DecodeGrayCode(codes, frames[v.white], frames[v.dark], projector.width(),
@@ -172,38 +214,39 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
     const std::vector<ViewPoint> points = Triangulate(c, camera, projector, options.triangulation);
     // What this view measured, per camera pixel: the depth of the point its
     // projector pixel triangulated to (visibility confirms against it).
-    {
-      std::unordered_map<int32_t, float> depth_of;
-      depth_of.reserve(points.size());
-      for (const ViewPoint& p : points) {
-        Eigen::Vector2d px;
-        double z;
-        if (camera.Project(p.position, &px, &z)) depth_of[p.projector_pixel] = static_cast<float>(z);
-      }
-      std::vector<float> measured(c.projector_pixel.size(), 0.0f);
-      for (size_t k = 0; k < measured.size(); ++k) {
-        const int32_t pp = c.projector_pixel[k];
-        if (pp < 0) continue;
-        auto it = depth_of.find(pp);
-        if (it != depth_of.end()) measured[k] = it->second;
-      }
-      measured_depth.push_back(std::move(measured));
+    std::unordered_map<int32_t, float> depth_of;
+    depth_of.reserve(points.size());
+    for (const ViewPoint& p : points) {
+      Eigen::Vector2d px;
+      double z;
+      if (camera.Project(p.position, &px, &z)) depth_of[p.projector_pixel] = static_cast<float>(z);
     }
-    std::vector<Eigen::Vector3d> obj;
-    obj.reserve(points.size());
+    r.measured.assign(c.projector_pixel.size(), 0.0f);
+    for (size_t k = 0; k < r.measured.size(); ++k) {
+      const int32_t pp = c.projector_pixel[k];
+      if (pp < 0) continue;
+      auto it = depth_of.find(pp);
+      if (it != depth_of.end()) r.measured[k] = it->second;
+    }
+    r.points.reserve(points.size());
     for (const ViewPoint& p : points) {
       const Eigen::Vector3d q = turntable.RigToObject(p.position, angle);
       if (options.min_height > 0 && (q - center).dot(axis) < options.min_height) continue;  // the table
-      obj.push_back(q);
+      r.points.push_back(q);
     }
-    DatasetReport::View vr;
-    vr.angle_deg = angle;
-    vr.decoded_pixels = c.decoded();
-    vr.points = obj.size();
-    rep.views.push_back(vr);
-    object_points.push_back(std::move(obj));
-    angles.push_back(angle);
-    view_frames.push_back(&v);
+    r.report.angle_deg = angle;
+    r.report.decoded_pixels = c.decoded();
+    r.report.points = r.points.size();
+    return r;
+  };
+  std::vector<ViewResult> results(todo.size());
+  ParallelFor(todo.size(), [&](size_t i) { results[i] = process(*todo[i].second); });
+  for (size_t i = 0; i < todo.size(); ++i) {
+    rep.views.push_back(results[i].report);
+    object_points.push_back(std::move(results[i].points));
+    measured_depth.push_back(std::move(results[i].measured));
+    angles.push_back(results[i].report.angle_deg);
+    view_frames.push_back(todo[i].second);
   }
   rep.decode_seconds = Since(t0);
 
