@@ -535,24 +535,16 @@ struct StartLobe {
   double cxy, cz, n;
 };
 
-// Lobe shapes the initialisation tries: directions on the boundary of the
-// box (each lobe peaks at 1) - forward, upward, retro-reflective and grazing
-// - times exponents from broad to mirror-like.
-const std::vector<StartLobe>& LobeDictionary() {
-  static const std::vector<StartLobe> atoms = [] {
-    const double directions[][2] = {
-        {-1, 1},    {-0.75, 1}, {-0.5, 1}, {-0.25, 1}, {0, 1},   {0.5, 1},  {1, 1},   {-1, 0.5},
-        {-1, 0},    {-1, -0.5}, {-1, -1.5}, {1, 0.5},  {1, 0},   {1, -0.3}, {1, -1}};
-    std::vector<StartLobe> out;
-    for (const auto& d : directions) {
-      for (double n : {1.5, 3.0, 6.0, 12.0, 25.0, 50.0, 100.0, 200.0, 400.0, 800.0, 1600.0, 3200.0}) {
-        out.push_back({d[0], d[1], n});
-      }
-    }
-    return out;
-  }();
-  return atoms;
-}
+// Lobe shapes the initialisation tries (the dictionary of AddBestLobe).
+// Directions on the boundary of the box (each lobe peaks at 1) - forward,
+// upward, retro-reflective and grazing.
+constexpr double kDictionaryDirections[][2] = {
+    {-1, 1},  {-0.75, 1}, {-0.5, 1},  {-0.25, 1}, {0, 1},   {0.5, 1},  {1, 1},  {-1, 0.5},
+    {-1, 0},  {-1, -0.5}, {-1, -1.5}, {1, 0.5},   {1, 0},   {1, -0.3}, {1, -1}};
+// Exponents from broad to mirror-like, each twice the last: base^(2n) is
+// (base^n)^2, so a direction's whole ladder costs one exp and one log.
+constexpr double kDictionaryFirstExponent = 1.5;
+constexpr int kDictionaryExponents = 12;  // 1.5 .. 3072
 
 // Least squares of y on up to three columns per channel (free colours),
 // returning the residual sum of squares over the channels and the
@@ -577,7 +569,7 @@ bool IsLive(const std::vector<double>& theta, int i) {
   return theta[3 * i] != 0 || theta[3 * i + 1] != 0;
 }
 
-// One step of matching pursuit over LobeDictionary(): every candidate lobe is
+// One step of matching pursuit over the dictionary of lobe shapes: every candidate lobe is
 // scored with its own free colour next to the live lobes of `theta` and the
 // diffuse term; the best is put in the dead slot `slot`, folded into the
 // shared specular colour at its relative weight, and Levenberg-Marquardt
@@ -617,32 +609,38 @@ bool AddBestLobe(const ReducedProblem& reduced, const Samples& samples, int slot
   double best_rss = std::numeric_limits<double>::infinity();
   StartLobe best_atom{};
   double best_ratio = 0;
-  for (const StartLobe& atom : LobeDictionary()) {
-    kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), atom.cxy, atom.cz, atom.n,
-                 lobe.data(), log_base.data(), nullptr);
-    double aa = 0, af = 0, ad = 0;
-    Eigen::Vector3d ay = Eigen::Vector3d::Zero();
-    for (size_t k = 0; k < m; ++k) {
-      const double v = samples.w[k] * lobe[k];
-      aa += v * v;
-      af += v * fixed[k];
-      ad += v * diffuse[k];
-      for (int c = 0; c < 3; ++c) ay[c] += v * samples.y[3 * k + c];
+  for (const auto& direction : kDictionaryDirections) {
+    kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), direction[0], direction[1],
+                 kDictionaryFirstExponent, lobe.data(), log_base.data(), nullptr);
+    double n = kDictionaryFirstExponent;
+    for (int e = 0; e < kDictionaryExponents; ++e, n *= 2) {
+      if (e > 0) {
+        for (size_t k = 0; k < m; ++k) lobe[k] *= lobe[k];
+      }
+      double aa = 0, af = 0, ad = 0;
+      Eigen::Vector3d ay = Eigen::Vector3d::Zero();
+      for (size_t k = 0; k < m; ++k) {
+        const double v = samples.w[k] * lobe[k];
+        aa += v * v;
+        af += v * fixed[k];
+        ad += v * diffuse[k];
+        for (int c = 0; c < 3; ++c) ay[c] += v * samples.y[3 * k + c];
+      }
+      if (!(aa > 1e-300)) break;  // never seen, nor will a sharper lobe be
+      // Column order: candidate, diffuse, live lobes (when there are any).
+      Eigen::Matrix3d gram, rhs, coef;
+      gram << aa, ad, af, ad, dd, fd, af, fd, ff;
+      rhs.row(0) = ay.transpose();
+      rhs.row(1) = dy.transpose();
+      rhs.row(2) = fy.transpose();
+      const double rss = FreeLeastSquares(gram, rhs, yy, any_live ? 3 : 2, &coef);
+      const double candidate_color = coef.row(0).sum();
+      if (!(candidate_color > 0) || !(rss < best_rss)) continue;
+      const double placed_color = any_live ? coef.row(2).sum() : 0.0;
+      best_rss = rss;
+      best_atom = {direction[0], direction[1], n};
+      best_ratio = placed_color > 0 ? candidate_color / placed_color : -1;
     }
-    if (!(aa > 1e-300)) continue;  // never seen: a dead lobe
-    // Column order: candidate, diffuse, live lobes (when there are any).
-    Eigen::Matrix3d gram, rhs, coef;
-    gram << aa, ad, af, ad, dd, fd, af, fd, ff;
-    rhs.row(0) = ay.transpose();
-    rhs.row(1) = dy.transpose();
-    rhs.row(2) = fy.transpose();
-    const double rss = FreeLeastSquares(gram, rhs, yy, any_live ? 3 : 2, &coef);
-    const double candidate_color = coef.row(0).sum();
-    if (!(candidate_color > 0) || !(rss < best_rss)) continue;
-    const double placed_color = any_live ? coef.row(2).sum() : 0.0;
-    best_rss = rss;
-    best_atom = atom;
-    best_ratio = placed_color > 0 ? candidate_color / placed_color : -1;
   }
   if (!std::isfinite(best_rss)) return false;
   // Fold the candidate's weight relative to the live lobes into lobe scales:
