@@ -14,6 +14,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <map>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -51,6 +52,7 @@ struct ScanQuality {
   double coverage = 0;         // of the object's visible pixels, the share with a mapped point
   std::vector<double> errors;  // |depth error| of every measured mapping
   std::vector<double> normal_errors;  // degrees, of every measured mapping
+  std::map<std::string, size_t> bad_normals;  // part -> mappings with a normal off by > 30 degrees
   double Percentile(double p) const {
     if (errors.empty()) return 0;
     std::vector<double> e = errors;
@@ -105,7 +107,8 @@ inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int
   const geometry::Turntable table(d.calibration());
   // Which parts are the object (not the rig's fixtures).
   std::vector<bool> object_part;
-  for (const std::string& name : renderer.PartNames()) {
+  const std::vector<std::string> part_names = renderer.PartNames();
+  for (const std::string& name : part_names) {
     const std::string object = name.substr(0, name.find('/'));
     bool fixture = false;
     for (const SceneObject& o : resolved.objects()) fixture |= o.name() == object && o.fixture();
@@ -170,6 +173,7 @@ inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int
       const double angle = std::acos(std::clamp(rig_normal.normalized().dot(true_normal), -1.0, 1.0)) * 180 / M_PI;
       angle_sum += angle;
       q.normal_errors.push_back(angle);
+      if (angle > 30 && gt.part_id[k] > 0) ++q.bad_normals[part_names[gt.part_id[k] - 1]];
     }
     // Coverage of the object's visible pixels (within a pixel of a mapped point).
     for (int y = 1; y + 1 < height; ++y) {

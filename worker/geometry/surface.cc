@@ -6,11 +6,84 @@
 #include <pcl/search/kdtree.h>
 #include <pcl/surface/gp3.h>
 
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <stdexcept>
 #include <thread>
 
 namespace matscan::geometry {
+
+namespace {
+
+// A plane fit that lets one side of a crease win: the neighbours are
+// reweighted by their distance to the plane through the point itself (a
+// Gaussian of `crease_sigma` x spacing), and the plane refitted, a few times.
+// Where the surface is smooth it changes nothing; at an edge, where a plain
+// fit averages the two faces, it settles on the face the point lies on.
+void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pcl::PointCloud<pcl::PointXYZ>& cloud,
+                            pcl::search::KdTree<pcl::PointXYZ>& tree, const SurfaceOptions& options, double spacing,
+                            std::vector<Eigen::Vector3d>* normals) {
+  const int k = options.normal_neighbours;
+  const int threads = options.threads > 0 ? options.threads
+                                          : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  auto parallel = [&](auto body) {
+    std::vector<std::thread> pool;
+    std::atomic<size_t> next{0};
+    for (int t = 0; t < threads; ++t) {
+      pool.emplace_back([&] {
+        std::vector<int> index(k);
+        std::vector<float> distance(k);
+        constexpr size_t kChunk = 256;
+        for (size_t begin; (begin = next.fetch_add(kChunk)) < points.size();) {
+          for (size_t i = begin; i < std::min(points.size(), begin + kChunk); ++i) {
+            if (tree.nearestKSearch(cloud[static_cast<int>(i)], k, index, distance) < 3) continue;
+            body(i, index);
+          }
+        }
+      });
+    }
+    for (std::thread& t : pool) t.join();
+  };
+  // The cloud's noise: the median RMS distance of a point's neighbours to its
+  // plane. The weights must be wider than that, or they chase the noise.
+  std::vector<double> residual(points.size(), 0.0);
+  parallel([&](size_t i, const std::vector<int>& index) {
+    const Eigen::Vector3d& n = (*normals)[i];
+    if (!n.allFinite() || n.norm() < 0.5) return;
+    double sq = 0;
+    for (int j : index) sq += std::pow(n.dot(points[static_cast<size_t>(j)] - points[i]), 2);
+    residual[i] = std::sqrt(sq / index.size());
+  });
+  std::vector<double> sorted = residual;
+  std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+  const double noise = sorted[sorted.size() / 2];
+  const double sigma = std::max(options.crease_sigma * spacing, 3 * noise);
+  const double inv2s2 = 1.0 / (2 * sigma * sigma);
+  parallel([&](size_t i, const std::vector<int>& index) {
+    Eigen::Vector3d n = (*normals)[i];
+    if (!n.allFinite() || n.norm() < 0.5) return;
+    for (int it = 0; it < options.crease_iterations; ++it) {
+      Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+      double total = 0;
+      for (int j : index) {
+        const Eigen::Vector3d d = points[static_cast<size_t>(j)] - points[i];
+        const double off = n.dot(d);
+        const double w = std::exp(-off * off * inv2s2);
+        scatter += w * d * d.transpose();
+        total += w;
+      }
+      if (!(total > 1e-9)) break;
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
+      const Eigen::Vector3d refined = eig.eigenvectors().col(0);
+      n = refined.dot(n) < 0 ? -refined : refined;
+    }
+    (*normals)[i] = n;
+  });
+}
+
+}  // namespace
 
 std::string SurfaceOptions::Check() const {
   if (normal_neighbours < 3) return "normal_neighbours must be >= 3";
@@ -18,6 +91,7 @@ std::string SurfaceOptions::Check() const {
   if (!(mesh_mu > 1)) return "mesh_mu must be > 1";
   if (mesh_neighbours < 3) return "mesh_neighbours must be >= 3";
   if (threads < 0) return "threads must be >= 0";
+  if (crease_iterations < 0 || !(crease_sigma > 0)) return "crease_iterations must be >= 0 and crease_sigma > 0";
   return "";
 }
 
@@ -64,12 +138,19 @@ Surface EstimateSurface(const std::vector<Eigen::Vector3d>& points,
   ne.setKSearch(options.normal_neighbours);
   pcl::PointCloud<pcl::Normal> normals;
   ne.compute(normals);
+  std::vector<Eigen::Vector3d> initial(points.size());
+  for (size_t i = 0; i < points.size(); ++i) {
+    initial[i] = {normals[i].normal_x, normals[i].normal_y, normals[i].normal_z};
+  }
+  if (options.crease_iterations > 0) {
+    RefineNormalsAtCreases(points, *cloud, *tree, options, spacing, &initial);
+  }
 
   pcl::PointCloud<pcl::PointNormal>::Ptr with_normals(new pcl::PointCloud<pcl::PointNormal>);
   with_normals->reserve(points.size());
   out.normals.resize(points.size());
   for (size_t i = 0; i < points.size(); ++i) {
-    Eigen::Vector3d n(normals[i].normal_x, normals[i].normal_y, normals[i].normal_z);
+    Eigen::Vector3d n = initial[i];
     if (!n.allFinite() || n.norm() < 0.5) n = (viewpoints[i] - points[i]).normalized();  // degenerate neighbourhood
     // Oriented towards the camera that saw the point.
     if (n.dot(viewpoints[i] - points[i]) < 0) n = -n;

@@ -18,6 +18,11 @@ struct SurfaceOptions {
   double mesh_radius = 3.0;
   double mesh_mu = 2.5;
   int mesh_neighbours = 100;
+  // Crease-aware refinement of the normals: iterations of the reweighted
+  // plane fit (0 = off) and the width of its weights, a multiple of the
+  // point spacing.
+  int crease_iterations = 6;
+  double crease_sigma = 0.5;
   // 0 = one per core.
   int threads = 0;
   std::string Check() const;
