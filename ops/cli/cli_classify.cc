@@ -38,13 +38,8 @@ const char kHelp[] =
 int RunClassify(const std::vector<std::string>& argv) {
   if (PrintHelpIfAsked(argv, kHelp)) return 0;
   Args args(argv);
-  const std::optional<std::string> signature_path = args.Value("--signature");
-  const std::optional<std::string> observations_path = args.Value("--observations");
-  if (signature_path.has_value() == observations_path.has_value()) {
-    throw UsageError("give exactly one of --signature and --observations");
-  }
-  const ReflectanceModel model = ModelFlag(args);
-  const FitOptions fit_options = FitOptionsFlags(args, model);
+  const SignatureSource source = SignatureSourceFlags(args);
+  const auto& [signature_path, observations_path, model, fit_options] = source;
   const ClassifyOptions options = ClassifyOptionsFlags(args);
   const std::string db_path = DatabasePath(args);
   RegionEvidence evidence;

@@ -68,13 +68,8 @@ int Add(Args& args) {
   const std::string name = args.Require("--name");
   const std::string family = args.Value("--family", "");
   const std::string source = args.Value("--source", "");
-  const std::optional<std::string> signature_path = args.Value("--signature");
-  const std::optional<std::string> observations_path = args.Value("--observations");
-  if (signature_path.has_value() == observations_path.has_value()) {
-    throw UsageError("give exactly one of --signature and --observations");
-  }
-  const ReflectanceModel model = ModelFlag(args);
-  const FitOptions fit_options = FitOptionsFlags(args, model);
+  const SignatureSource signature_source = SignatureSourceFlags(args);
+  const auto& [signature_path, observations_path, model, fit_options] = signature_source;
   const std::string db_path = DatabasePath(args);
   args.Finish();
 

@@ -58,6 +58,18 @@ ClassifyOptions ClassifyOptionsFlags(Args& args) {
   return o;
 }
 
+SignatureSource SignatureSourceFlags(Args& args) {
+  SignatureSource source;
+  source.signature_path = args.Value("--signature");
+  source.observations_path = args.Value("--observations");
+  if (source.signature_path.has_value() == source.observations_path.has_value()) {
+    throw UsageError("give exactly one of --signature and --observations");
+  }
+  source.model = ModelFlag(args);
+  source.fit_options = FitOptionsFlags(args, source.model);
+  return source;
+}
+
 RegionObservations ReadObservations(const std::string& path) {
   RegionObservations observations;
   try {

@@ -2,6 +2,7 @@
 // Flags and printing shared by the reflectance subcommands (fit, classify,
 // train, demo).
 
+#include <optional>
 #include <string>
 
 #include "ops/cli/cli.h"
@@ -19,6 +20,15 @@ const char* ModelName(ReflectanceModel model);
 FitOptions FitOptionsFlags(Args& args, ReflectanceModel model);
 // --metric, --unknown-distance, --ambiguity-margin, --min-observations, --min-points.
 ClassifyOptions ClassifyOptionsFlags(Args& args);
+
+// Where a signature comes from: --signature F (a file) or --observations F
+// (fitted first). Exactly one; with the model form and fit options.
+struct SignatureSource {
+  std::optional<std::string> signature_path, observations_path;
+  ReflectanceModel model = RADIOMETRIC;
+  FitOptions fit_options;
+};
+SignatureSource SignatureSourceFlags(Args& args);
 
 // Reads a RegionObservations file; throws Failure naming the file.
 RegionObservations ReadObservations(const std::string& path);

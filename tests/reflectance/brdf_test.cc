@@ -1,3 +1,4 @@
+#include "tests/reflectance/signatures.h"
 #include "worker/reflectance/brdf.h"
 
 #include <gtest/gtest.h>
@@ -11,16 +12,7 @@
 namespace matscan {
 namespace {
 
-Signature MakeSignature(Color spec, Color diff, std::vector<LobeParams> lobes, double cd = 1,
-                        double nd = 0) {
-  BrdfParams p;
-  p.specular = spec;
-  p.diffuse = diff;
-  p.lobes = std::move(lobes);
-  p.cd = cd;
-  p.nd = nd;
-  return ToSignature(p);
-}
+using testing::MakeSignature;
 
 void ExpectSameSignature(const Signature& a, const Signature& b, double tol = 1e-9) {
   EXPECT_NEAR(a.specular_color().r(), b.specular_color().r(), tol);

@@ -5,22 +5,14 @@
 #include <cmath>
 #include <limits>
 
+#include "tests/reflectance/signatures.h"
 #include "worker/reflectance/brdf.h"
 #include "worker/reflectance/synthetic.h"
 
 namespace matscan {
 namespace {
 
-Signature MakeSignature(Color spec, Color diff, std::vector<LobeParams> lobes, double nd = 0,
-                        double cd = 1) {
-  BrdfParams p;
-  p.specular = spec;
-  p.diffuse = diff;
-  p.lobes = std::move(lobes);
-  p.cd = cd;
-  p.nd = nd;
-  return ToSignature(p);
-}
+using testing::MakeSignature;
 
 bool AllFinite(const Signature& s) {
   bool ok = std::isfinite(s.specular_color().r()) && std::isfinite(s.specular_color().g()) &&
@@ -77,11 +69,11 @@ INSTANTIATE_TEST_SUITE_P(
                                    {{-1, 1, 400}, {-0.9, 0.9, 40}, {0.7, 0.8, 3}})},
         RecoveryCase{"three_lobe_matte",
                      MakeSignature({0.15, 0.12, 0.10}, {0.15, 0.12, 0.09},
-                                   {{-1, 0.9, 5}, {0.9, 0.6, 2}, {-0.6, 0.5, 1.5}}, 0.2)}),
+                                   {{-1, 0.9, 5}, {0.9, 0.6, 2}, {-0.6, 0.5, 1.5}}, /*cd=*/1, /*nd=*/0.2)}),
     [](const ::testing::TestParamInfo<RecoveryCase>& info) { return info.param.name; });
 
 TEST(Fit, BlendFormRecovers) {
-  const Signature truth = MakeSignature({0.9, 0.85, 0.8}, {0.2, 0.35, 0.5}, {{-1, 1, 60}}, 0.0, 0.4);
+  const Signature truth = MakeSignature({0.9, 0.85, 0.8}, {0.2, 0.35, 0.5}, {{-1, 1, 60}}, /*cd=*/0.4, /*nd=*/0.0);
   const RegionObservations obs = SimulateHemisphere(truth, BLEND, 5000, 75, 0.01, 3);
   const FitResult r = FitRegion(obs, NoSensorOptions(BLEND));
   ASSERT_TRUE(r.ok()) << r.report.message();
@@ -114,19 +106,7 @@ TEST(Fit, ReportSaysHowItEnded) {
 
 TEST(Fit, ExcludesDarkSaturatedShadowedAndGrazingObservations) {
   RegionObservations obs;
-  auto add = [&](V3 u, V3 v, double c, double e) {
-    Observation* o = obs.add_observations();
-    o->mutable_light()->set_x(u.x);
-    o->mutable_light()->set_y(u.y);
-    o->mutable_light()->set_z(u.z);
-    o->mutable_view()->set_x(v.x);
-    o->mutable_view()->set_y(v.y);
-    o->mutable_view()->set_z(v.z);
-    o->mutable_color()->set_r(c);
-    o->mutable_color()->set_g(c);
-    o->mutable_color()->set_b(c);
-    o->set_irradiance(e);
-  };
+  auto add = [&](V3 u, V3 v, double c, double e) { AddObservation(u, v, {c, c, c}, e, &obs); };
   const V3 up = Normalized({0.1, 0, 1});
   add(up, up, 0.001, 1);              // dark
   add(up, up, 0.99, 1);               // saturated

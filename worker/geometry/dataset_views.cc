@@ -81,18 +81,8 @@ RegionObservations ObservationsOfPoints(const Dataset& d, const std::vector<uint
         const double d2 = Dot(to_light, to_light);
         if (!(d2 > 0)) continue;
         const V3 u = ToLocal(frames[i], Normalized(to_light));
-        Observation* o = out.add_observations();
-        o->mutable_light()->set_x(u.x);
-        o->mutable_light()->set_y(u.y);
-        o->mutable_light()->set_z(u.z);
-        o->mutable_view()->set_x(v.x);
-        o->mutable_view()->set_y(v.y);
-        o->mutable_view()->set_z(v.z);
         const float* rgb = view.color_observations(l).rgb().data() + 3 * j;
-        o->mutable_color()->set_r(rgb[0]);
-        o->mutable_color()->set_g(rgb[1]);
-        o->mutable_color()->set_b(rgb[2]);
-        o->set_irradiance(view.light_intensities(l) / d2);
+        AddObservation(u, v, {rgb[0], rgb[1], rgb[2]}, view.light_intensities(l) / d2, &out);
       }
     }
   }

@@ -135,6 +135,20 @@ Color PredictColor(const BrdfParams& p, V3 u, V3 v, double irradiance) {
   return out;
 }
 
+void AddObservation(V3 u, V3 v, const Color& color, double irradiance, RegionObservations* out) {
+  Observation* o = out->add_observations();
+  o->mutable_light()->set_x(u.x);
+  o->mutable_light()->set_y(u.y);
+  o->mutable_light()->set_z(u.z);
+  o->mutable_view()->set_x(v.x);
+  o->mutable_view()->set_y(v.y);
+  o->mutable_view()->set_z(v.z);
+  o->mutable_color()->set_r(color[0]);
+  o->mutable_color()->set_g(color[1]);
+  o->mutable_color()->set_b(color[2]);
+  o->set_irradiance(irradiance);
+}
+
 Signature CanonicalSignature(const Signature& signature, ReflectanceModel model) {
   if (std::string e = ValidateSignature(signature); !e.empty()) throw std::invalid_argument(e);
   BrdfParams p = ToBrdf(signature, model);

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "observations.pb.h"
 #include "signature.pb.h"
 #include "worker/reflectance/vec3.h"
 
@@ -56,6 +57,9 @@ double DiffuseTerm(const BrdfParams& brdf, double b);
 // direction v (both unit) and irradiance E (ignored by the blend form).
 // Zero when the light or the camera is below the surface.
 Color PredictColor(const BrdfParams& brdf, V3 u, V3 v, double irradiance);
+
+// Appends one observation (directions local and unit, colour, irradiance).
+void AddObservation(V3 light, V3 view, const Color& color, double irradiance, RegionObservations* out);
 
 // The canonical form: lobe directions normalised so that each lobe peaks at
 // most at 1 over the hemisphere, with the scale folded into the colours

@@ -23,20 +23,6 @@ V3 RotateX(V3 p, double angle) {
   return {p.x, c * p.y - s * p.z, s * p.y + c * p.z};
 }
 
-void AddObservation(V3 u, V3 v, const Color& color, double irradiance, RegionObservations* out) {
-  Observation* o = out->add_observations();
-  o->mutable_light()->set_x(u.x);
-  o->mutable_light()->set_y(u.y);
-  o->mutable_light()->set_z(u.z);
-  o->mutable_view()->set_x(v.x);
-  o->mutable_view()->set_y(v.y);
-  o->mutable_view()->set_z(v.z);
-  o->mutable_color()->set_r(color[0]);
-  o->mutable_color()->set_g(color[1]);
-  o->mutable_color()->set_b(color[2]);
-  o->set_irradiance(irradiance);
-}
-
 Color Noisy(const Color& clean, double noise, double read_noise, std::mt19937_64& rng) {
   std::normal_distribution<double> gauss(0.0, 1.0);
   Color c;
