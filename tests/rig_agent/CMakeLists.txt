@@ -6,8 +6,9 @@ matscan_add_test(matscan_agent_sim_test SOURCES agent_sim_test.cc LIBS matscan_p
 target_compile_definitions(matscan_agent_sim_test PRIVATE
   MATSCAN_RIG_SIM_PATH="$<TARGET_FILE:matscan-rig-sim>"
   MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>"
   MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(matscan_agent_sim_test matscan-rig-sim matscan-rig-agent)
+add_dependencies(matscan_agent_sim_test matscan-rig-sim matscan-rig-agent matscan)
 
 # Whole scans of the scene library against the renderer's ground truth.
 matscan_add_test(matscan_scan_test SOURCES scan_test.cc

@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -305,6 +306,37 @@ TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
   for (const CapturedFrame& f : m.frames()) {
     EXPECT_EQ(Sha256Hex(ReadFileToString(Path("capture/" + f.file()))), f.sha256());
   }
+}
+
+// Light-spin (thesis §4.2): the object stays, the lights on the table's rim
+// turn around it; every frame is one light at one table position, and the
+// capture directory is the image stack matscan segment reads.
+TEST_F(AgentSim, LightSpinCapturesAnImageStack) {
+  SimProcess sim(SimArgs("light_spin_shoe.txtpb", "96x72"));
+  const std::string plan = WritePlan("mode: LIGHT_SPIN\nframes_per_revolution: 4\n"
+                                     "lights { light: 0 level: 1000 }\nlights { light: 1 level: 1000 }\n");
+  Agent agent(AgentArgs(sim, plan, Path("stack")), dir_);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  CaptureManifest m;
+  ReadMessage(Path("stack/capture.txtpb"), &m);
+  ASSERT_EQ(m.frames_size(), 8);
+  std::map<uint64_t, std::string> log;
+  std::ifstream in(Path("frames.jsonl"));
+  for (std::string line; std::getline(in, line);) log[static_cast<uint64_t>(Field(line, "request_id"))] = line;
+  std::set<std::string> images;
+  for (const CapturedFrame& f : m.frames()) {
+    EXPECT_EQ(f.kind(), CapturedFrame::LIGHT);
+    const std::string& shown = log[f.request_id()];
+    EXPECT_NEAR(Field(shown, "angle_deg"), 90.0 * f.view(), 0.05) << f.file();
+    EXPECT_EQ(shown.find("\"projector_on\": true"), std::string::npos);
+    images.insert(ReadFileToString(Path("stack/" + f.file())));
+  }
+  EXPECT_EQ(images.size(), 8u);  // the light moved: every frame differs
+  const int rc = std::system((std::string(MATSCAN_CLI_PATH) + " segment --dir " + Path("stack") + " --out " +
+                              Path("labels.png") + " > " + Path("segment.log") + " 2>&1")
+                                 .c_str());
+  EXPECT_EQ(rc, 0) << ReadFileToString(Path("segment.log"));
+  ExpectEverythingOff(sim);
 }
 
 TEST_F(AgentSim, RefusesAControllerItCannotReachAndBadPlans) {
