@@ -101,6 +101,7 @@ Dataset BuildDataset(const std::string& dir, const DatasetOptions& options, Data
                              CaptureManifest::State_Name(manifest.state()) +
                              (manifest.abort_reason().empty() ? "" : ": " + manifest.abort_reason()) + ")");
   }
+  const auto t_read = Clock::now();
   // Read, verify and decode the frames in parallel.
   std::vector<image::Image> frames(static_cast<size_t>(manifest.frames_size()));
   ParallelFor(frames.size(), [&](size_t i) {
@@ -121,7 +122,13 @@ Dataset BuildDataset(const std::string& dir, const DatasetOptions& options, Data
       throw std::runtime_error(e.what());
     }
   });
-  return BuildDatasetFromFrames(manifest, frames, options, report);
+  const double read_seconds = Since(t_read);
+  Dataset d = BuildDatasetFromFrames(manifest, frames, options, report);
+  if (report) {
+    report->read_seconds = read_seconds;
+    report->total_seconds += read_seconds;
+  }
+  return d;
 }
 
 Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vector<image::Image>& frames,

@@ -46,7 +46,8 @@ struct DatasetReport {
   size_t fused_points = 0;
   size_t outliers = 0;  // removed from the fused cloud
   size_t triangles = 0;
-  double decode_seconds = 0, surface_seconds = 0, visibility_seconds = 0, total_seconds = 0;
+  // read: frames read, verified and decoded (BuildDataset only); total: everything.
+  double read_seconds = 0, decode_seconds = 0, surface_seconds = 0, visibility_seconds = 0, total_seconds = 0;
 };
 
 // The manifest of a capture directory (capture.txtpb). Throws

@@ -3,6 +3,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <type_traits>
+
 #include "proto/message_io.h"
 
 namespace matscan::image {
@@ -18,28 +20,37 @@ Image DecodePng(const std::string& bytes, const std::string& what) {
   }
   if (m.empty()) throw ImageError(what + ": corrupt or truncated PNG");
   if (m.depth() != CV_8U && m.depth() != CV_16U) throw ImageError(what + ": PNG is neither 8- nor 16-bit");
-  cv::Mat rgb;
-  switch (m.channels()) {
-    case 1: cv::cvtColor(m, rgb, cv::COLOR_GRAY2RGB); break;
-    case 3: cv::cvtColor(m, rgb, cv::COLOR_BGR2RGB); break;
-    case 4: cv::cvtColor(m, rgb, cv::COLOR_BGRA2RGB); break;
-    default: throw ImageError(what + ": PNG has " + std::to_string(m.channels()) + " channels");
+  const int channels = m.channels();
+  if (channels != 1 && channels != 3 && channels != 4) {
+    throw ImageError(what + ": PNG has " + std::to_string(channels) + " channels");
   }
   Image out;
-  out.width = rgb.cols;
-  out.height = rgb.rows;
-  out.bit_depth = rgb.depth() == CV_16U ? 16 : 8;
-  out.channels = m.channels();
+  out.width = m.cols;
+  out.height = m.rows;
+  out.bit_depth = m.depth() == CV_16U ? 16 : 8;
+  out.channels = channels;
   out.rgb.resize(out.pixels() * 3);
-  for (int y = 0; y < rgb.rows; ++y) {
-    uint16_t* dst = &out.rgb[3 * static_cast<size_t>(y) * out.width];
-    if (out.bit_depth == 16) {
-      const uint16_t* src = rgb.ptr<uint16_t>(y);
-      std::copy(src, src + 3 * out.width, dst);
-    } else {
-      const uint8_t* src = rgb.ptr<uint8_t>(y);
-      std::copy(src, src + 3 * out.width, dst);
+  // One pass: OpenCV's BGR(A) or grey, 8 or 16 bits, into RGB.
+  auto convert = [&](auto* dummy) {
+    using T = std::remove_pointer_t<decltype(dummy)>;
+    for (int y = 0; y < m.rows; ++y) {
+      const T* src = m.ptr<T>(y);
+      uint16_t* dst = &out.rgb[3 * static_cast<size_t>(y) * out.width];
+      for (int x = 0; x < m.cols; ++x, dst += 3, src += channels) {
+        if (channels == 1) {
+          dst[0] = dst[1] = dst[2] = src[0];
+        } else {
+          dst[0] = src[2];
+          dst[1] = src[1];
+          dst[2] = src[0];
+        }
+      }
     }
+  };
+  if (out.bit_depth == 16) {
+    convert(static_cast<uint16_t*>(nullptr));
+  } else {
+    convert(static_cast<uint8_t*>(nullptr));
   }
   return out;
 }
