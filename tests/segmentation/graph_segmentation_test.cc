@@ -113,6 +113,67 @@ TEST(GraphSegmentation, MatchesReferenceOnRandomGraphs) {
   }
 }
 
+TEST(ImageSegmentationReference, LargeImagesMatchExactly) {
+  // Big enough for every stage, filter and bucket size of the fast code
+  // (and the benchmark's kind of image: noisy facets, nearly every weight
+  // distinct), plus one of flat blocks (long runs of equal weights).
+  SyntheticStackOptions so;
+  so.width = 481;
+  so.height = 321;
+  so.images = 1;
+  so.facets = 40;
+  const SyntheticStack stack = RenderSyntheticStack(so);
+  ExpectSameAsReference(stack.images[0], 0.8, 300, 50);
+  ExpectSameAsReference(stack.images[0], 0.5, 10, 20);
+  ExpectSameAsReference(BlockImage(400, 300, 9, 1, 5), 0.8, 150, 30);
+}
+
+TEST(ImageSegmentation, AWorkspaceReusedAcrossImagesChangesNothing) {
+  SyntheticStackOptions so;
+  so.width = 160;
+  so.height = 120;
+  so.images = 1;
+  const RgbImage a = RenderSyntheticStack(so).images[0];
+  const RgbImage b = BlockImage(200, 90, 7, 3, 9);
+  StackSegmentationOptions o;
+  o.k = 50;
+  SegmentationWorkspace workspace;
+  const std::vector<uint32_t> fresh_a = SegmentImageStack({&a, 1}, nullptr, o).labels.labels;
+  const std::vector<uint32_t> fresh_b = SegmentImageStack({&b, 1}, nullptr, o).labels.labels;
+  for (int round = 0; round < 2; ++round) {
+    EXPECT_EQ(SegmentImageStack({&a, 1}, nullptr, o, &workspace).labels.labels, fresh_a);
+    EXPECT_EQ(SegmentImageStack({&b, 1}, nullptr, o, &workspace).labels.labels, fresh_b);
+  }
+}
+
+TEST(GraphSegmentation, MatchesReferenceOnLargeGraphsWithDistinctWeights) {
+  // Many distinct weights close together (every bucket needs its exact
+  // sort), a share of exact ties, and enough edges for every stage.
+  std::mt19937_64 rng(23);
+  for (int trial = 0; trial < 6; ++trial) {
+    const int n = 5000 + static_cast<int>(rng() % 20000);
+    const int m = 4 * n;
+    std::vector<GraphEdge> edges;
+    std::vector<reference::Edge> ref_edges;
+    std::uniform_int_distribution<int> vertex(0, n - 1);
+    std::lognormal_distribution<float> spread(0.0f, 1.0f);
+    for (int i = 0; i < m; ++i) {
+      const int a = vertex(rng);
+      // Mostly near neighbours (components that grow), some long edges.
+      const int b = rng() % 8 ? std::clamp(a + static_cast<int>(rng() % 7) - 3, 0, n - 1) : vertex(rng);
+      const float w = rng() % 5 ? spread(rng) : 0.25f * static_cast<float>(rng() % 8);
+      edges.push_back({uint32_t(a), uint32_t(b), w});
+      ref_edges.push_back({a, b, w});
+    }
+    const double k = trial % 2 ? 2.0 : 20.0;
+    const int min_size = trial % 3 ? 10 : 0;
+    const GraphPartition p = SegmentGraph(n, edges, {k, min_size});
+    const std::vector<uint32_t> ref =
+        reference::Canonical(reference::SegmentGraph(n, ref_edges, static_cast<float>(k), min_size));
+    for (int v = 0; v < n; ++v) ASSERT_EQ(p.component[v] + 1, ref[v]) << "trial " << trial << " vertex " << v;
+  }
+}
+
 TEST(GraphSegmentation, RejectsBadInput) {
   const std::vector<GraphEdge> out_of_range = {{0, 5, 1.0f}};
   EXPECT_THROW(SegmentGraph(3, out_of_range, {}), std::invalid_argument);

@@ -1,7 +1,8 @@
 #include "worker/segmentation/graph_segmentation.h"
 
 #include <algorithm>
-#include <array>
+#include <bit>
+#include <cstring>
 #include <cmath>
 #include <stdexcept>
 
@@ -27,50 +28,133 @@ void* AllocateLarge(size_t bytes) {
   return p;
 }
 
-void SortByKey(LargeVector<uint64_t>& items, LargeVector<uint64_t>& scratch) {
-  // Three passes of 11 bits cover the 32-bit key; 2,048 counters per pass fit
-  // in L1 and the scatter has few enough streams to stay cache-friendly.
-  constexpr int kBits = 11;
-  constexpr int kBuckets = 1 << kBits;
-  constexpr int kPasses = 3;
-  const size_t n = items.size();
-  if (n < 2) return;
-  std::vector<std::array<uint32_t, kBuckets>> counts(kPasses);
-  for (auto& c : counts) c.fill(0);
-  for (const uint64_t item : items) {
-    const uint32_t key = static_cast<uint32_t>(item >> 32);
-    ++counts[0][key & (kBuckets - 1)];
-    ++counts[1][(key >> kBits) & (kBuckets - 1)];
-    ++counts[2][key >> (2 * kBits)];
-  }
-  scratch.resize(n);
-  for (int pass = 0; pass < kPasses; ++pass) {
-    std::array<uint32_t, kBuckets>& c = counts[pass];
-    // A digit every key shares moves nothing: skip the pass.
-    bool single = false;
-    for (int b = 0; b < kBuckets; ++b) {
-      if (c[b] == n) single = true;
-      if (c[b] != 0) break;
+namespace {
+
+// Stable insertion sort by key, for small buckets.
+void InsertionSort(uint64_t* items, uint32_t n) {
+  for (uint32_t i = 1; i < n; ++i) {
+    const uint64_t x = items[i];
+    const uint32_t key = static_cast<uint32_t>(x >> 32);
+    uint32_t j = i;
+    while (j > 0 && static_cast<uint32_t>(items[j - 1] >> 32) > key) {
+      items[j] = items[j - 1];
+      --j;
     }
-    if (single) continue;
-    uint32_t offset = 0;
-    for (int b = 0; b < kBuckets; ++b) {
-      const uint32_t count = c[b];
-      c[b] = offset;
-      offset += count;
-    }
-    const int shift = 32 + pass * kBits;
-    const uint64_t* src = items.data();
-    uint64_t* dst = scratch.data();
-    for (size_t i = 0; i < n; ++i) {
-      const uint64_t item = src[i];
-      dst[c[(item >> shift) & (kBuckets - 1)]++] = item;
-    }
-    items.swap(scratch);
+    items[j] = x;
   }
 }
 
+// One stable counting pass of `from` into `to` by the digit ((key - lo) >>
+// shift) & mask, given the digit counts of each half of `from`. The two
+// halves are ranked in one loop, each with its own write positions (the
+// first half's before the second's in every digit): neighbouring edges
+// often share a digit, and a position's increment waits for the last one's
+// store; two independent chains hide that. The items move in a second loop.
+void CountingPass(const uint64_t* from, uint64_t* to, uint32_t n, uint32_t lo, int shift,
+                  uint32_t mask, const uint32_t* count0, const uint32_t* count1, uint32_t* rank) {
+  uint32_t pos0[256], pos1[256];
+  uint32_t sum = 0;
+  for (uint32_t d = 0; d <= mask; ++d) {
+    pos0[d] = sum;
+    pos1[d] = sum + count0[d];
+    sum += count0[d] + count1[d];
+  }
+  auto digit = [&](uint64_t item) { return ((static_cast<uint32_t>(item >> 32) - lo) >> shift) & mask; };
+  const uint32_t half = n / 2;
+  for (uint32_t i = 0; i < half; ++i) {
+    rank[i] = pos0[digit(from[i])]++;
+    rank[half + i] = pos1[digit(from[half + i])]++;
+  }
+  if (n & 1) rank[n - 1] = pos1[digit(from[n - 1])]++;
+  for (uint32_t i = 0; i < n; ++i) to[rank[i]] = from[i];
+}
+
+}  // namespace
+
+void SortBucket(uint64_t* items, uint32_t n, uint32_t lo, uint32_t hi, uint64_t* tmp,
+                uint32_t* rank) {
+  if (n < 2 || lo == hi) return;
+  if (n <= 16) {
+    InsertionSort(items, n);
+    return;
+  }
+  // Passes of equal width over the bits in which the keys can differ, low
+  // digit first (LSD: each pass is stable, so the result is sorted by key
+  // and, for equal keys, in the original order). At most 16 bits (two
+  // passes) in the buckets of BucketAndMerge but for the sparse tails.
+  const int bits = std::bit_width(hi - lo);
+  const int passes = (bits + 7) / 8;
+  const int width = (bits + passes - 1) / passes;
+  const uint32_t half = n / 2;
+  // The digit counts of all passes at once, per half.
+  uint32_t counts[4][2][256];
+  for (int p = 0; p < passes; ++p) {
+    std::fill(&counts[p][0][0], &counts[p][0][0] + 2 * 256, 0);
+  }
+  const uint32_t mask = (1u << width) - 1;
+  for (uint32_t i = 0; i < n; ++i) {
+    const uint32_t d = static_cast<uint32_t>(items[i] >> 32) - lo;
+    const int h = i >= half;
+    for (int p = 0; p < passes; ++p) ++counts[p][h][(d >> (p * width)) & mask];
+  }
+  uint64_t* from = items;
+  uint64_t* to = tmp;
+  bool moved = false;
+  for (int p = 0; p < passes; ++p) {
+    // A digit every key shares moves nothing: skip its pass.
+    const uint32_t d0 = ((static_cast<uint32_t>(from[0] >> 32) - lo) >> (p * width)) & mask;
+    if (counts[p][0][d0] + counts[p][1][d0] == n) continue;
+    // The digit counts of the halves hold for the original order only, that
+    // is, up to the first pass that moves.
+    if (moved) {
+      std::fill(&counts[p][0][0], &counts[p][0][0] + 2 * 256, 0);
+      for (uint32_t i = 0; i < n; ++i) {
+        ++counts[p][i >= half][((static_cast<uint32_t>(from[i] >> 32) - lo) >> (p * width)) & mask];
+      }
+    }
+    CountingPass(from, to, n, lo, p * width, mask, counts[p][0], counts[p][1], rank);
+    std::swap(from, to);
+    moved = true;
+  }
+  if (from != items) std::memcpy(items, from, sizeof(uint64_t) * n);
+}
+
 }  // namespace internal
+
+namespace {
+
+// Slot i is edge i, named by its index: ties sort in input order.
+struct EdgeList {
+  std::span<const GraphEdge> edges;
+  size_t Collect(const uint32_t* keys, uint32_t cut, uint64_t* out) const {
+    size_t n = 0;
+    for (size_t i = 0; i < edges.size(); ++i) {
+      if (keys[i] < cut) out[n++] = internal::Item(keys[i], static_cast<uint32_t>(i));
+    }
+    return n;
+  }
+  size_t Filter(const uint32_t* keys, uint32_t lo, uint32_t hi, const internal::Forest& forest,
+                uint64_t* now, size_t* num_now, uint64_t* later) const {
+    size_t n = 0, l = 0;
+    for (size_t i = 0; i < edges.size(); ++i) {
+      if (keys[i] < lo || forest.Parent(edges[i].a) == forest.Parent(edges[i].b)) continue;
+      const uint64_t item = internal::Item(keys[i], static_cast<uint32_t>(i));
+      if (keys[i] < hi) {
+        now[n++] = item;
+      } else {
+        later[l++] = item;
+      }
+    }
+    *num_now = n;
+    return l;
+  }
+  void Ends(uint32_t id, uint32_t* a, uint32_t* b) const {
+    *a = edges[id].a;
+    *b = edges[id].b;
+  }
+};
+
+}  // namespace
 
 std::string GraphSegmentationOptions::Check() const {
   if (!(k > 0) || !std::isfinite(k)) return "k must be a finite number > 0";
@@ -86,8 +170,8 @@ GraphPartition SegmentGraph(uint32_t num_vertices, std::span<const GraphEdge> ed
   if (edges.size() >= (uint64_t{1} << 32)) {
     throw std::invalid_argument("graph segmentation: 2^32 edges or more");
   }
-  internal::LargeVector<uint64_t> sorted;
-  sorted.reserve(edges.size());
+  std::vector<uint32_t> keys(edges.size());
+  uint32_t min_key = internal::kNoEdge, max_key = 0;
   for (size_t i = 0; i < edges.size(); ++i) {
     const GraphEdge& e = edges[i];
     if (e.a >= num_vertices || e.b >= num_vertices) {
@@ -98,22 +182,19 @@ GraphPartition SegmentGraph(uint32_t num_vertices, std::span<const GraphEdge> ed
       throw std::invalid_argument("graph segmentation: edge " + std::to_string(i) +
                                   " has a weight that is not finite");
     }
-    sorted.push_back(internal::PackEdge(e.weight, static_cast<uint32_t>(i)));
+    keys[i] = internal::FloatKey(e.weight);
+    min_key = std::min(min_key, keys[i]);
+    max_key = std::max(max_key, keys[i]);
   }
-  internal::LargeVector<uint64_t> scratch;
-  internal::SortByKey(sorted, scratch);
-
   const float k = static_cast<float>(options.k);
-  internal::Forest forest(num_vertices, k);
-  internal::SegmentSorted(
-      forest, sorted,
-      [&](uint32_t id, uint32_t* a, uint32_t* b) {
-        *a = edges[id].a;
-        *b = edges[id].b;
-      },
-      k, options.min_size);
+  internal::Workspace ws;
+  ws.forest.Reset(num_vertices, k);
+  ws.coarse.Reset(min_key, max_key);
+  for (const uint32_t key : keys) ws.coarse.Add(key);
+  ws.coarse.set_edges(keys.size());
+  internal::Segment(keys, EdgeList{edges}, k, options.min_size, ws);
   GraphPartition partition;
-  internal::NumberComponents(forest, [](uint32_t) { return true; }, &partition.component,
+  internal::NumberComponents(ws.forest, [](uint32_t) { return true; }, &partition.component,
                              &partition.sizes);
   return partition;
 }

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 
 #include <opencv2/core.hpp>
@@ -26,63 +27,103 @@ double Since(Clock::time_point t0) {
 constexpr int kDx[4] = {1, 0, 1, 1};
 constexpr int kDy[4] = {0, 1, 1, -1};
 
+// The row kernels, with AVX2 where the CPU has it: the same float
+// operations in the same order either way, so the values do not depend on
+// the instruction set (and this file is compiled without FMA contraction).
+//
+// dst[x] = m[0] * c[x] + sum_i m[i] * (c[x - i] + c[x + i]), added tap by tap
+// as the original's convolve_even does; c is padded by len - 1 each side.
+__attribute__((target_clones("avx2", "default"))) void ConvolveRow(const float* c, int width,
+                                                                   const float* m, int len,
+                                                                   float* dst) {
+  for (int x = 0; x < width; ++x) dst[x] = m[0] * c[x];
+  for (int i = 1; i < len; ++i) {
+    const float mi = m[i];
+    const float* left = c - i;
+    const float* right = c + i;
+    for (int x = 0; x < width; ++x) dst[x] += mi * (left[x] + right[x]);
+  }
+}
+// The same across rows: rows[len - 1 + j] is row y + j, j in (-len, len).
+__attribute__((target_clones("avx2", "default"))) void ConvolveColumns(const float* const* rows,
+                                                                       int width, const float* m,
+                                                                       int len, float* dst) {
+  const float* centre = rows[len - 1];
+  for (int x = 0; x < width; ++x) dst[x] = m[0] * centre[x];
+  for (int i = 1; i < len; ++i) {
+    const float mi = m[i];
+    const float* up = rows[len - 1 - i];
+    const float* down = rows[len - 1 + i];
+    for (int x = 0; x < width; ++x) dst[x] += mi * (up[x] + down[x]);
+  }
+}
+
 // Smooths horizontal bands of one image, planar float output. The order of
 // the float operations per output value is the original program's (two
 // passes of convolve_even: along x, then along y), so the values are
 // bit-identical; the loops run over whole rows so that they vectorise.
+// Rows smoothed along x are kept from one call to the next: consecutive
+// bands of one image share 2 (len - 1) of them.
 class BandSmoother {
  public:
   BandSmoother(int width, int height, std::vector<float> mask)
       : width_(width), height_(height), mask_(std::move(mask)), len_(static_cast<int>(mask_.size())) {
-    padded_.resize(width_ + 2 * (len_ - 1));
+    padded_.resize(3 * (width_ + 2 * (len_ - 1)));
   }
 
   // Smooths rows [r0, r1) of `rgb` into out[(row - r0) * 3 + c][x].
   void Smooth(const uint8_t* rgb, int r0, int r1, std::vector<float>* out) {
     const int h0 = std::max(0, r0 - (len_ - 1));
     const int h1 = std::min(height_, r1 + (len_ - 1));
-    horizontal_.resize(static_cast<size_t>(h1 - h0) * 3 * width_);
-    for (int y = h0; y < h1; ++y) {
-      for (int c = 0; c < 3; ++c) Horizontal(rgb, y, c, &horizontal_[((y - h0) * 3 + c) * size_t(width_)]);
+    const size_t row_floats = 3 * size_t(width_);
+    // Rows [h0, h1) along x, reusing those the last call computed.
+    int have0 = h0, have1 = h0;
+    if (rgb == cached_rgb_ && h0 >= cached0_ && h0 < cached1_) {
+      have1 = std::min(cached1_, h1);
+      std::memmove(horizontal_.data(), &horizontal_[(h0 - cached0_) * row_floats],
+                   sizeof(float) * (have1 - h0) * row_floats);
     }
-    out->resize(static_cast<size_t>(r1 - r0) * 3 * width_);
+    horizontal_.resize(static_cast<size_t>(h1 - h0) * row_floats);
+    for (int y = have1; y < h1; ++y) Horizontal(rgb, y, &horizontal_[(y - h0) * row_floats]);
+    (void)have0;
+    cached_rgb_ = rgb;
+    cached0_ = h0;
+    cached1_ = h1;
+
+    out->resize(static_cast<size_t>(r1 - r0) * row_floats);
+    std::vector<const float*>& rows = rows_;
+    rows.resize(2 * len_ - 1);
     for (int y = r0; y < r1; ++y) {
       for (int c = 0; c < 3; ++c) {
-        float* dst = &(*out)[((y - r0) * 3 + c) * size_t(width_)];
-        auto hrow = [&](int yy) {
-          yy = std::clamp(yy, 0, height_ - 1);
-          return &horizontal_[((yy - h0) * 3 + c) * size_t(width_)];
-        };
-        const float* centre = hrow(y);
-        const float m0 = mask_[0];
-        for (int x = 0; x < width_; ++x) dst[x] = m0 * centre[x];
-        for (int i = 1; i < len_; ++i) {
-          const float* up = hrow(y - i);
-          const float* down = hrow(y + i);
-          const float mi = mask_[i];
-          for (int x = 0; x < width_; ++x) dst[x] += mi * (up[x] + down[x]);
+        for (int j = 1 - len_; j < len_; ++j) {
+          const int yy = std::clamp(y + j, 0, height_ - 1);
+          rows[len_ - 1 + j] = &horizontal_[((yy - h0) * 3 + c) * size_t(width_)];
         }
+        ConvolveColumns(rows.data(), width_, mask_.data(), len_,
+                        &(*out)[((y - r0) * 3 + c) * size_t(width_)]);
       }
     }
   }
 
  private:
-  void Horizontal(const uint8_t* rgb, int y, int c, float* dst) {
+  // Row y along x, its three channels to dst[c * width + x].
+  void Horizontal(const uint8_t* rgb, int y, float* dst) {
     const int pad = len_ - 1;
-    const uint8_t* row = rgb + static_cast<size_t>(y) * width_ * 3 + c;
-    float* p = padded_.data();
+    const int stride = width_ + 2 * pad;
+    const uint8_t* row = rgb + static_cast<size_t>(y) * width_ * 3;
+    float* p[3] = {padded_.data(), padded_.data() + stride, padded_.data() + 2 * stride};
     // Replicated borders are the original's clamped indices.
-    for (int i = 0; i < pad; ++i) p[i] = row[0];
-    for (int x = 0; x < width_; ++x) p[pad + x] = row[3 * x];
-    for (int i = 0; i < pad; ++i) p[pad + width_ + i] = row[3 * (width_ - 1)];
-    const float* centre = p + pad;
-    const float m0 = mask_[0];
-    for (int x = 0; x < width_; ++x) dst[x] = m0 * centre[x];
-    for (int i = 1; i < len_; ++i) {
-      const float mi = mask_[i];
-      const float* left = centre - i;
-      const float* right = centre + i;
-      for (int x = 0; x < width_; ++x) dst[x] += mi * (left[x] + right[x]);
+    for (int x = 0; x < width_; ++x) {
+      p[0][pad + x] = row[3 * x];
+      p[1][pad + x] = row[3 * x + 1];
+      p[2][pad + x] = row[3 * x + 2];
+    }
+    for (int c = 0; c < 3; ++c) {
+      for (int i = 0; i < pad; ++i) {
+        p[c][i] = row[c];
+        p[c][pad + width_ + i] = row[3 * (width_ - 1) + c];
+      }
+      ConvolveRow(p[c] + pad, width_, mask_.data(), len_, dst + c * size_t(width_));
     }
   }
 
@@ -92,11 +133,16 @@ class BandSmoother {
   int len_;
   std::vector<float> padded_;
   std::vector<float> horizontal_;
+  std::vector<const float*> rows_;
+  const uint8_t* cached_rgb_ = nullptr;
+  int cached0_ = 0, cached1_ = 0;
 };
 
 // The colour differences of one image along one edge direction of row y:
 // d[x] = |S(x, y) - S(x + dx, y + dy)| for x in [0, count).
-void RowDifferences(const float* const a[3], const float* const b[3], int count, float* d) {
+__attribute__((target_clones("avx2", "default"))) void RowDifferences(const float* const a[3],
+                                                                      const float* const b[3],
+                                                                      int count, float* d) {
   for (int x = 0; x < count; ++x) {
     const float dr = a[0][x] - b[0][x];
     const float dg = a[1][x] - b[1][x];
@@ -131,18 +177,22 @@ std::vector<std::pair<int, int>> SortingNetwork(int n) {
 // The forest stores pixels in 4x4 tiles (a tile's 16 vertices are adjacent
 // in memory), so the two ends of an edge, and usually their roots, share
 // cache lines: the merge phase visits edges in weight order, which is no
-// spatial order at all, and is bound by cache misses.
+// spatial order at all, and is bound by cache misses. An edge's payload is
+// its tiled vertex times 4 plus its direction; slots are (pixel, direction)
+// in raster order, so ties sort in raster order.
 class TiledGrid {
  public:
-  TiledGrid(int width, int height) : tiles_x_((width + 3) / 4), tiles_y_((height + 3) / 4) {
+  TiledGrid(int width, int height)
+      : width_(width), height_(height), tiles_x_((width + 3) / 4), tiles_y_((height + 3) / 4) {
     // The step to each neighbour depends only on the direction and the
-    // position in the tile: a table, so that decoding an edge never
-    // branches (sorted edges come in random directions and positions).
+    // position in the tile: a table indexed by the payload's low 6 bits, so
+    // that decoding an edge never branches (sorted edges come in random
+    // directions and positions).
     for (int dir = 0; dir < 4; ++dir) {
       for (int local = 0; local < 16; ++local) {
         const int x = 4 + (local & 3), y = 4 + (local >> 2);  // a tile away from the border
         const int64_t from = Vertex(x, y);
-        step_[dir * 16 + local] = static_cast<int32_t>(Vertex(x + kDx[dir], y + kDy[dir]) - from);
+        step_[local * 4 + dir] = static_cast<int32_t>(Vertex(x + kDx[dir], y + kDy[dir]) - from);
       }
     }
   }
@@ -150,10 +200,62 @@ class TiledGrid {
   uint32_t Vertex(int x, int y) const {
     return ((static_cast<uint32_t>(y >> 2) * tiles_x_ + (x >> 2)) << 4) | ((y & 3) << 2) | (x & 3);
   }
-  // The neighbour of vertex t in direction dir (right, down, down-right, up-right).
-  uint32_t Neighbour(uint32_t t, int dir) const { return t + step_[dir * 16 + (t & 15)]; }
+
+  // The graph interface of internal::Segment. Branch-free (a store every
+  // slot, the count advanced by the condition): whether a slot qualifies is
+  // as good as random.
+  size_t Collect(const uint32_t* keys, uint32_t cut, uint64_t* out) const {
+    size_t n = 0;
+    for (int y = 0; y < height_; ++y) {
+      const uint32_t* row = keys + size_t(y) * width_ * 4;
+      for (int x = 0; x < width_; ++x) {
+        const uint32_t t = Vertex(x, y) << 2;
+        for (int dir = 0; dir < 4; ++dir) {
+          const uint32_t key = row[4 * x + dir];
+          out[n] = internal::Item(key, t + dir);
+          n += key < cut;
+        }
+      }
+    }
+    return n;
+  }
+  size_t Filter(const uint32_t* keys, uint32_t lo, uint32_t hi, const internal::Forest& forest,
+                uint64_t* now, size_t* num_now, uint64_t* later) const {
+    size_t n = 0, l = 0;
+    for (int y = 0; y < height_; ++y) {
+      const uint32_t* row = keys + size_t(y) * width_ * 4;
+      for (int x = 0; x < width_; ++x) {
+        const uint32_t v = Vertex(x, y);
+        const uint32_t root = forest.Parent(v);
+        for (int dir = 0; dir < 4; ++dir) {
+          const uint32_t key = row[4 * x + dir];
+          const uint32_t payload = (v << 2) + dir;
+          const uint64_t item = internal::Item(key, payload);
+          // No neighbour to read for a light slot or none (it may lie
+          // outside the forest).
+          const bool heavy = (key >= lo) & (key != internal::kNoEdge);
+          // Arithmetic, not a conditional, which the compiler makes a branch.
+          const uint32_t other = v + (step_[payload & 63] & -static_cast<uint32_t>(heavy));
+          const bool keep = heavy & (root != forest.Parent(other));
+          now[n] = item;
+          later[l] = item;
+          n += keep & (key < hi);
+          l += keep & (key >= hi);
+        }
+      }
+    }
+    *num_now = n;
+    return l;
+  }
+
+  void Ends(uint32_t payload, uint32_t* a, uint32_t* b) const {
+    *a = payload >> 2;
+    *b = *a + step_[payload & 63];
+  }
 
  private:
+  int width_;
+  int height_;
   uint32_t tiles_x_;
   uint32_t tiles_y_;
   int32_t step_[64];
@@ -215,8 +317,16 @@ std::vector<float> SmoothingMask(float sigma) {
   return mask;
 }
 
+struct SegmentationWorkspace::Impl {
+  internal::Workspace core;
+  internal::Buffer<uint32_t> keys;
+};
+SegmentationWorkspace::SegmentationWorkspace() : impl_(std::make_unique<Impl>()) {}
+SegmentationWorkspace::~SegmentationWorkspace() = default;
+
 StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask* mask,
-                                    const StackSegmentationOptions& options) {
+                                    const StackSegmentationOptions& options,
+                                    SegmentationWorkspace* workspace) {
   if (std::string e = options.Check(); !e.empty()) {
     throw std::invalid_argument("segmentation options: " + e);
   }
@@ -318,13 +428,21 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   const std::vector<std::pair<int, int>> network =
       median ? SortingNetwork(n_images) : std::vector<std::pair<int, int>>{};
 
-  internal::LargeVector<uint64_t> items;
-  items.reserve(num_pixels * 4);
+  // One key per slot (pixel, direction), kNoEdge where the neighbour is
+  // outside the image or the mask, and their histogram: image weights lie in
+  // [0, sqrt(3) * 255].
+  std::unique_ptr<SegmentationWorkspace> own;
+  if (!workspace) workspace = (own = std::make_unique<SegmentationWorkspace>()).get();
+  internal::Workspace& ws = workspace->impl_->core;
+  uint32_t* keys = workspace->impl_->keys.Reserve(num_pixels * 4);
+  ws.coarse.Reset(internal::FloatKey(0.0f), internal::FloatKey(442.0f));
+  std::vector<uint32_t> key_rows(4 * size_t(width));
+  size_t num_edges = 0;
+  int edges_in_row[4];
   for (int y0 = 0; y0 < height; y0 += band) {
     const int y1 = std::min(height, y0 + band);
     const int r0 = std::max(0, y0 - 1);
     const int r1 = std::min(height, y1 + 1);
-    std::fill(acc_all.begin(), acc_all.begin() + 4 * band_edges, 0.0f);
     if (!acc_kept.empty()) {
       std::fill(acc_kept.begin(), acc_kept.end(), metric == StackMetric::kMax ? -1.0f : 0.0f);
       std::fill(kept_count.begin(), kept_count.end(), 0);
@@ -378,7 +496,10 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
             b[c] = &smoothed[((yn - r0) * 3 + c) * size_t(width)] + kDx[dir];
           }
           const size_t base = dir * band_edges + size_t(y - y0) * width;
-          float* out = median ? &values[(size_t(i) * 4) * band_edges + base] : diff.data();
+          // The first image's differences go straight into the sums and
+          // maxima: 0 + d and max(0, d) are d (d >= 0).
+          float* all = &acc_all[base];
+          float* out = median ? &values[(size_t(i) * 4) * band_edges + base] : i == 0 ? all : diff.data();
           RowDifferences(a, b, count, out);
           const uint8_t* skip_a = skipping ? &skipped[size_t(y - r0) * width] : nullptr;
           const uint8_t* skip_b = skipping ? &skipped[size_t(yn - r0) * width] + kDx[dir] : nullptr;
@@ -389,10 +510,9 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
             }
             continue;
           }
-          float* all = &acc_all[base];
-          if (metric == StackMetric::kMean) {
+          if (i > 0 && metric == StackMetric::kMean) {
             for (int x = 0; x < count; ++x) all[x] += out[x];
-          } else {
+          } else if (i > 0) {
             for (int x = 0; x < count; ++x) all[x] = std::max(all[x], out[x]);
           }
           if (skipping) {
@@ -462,72 +582,92 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
         }
       }
     }
-    // The band's final weights, emitted in edge-id order (pixel, direction)
-    // so that the stable sort breaks ties the documented way.
+    // The band's final weights, row by row, as keys in their slots: kNoEdge
+    // where there is none (the neighbour is outside the image or the mask).
     for (int y = y0; y < y1; ++y) {
-      for (int x = 0; x < width; ++x) {
-        const size_t pixel = size_t(y) * width + x;
-        const size_t local = size_t(y - y0) * width + x;
-        for (int dir = 0; dir < 4; ++dir) {
-          const int xn = x + kDx[dir];
-          const int yn = y + kDy[dir];
-          if (xn >= width || yn < 0 || yn >= height) continue;
-          const size_t neighbour = size_t(yn) * width + xn;
-          if (mask && (!mask->inside[pixel] || !mask->inside[neighbour])) continue;
-          const size_t e = dir * band_edges + local;
-          float w;
-          if (median) {
-            w = acc_all[e];
-          } else if (skipping && kept_count[e] > 0) {
-            w = metric == StackMetric::kMean ? acc_kept[e] / kept_count[e] : acc_kept[e];
-          } else {
-            w = metric == StackMetric::kMean ? acc_all[e] / static_cast<float>(n_images) : acc_all[e];
+      for (int dir = 0; dir < 4; ++dir) {
+        const int yn = y + kDy[dir];
+        const int count = yn < 0 || yn >= height ? 0 : width - kDx[dir];
+        const size_t e0 = dir * band_edges + size_t(y - y0) * width;
+        const float* all = &acc_all[e0];
+        uint32_t* out = &key_rows[size_t(dir) * width];
+        if (median || (metric == StackMetric::kMax && !skipping)) {
+          for (int x = 0; x < count; ++x) out[x] = internal::FloatKey(all[x]);
+        } else if (!skipping) {
+          const float n = static_cast<float>(n_images);
+          for (int x = 0; x < count; ++x) out[x] = internal::FloatKey(all[x] / n);
+        } else {
+          const float* kept = &acc_kept[e0];
+          const uint16_t* n_kept = &kept_count[e0];
+          const bool mean = metric == StackMetric::kMean;
+          const float n = static_cast<float>(n_images);
+          for (int x = 0; x < count; ++x) {
+            float w;
+            if (n_kept[x] > 0) {
+              w = mean ? kept[x] / n_kept[x] : kept[x];
+            } else {
+              w = mean ? all[x] / n : all[x];
+            }
+            out[x] = internal::FloatKey(w);
           }
-          // Emitted in raster order, so ties sort in raster order; the
-          // payload names the edge by its tiled vertex.
-          items.push_back(internal::PackEdge(w, grid.Vertex(x, y) * 4 + dir));
+        }
+        for (int x = count; x < width; ++x) out[x] = internal::kNoEdge;
+        edges_in_row[dir] = count;
+        if (mask && count > 0) {
+          const uint8_t* inside = mask->inside.data() + size_t(y) * width;
+          const uint8_t* other = mask->inside.data() + size_t(yn) * width + kDx[dir];
+          for (int x = 0; x < count; ++x) {
+            const bool none = !inside[x] || !other[x];
+            if (none) out[x] = internal::kNoEdge;
+            edges_in_row[dir] -= none;
+          }
         }
       }
+      uint32_t* out = keys + size_t(y) * width * 4;
+      for (int x = 0; x < width; ++x) {
+        for (int dir = 0; dir < 4; ++dir) out[4 * x + dir] = key_rows[size_t(dir) * width + x];
+      }
+      // The histogram of every fourth row is plenty for the stages.
+      if (y % 4 == 0) ws.coarse.AddSlots(out, size_t(width) * 4);
+      for (int dir = 0; dir < 4; ++dir) num_edges += edges_in_row[dir];
     }
   }
+  ws.coarse.set_edges(num_edges);
   result.timings.weights_seconds = Since(t_weights);
-
-  const Clock::time_point t_sort = Clock::now();
-  internal::LargeVector<uint64_t> scratch;
-  internal::SortByKey(items, scratch);
-  scratch = {};
-  result.timings.sort_seconds = Since(t_sort);
 
   const Clock::time_point t_merge = Clock::now();
   const float k = static_cast<float>(options.k);
-  internal::Forest forest(grid.vertices(), k);
-  internal::SegmentSorted(
-      forest, items,
-      [&](uint32_t id, uint32_t* a, uint32_t* b) {
-        *a = id >> 2;
-        *b = grid.Neighbour(*a, id & 3);
-      },
-      k, options.min_size);
-  items = {};
-  // Regions numbered 1.. in raster order of their first pixel.
+  ws.forest.Reset(grid.vertices(), k);
+  internal::Segment({keys, num_pixels * 4}, grid, k, options.min_size, ws);
+  internal::Forest& forest = ws.forest;
+  // Regions numbered 1.. in raster order of their first pixel. A
+  // component's vertices are all unmasked pixels or a single vertex (only
+  // unmasked pixels have edges), so its size is its region's.
+  forest.Flatten();
   result.labels.width = width;
   result.labels.height = height;
-  result.labels.labels.assign(num_pixels, 0);
-  std::vector<uint32_t> id_of_root(grid.vertices(), 0);
+  result.labels.labels.resize(num_pixels);
+  std::vector<uint32_t>& id_of_root = ws.ids;
+  id_of_root.assign(grid.vertices(), 0);
   for (int y = 0; y < height; ++y) {
+    uint32_t* out = &result.labels.labels[size_t(y) * width];
+    const uint8_t* inside = mask ? &mask->inside[size_t(y) * width] : nullptr;
     for (int x = 0; x < width; ++x) {
-      const size_t p = size_t(y) * width + x;
-      if (mask && !mask->inside[p]) continue;
-      uint32_t& id = id_of_root[forest.Find(grid.Vertex(x, y))];
+      if (inside && !inside[x]) {
+        out[x] = 0;
+        continue;
+      }
+      const uint32_t root = forest.Parent(grid.Vertex(x, y));
+      uint32_t& id = id_of_root[root];
       if (id == 0) {
-        result.sizes.push_back(0);
+        result.sizes.push_back(forest.Size(root));
         id = static_cast<uint32_t>(result.sizes.size());
       }
-      result.labels.labels[p] = id;
-      ++result.sizes[id - 1];
+      out[x] = id;
     }
   }
-  result.timings.merge_seconds = Since(t_merge);
+  result.timings.sort_seconds = ws.sort_seconds;
+  result.timings.merge_seconds = Since(t_merge) - ws.sort_seconds;
   result.timings.total_seconds = Since(t_start);
   result.status = SegmentationStatus::kOk;
   return result;

@@ -18,6 +18,7 @@
 // written from the paper on many images).
 
 #include <chrono>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -77,8 +78,11 @@ enum class SegmentationStatus { kOk, kBadInput };
 struct StackSegmentationTimings {
   double filter_seconds = 0;   // bilateral (if on)
   double weights_seconds = 0;  // smoothing and edge weights
+  // The graph segmentation sorts edges bucket by bucket as its merge loop
+  // reaches them: sort_seconds is the bucketing and sorting in it,
+  // merge_seconds the rest (both phases, filtering, numbering the regions).
   double sort_seconds = 0;
-  double merge_seconds = 0;    // both phases of the graph segmentation
+  double merge_seconds = 0;
   double total_seconds = 0;
 };
 
@@ -97,13 +101,34 @@ struct StackSegmentation {
   uint32_t num_regions() const { return static_cast<uint32_t>(sizes.size()); }
 };
 
+// Memory that SegmentImageStack keeps between calls: segmenting many images
+// of about the same size with one workspace allocates and faults in its
+// buffers (about 60 bytes per pixel) once instead of every call. It holds no
+// results, only scratch; one per thread (it is not thread-safe).
+class SegmentationWorkspace {
+ public:
+  SegmentationWorkspace();
+  ~SegmentationWorkspace();
+  SegmentationWorkspace(const SegmentationWorkspace&) = delete;
+  SegmentationWorkspace& operator=(const SegmentationWorkspace&) = delete;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  friend StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask* mask,
+                                             const StackSegmentationOptions& options,
+                                             SegmentationWorkspace* workspace);
+};
+
 // Segments a stack of images of equal size. `mask`, if not null, must have
 // the images' size; pixels outside it get label 0, belong to no region and
-// have no edges. Bad input (no images, different sizes, an empty image, a
-// mask of the wrong size, more than 2^30 pixels) gives kBadInput with a
-// message; throws std::invalid_argument only when `options` fails Check().
+// have no edges. `workspace`, if not null, is used and kept for the next
+// call. Bad input (no images, different sizes, an empty image, a mask of the
+// wrong size, more than 2^30 pixels) gives kBadInput with a message; throws
+// std::invalid_argument only when `options` fails Check().
 StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask* mask,
-                                    const StackSegmentationOptions& options);
+                                    const StackSegmentationOptions& options,
+                                    SegmentationWorkspace* workspace = nullptr);
 
 // The Gaussian the original program smooths with: the half mask m[0..len-1],
 // normalised so that m[0] + 2 * sum(m[1..]) = 1. Exposed for the tests.
