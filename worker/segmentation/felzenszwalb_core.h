@@ -224,7 +224,6 @@ struct Workspace {
   Buffer<uint64_t> tmp;       // bucket sort
   Buffer<uint32_t> rank;      // bucket sort
   std::vector<uint32_t> counts, offsets;
-  std::vector<uint8_t> small;  // min_size pass
   std::vector<uint32_t> ids;   // the caller's, for numbering components
   Forest forest;
   double sort_seconds = 0;     // in the last Segment
@@ -233,15 +232,11 @@ struct Workspace {
 // Runs both phases of the algorithm on the edges of `keys` (one per slot,
 // kNoEdge for none), whose histogram is ws.coarse, into ws.forest, which
 // must hold the graph's vertices (Reset by the caller). Graph provides
-//   // Appends the edges of the slots with key < cut to `out`, as (key << 32
-//   // | payload), in slot order; returns how many. `out` has room for one
-//   // more than it receives.
-//   size_t Collect(const uint32_t* keys, uint32_t cut, uint64_t* out) const;
-//   // The same for the slots with key >= lo (not kNoEdge) whose ends have
-//   // different parents in `forest` (flattened: different components), to
-//   // `now` if key < hi, else to `later`; returns how many went to `later`.
-//   size_t Filter(const uint32_t* keys, uint32_t lo, uint32_t hi, const Forest& forest,
-//                 uint64_t* now, size_t* num_now, uint64_t* later) const;
+//   // Appends the edges of the slots with key < cut to `light` and the
+//   // others (not kNoEdge) to `heavy`, as (key << 32 | payload), in slot
+//   // order; returns how many went to light. Both have room for one more
+//   // than they receive.
+//   size_t Split(const uint32_t* keys, uint32_t cut, uint64_t* light, uint64_t* heavy) const;
 //   void Ends(uint32_t payload, uint32_t* a, uint32_t* b) const;
 // The arithmetic is the original program's, in float: a component's
 // threshold is w + k / |C| at its last merge.
@@ -285,10 +280,10 @@ size_t MergeRange(Forest& forest, const uint64_t* items, size_t begin, size_t en
   // Sorted edges visit vertices in no spatial order: fetch records ahead of
   // use so that the cache misses overlap. Two stages: the vertices' records
   // kFar edges ahead, and their parents' records (usually the roots) kNear
-  // edges ahead, once the first arrived.
+  // edges ahead, once the first arrived; the second pays only when the
+  // forest is far larger than L2.
   constexpr size_t kFar = 32;
   constexpr size_t kNear = 16;
-  // The second stage pays only when the forest is far larger than L2.
   const size_t near_end = forest.size() > (1u << 19) ? prefetch_end : 0;
   for (size_t i = begin; i < end; ++i) {
     if (i + kFar < prefetch_end) {
@@ -453,18 +448,11 @@ void Segment(std::span<const uint32_t> keys, const Graph& graph, float k, int mi
   }
   uint64_t* list = ws.list.Reserve(m + 1);
   ws.rejected.Reserve(m);
-  size_t n = graph.Collect(keys.data(), cuts[0], list);
+  uint64_t* heavy = ws.heavy.Reserve(m + 1);
+  size_t n = graph.Split(keys.data(), cuts[0], list, heavy);
+  size_t num_heavy = m - n;
   size_t num_rejected = detail::BucketAndMerge(ws, list, n, graph, k, 0);
-  uint64_t* heavy = nullptr;
-  size_t num_heavy = 0;
-  if (cuts.size() > 1) {
-    // The first filter straight from the keys, in slot order.
-    forest.Flatten();
-    heavy = ws.heavy.Reserve(m - n + 1);
-    num_heavy = graph.Filter(keys.data(), cuts[0], cuts[1], forest, list, &n, heavy);
-    num_rejected = detail::BucketAndMerge(ws, list, n, graph, k, num_rejected);
-  }
-  for (size_t s = 2; s < cuts.size() && num_heavy > 0; ++s) {
+  for (size_t s = 1; s < cuts.size() && num_heavy > 0; ++s) {
     // The filter: of the heavier edges, only those whose ends are in
     // different components now; those of this stage to `list`, the others
     // kept (branch-free: either goes to both, and two counts advance).
@@ -476,32 +464,32 @@ void Segment(std::span<const uint32_t> keys, const Graph& graph, float k, int mi
       const uint64_t item = heavy[i];
       uint32_t va, vb;
       graph.Ends(ItemPayload(item), &va, &vb);
-      const bool apart = forest.Parent(va) != forest.Parent(vb);
-      const bool now = ItemKey(item) < cut;
+      const size_t apart = forest.Parent(va) != forest.Parent(vb);
+      const size_t now = apart & (ItemKey(item) < cut);
       list[n] = item;
       heavy[kept] = item;
-      n += apart & now;
-      kept += apart & !now;
+      n += now;
+      kept += apart - now;
     }
     num_heavy = kept;
     num_rejected = detail::BucketAndMerge(ws, list, n, graph, k, num_rejected);
   }
 
   if (min_size <= 1) return;
-  // Components only grow, so an edge between two vertices whose components
-  // already have min_size vertices can never join anything in this pass:
-  // flag the vertices of small components once and skip every other edge
-  // without touching the forest.
+  // The second phase, over the rejected edges only, in order; their
+  // records fetched ahead as in MergeRange.
   const uint64_t* rejected = ws.rejected.data();
-  const uint32_t nv = forest.size();
   const uint32_t min = static_cast<uint32_t>(min_size);
-  ws.small.resize(nv);
-  forest.Flatten();
-  for (uint32_t v = 0; v < nv; ++v) ws.small[v] = forest.Size(forest.Parent(v)) < min;
+  constexpr size_t kAhead = 16;
   for (size_t i = 0; i < num_rejected; ++i) {
+    if (i + kAhead < num_rejected) {
+      uint32_t pa, pb;
+      graph.Ends(ItemPayload(rejected[i + kAhead]), &pa, &pb);
+      __builtin_prefetch(forest.Address(pa), 1);
+      __builtin_prefetch(forest.Address(pb), 1);
+    }
     uint32_t va, vb;
     graph.Ends(ItemPayload(rejected[i]), &va, &vb);
-    if (!ws.small[va] && !ws.small[vb]) continue;
     const uint32_t a = forest.Find(va);
     const uint32_t b = forest.Find(vb);
     if (a != b && (forest.Size(a) < min || forest.Size(b) < min)) forest.Join(a, b);

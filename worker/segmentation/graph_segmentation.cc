@@ -45,27 +45,20 @@ void InsertionSort(uint64_t* items, uint32_t n) {
 }
 
 // One stable counting pass of `from` into `to` by the digit ((key - lo) >>
-// shift) & mask, given the digit counts of each half of `from`. The two
-// halves are ranked in one loop, each with its own write positions (the
-// first half's before the second's in every digit): neighbouring edges
-// often share a digit, and a position's increment waits for the last one's
-// store; two independent chains hide that. The items move in a second loop.
+// shift) & mask, given its digit counts. The destinations are ranked first
+// and the items moved in a second loop: with the counters' updates and the
+// scattered stores in one loop, the loads wait on the stores (2x slower).
 void CountingPass(const uint64_t* from, uint64_t* to, uint32_t n, uint32_t lo, int shift,
-                  uint32_t mask, const uint32_t* count0, const uint32_t* count1, uint32_t* rank) {
-  uint32_t pos0[256], pos1[256];
+                  uint32_t mask, const uint32_t* count, uint32_t* rank) {
+  uint32_t pos[256];
   uint32_t sum = 0;
   for (uint32_t d = 0; d <= mask; ++d) {
-    pos0[d] = sum;
-    pos1[d] = sum + count0[d];
-    sum += count0[d] + count1[d];
+    pos[d] = sum;
+    sum += count[d];
   }
-  auto digit = [&](uint64_t item) { return ((static_cast<uint32_t>(item >> 32) - lo) >> shift) & mask; };
-  const uint32_t half = n / 2;
-  for (uint32_t i = 0; i < half; ++i) {
-    rank[i] = pos0[digit(from[i])]++;
-    rank[half + i] = pos1[digit(from[half + i])]++;
+  for (uint32_t i = 0; i < n; ++i) {
+    rank[i] = pos[((static_cast<uint32_t>(from[i] >> 32) - lo) >> shift) & mask]++;
   }
-  if (n & 1) rank[n - 1] = pos1[digit(from[n - 1])]++;
   for (uint32_t i = 0; i < n; ++i) to[rank[i]] = from[i];
 }
 
@@ -85,36 +78,30 @@ void SortBucket(uint64_t* items, uint32_t n, uint32_t lo, uint32_t hi, uint64_t*
   const int bits = std::bit_width(hi - lo);
   const int passes = (bits + 7) / 8;
   const int width = (bits + passes - 1) / passes;
-  const uint32_t half = n / 2;
-  // The digit counts of all passes at once, per half.
-  uint32_t counts[4][2][256];
-  for (int p = 0; p < passes; ++p) {
-    std::fill(&counts[p][0][0], &counts[p][0][0] + 2 * 256, 0);
-  }
   const uint32_t mask = (1u << width) - 1;
-  for (uint32_t i = 0; i < n; ++i) {
-    const uint32_t d = static_cast<uint32_t>(items[i] >> 32) - lo;
-    const int h = i >= half;
-    for (int p = 0; p < passes; ++p) ++counts[p][h][(d >> (p * width)) & mask];
+  uint32_t counts[4][256];
+  for (int p = 0; p < passes; ++p) std::fill(counts[p], counts[p] + mask + 1, 0);
+  // The digit counts of every pass at once (the same for any order).
+  if (passes == 2) {
+    for (uint32_t i = 0; i < n; ++i) {
+      const uint32_t d = static_cast<uint32_t>(items[i] >> 32) - lo;
+      ++counts[0][d & mask];
+      ++counts[1][(d >> width) & mask];
+    }
+  } else {
+    for (uint32_t i = 0; i < n; ++i) {
+      const uint32_t d = static_cast<uint32_t>(items[i] >> 32) - lo;
+      for (int p = 0; p < passes; ++p) ++counts[p][(d >> (p * width)) & mask];
+    }
   }
   uint64_t* from = items;
   uint64_t* to = tmp;
-  bool moved = false;
   for (int p = 0; p < passes; ++p) {
     // A digit every key shares moves nothing: skip its pass.
     const uint32_t d0 = ((static_cast<uint32_t>(from[0] >> 32) - lo) >> (p * width)) & mask;
-    if (counts[p][0][d0] + counts[p][1][d0] == n) continue;
-    // The digit counts of the halves hold for the original order only, that
-    // is, up to the first pass that moves.
-    if (moved) {
-      std::fill(&counts[p][0][0], &counts[p][0][0] + 2 * 256, 0);
-      for (uint32_t i = 0; i < n; ++i) {
-        ++counts[p][i >= half][((static_cast<uint32_t>(from[i] >> 32) - lo) >> (p * width)) & mask];
-      }
-    }
-    CountingPass(from, to, n, lo, p * width, mask, counts[p][0], counts[p][1], rank);
+    if (counts[p][d0] == n) continue;
+    CountingPass(from, to, n, lo, p * width, mask, counts[p], rank);
     std::swap(from, to);
-    moved = true;
   }
   if (from != items) std::memcpy(items, from, sizeof(uint64_t) * n);
 }
@@ -126,27 +113,17 @@ namespace {
 // Slot i is edge i, named by its index: ties sort in input order.
 struct EdgeList {
   std::span<const GraphEdge> edges;
-  size_t Collect(const uint32_t* keys, uint32_t cut, uint64_t* out) const {
-    size_t n = 0;
+  size_t Split(const uint32_t* keys, uint32_t cut, uint64_t* light, uint64_t* heavy) const {
+    size_t n = 0, h = 0;
     for (size_t i = 0; i < edges.size(); ++i) {
-      if (keys[i] < cut) out[n++] = internal::Item(keys[i], static_cast<uint32_t>(i));
-    }
-    return n;
-  }
-  size_t Filter(const uint32_t* keys, uint32_t lo, uint32_t hi, const internal::Forest& forest,
-                uint64_t* now, size_t* num_now, uint64_t* later) const {
-    size_t n = 0, l = 0;
-    for (size_t i = 0; i < edges.size(); ++i) {
-      if (keys[i] < lo || forest.Parent(edges[i].a) == forest.Parent(edges[i].b)) continue;
       const uint64_t item = internal::Item(keys[i], static_cast<uint32_t>(i));
-      if (keys[i] < hi) {
-        now[n++] = item;
+      if (keys[i] < cut) {
+        light[n++] = item;
       } else {
-        later[l++] = item;
+        heavy[h++] = item;
       }
     }
-    *num_now = n;
-    return l;
+    return n;
   }
   void Ends(uint32_t id, uint32_t* a, uint32_t* b) const {
     *a = edges[id].a;

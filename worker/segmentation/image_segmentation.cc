@@ -201,51 +201,29 @@ class TiledGrid {
     return ((static_cast<uint32_t>(y >> 2) * tiles_x_ + (x >> 2)) << 4) | ((y & 3) << 2) | (x & 3);
   }
 
-  // The graph interface of internal::Segment. Branch-free (a store every
-  // slot, the count advanced by the condition): whether a slot qualifies is
-  // as good as random.
-  size_t Collect(const uint32_t* keys, uint32_t cut, uint64_t* out) const {
-    size_t n = 0;
+  // The graph interface of internal::Segment. Branch-free (a store to both
+  // lists, one count advanced): which list a slot goes to is as good as
+  // random.
+  // keys[dir * pixels + pixel], slots (pixel, dir) in raster order.
+  size_t Split(const uint32_t* keys, uint32_t cut, uint64_t* light, uint64_t* heavy) const {
+    const size_t pixels = size_t(width_) * height_;
+    size_t n = 0, h = 0;
     for (int y = 0; y < height_; ++y) {
-      const uint32_t* row = keys + size_t(y) * width_ * 4;
+      const uint32_t* row[4];
+      for (int dir = 0; dir < 4; ++dir) row[dir] = keys + dir * pixels + size_t(y) * width_;
       for (int x = 0; x < width_; ++x) {
         const uint32_t t = Vertex(x, y) << 2;
         for (int dir = 0; dir < 4; ++dir) {
-          const uint32_t key = row[4 * x + dir];
-          out[n] = internal::Item(key, t + dir);
+          const uint32_t key = row[dir][x];
+          const uint64_t item = internal::Item(key, t + dir);
+          light[n] = item;
+          heavy[h] = item;
           n += key < cut;
+          h += key - cut < internal::kNoEdge - cut;  // cut <= key < kNoEdge
         }
       }
     }
     return n;
-  }
-  size_t Filter(const uint32_t* keys, uint32_t lo, uint32_t hi, const internal::Forest& forest,
-                uint64_t* now, size_t* num_now, uint64_t* later) const {
-    size_t n = 0, l = 0;
-    for (int y = 0; y < height_; ++y) {
-      const uint32_t* row = keys + size_t(y) * width_ * 4;
-      for (int x = 0; x < width_; ++x) {
-        const uint32_t v = Vertex(x, y);
-        const uint32_t root = forest.Parent(v);
-        for (int dir = 0; dir < 4; ++dir) {
-          const uint32_t key = row[4 * x + dir];
-          const uint32_t payload = (v << 2) + dir;
-          const uint64_t item = internal::Item(key, payload);
-          // No neighbour to read for a light slot or none (it may lie
-          // outside the forest).
-          const bool heavy = (key >= lo) & (key != internal::kNoEdge);
-          // Arithmetic, not a conditional, which the compiler makes a branch.
-          const uint32_t other = v + (step_[payload & 63] & -static_cast<uint32_t>(heavy));
-          const bool keep = heavy & (root != forest.Parent(other));
-          now[n] = item;
-          later[l] = item;
-          n += keep & (key < hi);
-          l += keep & (key >= hi);
-        }
-      }
-    }
-    *num_now = n;
-    return l;
   }
 
   void Ends(uint32_t payload, uint32_t* a, uint32_t* b) const {
@@ -428,15 +406,14 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   const std::vector<std::pair<int, int>> network =
       median ? SortingNetwork(n_images) : std::vector<std::pair<int, int>>{};
 
-  // One key per slot (pixel, direction), kNoEdge where the neighbour is
-  // outside the image or the mask, and their histogram: image weights lie in
-  // [0, sqrt(3) * 255].
+  // One key per slot (pixel, direction), by direction, kNoEdge where the
+  // neighbour is outside the image or the mask, and their histogram: image
+  // weights lie in [0, sqrt(3) * 255].
   std::unique_ptr<SegmentationWorkspace> own;
   if (!workspace) workspace = (own = std::make_unique<SegmentationWorkspace>()).get();
   internal::Workspace& ws = workspace->impl_->core;
   uint32_t* keys = workspace->impl_->keys.Reserve(num_pixels * 4);
   ws.coarse.Reset(internal::FloatKey(0.0f), internal::FloatKey(442.0f));
-  std::vector<uint32_t> key_rows(4 * size_t(width));
   size_t num_edges = 0;
   int edges_in_row[4];
   for (int y0 = 0; y0 < height; y0 += band) {
@@ -590,7 +567,7 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
         const int count = yn < 0 || yn >= height ? 0 : width - kDx[dir];
         const size_t e0 = dir * band_edges + size_t(y - y0) * width;
         const float* all = &acc_all[e0];
-        uint32_t* out = &key_rows[size_t(dir) * width];
+        uint32_t* out = keys + dir * num_pixels + size_t(y) * width;
         if (median || (metric == StackMetric::kMax && !skipping)) {
           for (int x = 0; x < count; ++x) out[x] = internal::FloatKey(all[x]);
         } else if (!skipping) {
@@ -622,14 +599,10 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
             edges_in_row[dir] -= none;
           }
         }
+        // The histogram of every fourth row is plenty for the stages.
+        if (y % 4 == 0) ws.coarse.AddSlots(out, width);
+        num_edges += edges_in_row[dir];
       }
-      uint32_t* out = keys + size_t(y) * width * 4;
-      for (int x = 0; x < width; ++x) {
-        for (int dir = 0; dir < 4; ++dir) out[4 * x + dir] = key_rows[size_t(dir) * width + x];
-      }
-      // The histogram of every fourth row is plenty for the stages.
-      if (y % 4 == 0) ws.coarse.AddSlots(out, size_t(width) * 4);
-      for (int dir = 0; dir < 4; ++dir) num_edges += edges_in_row[dir];
     }
   }
   ws.coarse.set_edges(num_edges);
