@@ -66,8 +66,21 @@ __attribute__((target_clones("avx2", "default"))) void ConvolveColumns(const flo
 // bands of one image share 2 (len - 1) of them.
 class BandSmoother {
  public:
-  BandSmoother(int width, int height, std::vector<float> mask)
-      : width_(width), height_(height), mask_(std::move(mask)), len_(static_cast<int>(mask_.size())) {
+  // Its buffers, kept by the caller (a workspace) between smoothers.
+  struct Storage {
+    std::vector<float> padded;
+    std::vector<float> horizontal;
+    std::vector<const float*> rows;
+  };
+
+  BandSmoother(int width, int height, std::vector<float> mask, Storage& storage)
+      : width_(width),
+        height_(height),
+        mask_(std::move(mask)),
+        len_(static_cast<int>(mask_.size())),
+        padded_(storage.padded),
+        horizontal_(storage.horizontal),
+        rows_(storage.rows) {
     padded_.resize(3 * (width_ + 2 * (len_ - 1)));
   }
 
@@ -131,9 +144,9 @@ class BandSmoother {
   int height_;
   std::vector<float> mask_;
   int len_;
-  std::vector<float> padded_;
-  std::vector<float> horizontal_;
-  std::vector<const float*> rows_;
+  std::vector<float>& padded_;
+  std::vector<float>& horizontal_;
+  std::vector<const float*>& rows_;
   const uint8_t* cached_rgb_ = nullptr;
   int cached0_ = 0, cached1_ = 0;
 };
@@ -298,6 +311,12 @@ std::vector<float> SmoothingMask(float sigma) {
 struct SegmentationWorkspace::Impl {
   internal::Workspace core;
   internal::Buffer<uint32_t> keys;
+  // The weight stage's, by band.
+  BandSmoother::Storage smoother;
+  std::vector<float> smoothed, diff, acc_all, acc_kept, values, chunk_values;
+  std::vector<uint8_t> skipped, raw_flags, row_flags, kept_flags;
+  std::vector<uint16_t> kept_count;
+  std::vector<int> chunk_count;
 };
 SegmentationWorkspace::SegmentationWorkspace() : impl_(std::make_unique<Impl>()) {}
 SegmentationWorkspace::~SegmentationWorkspace() = default;
@@ -379,40 +398,45 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   }
   const size_t band_edges = size_t(band) * width;  // per direction
 
+  std::unique_ptr<SegmentationWorkspace> own;
+  if (!workspace) workspace = (own = std::make_unique<SegmentationWorkspace>()).get();
+  SegmentationWorkspace::Impl& wk = *workspace->impl_;
   const std::vector<float> gauss = SmoothingMask(static_cast<float>(options.sigma));
-  BandSmoother smoother(width, height, gauss);
+  BandSmoother smoother(width, height, gauss, wk.smoother);
   // How far a pixel's smoothed value reaches: the last nonzero tap.
   int reach = 0;
   for (int t = 0; t < static_cast<int>(gauss.size()); ++t) {
     if (gauss[t] > 0) reach = t;
   }
-  std::vector<float> smoothed;
-  std::vector<uint8_t> skipped, raw_flags, row_flags;  // per pixel
-  std::vector<float> diff(width);
+  std::vector<float>& smoothed = wk.smoothed;
+  std::vector<uint8_t>& skipped = wk.skipped;  // per pixel
+  std::vector<uint8_t>& raw_flags = wk.raw_flags;
+  std::vector<uint8_t>& row_flags = wk.row_flags;
+  std::vector<float>& diff = wk.diff;
+  diff.resize(width);
   // Accumulators, [direction][row in band * width + x].
-  std::vector<float> acc_all(4 * band_edges), acc_kept, values;
-  std::vector<uint16_t> kept_count;
-  std::vector<uint8_t> kept_flags;
-  if (skipping && !median) {
-    acc_kept.resize(4 * band_edges);
-    kept_count.resize(4 * band_edges);
-  }
-  if (median) {
-    values.resize(size_t(n_images) * 4 * band_edges);
-    if (skipping) kept_flags.resize(size_t(n_images) * 4 * band_edges);
-  }
-  std::vector<float> chunk_values(median && skipping ? size_t(256) * n_images : 0);
-  std::vector<int> chunk_count(median && skipping ? 256 : 0);
+  std::vector<float>& acc_all = wk.acc_all;
+  std::vector<float>& acc_kept = wk.acc_kept;
+  std::vector<float>& values = wk.values;
+  std::vector<uint16_t>& kept_count = wk.kept_count;
+  std::vector<uint8_t>& kept_flags = wk.kept_flags;
+  acc_all.resize(4 * band_edges);
+  acc_kept.resize(skipping && !median ? 4 * band_edges : 0);
+  kept_count.resize(skipping && !median ? 4 * band_edges : 0);
+  values.resize(median ? size_t(n_images) * 4 * band_edges : 0);
+  kept_flags.resize(median && skipping ? size_t(n_images) * 4 * band_edges : 0);
+  std::vector<float>& chunk_values = wk.chunk_values;
+  std::vector<int>& chunk_count = wk.chunk_count;
+  chunk_values.resize(median && skipping ? size_t(256) * n_images : 0);
+  chunk_count.resize(median && skipping ? 256 : 0);
   const std::vector<std::pair<int, int>> network =
       median ? SortingNetwork(n_images) : std::vector<std::pair<int, int>>{};
 
   // One key per slot (pixel, direction), by direction, kNoEdge where the
   // neighbour is outside the image or the mask, and their histogram: image
   // weights lie in [0, sqrt(3) * 255].
-  std::unique_ptr<SegmentationWorkspace> own;
-  if (!workspace) workspace = (own = std::make_unique<SegmentationWorkspace>()).get();
-  internal::Workspace& ws = workspace->impl_->core;
-  uint32_t* keys = workspace->impl_->keys.Reserve(num_pixels * 4);
+  internal::Workspace& ws = wk.core;
+  uint32_t* keys = wk.keys.Reserve(num_pixels * 4);
   ws.coarse.Reset(internal::FloatKey(0.0f), internal::FloatKey(442.0f));
   size_t num_edges = 0;
   int edges_in_row[4];
