@@ -33,9 +33,26 @@ constexpr int kDy[4] = {0, 1, 1, -1};
 //
 // dst[x] = m[0] * c[x] + sum_i m[i] * (c[x - i] + c[x + i]), added tap by tap
 // as the original's convolve_even does; c is padded by len - 1 each side.
+// For the common lengths the taps are unrolled, so that each output is
+// summed in a register (the same operations in the same order).
+template <int kLen>
+void ConvolveRowFixed(const float* c, int width, const float* m, float* dst) {
+  for (int x = 0; x < width; ++x) {
+    float s = m[0] * c[x];
+    for (int i = 1; i < kLen; ++i) s += m[i] * (c[x - i] + c[x + i]);
+    dst[x] = s;
+  }
+}
 __attribute__((target_clones("avx2", "default"))) void ConvolveRow(const float* c, int width,
                                                                    const float* m, int len,
                                                                    float* dst) {
+  switch (len) {
+    case 3: return ConvolveRowFixed<3>(c, width, m, dst);
+    case 4: return ConvolveRowFixed<4>(c, width, m, dst);
+    case 5: return ConvolveRowFixed<5>(c, width, m, dst);
+    case 6: return ConvolveRowFixed<6>(c, width, m, dst);
+    case 7: return ConvolveRowFixed<7>(c, width, m, dst);
+  }
   for (int x = 0; x < width; ++x) dst[x] = m[0] * c[x];
   for (int i = 1; i < len; ++i) {
     const float mi = m[i];
@@ -45,9 +62,26 @@ __attribute__((target_clones("avx2", "default"))) void ConvolveRow(const float* 
   }
 }
 // The same across rows: rows[len - 1 + j] is row y + j, j in (-len, len).
+template <int kLen>
+void ConvolveColumnsFixed(const float* const* rows, int width, const float* m, float* dst) {
+  const float* r[2 * kLen - 1];
+  for (int j = 0; j < 2 * kLen - 1; ++j) r[j] = rows[j];
+  for (int x = 0; x < width; ++x) {
+    float s = m[0] * r[kLen - 1][x];
+    for (int i = 1; i < kLen; ++i) s += m[i] * (r[kLen - 1 - i][x] + r[kLen - 1 + i][x]);
+    dst[x] = s;
+  }
+}
 __attribute__((target_clones("avx2", "default"))) void ConvolveColumns(const float* const* rows,
                                                                        int width, const float* m,
                                                                        int len, float* dst) {
+  switch (len) {
+    case 3: return ConvolveColumnsFixed<3>(rows, width, m, dst);
+    case 4: return ConvolveColumnsFixed<4>(rows, width, m, dst);
+    case 5: return ConvolveColumnsFixed<5>(rows, width, m, dst);
+    case 6: return ConvolveColumnsFixed<6>(rows, width, m, dst);
+    case 7: return ConvolveColumnsFixed<7>(rows, width, m, dst);
+  }
   const float* centre = rows[len - 1];
   for (int x = 0; x < width; ++x) dst[x] = m[0] * centre[x];
   for (int i = 1; i < len; ++i) {
