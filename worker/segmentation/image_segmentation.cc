@@ -92,6 +92,16 @@ __attribute__((target_clones("avx2", "default"))) void ConvolveColumns(const flo
   }
 }
 
+// An interleaved RGB row to three float rows.
+__attribute__((target_clones("avx2", "default"))) void Deinterleave(const uint8_t* rgb, int width,
+                                                                    float* r, float* g, float* b) {
+  for (int x = 0; x < width; ++x) {
+    r[x] = rgb[3 * x];
+    g[x] = rgb[3 * x + 1];
+    b[x] = rgb[3 * x + 2];
+  }
+}
+
 // Smooths horizontal bands of one image, planar float output. The order of
 // the float operations per output value is the original program's (two
 // passes of convolve_even: along x, then along y), so the values are
@@ -160,11 +170,7 @@ class BandSmoother {
     const uint8_t* row = rgb + static_cast<size_t>(y) * width_ * 3;
     float* p[3] = {padded_.data(), padded_.data() + stride, padded_.data() + 2 * stride};
     // Replicated borders are the original's clamped indices.
-    for (int x = 0; x < width_; ++x) {
-      p[0][pad + x] = row[3 * x];
-      p[1][pad + x] = row[3 * x + 1];
-      p[2][pad + x] = row[3 * x + 2];
-    }
+    Deinterleave(row, width_, p[0] + pad, p[1] + pad, p[2] + pad);
     for (int c = 0; c < 3; ++c) {
       for (int i = 0; i < pad; ++i) {
         p[c][i] = row[c];
@@ -258,8 +264,9 @@ class TiledGrid {
     for (int y = 0; y < height_; ++y) {
       const uint32_t* row[4];
       for (int dir = 0; dir < 4; ++dir) row[dir] = keys + dir * pixels + size_t(y) * width_;
+      const uint32_t row_vertex = Vertex(0, y);
       for (int x = 0; x < width_; ++x) {
-        const uint32_t t = Vertex(x, y) << 2;
+        const uint32_t t = (row_vertex + ((x >> 2) << 4) + (x & 3)) << 2;
         for (int dir = 0; dir < 4; ++dir) {
           const uint32_t key = row[dir][x];
           const uint64_t item = internal::Item(key, t + dir);
