@@ -204,6 +204,18 @@ __attribute__((target_clones("avx2", "default"))) void RowDifferences(const floa
   }
 }
 
+// The same as keys (internal::FloatKey), for a single image's weights.
+__attribute__((target_clones("avx2", "default"))) void RowKeys(const float* const a[3],
+                                                               const float* const b[3], int count,
+                                                               uint32_t* key) {
+  for (int x = 0; x < count; ++x) {
+    const float dr = a[0][x] - b[0][x];
+    const float dg = a[1][x] - b[1][x];
+    const float db = a[2][x] - b[2][x];
+    key[x] = internal::FloatKey(std::sqrt(dr * dr + dg * dg + db * db));
+  }
+}
+
 // The comparators of a sorting network for n inputs: Batcher's merge
 // exchange (Knuth, TAOCP 5.2.2 Algorithm M), any n. Applying (a, b) as
 // (min, max) in order sorts; about n log^2 n / 4 comparators.
@@ -428,6 +440,7 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   const bool skipping = skip_dark || skip_bright;
   const StackMetric metric = n_images == 1 ? StackMetric::kMax : options.metric;
   const bool median = metric == StackMetric::kMedian;
+  const bool single = n_images == 1 && !skipping;
 
   // Bands of rows keep the working set in cache; for the median every
   // image's differences of the band are held at once, so its bands shrink
@@ -537,6 +550,11 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
             a[c] = &smoothed[((y - r0) * 3 + c) * size_t(width)];
             b[c] = &smoothed[((yn - r0) * 3 + c) * size_t(width)] + kDx[dir];
           }
+          if (single) {
+            // One image without skipping: its differences are the weights.
+            RowKeys(a, b, count, keys + dir * num_pixels + size_t(y) * width);
+            continue;
+          }
           const size_t base = dir * band_edges + size_t(y - y0) * width;
           // The first image's differences go straight into the sums and
           // maxima: 0 + d and max(0, d) are d (d >= 0).
@@ -633,7 +651,9 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
         const size_t e0 = dir * band_edges + size_t(y - y0) * width;
         const float* all = &acc_all[e0];
         uint32_t* out = keys + dir * num_pixels + size_t(y) * width;
-        if (median || (metric == StackMetric::kMax && !skipping)) {
+        if (single) {
+          // Written already.
+        } else if (median || (metric == StackMetric::kMax && !skipping)) {
           for (int x = 0; x < count; ++x) out[x] = internal::FloatKey(all[x]);
         } else if (!skipping) {
           const float n = static_cast<float>(n_images);
