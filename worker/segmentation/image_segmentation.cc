@@ -34,9 +34,10 @@ constexpr int kDy[4] = {0, 1, 1, -1};
 // dst[x] = m[0] * c[x] + sum_i m[i] * (c[x - i] + c[x + i]), added tap by tap
 // as the original's convolve_even does; c is padded by len - 1 each side.
 // For the common lengths the taps are unrolled, so that each output is
-// summed in a register (the same operations in the same order).
+// summed in a register (the same operations in the same order); inlined,
+// so that they get the caller's instruction set.
 template <int kLen>
-void ConvolveRowFixed(const float* c, int width, const float* m, float* dst) {
+__attribute__((always_inline)) inline void ConvolveRowFixed(const float* c, int width, const float* m, float* dst) {
   for (int x = 0; x < width; ++x) {
     float s = m[0] * c[x];
     for (int i = 1; i < kLen; ++i) s += m[i] * (c[x - i] + c[x + i]);
@@ -63,7 +64,7 @@ __attribute__((target_clones("avx2", "default"))) void ConvolveRow(const float* 
 }
 // The same across rows: rows[len - 1 + j] is row y + j, j in (-len, len).
 template <int kLen>
-void ConvolveColumnsFixed(const float* const* rows, int width, const float* m, float* dst) {
+__attribute__((always_inline)) inline void ConvolveColumnsFixed(const float* const* rows, int width, const float* m, float* dst) {
   const float* r[2 * kLen - 1];
   for (int j = 0; j < 2 * kLen - 1; ++j) r[j] = rows[j];
   for (int x = 0; x < width; ++x) {
