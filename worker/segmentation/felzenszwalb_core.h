@@ -304,13 +304,13 @@ size_t MergeRange(Forest& forest, const uint64_t* items, size_t begin, size_t en
     const uint32_t a = forest.Find(va);
     const uint32_t b = forest.Find(vb);
     const float w = KeyFloat(ItemKey(item));
-    rejected[num_rejected] = item;  // kept only if refused (below)
     // One branch instead of three: which way it goes is as good as random
     // in weight order, and mispredictions are what this loop is bound by.
     if ((a != b) & (w <= forest.Threshold(a)) & (w <= forest.Threshold(b))) {
       const uint32_t root = forest.Join(a, b);
       forest.Threshold(root) = w + k / static_cast<float>(forest.Size(root));
     } else {
+      rejected[num_rejected] = item;  // kept only if its ends are apart
       num_rejected += a != b;
     }
   }
