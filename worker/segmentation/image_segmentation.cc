@@ -393,8 +393,11 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   const int height = images[0].height;
   if (width <= 0 || height <= 0) return refuse("image 1 is empty");
   if (images.size() > 65535) return refuse("more than 65535 images");
-  if (static_cast<uint64_t>(width) * height > (uint64_t{1} << 30)) {
-    return refuse("image 1 has more than 2^30 pixels");
+  // (Counted in 4x4 tiles, as the forest stores them: an edge's payload is
+  // its tiled vertex times 4 plus its direction, in 32 bits.)
+  if (uint64_t{(static_cast<uint32_t>(width) + 3) / 4} * ((static_cast<uint32_t>(height) + 3) / 4) * 16 >
+      (uint64_t{1} << 30)) {
+    return refuse("image 1 has more than 2^30 pixels (counted in whole 4x4 tiles)");
   }
   for (size_t i = 0; i < images.size(); ++i) {
     const RgbImage& im = images[i];

@@ -103,7 +103,7 @@ struct StackSegmentation {
 
 // Memory that SegmentImageStack keeps between calls: segmenting many images
 // of about the same size with one workspace allocates and faults in its
-// buffers (about 60 bytes per pixel) once instead of every call. It holds no
+// buffers (about 80 bytes per pixel) once instead of every call. It holds no
 // results, only scratch; one per thread (it is not thread-safe).
 class SegmentationWorkspace {
  public:
@@ -124,8 +124,9 @@ class SegmentationWorkspace {
 // the images' size; pixels outside it get label 0, belong to no region and
 // have no edges. `workspace`, if not null, is used and kept for the next
 // call. Bad input (no images, different sizes, an empty image, a mask of the
-// wrong size, more than 2^30 pixels) gives kBadInput with a message; throws
-// std::invalid_argument only when `options` fails Check().
+// wrong size, more than 2^30 pixels counted in whole 4x4 tiles) gives
+// kBadInput with a message; throws std::invalid_argument only when `options`
+// fails Check().
 StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask* mask,
                                     const StackSegmentationOptions& options,
                                     SegmentationWorkspace* workspace = nullptr);
