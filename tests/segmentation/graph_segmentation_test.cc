@@ -174,6 +174,21 @@ TEST(GraphSegmentation, MatchesReferenceOnLargeGraphsWithDistinctWeights) {
   }
 }
 
+TEST(GraphSegmentation, NegativeAndPositiveZeroAreATie) {
+  // -0 == +0: the two tie and break by input order, as in the reference.
+  // Vertex 4 is left alone by the first phase (its edges exceed the other
+  // components' negative thresholds), and the min_size pass joins it along
+  // the first of its edges: the +0 one, listed first.
+  const std::vector<GraphEdge> edges = {
+      {0, 1, -5.0f}, {2, 3, -5.0f}, {4, 2, 0.0f}, {4, 0, -0.0f}};
+  std::vector<reference::Edge> ref_edges;
+  for (const GraphEdge& e : edges) ref_edges.push_back({int(e.a), int(e.b), e.weight});
+  const GraphPartition p = SegmentGraph(5, edges, {1.0, 2});
+  const std::vector<uint32_t> ref = reference::Canonical(reference::SegmentGraph(5, ref_edges, 1.0f, 2));
+  for (int v = 0; v < 5; ++v) EXPECT_EQ(p.component[v] + 1, ref[v]) << "vertex " << v;
+  EXPECT_EQ(p.component[4], p.component[2]);
+}
+
 TEST(GraphSegmentation, RejectsBadInput) {
   const std::vector<GraphEdge> out_of_range = {{0, 5, 1.0f}};
   EXPECT_THROW(SegmentGraph(3, out_of_range, {}), std::invalid_argument);

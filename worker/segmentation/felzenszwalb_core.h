@@ -85,7 +85,8 @@ class Buffer {
 };
 
 // Order-preserving map of a finite float to uint32 (the usual sign flip):
-// a < b  <=>  FloatKey(a) < FloatKey(b); -0 sorts just below +0.
+// a < b  <=>  FloatKey(a) < FloatKey(b); -0 sorts just below +0 (so a
+// caller whose weights may be -0 maps it to +0 first: they tie).
 inline uint32_t FloatKey(float w) {
   const uint32_t bits = std::bit_cast<uint32_t>(w);
   return (bits & 0x80000000u) ? ~bits : (bits | 0x80000000u);

@@ -159,7 +159,8 @@ GraphPartition SegmentGraph(uint32_t num_vertices, std::span<const GraphEdge> ed
       throw std::invalid_argument("graph segmentation: edge " + std::to_string(i) +
                                   " has a weight that is not finite");
     }
-    keys[i] = internal::FloatKey(e.weight);
+    // -0 and +0 are equal weights, a tie: one key for both.
+    keys[i] = internal::FloatKey(e.weight == 0 ? 0.0f : e.weight);
     min_key = std::min(min_key, keys[i]);
     max_key = std::max(max_key, keys[i]);
   }
