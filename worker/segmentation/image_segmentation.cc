@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 
 #include <opencv2/core.hpp>
@@ -26,63 +27,157 @@ double Since(Clock::time_point t0) {
 constexpr int kDx[4] = {1, 0, 1, 1};
 constexpr int kDy[4] = {0, 1, 1, -1};
 
+// The row kernels, with AVX2 where the CPU has it: the same float
+// operations in the same order either way, so the values do not depend on
+// the instruction set (and this file is compiled without FMA contraction).
+//
+// dst[x] = m[0] * c[x] + sum_i m[i] * (c[x - i] + c[x + i]), added tap by tap
+// as the original's convolve_even does; c is padded by len - 1 each side.
+// For the common lengths the taps are unrolled, so that each output is
+// summed in a register (the same operations in the same order); inlined,
+// so that they get the caller's instruction set.
+template <int kLen>
+__attribute__((always_inline)) inline void ConvolveRowFixed(const float* c, int width, const float* m, float* dst) {
+  for (int x = 0; x < width; ++x) {
+    float s = m[0] * c[x];
+    for (int i = 1; i < kLen; ++i) s += m[i] * (c[x - i] + c[x + i]);
+    dst[x] = s;
+  }
+}
+__attribute__((target_clones("avx2", "default"))) void ConvolveRow(const float* c, int width,
+                                                                   const float* m, int len,
+                                                                   float* dst) {
+  switch (len) {
+    case 3: return ConvolveRowFixed<3>(c, width, m, dst);
+    case 4: return ConvolveRowFixed<4>(c, width, m, dst);
+    case 5: return ConvolveRowFixed<5>(c, width, m, dst);
+    case 6: return ConvolveRowFixed<6>(c, width, m, dst);
+    case 7: return ConvolveRowFixed<7>(c, width, m, dst);
+  }
+  for (int x = 0; x < width; ++x) dst[x] = m[0] * c[x];
+  for (int i = 1; i < len; ++i) {
+    const float mi = m[i];
+    const float* left = c - i;
+    const float* right = c + i;
+    for (int x = 0; x < width; ++x) dst[x] += mi * (left[x] + right[x]);
+  }
+}
+// The same across rows: rows[len - 1 + j] is row y + j, j in (-len, len).
+template <int kLen>
+__attribute__((always_inline)) inline void ConvolveColumnsFixed(const float* const* rows, int width, const float* m, float* dst) {
+  const float* r[2 * kLen - 1];
+  for (int j = 0; j < 2 * kLen - 1; ++j) r[j] = rows[j];
+  for (int x = 0; x < width; ++x) {
+    float s = m[0] * r[kLen - 1][x];
+    for (int i = 1; i < kLen; ++i) s += m[i] * (r[kLen - 1 - i][x] + r[kLen - 1 + i][x]);
+    dst[x] = s;
+  }
+}
+__attribute__((target_clones("avx2", "default"))) void ConvolveColumns(const float* const* rows,
+                                                                       int width, const float* m,
+                                                                       int len, float* dst) {
+  switch (len) {
+    case 3: return ConvolveColumnsFixed<3>(rows, width, m, dst);
+    case 4: return ConvolveColumnsFixed<4>(rows, width, m, dst);
+    case 5: return ConvolveColumnsFixed<5>(rows, width, m, dst);
+    case 6: return ConvolveColumnsFixed<6>(rows, width, m, dst);
+    case 7: return ConvolveColumnsFixed<7>(rows, width, m, dst);
+  }
+  const float* centre = rows[len - 1];
+  for (int x = 0; x < width; ++x) dst[x] = m[0] * centre[x];
+  for (int i = 1; i < len; ++i) {
+    const float mi = m[i];
+    const float* up = rows[len - 1 - i];
+    const float* down = rows[len - 1 + i];
+    for (int x = 0; x < width; ++x) dst[x] += mi * (up[x] + down[x]);
+  }
+}
+
+// An interleaved RGB row to three float rows.
+__attribute__((target_clones("avx2", "default"))) void Deinterleave(const uint8_t* rgb, int width,
+                                                                    float* r, float* g, float* b) {
+  for (int x = 0; x < width; ++x) {
+    r[x] = rgb[3 * x];
+    g[x] = rgb[3 * x + 1];
+    b[x] = rgb[3 * x + 2];
+  }
+}
+
 // Smooths horizontal bands of one image, planar float output. The order of
 // the float operations per output value is the original program's (two
 // passes of convolve_even: along x, then along y), so the values are
 // bit-identical; the loops run over whole rows so that they vectorise.
+// Rows smoothed along x are kept from one call to the next: consecutive
+// bands of one image share 2 (len - 1) of them.
 class BandSmoother {
  public:
-  BandSmoother(int width, int height, std::vector<float> mask)
-      : width_(width), height_(height), mask_(std::move(mask)), len_(static_cast<int>(mask_.size())) {
-    padded_.resize(width_ + 2 * (len_ - 1));
+  // Its buffers, kept by the caller (a workspace) between smoothers.
+  struct Storage {
+    std::vector<float> padded;
+    std::vector<float> horizontal;
+    std::vector<const float*> rows;
+  };
+
+  BandSmoother(int width, int height, std::vector<float> mask, Storage& storage)
+      : width_(width),
+        height_(height),
+        mask_(std::move(mask)),
+        len_(static_cast<int>(mask_.size())),
+        padded_(storage.padded),
+        horizontal_(storage.horizontal),
+        rows_(storage.rows) {
+    padded_.resize(3 * (width_ + 2 * (len_ - 1)));
   }
 
   // Smooths rows [r0, r1) of `rgb` into out[(row - r0) * 3 + c][x].
   void Smooth(const uint8_t* rgb, int r0, int r1, std::vector<float>* out) {
     const int h0 = std::max(0, r0 - (len_ - 1));
     const int h1 = std::min(height_, r1 + (len_ - 1));
-    horizontal_.resize(static_cast<size_t>(h1 - h0) * 3 * width_);
-    for (int y = h0; y < h1; ++y) {
-      for (int c = 0; c < 3; ++c) Horizontal(rgb, y, c, &horizontal_[((y - h0) * 3 + c) * size_t(width_)]);
+    const size_t row_floats = 3 * size_t(width_);
+    // Rows [h0, h1) along x, reusing those the last call computed.
+    int have0 = h0, have1 = h0;
+    if (rgb == cached_rgb_ && h0 >= cached0_ && h0 < cached1_) {
+      have1 = std::min(cached1_, h1);
+      std::memmove(horizontal_.data(), &horizontal_[(h0 - cached0_) * row_floats],
+                   sizeof(float) * (have1 - h0) * row_floats);
     }
-    out->resize(static_cast<size_t>(r1 - r0) * 3 * width_);
+    horizontal_.resize(static_cast<size_t>(h1 - h0) * row_floats);
+    for (int y = have1; y < h1; ++y) Horizontal(rgb, y, &horizontal_[(y - h0) * row_floats]);
+    (void)have0;
+    cached_rgb_ = rgb;
+    cached0_ = h0;
+    cached1_ = h1;
+
+    out->resize(static_cast<size_t>(r1 - r0) * row_floats);
+    std::vector<const float*>& rows = rows_;
+    rows.resize(2 * len_ - 1);
     for (int y = r0; y < r1; ++y) {
       for (int c = 0; c < 3; ++c) {
-        float* dst = &(*out)[((y - r0) * 3 + c) * size_t(width_)];
-        auto hrow = [&](int yy) {
-          yy = std::clamp(yy, 0, height_ - 1);
-          return &horizontal_[((yy - h0) * 3 + c) * size_t(width_)];
-        };
-        const float* centre = hrow(y);
-        const float m0 = mask_[0];
-        for (int x = 0; x < width_; ++x) dst[x] = m0 * centre[x];
-        for (int i = 1; i < len_; ++i) {
-          const float* up = hrow(y - i);
-          const float* down = hrow(y + i);
-          const float mi = mask_[i];
-          for (int x = 0; x < width_; ++x) dst[x] += mi * (up[x] + down[x]);
+        for (int j = 1 - len_; j < len_; ++j) {
+          const int yy = std::clamp(y + j, 0, height_ - 1);
+          rows[len_ - 1 + j] = &horizontal_[((yy - h0) * 3 + c) * size_t(width_)];
         }
+        ConvolveColumns(rows.data(), width_, mask_.data(), len_,
+                        &(*out)[((y - r0) * 3 + c) * size_t(width_)]);
       }
     }
   }
 
  private:
-  void Horizontal(const uint8_t* rgb, int y, int c, float* dst) {
+  // Row y along x, its three channels to dst[c * width + x].
+  void Horizontal(const uint8_t* rgb, int y, float* dst) {
     const int pad = len_ - 1;
-    const uint8_t* row = rgb + static_cast<size_t>(y) * width_ * 3 + c;
-    float* p = padded_.data();
+    const int stride = width_ + 2 * pad;
+    const uint8_t* row = rgb + static_cast<size_t>(y) * width_ * 3;
+    float* p[3] = {padded_.data(), padded_.data() + stride, padded_.data() + 2 * stride};
     // Replicated borders are the original's clamped indices.
-    for (int i = 0; i < pad; ++i) p[i] = row[0];
-    for (int x = 0; x < width_; ++x) p[pad + x] = row[3 * x];
-    for (int i = 0; i < pad; ++i) p[pad + width_ + i] = row[3 * (width_ - 1)];
-    const float* centre = p + pad;
-    const float m0 = mask_[0];
-    for (int x = 0; x < width_; ++x) dst[x] = m0 * centre[x];
-    for (int i = 1; i < len_; ++i) {
-      const float mi = mask_[i];
-      const float* left = centre - i;
-      const float* right = centre + i;
-      for (int x = 0; x < width_; ++x) dst[x] += mi * (left[x] + right[x]);
+    Deinterleave(row, width_, p[0] + pad, p[1] + pad, p[2] + pad);
+    for (int c = 0; c < 3; ++c) {
+      for (int i = 0; i < pad; ++i) {
+        p[c][i] = row[c];
+        p[c][pad + width_ + i] = row[3 * (width_ - 1) + c];
+      }
+      ConvolveRow(p[c] + pad, width_, mask_.data(), len_, dst + c * size_t(width_));
     }
   }
 
@@ -90,18 +185,35 @@ class BandSmoother {
   int height_;
   std::vector<float> mask_;
   int len_;
-  std::vector<float> padded_;
-  std::vector<float> horizontal_;
+  std::vector<float>& padded_;
+  std::vector<float>& horizontal_;
+  std::vector<const float*>& rows_;
+  const uint8_t* cached_rgb_ = nullptr;
+  int cached0_ = 0, cached1_ = 0;
 };
 
 // The colour differences of one image along one edge direction of row y:
 // d[x] = |S(x, y) - S(x + dx, y + dy)| for x in [0, count).
-void RowDifferences(const float* const a[3], const float* const b[3], int count, float* d) {
+__attribute__((target_clones("avx2", "default"))) void RowDifferences(const float* const a[3],
+                                                                      const float* const b[3],
+                                                                      int count, float* d) {
   for (int x = 0; x < count; ++x) {
     const float dr = a[0][x] - b[0][x];
     const float dg = a[1][x] - b[1][x];
     const float db = a[2][x] - b[2][x];
     d[x] = std::sqrt(dr * dr + dg * dg + db * db);
+  }
+}
+
+// The same as keys (internal::FloatKey), for a single image's weights.
+__attribute__((target_clones("avx2", "default"))) void RowKeys(const float* const a[3],
+                                                               const float* const b[3], int count,
+                                                               uint32_t* key) {
+  for (int x = 0; x < count; ++x) {
+    const float dr = a[0][x] - b[0][x];
+    const float dg = a[1][x] - b[1][x];
+    const float db = a[2][x] - b[2][x];
+    key[x] = internal::FloatKey(std::sqrt(dr * dr + dg * dg + db * db));
   }
 }
 
@@ -131,18 +243,22 @@ std::vector<std::pair<int, int>> SortingNetwork(int n) {
 // The forest stores pixels in 4x4 tiles (a tile's 16 vertices are adjacent
 // in memory), so the two ends of an edge, and usually their roots, share
 // cache lines: the merge phase visits edges in weight order, which is no
-// spatial order at all, and is bound by cache misses.
+// spatial order at all, and is bound by cache misses. An edge's payload is
+// its tiled vertex times 4 plus its direction; slots are (pixel, direction)
+// in raster order, so ties sort in raster order.
 class TiledGrid {
  public:
-  TiledGrid(int width, int height) : tiles_x_((width + 3) / 4), tiles_y_((height + 3) / 4) {
+  TiledGrid(int width, int height)
+      : width_(width), height_(height), tiles_x_((width + 3) / 4), tiles_y_((height + 3) / 4) {
     // The step to each neighbour depends only on the direction and the
-    // position in the tile: a table, so that decoding an edge never
-    // branches (sorted edges come in random directions and positions).
+    // position in the tile: a table indexed by the payload's low 6 bits, so
+    // that decoding an edge never branches (sorted edges come in random
+    // directions and positions).
     for (int dir = 0; dir < 4; ++dir) {
       for (int local = 0; local < 16; ++local) {
         const int x = 4 + (local & 3), y = 4 + (local >> 2);  // a tile away from the border
         const int64_t from = Vertex(x, y);
-        step_[dir * 16 + local] = static_cast<int32_t>(Vertex(x + kDx[dir], y + kDy[dir]) - from);
+        step_[local * 4 + dir] = static_cast<int32_t>(Vertex(x + kDx[dir], y + kDy[dir]) - from);
       }
     }
   }
@@ -150,10 +266,41 @@ class TiledGrid {
   uint32_t Vertex(int x, int y) const {
     return ((static_cast<uint32_t>(y >> 2) * tiles_x_ + (x >> 2)) << 4) | ((y & 3) << 2) | (x & 3);
   }
-  // The neighbour of vertex t in direction dir (right, down, down-right, up-right).
-  uint32_t Neighbour(uint32_t t, int dir) const { return t + step_[dir * 16 + (t & 15)]; }
+
+  // The graph interface of internal::Segment. Branch-free (a store to both
+  // lists, one count advanced): which list a slot goes to is as good as
+  // random.
+  // keys[dir * pixels + pixel], slots (pixel, dir) in raster order.
+  size_t Split(const uint32_t* keys, uint32_t cut, uint64_t* light, uint64_t* heavy) const {
+    const size_t pixels = size_t(width_) * height_;
+    size_t n = 0, h = 0;
+    for (int y = 0; y < height_; ++y) {
+      const uint32_t* row[4];
+      for (int dir = 0; dir < 4; ++dir) row[dir] = keys + dir * pixels + size_t(y) * width_;
+      const uint32_t row_vertex = Vertex(0, y);
+      for (int x = 0; x < width_; ++x) {
+        const uint32_t t = (row_vertex + ((x >> 2) << 4) + (x & 3)) << 2;
+        for (int dir = 0; dir < 4; ++dir) {
+          const uint32_t key = row[dir][x];
+          const uint64_t item = internal::Item(key, t + dir);
+          light[n] = item;
+          heavy[h] = item;
+          n += key < cut;
+          h += key - cut < internal::kNoEdge - cut;  // cut <= key < kNoEdge
+        }
+      }
+    }
+    return n;
+  }
+
+  void Ends(uint32_t payload, uint32_t* a, uint32_t* b) const {
+    *a = payload >> 2;
+    *b = *a + step_[payload & 63];
+  }
 
  private:
+  int width_;
+  int height_;
   uint32_t tiles_x_;
   uint32_t tiles_y_;
   int32_t step_[64];
@@ -215,8 +362,22 @@ std::vector<float> SmoothingMask(float sigma) {
   return mask;
 }
 
+struct SegmentationWorkspace::Impl {
+  internal::Workspace core;
+  internal::Buffer<uint32_t> keys;
+  // The weight stage's, by band.
+  BandSmoother::Storage smoother;
+  std::vector<float> smoothed, diff, acc_all, acc_kept, values, chunk_values;
+  std::vector<uint8_t> skipped, raw_flags, row_flags, kept_flags;
+  std::vector<uint16_t> kept_count;
+  std::vector<int> chunk_count;
+};
+SegmentationWorkspace::SegmentationWorkspace() : impl_(std::make_unique<Impl>()) {}
+SegmentationWorkspace::~SegmentationWorkspace() = default;
+
 StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask* mask,
-                                    const StackSegmentationOptions& options) {
+                                    const StackSegmentationOptions& options,
+                                    SegmentationWorkspace* workspace) {
   if (std::string e = options.Check(); !e.empty()) {
     throw std::invalid_argument("segmentation options: " + e);
   }
@@ -232,8 +393,11 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   const int height = images[0].height;
   if (width <= 0 || height <= 0) return refuse("image 1 is empty");
   if (images.size() > 65535) return refuse("more than 65535 images");
-  if (static_cast<uint64_t>(width) * height > (uint64_t{1} << 30)) {
-    return refuse("image 1 has more than 2^30 pixels");
+  // (Counted in 4x4 tiles, as the forest stores them: an edge's payload is
+  // its tiled vertex times 4 plus its direction, in 32 bits.)
+  if (uint64_t{(static_cast<uint32_t>(width) + 3) / 4} * ((static_cast<uint32_t>(height) + 3) / 4) * 16 >
+      (uint64_t{1} << 30)) {
+    return refuse("image 1 has more than 2^30 pixels (counted in whole 4x4 tiles)");
   }
   for (size_t i = 0; i < images.size(); ++i) {
     const RgbImage& im = images[i];
@@ -280,6 +444,7 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   const bool skipping = skip_dark || skip_bright;
   const StackMetric metric = n_images == 1 ? StackMetric::kMax : options.metric;
   const bool median = metric == StackMetric::kMedian;
+  const bool single = n_images == 1 && !skipping;
 
   // Bands of rows keep the working set in cache; for the median every
   // image's differences of the band are held at once, so its bands shrink
@@ -291,40 +456,52 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   }
   const size_t band_edges = size_t(band) * width;  // per direction
 
+  std::unique_ptr<SegmentationWorkspace> own;
+  if (!workspace) workspace = (own = std::make_unique<SegmentationWorkspace>()).get();
+  SegmentationWorkspace::Impl& wk = *workspace->impl_;
   const std::vector<float> gauss = SmoothingMask(static_cast<float>(options.sigma));
-  BandSmoother smoother(width, height, gauss);
+  BandSmoother smoother(width, height, gauss, wk.smoother);
   // How far a pixel's smoothed value reaches: the last nonzero tap.
   int reach = 0;
   for (int t = 0; t < static_cast<int>(gauss.size()); ++t) {
     if (gauss[t] > 0) reach = t;
   }
-  std::vector<float> smoothed;
-  std::vector<uint8_t> skipped, raw_flags, row_flags;  // per pixel
-  std::vector<float> diff(width);
+  std::vector<float>& smoothed = wk.smoothed;
+  std::vector<uint8_t>& skipped = wk.skipped;  // per pixel
+  std::vector<uint8_t>& raw_flags = wk.raw_flags;
+  std::vector<uint8_t>& row_flags = wk.row_flags;
+  std::vector<float>& diff = wk.diff;
+  diff.resize(width);
   // Accumulators, [direction][row in band * width + x].
-  std::vector<float> acc_all(4 * band_edges), acc_kept, values;
-  std::vector<uint16_t> kept_count;
-  std::vector<uint8_t> kept_flags;
-  if (skipping && !median) {
-    acc_kept.resize(4 * band_edges);
-    kept_count.resize(4 * band_edges);
-  }
-  if (median) {
-    values.resize(size_t(n_images) * 4 * band_edges);
-    if (skipping) kept_flags.resize(size_t(n_images) * 4 * band_edges);
-  }
-  std::vector<float> chunk_values(median && skipping ? size_t(256) * n_images : 0);
-  std::vector<int> chunk_count(median && skipping ? 256 : 0);
+  std::vector<float>& acc_all = wk.acc_all;
+  std::vector<float>& acc_kept = wk.acc_kept;
+  std::vector<float>& values = wk.values;
+  std::vector<uint16_t>& kept_count = wk.kept_count;
+  std::vector<uint8_t>& kept_flags = wk.kept_flags;
+  acc_all.resize(4 * band_edges);
+  acc_kept.resize(skipping && !median ? 4 * band_edges : 0);
+  kept_count.resize(skipping && !median ? 4 * band_edges : 0);
+  values.resize(median ? size_t(n_images) * 4 * band_edges : 0);
+  kept_flags.resize(median && skipping ? size_t(n_images) * 4 * band_edges : 0);
+  std::vector<float>& chunk_values = wk.chunk_values;
+  std::vector<int>& chunk_count = wk.chunk_count;
+  chunk_values.resize(median && skipping ? size_t(256) * n_images : 0);
+  chunk_count.resize(median && skipping ? 256 : 0);
   const std::vector<std::pair<int, int>> network =
       median ? SortingNetwork(n_images) : std::vector<std::pair<int, int>>{};
 
-  internal::LargeVector<uint64_t> items;
-  items.reserve(num_pixels * 4);
+  // One key per slot (pixel, direction), by direction, kNoEdge where the
+  // neighbour is outside the image or the mask, and their histogram: image
+  // weights lie in [0, sqrt(3) * 255].
+  internal::Workspace& ws = wk.core;
+  uint32_t* keys = wk.keys.Reserve(num_pixels * 4);
+  ws.coarse.Reset(internal::FloatKey(0.0f), internal::FloatKey(442.0f));
+  size_t num_edges = 0;
+  int edges_in_row[4];
   for (int y0 = 0; y0 < height; y0 += band) {
     const int y1 = std::min(height, y0 + band);
     const int r0 = std::max(0, y0 - 1);
     const int r1 = std::min(height, y1 + 1);
-    std::fill(acc_all.begin(), acc_all.begin() + 4 * band_edges, 0.0f);
     if (!acc_kept.empty()) {
       std::fill(acc_kept.begin(), acc_kept.end(), metric == StackMetric::kMax ? -1.0f : 0.0f);
       std::fill(kept_count.begin(), kept_count.end(), 0);
@@ -377,8 +554,16 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
             a[c] = &smoothed[((y - r0) * 3 + c) * size_t(width)];
             b[c] = &smoothed[((yn - r0) * 3 + c) * size_t(width)] + kDx[dir];
           }
+          if (single) {
+            // One image without skipping: its differences are the weights.
+            RowKeys(a, b, count, keys + dir * num_pixels + size_t(y) * width);
+            continue;
+          }
           const size_t base = dir * band_edges + size_t(y - y0) * width;
-          float* out = median ? &values[(size_t(i) * 4) * band_edges + base] : diff.data();
+          // The first image's differences go straight into the sums and
+          // maxima: 0 + d and max(0, d) are d (d >= 0).
+          float* all = &acc_all[base];
+          float* out = median ? &values[(size_t(i) * 4) * band_edges + base] : i == 0 ? all : diff.data();
           RowDifferences(a, b, count, out);
           const uint8_t* skip_a = skipping ? &skipped[size_t(y - r0) * width] : nullptr;
           const uint8_t* skip_b = skipping ? &skipped[size_t(yn - r0) * width] + kDx[dir] : nullptr;
@@ -389,10 +574,9 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
             }
             continue;
           }
-          float* all = &acc_all[base];
-          if (metric == StackMetric::kMean) {
+          if (i > 0 && metric == StackMetric::kMean) {
             for (int x = 0; x < count; ++x) all[x] += out[x];
-          } else {
+          } else if (i > 0) {
             for (int x = 0; x < count; ++x) all[x] = std::max(all[x], out[x]);
           }
           if (skipping) {
@@ -462,72 +646,90 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
         }
       }
     }
-    // The band's final weights, emitted in edge-id order (pixel, direction)
-    // so that the stable sort breaks ties the documented way.
+    // The band's final weights, row by row, as keys in their slots: kNoEdge
+    // where there is none (the neighbour is outside the image or the mask).
     for (int y = y0; y < y1; ++y) {
-      for (int x = 0; x < width; ++x) {
-        const size_t pixel = size_t(y) * width + x;
-        const size_t local = size_t(y - y0) * width + x;
-        for (int dir = 0; dir < 4; ++dir) {
-          const int xn = x + kDx[dir];
-          const int yn = y + kDy[dir];
-          if (xn >= width || yn < 0 || yn >= height) continue;
-          const size_t neighbour = size_t(yn) * width + xn;
-          if (mask && (!mask->inside[pixel] || !mask->inside[neighbour])) continue;
-          const size_t e = dir * band_edges + local;
-          float w;
-          if (median) {
-            w = acc_all[e];
-          } else if (skipping && kept_count[e] > 0) {
-            w = metric == StackMetric::kMean ? acc_kept[e] / kept_count[e] : acc_kept[e];
-          } else {
-            w = metric == StackMetric::kMean ? acc_all[e] / static_cast<float>(n_images) : acc_all[e];
+      for (int dir = 0; dir < 4; ++dir) {
+        const int yn = y + kDy[dir];
+        const int count = yn < 0 || yn >= height ? 0 : width - kDx[dir];
+        const size_t e0 = dir * band_edges + size_t(y - y0) * width;
+        const float* all = &acc_all[e0];
+        uint32_t* out = keys + dir * num_pixels + size_t(y) * width;
+        if (single) {
+          // Written already.
+        } else if (median || (metric == StackMetric::kMax && !skipping)) {
+          for (int x = 0; x < count; ++x) out[x] = internal::FloatKey(all[x]);
+        } else if (!skipping) {
+          const float n = static_cast<float>(n_images);
+          for (int x = 0; x < count; ++x) out[x] = internal::FloatKey(all[x] / n);
+        } else {
+          const float* kept = &acc_kept[e0];
+          const uint16_t* n_kept = &kept_count[e0];
+          const bool mean = metric == StackMetric::kMean;
+          const float n = static_cast<float>(n_images);
+          for (int x = 0; x < count; ++x) {
+            float w;
+            if (n_kept[x] > 0) {
+              w = mean ? kept[x] / n_kept[x] : kept[x];
+            } else {
+              w = mean ? all[x] / n : all[x];
+            }
+            out[x] = internal::FloatKey(w);
           }
-          // Emitted in raster order, so ties sort in raster order; the
-          // payload names the edge by its tiled vertex.
-          items.push_back(internal::PackEdge(w, grid.Vertex(x, y) * 4 + dir));
         }
+        for (int x = count; x < width; ++x) out[x] = internal::kNoEdge;
+        edges_in_row[dir] = count;
+        if (mask && count > 0) {
+          const uint8_t* inside = mask->inside.data() + size_t(y) * width;
+          const uint8_t* other = mask->inside.data() + size_t(yn) * width + kDx[dir];
+          for (int x = 0; x < count; ++x) {
+            const bool none = !inside[x] || !other[x];
+            if (none) out[x] = internal::kNoEdge;
+            edges_in_row[dir] -= none;
+          }
+        }
+        // The histogram of every fourth row is plenty for the stages.
+        if (y % 4 == 0) ws.coarse.AddSlots(out, width);
+        num_edges += edges_in_row[dir];
       }
     }
   }
+  ws.coarse.set_edges(num_edges);
   result.timings.weights_seconds = Since(t_weights);
-
-  const Clock::time_point t_sort = Clock::now();
-  internal::LargeVector<uint64_t> scratch;
-  internal::SortByKey(items, scratch);
-  scratch = {};
-  result.timings.sort_seconds = Since(t_sort);
 
   const Clock::time_point t_merge = Clock::now();
   const float k = static_cast<float>(options.k);
-  internal::Forest forest(grid.vertices(), k);
-  internal::SegmentSorted(
-      forest, items,
-      [&](uint32_t id, uint32_t* a, uint32_t* b) {
-        *a = id >> 2;
-        *b = grid.Neighbour(*a, id & 3);
-      },
-      k, options.min_size);
-  items = {};
-  // Regions numbered 1.. in raster order of their first pixel.
+  ws.forest.Reset(grid.vertices(), k);
+  internal::Segment({keys, num_pixels * 4}, grid, k, options.min_size, ws);
+  internal::Forest& forest = ws.forest;
+  // Regions numbered 1.. in raster order of their first pixel. A
+  // component's vertices are all unmasked pixels or a single vertex (only
+  // unmasked pixels have edges), so its size is its region's.
+  forest.Flatten();
   result.labels.width = width;
   result.labels.height = height;
-  result.labels.labels.assign(num_pixels, 0);
-  std::vector<uint32_t> id_of_root(grid.vertices(), 0);
+  result.labels.labels.resize(num_pixels);
+  std::vector<uint32_t>& id_of_root = ws.ids;
+  id_of_root.assign(grid.vertices(), 0);
   for (int y = 0; y < height; ++y) {
+    uint32_t* out = &result.labels.labels[size_t(y) * width];
+    const uint8_t* inside = mask ? &mask->inside[size_t(y) * width] : nullptr;
     for (int x = 0; x < width; ++x) {
-      const size_t p = size_t(y) * width + x;
-      if (mask && !mask->inside[p]) continue;
-      uint32_t& id = id_of_root[forest.Find(grid.Vertex(x, y))];
+      if (inside && !inside[x]) {
+        out[x] = 0;
+        continue;
+      }
+      const uint32_t root = forest.Parent(grid.Vertex(x, y));
+      uint32_t& id = id_of_root[root];
       if (id == 0) {
-        result.sizes.push_back(0);
+        result.sizes.push_back(forest.Size(root));
         id = static_cast<uint32_t>(result.sizes.size());
       }
-      result.labels.labels[p] = id;
-      ++result.sizes[id - 1];
+      out[x] = id;
     }
   }
-  result.timings.merge_seconds = Since(t_merge);
+  result.timings.sort_seconds = ws.sort_seconds;
+  result.timings.merge_seconds = Since(t_merge) - ws.sort_seconds;
   result.timings.total_seconds = Since(t_start);
   result.status = SegmentationStatus::kOk;
   return result;
