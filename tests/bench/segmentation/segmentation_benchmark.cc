@@ -66,7 +66,8 @@ void Record(benchmark::State& state, const std::string& label, double pixels) {
   state.SetLabel(label);
 }
 
-void BM_Ours(benchmark::State& state, int w, int h, int n, StackMetric metric, std::string label) {
+void BM_Ours(benchmark::State& state, int w, int h, int n, StackMetric metric, std::string label,
+             bool reuse_workspace) {
   const std::vector<RgbImage>& stack = Stack(w, h, n);
   StackSegmentationOptions o;
   o.sigma = kSigma;
@@ -79,11 +80,13 @@ void BM_Ours(benchmark::State& state, int w, int h, int n, StackMetric metric, s
   // memory (page faults, huge-page clearing) is not the algorithm. Ours
   // keeps its scratch memory in a workspace, as a worker segmenting view
   // after view does; OpenCV's has no such option (it allocates per call).
-  SegmentationWorkspace workspace;
-  SegmentImageStack(stack, nullptr, o, &workspace);
+  // Without reuse, ours allocates per call too (the "fresh" rows).
+  SegmentationWorkspace kept;
+  SegmentationWorkspace* workspace = reuse_workspace ? &kept : nullptr;
+  SegmentImageStack(stack, nullptr, o, workspace);
   for (auto _ : state) {
     const double t0 = CpuSeconds();
-    StackSegmentation s = SegmentImageStack(stack, nullptr, o, &workspace);
+    StackSegmentation s = SegmentImageStack(stack, nullptr, o, workspace);
     total += CpuSeconds() - t0;
     regions = s.num_regions();
     benchmark::DoNotOptimize(s.labels.labels.data());
@@ -233,7 +236,10 @@ int main(int argc, char** argv) {
   const Size sizes[] = {{481, 321, "481x321"}, {1732, 1155, "2Mpix"}};
   for (const Size& s : sizes) {
     benchmark::RegisterBenchmark((std::string("single/ours/") + s.name).c_str(), BM_Ours, s.w, s.h, 1,
-                                 StackMetric::kMax, std::string("ours ") + s.name)
+                                 StackMetric::kMax, std::string("ours ") + s.name, true)
+        ->Unit(benchmark::kMillisecond)->MinTime(0.5);
+    benchmark::RegisterBenchmark((std::string("single/ours-fresh/") + s.name).c_str(), BM_Ours, s.w, s.h, 1,
+                                 StackMetric::kMax, std::string("ours fresh ") + s.name, false)
         ->Unit(benchmark::kMillisecond)->MinTime(0.5);
     benchmark::RegisterBenchmark((std::string("single/opencv/") + s.name).c_str(), BM_OpenCv, s.w, s.h,
                                  std::string("opencv ") + s.name)
@@ -245,7 +251,7 @@ int main(int argc, char** argv) {
       if (n == 1 && m != StackMetric::kMax) continue;
       const std::string label = "stack " + std::to_string(n) + " " + StackMetricName(m);
       benchmark::RegisterBenchmark(("stack/1Mpix/" + std::to_string(n) + "/" + StackMetricName(m)).c_str(),
-                                   BM_Ours, 1224, 817, n, m, label)
+                                   BM_Ours, 1224, 817, n, m, label, true)
           ->Unit(benchmark::kMillisecond)->MinTime(n == 100 ? 0.1 : 0.5);
     }
   }
@@ -270,6 +276,8 @@ int main(int argc, char** argv) {
               0.8, 300.0, 50);
   PrintRatio("single image 481x321", "ours 481x321", "opencv 481x321", 481.0 * 321);
   PrintRatio("single image 1732x1155 (2 Mpixel)", "ours 2Mpix", "opencv 2Mpix", 1732.0 * 1155);
+  PrintRatio("481x321, ours allocating per call", "ours fresh 481x321", "opencv 481x321", 481.0 * 321);
+  PrintRatio("2 Mpixel, ours allocating per call", "ours fresh 2Mpix", "opencv 2Mpix", 1732.0 * 1155);
   std::printf("\n== stacks of 1224x817 (1 Mpixel): cost relative to one image (goal: 6 images <= 2x)\n");
   const double one = g_seconds.count("stack 1 max") ? g_seconds["stack 1 max"] : 0;
   for (int n : {6, 100}) {
