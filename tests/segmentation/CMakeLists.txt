@@ -27,3 +27,10 @@ matscan_add_test(matscan_segmentation_cli_test
 target_include_directories(matscan_segmentation_cli_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(matscan_segmentation_cli_test PRIVATE MATSCAN_BINARY="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_segmentation_cli_test matscan)
+
+# The defaults on a stack the simulated rig renders, against its ground truth.
+matscan_add_test(matscan_segmentation_rendered_test
+  SOURCES rendered_stack_test.cc
+  LIBS matscan_segmentation matscan_render
+  LABELS integration)
+target_compile_definitions(matscan_segmentation_rendered_test PRIVATE MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -47,10 +47,15 @@ struct HacOptions {
   // Complete is the thesis's choice for its final results (Fig. 5-7) and the
   // strict one: over-merging is worse than under-merging.
   Linkage linkage = Linkage::kComplete;
-  // SSD/n, because cosine is blind to brightness: a dark region and a bright
-  // one lit the same way have the same strip direction and merge (a black
-  // and a grey material, or the dark background and a neutral surface).
-  StripDistance distance = StripDistance::kSsd;
+  // 1 - cosine, the thesis's choice (Fig. 5-4). It is blind to brightness (a
+  // dark region and a bright one lit alike have the same strip direction),
+  // but SSD/n on the [0, 1] scale is blind to everything dark: the strips of
+  // a light-spin stack are mostly dark, so whole materials fall within SSD/n
+  // 0.3 of each other. On the rendered light-spin shoe
+  // (tests/segmentation/rendered_stack_test.cc) SSD/n at 0.90 puts 31% of the
+  // pixels in clusters of another material, cosine 4.7% (the segmentation
+  // alone 1.5%). A zero strip has similarity 0 to every strip.
+  StripDistance distance = StripDistance::kCosine;
   // Clusters merge while their linkage similarity is >= threshold. 0.90 is
   // the strict end of the thesis's 0.85-0.90.
   double threshold = 0.90;
