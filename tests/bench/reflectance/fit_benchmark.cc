@@ -20,16 +20,21 @@ namespace {
 
 // A region of about `n` usable observations of a measured three-lobe material
 // (the default set's vinyl, from Lafortune et al.'s blue paint), 2% noise.
-const RegionObservations& Region(int n) {
-  static std::map<int, RegionObservations> cache;
-  auto it = cache.find(n);
-  if (it != cache.end()) return it->second;
-  const Signature& vinyl = [] {
+const Signature& Vinyl() {
+  static const Signature vinyl = [] {
     for (const Material& m : DefaultTrainingSet().materials()) {
       if (m.name() == "vinyl") return m.samples(0).signature();
     }
     return Signature();
   }();
+  return vinyl;
+}
+
+const RegionObservations& Region(int n) {
+  static std::map<int, RegionObservations> cache;
+  auto it = cache.find(n);
+  if (it != cache.end()) return it->second;
+  const Signature& vinyl = Vinyl();
   // Size the swatch so that about n observations survive the exclusions: a
   // pilot capture gives the usable share per point.
   SwatchCaptureOptions capture;
@@ -44,6 +49,7 @@ const RegionObservations& Region(int n) {
 struct Outcome {
   double seconds = 0;
   double cost = 0;
+  double truth_cost = 0;  // of the generating signature: the noise floor
   int iterations = 0;
   size_t observations = 0;
 };
@@ -62,6 +68,7 @@ void BM_FitRegion(benchmark::State& state) {
   const FitOptions options;
   Outcome& o = Outcomes()["fast/" + std::to_string(state.range(0))];
   o.cost = FitCost(obs, r.signature, options);
+  o.truth_cost = FitCost(obs, Vinyl(), options);
   o.iterations = static_cast<int>(r.report.iterations());
   o.observations = r.report.observations_used();
   state.counters["observations"] = static_cast<double>(o.observations);
@@ -113,15 +120,15 @@ int main(int argc, char** argv) {
   benchmark::RunSpecifiedBenchmarks(&reporter);
   auto& out = matscan::Outcomes();
   std::printf("\nfit of one region, one core: variable projection (all starts) vs straightforward\n");
-  std::printf("%10s %12s %14s %12s %10s %14s %14s\n", "obs", "fast ms", "fast obs/s", "plain ms",
-              "speedup", "fast cost", "plain cost");
+  std::printf("%10s %12s %14s %12s %10s %14s %14s %14s\n", "obs", "fast ms", "fast obs/s", "plain ms",
+              "speedup", "fast cost", "plain cost", "truth cost");
   for (int n : {1000, 10000, 100000}) {
     const std::string k = std::to_string(n);
     if (!out.count("fast/" + k) || !out.count("plain/" + k)) continue;
     const auto& f = out["fast/" + k];
     const auto& p = out["plain/" + k];
-    std::printf("%10zu %12.1f %14.0f %12.1f %9.1fx %14.6g %14.6g%s\n", f.observations, 1e3 * f.seconds,
-                f.observations / f.seconds, 1e3 * p.seconds, p.seconds / f.seconds, f.cost, p.cost,
+    std::printf("%10zu %12.1f %14.0f %12.1f %9.1fx %14.6g %14.6g %14.6g%s\n", f.observations, 1e3 * f.seconds,
+                f.observations / f.seconds, 1e3 * p.seconds, p.seconds / f.seconds, f.cost, p.cost, f.truth_cost,
                 f.cost <= p.cost * (1 + 1e-6) ? "" : "  (fast cost higher)");
   }
   benchmark::Shutdown();
