@@ -287,6 +287,23 @@ TEST(Dataset, RefusesIncompleteAndLightSpinCaptures) {
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("incomplete"), std::string::npos) << e.what();
   }
+  // A light frame and a gray-code frame of another size: each named.
+  for (int kind : {CapturedFrame::LIGHT, CapturedFrame::PATTERN}) {
+    int index = -1;
+    for (int i = 0; i < m.frames_size() && index < 0; ++i) {
+      if (m.frames(i).kind() == kind && (kind == CapturedFrame::LIGHT || m.frames(i).pattern() >= 2)) index = i;
+    }
+    ASSERT_GE(index, 0);
+    std::vector<image::Image> resized = frames;
+    resized[static_cast<size_t>(index)].width /= 2;
+    resized[static_cast<size_t>(index)].rgb.resize(resized[static_cast<size_t>(index)].pixels() * 3);
+    try {
+      BuildDatasetFromFrames(m, resized, {});
+      FAIL() << "a frame of another size was accepted";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(m.frames(index).file() + " is "), std::string::npos) << e.what();
+    }
+  }
 }
 
 }  // namespace

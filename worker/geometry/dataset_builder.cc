@@ -7,6 +7,8 @@
 #include <unordered_map>
 #include <atomic>
 #include <exception>
+#include <functional>
+#include <memory>
 #include <mutex>
 #include <thread>
 
@@ -72,6 +74,13 @@ struct ViewFrames {
   int angle_count = 0;
 };
 
+// A manifest frame by index, decoded; throws std::runtime_error naming the
+// file when it cannot be read. Called from several threads at once.
+using FrameLoader = std::function<std::shared_ptr<const image::Image>(int)>;
+
+Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load_frame,
+                        const DatasetOptions& options, DatasetReport* report);
+
 }  // namespace
 
 std::string DatasetOptions::Check() const {
@@ -101,11 +110,13 @@ Dataset BuildDataset(const std::string& dir, const DatasetOptions& options, Data
                              CaptureManifest::State_Name(manifest.state()) +
                              (manifest.abort_reason().empty() ? "" : ": " + manifest.abort_reason()) + ")");
   }
-  const auto t_read = Clock::now();
-  // Read, verify and decode the frames in parallel.
-  std::vector<image::Image> frames(static_cast<size_t>(manifest.frames_size()));
-  ParallelFor(frames.size(), [&](size_t i) {
-    const CapturedFrame& f = manifest.frames(static_cast<int>(i));
+  // Frames are read, verified and decoded as each view needs them, inside
+  // the per-view workers: reading overlaps decoding, and only the views in
+  // flight and the light frames are in memory, not the whole capture.
+  std::atomic<int64_t> read_ns{0};
+  const FrameLoader load = [&](int i) {
+    const auto t = Clock::now();
+    const CapturedFrame& f = manifest.frames(i);
     const std::string path = dir + "/" + f.file();
     std::string bytes;
     try {
@@ -116,31 +127,40 @@ Dataset BuildDataset(const std::string& dir, const DatasetOptions& options, Data
     if (options.verify_checksums && !f.sha256().empty() && Sha256Hex(bytes) != f.sha256()) {
       throw std::runtime_error(path + ": checksum does not match the manifest (altered or corrupt frame)");
     }
+    std::shared_ptr<const image::Image> im;
     try {
-      frames[i] = image::DecodePng(bytes, path);
+      im = std::make_shared<const image::Image>(image::DecodePng(bytes, path));
     } catch (const image::ImageError& e) {
       throw std::runtime_error(e.what());
     }
-  });
-  const double read_seconds = Since(t_read);
-  Dataset d = BuildDatasetFromFrames(manifest, frames, options, report);
-  if (report) {
-    report->read_seconds = read_seconds;
-    report->total_seconds += read_seconds;
-  }
+    read_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now() - t).count();
+    return im;
+  };
+  Dataset d = BuildFromFrames(manifest, load, options, report);
+  if (report) report->read_seconds = static_cast<double>(read_ns.load()) * 1e-9;
   return d;
 }
 
 Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vector<image::Image>& frames,
                                const DatasetOptions& options, DatasetReport* report) {
+  if (frames.size() != static_cast<size_t>(manifest.frames_size())) {
+    throw std::invalid_argument("capture of '" + manifest.object() + "': frames and manifest differ in number");
+  }
+  return BuildFromFrames(
+      manifest,
+      [&](int i) { return std::shared_ptr<const image::Image>(std::shared_ptr<void>(), &frames[static_cast<size_t>(i)]); },
+      options, report);
+}
+
+namespace {
+
+Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load_frame,
+                        const DatasetOptions& options, DatasetReport* report) {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("dataset options: " + e);
   const auto t0 = Clock::now();
   const std::string what = "capture of '" + manifest.object() + "'";
   if (manifest.plan().mode() == LIGHT_SPIN || manifest.calibration().mode() == LIGHT_SPIN) {
     throw std::runtime_error(what + ": a light-spin capture has no 3D geometry (it is an image stack)");
-  }
-  if (frames.size() != static_cast<size_t>(manifest.frames_size())) {
-    throw std::invalid_argument(what + ": frames and manifest differ in number");
   }
   const RigCalibration& cal = manifest.calibration();
   const PinholeDevice camera = PinholeDevice::FromCalibration(cal.camera(), cal.camera_pose(), "calibration camera");
@@ -155,15 +175,19 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   const Eigen::Vector3d axis = ToEigen(cal.turntable_axis()).normalized();
   const Eigen::Vector3d center = ToEigen(cal.turntable_center());
 
+  // A frame as the camera took it: loaded, and of the camera's size.
+  auto load = [&](int i) {
+    std::shared_ptr<const image::Image> im = load_frame(i);
+    if (im->width != camera.width() || im->height != camera.height()) {
+      throw std::runtime_error(what + ": frame " + manifest.frames(i).file() + " is " + std::to_string(im->width) +
+                               "x" + std::to_string(im->height) + ", the camera " + std::to_string(camera.width()) +
+                               "x" + std::to_string(camera.height()));
+    }
+    return im;
+  };
   std::map<uint32_t, ViewFrames> views;
   for (int i = 0; i < manifest.frames_size(); ++i) {
     const CapturedFrame& f = manifest.frames(i);
-    const image::Image& im = frames[i];
-    if (im.width != camera.width() || im.height != camera.height()) {
-      throw std::runtime_error(what + ": frame " + f.file() + " is " + std::to_string(im.width) + "x" +
-                               std::to_string(im.height) + ", the camera " + std::to_string(camera.width()) +
-                               "x" + std::to_string(camera.height()));
-    }
     ViewFrames& v = views[f.view()];
     v.angle_sum += f.angle_deg();
     ++v.angle_count;
@@ -191,6 +215,7 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   std::vector<double> angles;
   std::vector<const ViewFrames*> view_frames;
   std::vector<std::vector<float>> measured_depth;
+  std::vector<std::vector<std::shared_ptr<const image::Image>>> light_frames;
   DatasetReport local;
   DatasetReport& rep = report ? *report : local;
   rep = DatasetReport();
@@ -199,6 +224,7 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   struct ViewResult {
     std::vector<Eigen::Vector3d> points;
     std::vector<float> measured;
+    std::vector<std::shared_ptr<const image::Image>> lights;  // parallel to ViewFrames::lights
     DatasetReport::View report;
   };
   std::vector<std::pair<uint32_t, const ViewFrames*>> todo;
@@ -214,10 +240,16 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   auto process = [&](const ViewFrames& v) {
     ViewResult r;
     const double angle = v.angle_sum / v.angle_count;
-    std::vector<image::Image> codes;
-    for (int k : v.patterns) codes.push_back(frames[k]);
-    const Correspondences c = DecodeGrayCode(codes, frames[v.white], frames[v.dark], projector.width(),
-                                             projector.height(), options.decode);
+    Correspondences c;
+    {
+      // The gray-code frames live only while this view decodes.
+      std::vector<std::shared_ptr<const image::Image>> held;
+      std::vector<const image::Image*> codes;
+      for (int k : v.patterns) codes.push_back(held.emplace_back(load(k)).get());
+      const auto white = load(v.white), dark = load(v.dark);
+      c = DecodeGrayCode(codes, *white, *dark, projector.width(), projector.height(), options.decode);
+    }
+    for (int k : v.lights) r.lights.push_back(load(k));
     const std::vector<ViewPoint> points = Triangulate(c, camera, projector, options.triangulation);
     // What this view measured, per camera pixel: the depth of the point its
     // projector pixel triangulated to (visibility confirms against it).
@@ -252,6 +284,7 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
     rep.views.push_back(results[i].report);
     object_points.push_back(std::move(results[i].points));
     measured_depth.push_back(std::move(results[i].measured));
+    light_frames.push_back(std::move(results[i].lights));
     angles.push_back(results[i].report.angle_deg);
     view_frames.push_back(todo[i].second);
   }
@@ -310,7 +343,9 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
       view->add_pixel(static_cast<float>(mapping.pixel[j].x()));
       view->add_pixel(static_cast<float>(mapping.pixel[j].y()));
     }
-    for (int fi : view_frames[vi]->lights) {
+    for (size_t li = 0; li < view_frames[vi]->lights.size(); ++li) {
+      const int fi = view_frames[vi]->lights[li];
+      const image::Image& frame = *light_frames[vi][li];
       const CapturedFrame& f = manifest.frames(fi);
       if (f.light() >= static_cast<uint32_t>(cal.lights_size())) {
         throw std::runtime_error(what + ": frame " + f.file() + " uses light " + std::to_string(f.light()) +
@@ -322,7 +357,7 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
       ColorObservations* colors = view->add_color_observations();
       colors->mutable_rgb()->Resize(static_cast<int>(3 * mapping.pixel.size()), 0.0f);
       float* rgb = colors->mutable_rgb()->mutable_data();
-      for (size_t j = 0; j < mapping.pixel.size(); ++j) Sample(frames[fi], mapping.pixel[j], rgb + 3 * j);
+      for (size_t j = 0; j < mapping.pixel.size(); ++j) Sample(frame, mapping.pixel[j], rgb + 3 * j);
     }
     rep.views[vi].visible = mapping.point_index.size();
   }
@@ -330,5 +365,7 @@ Dataset BuildDatasetFromFrames(const CaptureManifest& manifest, const std::vecto
   rep.total_seconds = Since(t0);
   return out;
 }
+
+}  // namespace
 
 }  // namespace matscan::geometry

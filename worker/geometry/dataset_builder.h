@@ -46,7 +46,10 @@ struct DatasetReport {
   size_t fused_points = 0;
   size_t outliers = 0;  // removed from the fused cloud
   size_t triangles = 0;
-  // read: frames read, verified and decoded (BuildDataset only); total: everything.
+  // decode: the views (frames loaded, gray code, triangulation), wall time;
+  // read: of it, the time the view workers spent reading, verifying and
+  // decoding PNGs, summed over the workers (BuildDataset only); total:
+  // everything.
   double read_seconds = 0, decode_seconds = 0, surface_seconds = 0, visibility_seconds = 0, total_seconds = 0;
 };
 
@@ -57,7 +60,9 @@ CaptureManifest ReadCaptureManifest(const std::string& capture_dir);
 // Builds the Dataset. Throws std::runtime_error with a one-line message
 // naming the capture and the problem: not complete (in progress or aborted,
 // with the device's reason), not a turntable capture, a missing, corrupt or
-// altered frame, a frame of another size, no 3D points.
+// altered frame, a frame of another size, no 3D points. Frames are read as
+// the views need them (one view in flight per core; light frames kept for
+// the colours), not all at once.
 Dataset BuildDataset(const std::string& capture_dir, const DatasetOptions& options,
                      DatasetReport* report = nullptr);
 

@@ -12,13 +12,24 @@ namespace {
 
 // 8-bit grey, as OpenCV's decoder reads its images.
 cv::Mat Grey8(const image::Image& im) {
+  // grey = round(255 (r + g + b) / (3 max)) in integers: round half up is
+  // exact here (2 * 255 * sum is even, 3 * max odd, so no sum lands on a
+  // half), and it spares a floating-point lround per pixel.
   cv::Mat m(im.height, im.width, CV_8U);
-  const double scale = 255.0 / (3.0 * im.max_value());
+  const uint64_t den = 3 * static_cast<uint64_t>(im.max_value());
+  const bool eight_bit = im.max_value() == 255;
   for (int y = 0; y < im.height; ++y) {
     uint8_t* row = m.ptr<uint8_t>(y);
     const uint16_t* src = &im.rgb[3 * static_cast<size_t>(y) * im.width];
-    for (int x = 0; x < im.width; ++x) {
-      row[x] = static_cast<uint8_t>(std::lround((src[3 * x] + src[3 * x + 1] + src[3 * x + 2]) * scale));
+    if (eight_bit) {  // round(sum / 3) = (sum + 1) / 3
+      for (int x = 0; x < im.width; ++x) {
+        row[x] = static_cast<uint8_t>((uint32_t{src[3 * x]} + src[3 * x + 1] + src[3 * x + 2] + 1) / 3);
+      }
+    } else {
+      for (int x = 0; x < im.width; ++x) {
+        const uint64_t sum = uint64_t{src[3 * x]} + src[3 * x + 1] + src[3 * x + 2];
+        row[x] = static_cast<uint8_t>((2 * 255 * sum + den) / (2 * den));
+      }
     }
   }
   return m;
@@ -56,7 +67,7 @@ int GrayCodeImageCount(int w, int h) {
   return static_cast<int>(MakePattern(w, h)->getNumberOfPatternImages());
 }
 
-Correspondences DecodeGrayCode(const std::vector<image::Image>& patterns, const image::Image& white,
+Correspondences DecodeGrayCode(const std::vector<const image::Image*>& patterns, const image::Image& white,
                                const image::Image& dark, int pw, int ph, const DecodeOptions& options) {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("decode options: " + e);
   const int expected = GrayCodeImageCount(pw, ph);
@@ -77,8 +88,9 @@ Correspondences DecodeGrayCode(const std::vector<image::Image>& patterns, const 
   std::vector<cv::Mat> grey;
   grey.reserve(patterns.size());
   for (size_t i = 0; i < patterns.size(); ++i) {
-    same_size(patterns[i], "pattern frame " + std::to_string(i));
-    grey.push_back(Grey8(patterns[i]));
+    if (!patterns[i]) throw std::invalid_argument("gray code: pattern frame " + std::to_string(i) + " is missing");
+    same_size(*patterns[i], "pattern frame " + std::to_string(i));
+    grey.push_back(Grey8(*patterns[i]));
   }
   const cv::Mat white8 = Grey8(white), dark8 = Grey8(dark);
   auto pattern = MakePattern(pw, ph);

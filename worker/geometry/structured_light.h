@@ -36,9 +36,11 @@ struct Correspondences {
 
 // `patterns` are the camera frames of PROJECTOR_PATTERN 2 .. 2 + n - 1 in
 // order (n must be the length of OpenCV's sequence for the projector's
-// size); `white` and `dark` those of patterns 1 and 0. Throws
-// std::invalid_argument naming what is wrong (sizes differ, wrong count).
-Correspondences DecodeGrayCode(const std::vector<image::Image>& patterns, const image::Image& white,
+// size), by pointer (frames are large: a capture's are not copied);
+// `white` and `dark` those of patterns 1 and 0. Throws
+// std::invalid_argument naming what is wrong (sizes differ, wrong count,
+// a null frame).
+Correspondences DecodeGrayCode(const std::vector<const image::Image*>& patterns, const image::Image& white,
                                const image::Image& dark, int projector_width, int projector_height,
                                const DecodeOptions& options);
 

@@ -27,6 +27,7 @@ std::string Dir(const std::string& name) {
 struct Results {
   testing::ScanQuality quality;
   size_t dataset_bytes = 0, points = 0;
+  geometry::DatasetReport report;  // of the last timed run
   double overhead = -1;
   std::string overhead_line;
 } results;
@@ -41,7 +42,7 @@ void BM_GeometryShoe1280(benchmark::State& state) {
   geometry::DatasetOptions options;
   Dataset dataset;
   for (auto _ : state) {
-    dataset = geometry::BuildDataset(dir + "/capture", options);
+    dataset = geometry::BuildDataset(dir + "/capture", options, &results.report);
     benchmark::DoNotOptimize(dataset);
   }
   results.dataset_bytes = dataset.ByteSizeLong();
@@ -79,6 +80,10 @@ int main(int argc, char** argv) {
   matscan::MeasureOverhead();
   const auto& r = matscan::results;
   std::printf("\nshoe, 8 views at 1280x960: %zu points, Dataset %.1f MB\n", r.points, r.dataset_bytes / 1e6);
+  std::printf("geometry stages (last run): views (read PNGs, gray code, triangulation) %.2f s, of which reading "
+              "%.2f thread-s; fusion + normals + mesh %.2f s; visibility + colours %.2f s; total %.2f s (goal <= 10 s)\n",
+              r.report.decode_seconds, r.report.read_seconds, r.report.surface_seconds,
+              r.report.visibility_seconds, r.report.total_seconds);
   std::printf("accuracy (noise-free renders): RMS depth error %.3f mm = %.3f%% of the object's %.0f mm "
               "(goal <= 0.5%%), mean normal error %.2f deg (goal <= 3), occluded mappings %zu of %zu, coverage %.1f%%\n",
               1000 * r.quality.rms_depth, 100 * r.quality.rms_depth / r.quality.object_size,
