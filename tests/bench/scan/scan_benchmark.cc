@@ -10,6 +10,8 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <string>
+#include <vector>
 
 #include "tests/rig_agent/scan_fixture.h"
 
@@ -17,10 +19,16 @@ namespace matscan {
 namespace {
 namespace fs = std::filesystem;
 
+std::vector<std::string>& Dirs() {  // removed at the end of the run
+  static std::vector<std::string> dirs;
+  return dirs;
+}
+
 std::string Dir(const std::string& name) {
   const std::string d = (fs::temp_directory_path() / ("matscan_scan_bench_" + std::to_string(::getpid()) + "_" + name)).string();
   fs::remove_all(d);
   fs::create_directories(d);
+  Dirs().push_back(d);
   return d;
 }
 
@@ -92,5 +100,6 @@ int main(int argc, char** argv) {
   std::printf("capture overhead at time-scale 1 (2 angles, 2 lights): %.1f%% (goal <= 5%%)\n  %s\n",
               100 * r.overhead, r.overhead_line.c_str());
   benchmark::Shutdown();
+  for (const std::string& d : matscan::Dirs()) std::filesystem::remove_all(d);
   return 0;
 }
