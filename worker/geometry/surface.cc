@@ -11,6 +11,7 @@
 #include <atomic>
 #include <cmath>
 #include <stdexcept>
+#include <span>
 #include <thread>
 
 namespace matscan::geometry {
@@ -28,32 +29,50 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   const int k = options.normal_neighbours;
   const int threads = options.threads > 0 ? options.threads
                                           : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  // Runs body(i) for every point, on every core.
   auto parallel = [&](auto body) {
     std::vector<std::thread> pool;
     std::atomic<size_t> next{0};
     for (int t = 0; t < threads; ++t) {
       pool.emplace_back([&] {
-        std::vector<int> index(k);
-        std::vector<float> distance(k);
         constexpr size_t kChunk = 256;
         for (size_t begin; (begin = next.fetch_add(kChunk)) < points.size();) {
-          for (size_t i = begin; i < std::min(points.size(), begin + kChunk); ++i) {
-            if (tree.nearestKSearch(cloud[static_cast<int>(i)], k, index, distance) < 3) continue;
-            body(i, index);
-          }
+          for (size_t i = begin; i < std::min(points.size(), begin + kChunk); ++i) body(i);
         }
       });
     }
     for (std::thread& t : pool) t.join();
   };
+  // The k neighbours of every point, searched once for both passes below
+  // (count[i] < 3: too few, the point keeps its normal).
+  std::vector<int> neighbours(points.size() * static_cast<size_t>(k));
+  std::vector<int> count(points.size(), 0);
+  parallel([&](size_t i) {
+    thread_local std::vector<int> index;
+    thread_local std::vector<float> distance;
+    index.resize(static_cast<size_t>(k));
+    distance.resize(static_cast<size_t>(k));
+    const int found = tree.nearestKSearch(cloud[static_cast<int>(i)], k, index, distance);
+    count[i] = found;
+    std::copy(index.begin(), index.begin() + std::max(0, found), neighbours.begin() + i * static_cast<size_t>(k));
+  });
+  auto each_neighbourhood = [&](auto body) {
+    parallel([&](size_t i) {
+      if (count[i] < 3) return;
+      body(i, std::span<const int>(&neighbours[i * static_cast<size_t>(k)], static_cast<size_t>(count[i])));
+    });
+  };
   // The cloud's noise: the median RMS distance of a point's neighbours to its
   // plane. The weights must be wider than that, or they chase the noise.
   std::vector<double> residual(points.size(), 0.0);
-  parallel([&](size_t i, const std::vector<int>& index) {
+  each_neighbourhood([&](size_t i, std::span<const int> index) {
     const Eigen::Vector3d& n = (*normals)[i];
     if (!n.allFinite() || n.norm() < 0.5) return;
     double sq = 0;
-    for (int j : index) sq += std::pow(n.dot(points[static_cast<size_t>(j)] - points[i]), 2);
+    for (int j : index) {
+      const double off = n.dot(points[static_cast<size_t>(j)] - points[i]);
+      sq += off * off;
+    }
     residual[i] = std::sqrt(sq / index.size());
   });
   std::vector<double> sorted = residual;
@@ -61,7 +80,7 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   const double noise = sorted[sorted.size() / 2];
   const double sigma = std::max(options.crease_sigma * spacing, 3 * noise);
   const double inv2s2 = 1.0 / (2 * sigma * sigma);
-  parallel([&](size_t i, const std::vector<int>& index) {
+  each_neighbourhood([&](size_t i, std::span<const int> index) {
     Eigen::Vector3d n = (*normals)[i];
     if (!n.allFinite() || n.norm() < 0.5) return;
     for (int it = 0; it < options.crease_iterations; ++it) {
