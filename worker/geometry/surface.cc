@@ -80,12 +80,13 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   const double noise = sorted[sorted.size() / 2];
   const double sigma = std::max(options.crease_sigma * spacing, 3 * noise);
   const double inv2s2 = 1.0 / (2 * sigma * sigma);
-  each_neighbourhood([&](size_t i, std::span<const int> index) {
-    Eigen::Vector3d n = (*normals)[i];
-    if (!n.allFinite() || n.norm() < 0.5) return;
-    for (int it = 0; it < options.crease_iterations; ++it) {
+  // Reweighted plane fits from a start; returns the normal and its support
+  // (the summed weights: how many neighbours lie on its plane).
+  auto refine = [&](size_t i, std::span<const int> index, Eigen::Vector3d n, double* support) {
+    double total = 0;
+    for (int it = 0; it <= options.crease_iterations; ++it) {
       Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
-      double total = 0;
+      total = 0;
       for (int j : index) {
         const Eigen::Vector3d d = points[static_cast<size_t>(j)] - points[i];
         const double off = n.dot(d);
@@ -93,12 +94,41 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
         scatter += w * d * d.transpose();
         total += w;
       }
-      if (!(total > 1e-9)) break;
+      if (it == options.crease_iterations || !(total > 1e-9)) break;
       const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
       const Eigen::Vector3d refined = eig.eigenvectors().col(0);
       n = refined.dot(n) < 0 ? -refined : refined;
     }
-    (*normals)[i] = n;
+    *support = total;
+    return n;
+  };
+  each_neighbourhood([&](size_t i, std::span<const int> index) {
+    const Eigen::Vector3d n0 = (*normals)[i];
+    if (!n0.allFinite() || n0.norm() < 0.5) return;
+    double best_support;
+    Eigen::Vector3d best = refine(i, index, n0, &best_support);
+    // Where the plain fit is poor (a crease, or a ledge narrower than the
+    // neighbourhood, whose walls outnumber it), the fit from the plain
+    // normal can settle on a face the point does not lie on. Start also
+    // from the neighbourhood's other two axes and keep the plane through
+    // the point that most neighbours lie on.
+    if (residual[i] > 2 * noise) {
+      Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+      for (int j : index) {
+        const Eigen::Vector3d d = points[static_cast<size_t>(j)] - points[i];
+        scatter += d * d.transpose();
+      }
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
+      for (int axis = 1; axis < 3; ++axis) {
+        double support;
+        const Eigen::Vector3d n = refine(i, index, eig.eigenvectors().col(axis), &support);
+        if (support > best_support) {
+          best_support = support;
+          best = n.dot(n0) < 0 ? -n : n;
+        }
+      }
+    }
+    (*normals)[i] = best;
   });
 }
 
