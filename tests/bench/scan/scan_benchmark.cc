@@ -5,6 +5,8 @@
 //  - capture overhead beyond the rig's own motion, settle and camera time,
 //    at time-scale 1 on a short plan.
 // Captures are made once per run (the renders take most of the time).
+// With --library, also every object scene of the library at 1280x960 (the
+// goals hold for each; several minutes of rendering).
 
 #include <benchmark/benchmark.h>
 
@@ -82,7 +84,46 @@ void MeasureOverhead() {
 }  // namespace
 }  // namespace matscan
 
+namespace matscan {
+namespace {
+
+// Every object scene of the library (not the swatches) at 1280x960: the
+// accuracy of each, one table.
+void ScanLibrary() {
+  std::printf("\n== every object scene at 1280x960, noise-free (goals: RMS <= 0.5%% of the size, mean normal <= 3 deg)\n");
+  std::printf("%-30s %8s %9s %9s %10s %10s %9s %10s\n", "scene", "size mm", "RMS mm", "RMS %", "normal deg",
+              "median deg", "coverage", "occluded");
+  for (const char* scene : {"shoe.txtpb", "bowl_and_pepper_shaker.txtpb", "hemisphere_on_sphere.txtpb", "orange.txtpb",
+                            "starfruit.txtpb", "robot_toy.txtpb"}) {
+    const std::string d = Dir(std::string("library_") + scene);
+    try {
+      const testing::ScanQuality q = testing::Scan(scene, 1280, 960, d, true);
+      std::vector<double> e = q.normal_errors;
+      std::nth_element(e.begin(), e.begin() + static_cast<long>(e.size() / 2), e.end());
+      std::printf("%-30s %8.0f %9.3f %8.3f%% %10.2f %10.2f %8.1f%% %5zu/%zu\n", scene, 1000 * q.object_size,
+                  1000 * q.rms_depth, 100 * q.rms_depth / q.object_size, q.mean_normal_error,
+                  e.empty() ? 0.0 : e[e.size() / 2], 100 * q.coverage, q.occluded, q.mappings);
+    } catch (const std::exception& ex) {
+      std::printf("%-30s failed: %s\n", scene, ex.what());
+    }
+    std::fflush(stdout);
+    std::filesystem::remove_all(d);
+  }
+}
+
+}  // namespace
+}  // namespace matscan
+
 int main(int argc, char** argv) {
+  bool library = false;
+  for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]) == "--library") {
+      library = true;
+      for (int j = i; j + 1 < argc; ++j) argv[j] = argv[j + 1];
+      --argc;
+      break;
+    }
+  }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
   matscan::MeasureOverhead();
@@ -99,6 +140,7 @@ int main(int argc, char** argv) {
               100 * r.quality.coverage);
   std::printf("capture overhead at time-scale 1 (2 angles, 2 lights): %.1f%% (goal <= 5%%)\n  %s\n",
               100 * r.overhead, r.overhead_line.c_str());
+  if (library) matscan::ScanLibrary();
   benchmark::Shutdown();
   for (const std::string& d : matscan::Dirs()) std::filesystem::remove_all(d);
   return 0;
