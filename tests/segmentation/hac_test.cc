@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cstring>
 #include <random>
 
 #include "tests/segmentation/reference_hac.h"
@@ -219,6 +221,63 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
   }
   // The comparisons must have cut dendrograms, not only all-or-nothing.
   EXPECT_GT(nontrivial, compared / 3);
+}
+
+// The AVX2 kernels and the portable code give the same bits: the same
+// merges at the same distances, on sizes that exercise the 4-strip groups,
+// the 64-pair tiles and the remainders of 8-value runs (dims 3 to 300).
+TEST(Hac, PortableKernelsGiveTheSameBits) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(0, 1);
+  struct Shape {
+    int n, images;
+  };
+  for (const Shape shape : {Shape{7, 1}, Shape{70, 3}, Shape{131, 6}, Shape{203, 11}, Shape{150, 100}}) {
+    HacInput in;
+    in.num_regions = shape.n;
+    in.dims = 3 * shape.images;
+    const int centres = 2 + shape.n / 20;
+    std::vector<double> c(size_t(centres) * in.dims);
+    for (double& v : c) v = u(rng);
+    for (int r = 0; r < shape.n; ++r) {
+      const int k = static_cast<int>(rng() % centres);
+      for (int j = 0; j < in.dims; ++j) {
+        in.strips.push_back(std::clamp(c[size_t(k) * in.dims + j] + 0.3 * (u(rng) - 0.5), 0.0, 1.0));
+      }
+      in.sizes.push_back(1 + static_cast<double>(rng() % 100));
+    }
+    for (Linkage l : {Linkage::kComplete, Linkage::kAverage, Linkage::kCentroid}) {
+      for (StripDistance d : {StripDistance::kSsd, StripDistance::kCosine}) {
+        for (double t : {0.8, 0.9, 0.97}) {
+          for (bool condensed : {false, true}) {
+            HacOptions o;
+            o.linkage = l;
+            o.distance = d;
+            o.threshold = t;
+            if (condensed) o.max_matrix_bytes = uint64_t(shape.n) * (shape.n - 1) / 2 * sizeof(double);
+            SetHacPortableKernelsForTesting(false);
+            const HacResult fast = ClusterRegions(in, o);
+            SetHacPortableKernelsForTesting(true);
+            const HacResult portable = ClusterRegions(in, o);
+            SetHacPortableKernelsForTesting(false);
+            ASSERT_TRUE(fast.ok() && portable.ok());
+            const std::string what = std::to_string(shape.n) + "x" + std::to_string(in.dims) + " " +
+                                     LinkageName(l) + " " + StripDistanceName(d) + " t " + std::to_string(t) +
+                                     (condensed ? " condensed" : "");
+            ASSERT_EQ(fast.cluster_of_region, portable.cluster_of_region) << what;
+            ASSERT_EQ(fast.merges.size(), portable.merges.size()) << what;
+            for (size_t m = 0; m < fast.merges.size(); ++m) {
+              ASSERT_EQ(fast.merges[m].a, portable.merges[m].a) << what << " merge " << m;
+              ASSERT_EQ(fast.merges[m].b, portable.merges[m].b) << what << " merge " << m;
+              // Bit-identical, not merely close.
+              ASSERT_EQ(std::memcmp(&fast.merges[m].distance, &portable.merges[m].distance, sizeof(double)), 0)
+                  << what << " merge " << m;
+            }
+          }
+        }
+      }
+    }
+  }
 }
 
 TEST(Hac, RejectsBadInput) {

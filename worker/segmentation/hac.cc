@@ -1,22 +1,25 @@
 #include "worker/segmentation/hac.h"
 
+#include <immintrin.h>
+#include <sys/mman.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
+#include <new>
 #include <numeric>
 #include <stdexcept>
-
-#include "worker/segmentation/felzenszwalb_core.h"  // LargeVector: huge pages
+#include <type_traits>
 
 namespace matscan::segmentation {
 namespace {
 
 // Sum of squared differences with eight independent partial sums, combined
-// in a fixed order: the compiler vectorises it (with AVX2 where the CPU has
-// it, the lanes doing the same operations) and the result does not depend
-// on the instruction set.
-__attribute__((target_clones("avx2", "default"))) double SquaredDistance(const double* x, const double* y,
-                                                                          int d) {
+// in a fixed order. The file is built without FMA contraction, and the
+// vector kernels below do the same operations lane by lane, so every
+// distance has the same bits whichever code computes it.
+double SquaredDistance(const double* x, const double* y, int d) {
   double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
   int k = 0;
   for (; k + 8 <= d; k += 8) {
@@ -32,7 +35,7 @@ __attribute__((target_clones("avx2", "default"))) double SquaredDistance(const d
   return ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
 }
 
-__attribute__((target_clones("avx2", "default"))) double Dot(const double* x, const double* y, int d) {
+double Dot(const double* x, const double* y, int d) {
   double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
   int k = 0;
   for (; k + 8 <= d; k += 8) {
@@ -42,13 +45,173 @@ __attribute__((target_clones("avx2", "default"))) double Dot(const double* x, co
   return ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
 }
 
+// Whether to run the AVX2 kernels: where the CPU has AVX2, unless a test
+// asked for the portable code (SetHacPortableKernelsForTesting).
+bool g_portable_kernels = false;
+bool UseAvx2() {
+  static const bool has_avx2 = __builtin_cpu_supports("avx2");
+  return has_avx2 && !g_portable_kernels;
+}
+
+// What the matrix holds for a pair of strips x, y.
+enum class PairValue {
+  kSsd,         // SquaredDistance(x, y) / images: SSD/n
+  kOneMinusDot  // 1 - Dot(x, y): the cosine distance of unit strips
+  , kDot        // Dot(x, y): the Gram matrix (centroid + cosine)
+};
+
+// Strips in groups of four, interleaved value by value (value k of the
+// group's strip p at 4 k + p), zero-padded to a whole group: one vector load
+// gives value k of four strips, so a kernel computes four pairs at once with
+// each pair's arithmetic in its own lane.
+std::vector<double> Interleave(const double* rows, int count, int d) {
+  std::vector<double> out(size_t((count + 3) / 4) * 4 * d, 0.0);
+  for (int r = 0; r < count; ++r) {
+    double* g = &out[size_t(r / 4) * 4 * d + r % 4];
+    for (int k = 0; k < d; ++k) g[4 * k] = rows[size_t(r) * d + k];
+  }
+  return out;
+}
+
+// The value of pairs (x, y_p), p = 0..3, y4 a group from Interleave: lane
+// p repeats SquaredDistance(x, y_p) or Dot(x, y_p) operation for operation.
+template <PairValue kind>
+__attribute__((target("avx2"), always_inline)) inline void Step(const double* x, const double* y4, int k,
+                                                               __m256d& acc) {
+  const __m256d xv = _mm256_broadcast_sd(x + k);
+  const __m256d yv = _mm256_loadu_pd(y4 + 4 * size_t(k));
+  if constexpr (kind == PairValue::kSsd) {
+    const __m256d t = _mm256_sub_pd(xv, yv);
+    acc = _mm256_add_pd(acc, _mm256_mul_pd(t, t));
+  } else {
+    acc = _mm256_add_pd(acc, _mm256_mul_pd(xv, yv));
+  }
+}
+
+template <PairValue kind>
+__attribute__((target("avx2"), always_inline)) inline void FourPairsAvx2(const double* x, const double* y4, int d, double images,
+                                                    double* out) {
+  __m256d a0 = _mm256_setzero_pd(), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
+  int k = 0;
+  for (; k + 8 <= d; k += 8) {
+    Step<kind>(x, y4, k, a0);
+    Step<kind>(x, y4, k + 1, a1);
+    Step<kind>(x, y4, k + 2, a2);
+    Step<kind>(x, y4, k + 3, a3);
+    Step<kind>(x, y4, k + 4, a4);
+    Step<kind>(x, y4, k + 5, a5);
+    Step<kind>(x, y4, k + 6, a6);
+    Step<kind>(x, y4, k + 7, a7);
+  }
+  // The remainder goes to the first partial sums, as in SquaredDistance.
+  if (k < d) Step<kind>(x, y4, k, a0);
+  if (k + 1 < d) Step<kind>(x, y4, k + 1, a1);
+  if (k + 2 < d) Step<kind>(x, y4, k + 2, a2);
+  if (k + 3 < d) Step<kind>(x, y4, k + 3, a3);
+  if (k + 4 < d) Step<kind>(x, y4, k + 4, a4);
+  if (k + 5 < d) Step<kind>(x, y4, k + 5, a5);
+  if (k + 6 < d) Step<kind>(x, y4, k + 6, a6);
+  __m256d r = _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(a0, a1), _mm256_add_pd(a2, a3)),
+                            _mm256_add_pd(_mm256_add_pd(a4, a5), _mm256_add_pd(a6, a7)));
+  if constexpr (kind == PairValue::kSsd) r = _mm256_div_pd(r, _mm256_set1_pd(images));
+  if constexpr (kind == PairValue::kOneMinusDot) r = _mm256_sub_pd(_mm256_set1_pd(1.0), r);
+  _mm256_storeu_pd(out, r);
+}
+
+template <PairValue kind>
+void FourPairsScalar(const double* x, const double* y4, int d, double images, double* out) {
+  for (int p = 0; p < 4; ++p) {
+    double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    for (int k = 0; k < d; ++k) {
+      const double y = y4[4 * size_t(k) + p];
+      if constexpr (kind == PairValue::kSsd) {
+        const double t = x[k] - y;
+        acc[k % 8] += t * t;
+      } else {
+        acc[k % 8] += x[k] * y;
+      }
+    }
+    const double r = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+    out[p] = kind == PairValue::kSsd ? r / images : kind == PairValue::kOneMinusDot ? 1.0 - r : r;
+  }
+}
+
+// Calls sink(i, j0, v) for every strip i of `rows` and every group of four
+// strips j0..j0+3 with j0 + 3 > i, v[p] the value of pair (i, j0 + p). Lanes
+// with j0 + p <= i or j0 + p >= count are to be ignored. Tiles of 64 x 64
+// pairs keep both tiles' strips in L2. The loop is compiled once per
+// instruction set, so that the kernel and the sink are inlined into it.
+#define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                   \
+  constexpr int kTile = 64;                                                \
+  alignas(32) double v[4];                                                 \
+  for (int i0 = 0; i0 < count; i0 += kTile) {                              \
+    const int i1 = std::min(count, i0 + kTile);                            \
+    for (int j0 = i0; j0 < count; j0 += kTile) {                           \
+      const int j1 = std::min(count, j0 + kTile);                          \
+      for (int i = i0; i < i1; ++i) {                                      \
+        const double* x = rows + size_t(i) * d;                            \
+        for (int g = std::max(j0, i + 1) / 4 * 4; g < j1; g += 4) {        \
+          KERNEL<kind>(x, y4 + size_t(g) * d, d, images, v);               \
+          sink(i, g, v);                                                   \
+        }                                                                  \
+      }                                                                    \
+    }                                                                      \
+  }
+
+template <PairValue kind, class Sink>
+__attribute__((target("avx2"))) void UpperPairsAvx2(const double* rows, const double* y4, int count, int d,
+                                                     double images, Sink& sink) {
+  MATSCAN_UPPER_PAIRS_LOOP(FourPairsAvx2)
+}
+
+template <PairValue kind, class Sink>
+void UpperPairsScalar(const double* rows, const double* y4, int count, int d, double images, Sink& sink) {
+  MATSCAN_UPPER_PAIRS_LOOP(FourPairsScalar)
+}
+#undef MATSCAN_UPPER_PAIRS_LOOP
+
+template <PairValue kind, class Sink>
+void ForUpperPairs(const double* rows, int count, int d, double images, Sink&& sink) {
+  const std::vector<double> y4 = Interleave(rows, count, d);
+  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, sink);
+  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, sink);
+}
+
+// Uninitialised doubles on 2 MB boundaries with transparent huge pages: a
+// merge writes one matrix column, a page per entry with 4 KB pages.
+class MatrixBuffer {
+ public:
+  explicit MatrixBuffer(size_t count) {
+    constexpr size_t kHuge = size_t{2} << 20;
+    const size_t bytes = std::max<size_t>(count, 1) * sizeof(double);
+    if (bytes < kHuge) {
+      p_ = static_cast<double*>(std::malloc(bytes));
+    } else {
+      const size_t rounded = (bytes + kHuge - 1) / kHuge * kHuge;
+      p_ = static_cast<double*>(std::aligned_alloc(kHuge, rounded));
+#ifdef MADV_HUGEPAGE
+      if (p_) madvise(p_, rounded, MADV_HUGEPAGE);  // advice only: failure changes nothing
+#endif
+    }
+    if (!p_) throw std::bad_alloc();
+  }
+  ~MatrixBuffer() { std::free(p_); }
+  MatrixBuffer(const MatrixBuffer&) = delete;
+  MatrixBuffer& operator=(const MatrixBuffer&) = delete;
+  double& operator[](size_t i) { return p_[i]; }
+  double operator[](size_t i) const { return p_[i]; }
+
+ private:
+  double* p_ = nullptr;
+};
+
 // The condensed upper triangle of an n x n symmetric matrix.
 class Condensed {
  public:
   explicit Condensed(size_t n) : n_(n), v_(n * (n - 1) / 2) {}
   double get(size_t i, size_t j) const { return v_[Index(i, j)]; }
   void set(size_t i, size_t j, double x) { v_[Index(i, j)] = x; }
-  void SetUpper(size_t i, size_t j, double x) { set(i, j, x); }
+  void SetUpper(size_t i, size_t j, double x) { v_[Index(i, j)] = x; }
   void Symmetrize() {}
 
  private:
@@ -57,23 +220,25 @@ class Condensed {
     return i * (2 * n_ - i - 1) / 2 + (j - i - 1);
   }
 
- private:
   size_t n_;
-  internal::LargeVector<double> v_;
+  MatrixBuffer v_;
 };
 
 // The full n x n matrix, both halves kept equal: twice the memory of
-// Condensed, but the rows a merge reads are contiguous and only the column
-// it writes is strided. Used while it fits the memory budget.
+// Condensed, but a row is contiguous and only the column a merge writes is
+// strided. Used while it fits the memory budget.
 class Square {
  public:
   explicit Square(size_t n) : n_(n), v_(n * n) {}
   double get(size_t i, size_t j) const { return v_[i * n_ + j]; }
   void set(size_t i, size_t j, double x) { v_[i * n_ + j] = x, v_[j * n_ + i] = x; }
+  double* row(size_t i) { return &v_[i * n_]; }
   // Filling: the upper triangle, then the lower one from it in tiles (not
-  // one strided write per entry).
+  // one strided write per entry), and +inf on the diagonal, so that a row's
+  // minimum is over the other clusters.
   void SetUpper(size_t i, size_t j, double x) { v_[i * n_ + j] = x; }
   void Symmetrize() {
+    for (size_t i = 0; i < n_; ++i) v_[i * n_ + i] = HUGE_VAL;
     constexpr size_t kTile = 64;
     for (size_t i0 = 0; i0 < n_; i0 += kTile) {
       for (size_t j0 = i0; j0 < n_; j0 += kTile) {
@@ -83,13 +248,28 @@ class Square {
       }
     }
   }
-  const double* row(size_t i) const { return &v_[i * n_]; }
 
  private:
   size_t n_;
-  // Huge pages: a merge writes one column, a page per entry with 4 KB pages.
-  internal::LargeVector<double> v_;
+  MatrixBuffer v_;
 };
+
+// Fills `m` with the values of all pairs of `rows`.
+template <class Matrix>
+void FillMatrix(const double* rows, int count, int d, double images, PairValue kind, Matrix& m) {
+  auto sink = [&](int i, int j0, const double* v) {
+    for (int p = 0; p < 4; ++p) {
+      const int j = j0 + p;
+      if (j > i && j < count) m.SetUpper(i, j, v[p]);
+    }
+  };
+  switch (kind) {
+    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, sink); break;
+    case PairValue::kOneMinusDot: ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, sink); break;
+    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, sink); break;
+  }
+  m.Symmetrize();
+}
 
 // A binary min-heap of indices keyed by key[i], ties to the lower index,
 // with positions so keys can change in place.
@@ -160,11 +340,29 @@ double CosineFromGram(double g_xy, double g_xx, double g_yy) {
   return 1.0 - g_xy / (std::sqrt(g_xx) * std::sqrt(g_yy));
 }
 
-// Muellner's generic algorithm on matrix `m` (Square or Condensed); records
-// merges in `result` and joins merged regions in `parent`.
+// Unit strips for cosine (a zero strip stays zero: similarity 0).
+std::vector<double> UnitStrips(const HacInput& in, std::vector<double>* norm2) {
+  const int n = in.num_regions, d = in.dims;
+  std::vector<double> unit = in.strips;
+  norm2->assign(n, 0.0);
+  for (int i = 0; i < n; ++i) {
+    const double nn = Dot(&in.strips[size_t(i) * d], &in.strips[size_t(i) * d], d);
+    (*norm2)[i] = nn;
+    const double inv = nn > 0 ? 1.0 / std::sqrt(nn) : 0.0;
+    for (int k = 0; k < d; ++k) unit[size_t(i) * d + k] *= inv;
+  }
+  return unit;
+}
+
+// Centroid linkage: Muellner's generic algorithm on matrix `m` (Square or
+// Condensed) over all regions; records merges in `result` and joins merged
+// regions in `parent`. Centroid distances are not monotone (a merged
+// cluster can come closer to a third than its parts were), so neither the
+// nearest-neighbour chain nor the split into threshold-graph components
+// applies.
 template <class Matrix>
-void RunGeneric(const HacInput& in, const HacOptions& options, Matrix& m, HacResult* out,
-                std::vector<uint32_t>& parent) {
+void RunCentroid(const HacInput& in, const HacOptions& options, Matrix& m, HacResult* out,
+                 std::vector<uint32_t>& parent) {
   HacResult& result = *out;
   const int n = in.num_regions, d = in.dims;
   auto find = [&](uint32_t x) {
@@ -174,65 +372,17 @@ void RunGeneric(const HacInput& in, const HacOptions& options, Matrix& m, HacRes
   const int channels = in.channels;
   const double images = d / channels;
   const StripDistance kind = options.distance;
-  const Linkage linkage = options.linkage;
   const double t_d = DistanceThreshold(options.threshold, channels, kind);
   // Centroid + cosine works on the Gram matrix of the cluster strips (the
   // strips merge linearly, eq. 5.1, so the Gram matrix updates linearly);
-  // everything else on distances.
-  const bool gram = linkage == Linkage::kCentroid && kind == StripDistance::kCosine;
+  // centroid + SSD on squared distances (Lance-Williams).
+  const bool gram = kind == StripDistance::kCosine;
   std::vector<double> norm2(n);  // gram: |strip|^2 of every cluster
-  // Complete and average linkage are weighted means or maxima of region
-  // distances, so two clusters can only come within t_d if some region pair
-  // across them is: clusters never span two components of the graph of
-  // region pairs within t_d. Each component is clustered on its own, and a
-  // merge then costs the component's size, not n. (Centroid distances can
-  // drop below every region pair's: one component.)
-  const bool split = linkage != Linkage::kCentroid;
-  std::vector<uint32_t> group(n);
-  std::iota(group.begin(), group.end(), 0u);
-  auto group_of = [&](uint32_t x) {
-    while (group[x] != x) x = group[x] = group[group[x]];
-    return x;
-  };
-  {
-    // Unit strips for cosine (a zero strip stays zero: similarity 0).
-    std::vector<double> unit;
-    const double* rows = in.strips.data();
-    if (kind == StripDistance::kCosine) {
-      unit = in.strips;
-      for (int i = 0; i < n; ++i) {
-        const double nn = Dot(&in.strips[size_t(i) * d], &in.strips[size_t(i) * d], d);
-        norm2[i] = nn;
-        const double inv = nn > 0 ? 1.0 / std::sqrt(nn) : 0.0;
-        for (int k = 0; k < d; ++k) unit[size_t(i) * d + k] *= inv;
-      }
-      if (!gram) rows = unit.data();
-    }
-    // Tiles of 64 x 64 pairs: both tiles' strips stay in L2 and every
-    // matrix row is written in runs of 64.
-    constexpr int kTile = 64;
-    for (int i0 = 0; i0 < n; i0 += kTile) {
-      const int i1 = std::min(n, i0 + kTile);
-      for (int j0 = i0; j0 < n; j0 += kTile) {
-        const int j1 = std::min(n, j0 + kTile);
-        for (int i = i0; i < i1; ++i) {
-          const double* x = rows + size_t(i) * d;
-          for (int j = std::max(j0, i + 1); j < j1; ++j) {
-            const double* y = rows + size_t(j) * d;
-            double v;
-            if (gram) v = Dot(x, y, d);
-            else if (kind == StripDistance::kSsd) v = SquaredDistance(x, y, d) / images;
-            else v = 1.0 - Dot(x, y, d);
-            m.SetUpper(i, j, v);
-            if (split && v <= t_d) {
-              const uint32_t a = group_of(i), b = group_of(j);
-              if (a != b) group[std::max(a, b)] = std::min(a, b);
-            }
-          }
-        }
-      }
-    }
-    m.Symmetrize();
+  if (gram) {
+    for (int i = 0; i < n; ++i) norm2[i] = Dot(&in.strips[size_t(i) * d], &in.strips[size_t(i) * d], d);
+    FillMatrix(in.strips.data(), n, d, images, PairValue::kDot, m);
+  } else {
+    FillMatrix(in.strips.data(), n, d, images, PairValue::kSsd, m);
   }
   auto dist = [&](uint32_t i, uint32_t j) {
     const double v = m.get(i, j);
@@ -248,12 +398,278 @@ void RunGeneric(const HacInput& in, const HacOptions& options, Matrix& m, HacRes
   std::vector<double> mind(n, HUGE_VAL);
   IndexedHeap heap(mind);
 
-  // The components, each its slots in ascending order.
+  // Nearest active neighbour of i among the slots after it.
+  auto recompute = [&](uint32_t i) {
+    double best = HUGE_VAL;
+    uint32_t arg = i;
+    for (int j = i + 1; j < n; ++j) {
+      if (!active[j]) continue;
+      const double v = dist(i, j);
+      if (v < best) best = v, arg = j;
+    }
+    nn[i] = arg;
+    mind[i] = best;
+    if (arg == i) heap.Remove(i);
+    else heap.Update(i);
+  };
+  for (int p = 0; p + 1 < n; ++p) recompute(p);
+
+  while (!heap.empty()) {
+    const uint32_t i = heap.top();
+    // mind[] is a lower bound of every slot's nearest distance: once the
+    // smallest exceeds the threshold, no pair merges any more.
+    if (mind[i] > t_d) break;
+    const uint32_t j = nn[i];
+    if (!active[j] || dist(i, j) != mind[i]) {
+      recompute(i);  // stale: the neighbour merged or moved away
+      continue;
+    }
+    const double dij = mind[i];
+    result.merges.push_back({label[i], label[j], dij, SimilarityOf(dij, channels, kind), regions[i] + regions[j]});
+    parent[find(i)] = find(j);
+    // The merged cluster takes slot j; slot i leaves.
+    active[i] = 0;
+    heap.Remove(i);
+    const double si = size[i], sj = size[j], s = si + sj;
+    if (gram) norm2[j] = (si * si * norm2[i] + 2 * si * sj * m.get(i, j) + sj * sj * norm2[j]) / (s * s);
+    for (int k = 0; k < n; ++k) {
+      if (!active[k] || static_cast<uint32_t>(k) == j) continue;
+      const double dik = m.get(i, k), djk = m.get(j, k);
+      // On the Gram matrix the merged strip (si xi + sj xj) / s is linear;
+      // on squared distances Lance-Williams' centroid formula.
+      const double v = gram ? (si * dik + sj * djk) / s : (si * dik + sj * djk) / s - si * sj * dij / (s * s);
+      m.set(j, k, v);
+      // Slots before j whose nearest distance dropped below their bound
+      // take the new cluster; the others keep a valid lower bound (their
+      // old neighbour's distance), checked lazily when they reach the top.
+      if (static_cast<uint32_t>(k) < j) {
+        const double dk = gram ? CosineFromGram(v, norm2[k], norm2[j]) : v;
+        if (dk < mind[k] || (dk == mind[k] && j < nn[k])) {
+          mind[k] = dk;
+          nn[k] = j;
+          heap.Update(k);
+        }
+      }
+    }
+    size[j] = s;
+    regions[j] += regions[i];
+    label[j] = static_cast<uint32_t>(n + result.merges.size() - 1);
+    recompute(j);
+  }
+}
+
+// Where a component's merges go: its slots are regions members[0..m-1]
+// (ascending), numbered globally as scipy numbers clusters.
+struct MergeLog {
+  const uint32_t* members;
+  int num_regions;
+  int channels;
+  StripDistance kind;
+  std::vector<uint32_t>* parent;  // union-find over regions
+  std::vector<HacMerge>* merges;  // in the order made
+
+  uint32_t Find(uint32_t x) {
+    std::vector<uint32_t>& p = *parent;
+    while (p[x] != x) x = p[x] = p[p[x]];
+    return x;
+  }
+};
+
+// The smallest row[y] + penalty[y], y < count: the nearest active cluster
+// (penalty 0 for active slots, +inf for the others; x + 0 is x exactly).
+__attribute__((target("avx2"))) double MaskedMinAvx2(const double* row, const double* penalty, size_t count) {
+  __m256d m0 = _mm256_set1_pd(HUGE_VAL), m1 = m0;
+  size_t y = 0;
+  for (; y + 8 <= count; y += 8) {
+    m0 = _mm256_min_pd(m0, _mm256_add_pd(_mm256_loadu_pd(row + y), _mm256_loadu_pd(penalty + y)));
+    m1 = _mm256_min_pd(m1, _mm256_add_pd(_mm256_loadu_pd(row + y + 4), _mm256_loadu_pd(penalty + y + 4)));
+  }
+  alignas(32) double lanes[4];
+  _mm256_store_pd(lanes, _mm256_min_pd(m0, m1));
+  double best = std::min(std::min(lanes[0], lanes[1]), std::min(lanes[2], lanes[3]));
+  for (; y < count; ++y) best = std::min(best, row[y] + penalty[y]);
+  return best;
+}
+
+double MaskedMin(const double* row, const double* penalty, size_t count) {
+  if (UseAvx2()) return MaskedMinAvx2(row, penalty, count);
+  double best = HUGE_VAL;
+  for (size_t y = 0; y < count; ++y) best = std::min(best, row[y] + penalty[y]);
+  return best;
+}
+
+// Complete and average linkage: the nearest-neighbour chain (Murtagh 1983;
+// Muellner 2011, "NN-chain-linkage") on the distances `m` of one component's
+// `count` regions, stopped at t_d.
+//
+// Follow nearest neighbours from any cluster until two are each other's
+// nearest, and merge those. For a reducible linkage (merging A and B brings
+// neither closer to a third C than the nearer of them was) every such pair is
+// a merge of the closest-pair-first dendrogram, so the merges up to t_d and
+// the clusters at t_d are the same as the heap algorithm's; only the order in
+// which they are found differs (the caller sorts them). Complete linkage
+// (a maximum) is reducible as computed; the size-weighted average is a mean
+// of the two distances, and it is clamped into their range so that rounding
+// cannot take it below the smaller one. Reducibility also means a cluster
+// whose nearest neighbour is beyond t_d never merges again: it leaves the
+// active set, and with it the whole chain (whose distances only shrink toward
+// the top).
+template <class Matrix>
+void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linkage linkage, double t_d,
+             MergeLog& log) {
+  std::vector<uint32_t> active(count), position(count);  // active slots, compact, in any order
+  std::iota(active.begin(), active.end(), 0u);
+  std::iota(position.begin(), position.end(), 0u);
+  std::vector<double> size(count);
+  std::vector<uint32_t> regions(count, 1), label(count);
+  for (int x = 0; x < count; ++x) {
+    size[x] = region_size[log.members[x]];
+    label[x] = log.members[x];
+  }
+  std::vector<double> penalty(count, 0.0);  // +inf for inactive slots
+  auto deactivate = [&](uint32_t x) {
+    penalty[x] = HUGE_VAL;
+    const uint32_t last = active.back();
+    active[position[x]] = last;
+    position[last] = position[x];
+    active.pop_back();
+  };
+  std::vector<uint32_t> chain;
+  while (active.size() > 1) {
+    if (chain.empty()) chain.push_back(active.back());
+    const uint32_t x = chain.back();
+    // Nearest active neighbour of x; the chain's previous cluster wins ties
+    // (so the chain cannot cycle), the others go to the first found.
+    const bool has_prev = chain.size() >= 2;
+    const uint32_t prev = has_prev ? chain[chain.size() - 2] : x;
+    double best;
+    uint32_t arg = prev;
+    if constexpr (std::is_same_v<Matrix, Square>) {
+      // A vectorised pass over the whole row for the minimum, then the
+      // first slot that has it.
+      const double* row = m.row(x);
+      best = MaskedMin(row, penalty.data(), count);
+      if (!has_prev || row[prev] != best) {
+        for (uint32_t y = 0;; ++y) {
+          if (row[y] + penalty[y] == best) {
+            arg = y;
+            break;
+          }
+        }
+      }
+    } else {
+      best = has_prev ? m.get(x, prev) : HUGE_VAL;
+      for (const uint32_t y : active) {
+        if (y == x) continue;
+        const double v = m.get(x, y);
+        if (v < best) best = v, arg = y;
+      }
+    }
+    if (!(best <= t_d)) {
+      for (const uint32_t c : chain) deactivate(c);
+      chain.clear();
+      continue;
+    }
+    if (!has_prev || arg != prev) {
+      chain.push_back(arg);
+      continue;
+    }
+    // x and prev are each other's nearest: merge them into the lower slot.
+    chain.resize(chain.size() - 2);
+    const uint32_t s = std::min(x, prev), r = std::max(x, prev);
+    deactivate(r);
+    const double ss = size[s], sr = size[r], total = ss + sr;
+    if (linkage == Linkage::kComplete) {
+      // Beyond t_d a value only has to stay beyond t_d (it can never be a
+      // merge): then the maximum need not be written.
+      for (const uint32_t k : active) {
+        if (k == s) continue;
+        const double ds = m.get(s, k), dr = m.get(r, k);
+        if (ds > t_d || ds >= dr) continue;
+        m.set(s, k, dr);
+      }
+    } else if constexpr (std::is_same_v<Matrix, Square>) {
+      double* rs = m.row(s);
+      const double* rr = m.row(r);
+      const size_t stride = count;
+      double* column = rs - size_t(s) * stride + s;  // column s: row k at k * stride
+      const size_t na = active.size();
+      for (size_t q = 0; q < na; ++q) {
+        const uint32_t k = active[q];
+        // The column writes miss the cache, one line each: ask for lines ahead.
+        if (q + 16 < na) __builtin_prefetch(column + active[q + 16] * stride, 1);
+        if (k == s) continue;
+        const double ds = rs[k], dr = rr[k];
+        const double v = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
+        rs[k] = v;
+        column[k * stride] = v;
+      }
+    } else {
+      for (const uint32_t k : active) {
+        if (k == s) continue;
+        const double ds = m.get(s, k), dr = m.get(r, k);
+        const double v = (ss * ds + sr * dr) / total;
+        m.set(s, k, std::clamp(v, std::min(ds, dr), std::max(ds, dr)));
+      }
+    }
+    const uint32_t a = std::min(label[s], label[r]), b = std::max(label[s], label[r]);
+    log.merges->push_back({a, b, best, SimilarityOf(best, log.channels, log.kind), regions[s] + regions[r]});
+    (*log.parent)[log.Find(log.members[r])] = log.Find(log.members[s]);
+    size[s] = total;
+    regions[s] += regions[r];
+    label[s] = static_cast<uint32_t>(log.num_regions + log.merges->size() - 1);
+  }
+}
+
+}  // namespace
+
+namespace {
+
+// Complete and average linkage. Both are maxima or weighted means of region
+// distances, so two clusters can only come within t_d if some region pair
+// across them is: clusters never span two components of the graph of region
+// pairs within t_d. A first pass over all pairs finds the components
+// (without keeping the distances); each is then clustered on its own, with
+// a matrix of its own size, and a merge costs the component's size, not n.
+void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out, std::vector<uint32_t>& parent) {
+  HacResult& result = *out;
+  const int n = in.num_regions, d = in.dims;
+  const int channels = in.channels;
+  const double images = d / channels;
+  const StripDistance kind = options.distance;
+  const double t_d = DistanceThreshold(options.threshold, channels, kind);
+  std::vector<double> unit, norm2;
+  const double* rows = in.strips.data();
+  if (kind == StripDistance::kCosine) {
+    unit = UnitStrips(in, &norm2);
+    rows = unit.data();
+  }
+  const PairValue value = kind == StripDistance::kSsd ? PairValue::kSsd : PairValue::kOneMinusDot;
+
+  std::vector<uint32_t> group(n);
+  std::iota(group.begin(), group.end(), 0u);
+  auto group_of = [&](uint32_t x) {
+    while (group[x] != x) x = group[x] = group[group[x]];
+    return x;
+  };
+  auto join = [&](int i, int j0, const double* v) {
+    for (int p = 0; p < 4; ++p) {
+      const int j = j0 + p;
+      if (j > i && j < n && v[p] <= t_d) {
+        const uint32_t a = group_of(i), b = group_of(j);
+        if (a != b) group[std::max(a, b)] = std::min(a, b);
+      }
+    }
+  };
+  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, join);
+  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, join);
+
+  // The components, each its regions in ascending order.
   std::vector<std::vector<uint32_t>> groups;
   {
     std::vector<int32_t> index(n, -1);
     for (int x = 0; x < n; ++x) {
-      const uint32_t g = split ? group_of(x) : 0;
+      const uint32_t g = group_of(x);
       if (index[g] < 0) {
         index[g] = static_cast<int32_t>(groups.size());
         groups.emplace_back();
@@ -261,86 +677,34 @@ void RunGeneric(const HacInput& in, const HacOptions& options, Matrix& m, HacRes
       groups[index[g]].push_back(x);
     }
   }
-  std::vector<uint32_t> position(n, 0);  // of a slot in its group
-
+  std::vector<double> gathered;
   for (const std::vector<uint32_t>& members : groups) {
-    if (members.size() < 2) continue;
-    for (size_t p = 0; p < members.size(); ++p) position[members[p]] = static_cast<uint32_t>(p);
-    heap.Clear();
-    // Nearest active neighbour of i among the slots after it.
-    auto recompute = [&](uint32_t i) {
-      double best = HUGE_VAL;
-      uint32_t arg = i;
-      for (size_t p = position[i] + 1; p < members.size(); ++p) {
-        const uint32_t j = members[p];
-        if (!active[j]) continue;
-        const double v = dist(i, j);
-        if (v < best) best = v, arg = j;
-      }
-      nn[i] = arg;
-      mind[i] = best;
-      if (arg == i) heap.Remove(i);
-      else heap.Update(i);
-    };
-    for (size_t p = 0; p + 1 < members.size(); ++p) recompute(members[p]);
-
-    while (!heap.empty()) {
-      const uint32_t i = heap.top();
-      // mind[] is a lower bound of every slot's nearest distance: once the
-      // smallest exceeds the threshold, no pair merges any more.
-      if (mind[i] > t_d) break;
-      const uint32_t j = nn[i];
-      if (!active[j] || dist(i, j) != mind[i]) {
-        recompute(i);  // stale: the neighbour merged or moved away
-        continue;
-      }
-      const double dij = mind[i];
-      result.merges.push_back({label[i], label[j], dij, SimilarityOf(dij, channels, kind), regions[i] + regions[j]});
-      parent[find(i)] = find(j);
-      // The merged cluster takes slot j; slot i leaves.
-      active[i] = 0;
-      heap.Remove(i);
-      const double si = size[i], sj = size[j], s = si + sj;
-      if (gram) norm2[j] = (si * si * norm2[i] + 2 * si * sj * m.get(i, j) + sj * sj * norm2[j]) / (s * s);
-      for (const uint32_t k : members) {
-        if (!active[k] || k == j) continue;
-        const double dik = m.get(i, k), djk = m.get(j, k);
-        double v;
-        switch (linkage) {
-          case Linkage::kComplete: v = std::max(dik, djk); break;
-          case Linkage::kAverage: v = (si * dik + sj * djk) / s; break;
-          default:
-            // Centroid: on the Gram matrix the merged strip (si xi + sj xj) / s
-            // is linear; on squared distances Lance-Williams' centroid formula.
-            v = gram ? (si * dik + sj * djk) / s : (si * dik + sj * djk) / s - si * sj * dij / (s * s);
-            break;
-        }
-        m.set(j, k, v);
-        // Slots before j whose nearest distance dropped below their bound
-        // take the new cluster; the others keep a valid lower bound (their
-        // old neighbour's distance), checked lazily when they reach the top.
-        if (k < j) {
-          const double dk = gram ? CosineFromGram(v, norm2[k], norm2[j]) : v;
-          if (dk < mind[k] || (dk == mind[k] && j < nn[k])) {
-            mind[k] = dk;
-            nn[k] = j;
-            heap.Update(k);
-          }
-        }
-      }
-      size[j] = s;
-      regions[j] += regions[i];
-      label[j] = static_cast<uint32_t>(n + result.merges.size() - 1);
-      recompute(j);
+    const int m = static_cast<int>(members.size());
+    if (m < 2) continue;
+    const double* comp = rows;
+    if (m < n) {
+      gathered.resize(size_t(m) * d);
+      for (int q = 0; q < m; ++q) std::copy_n(rows + size_t(members[q]) * d, d, &gathered[size_t(q) * d]);
+      comp = gathered.data();
+    }
+    MergeLog log{members.data(), n, channels, kind, &parent, &result.merges};
+    const uint64_t square_bytes = uint64_t(m) * m * sizeof(double);
+    if (square_bytes <= options.max_matrix_bytes && square_bytes <= (uint64_t{2} << 30)) {
+      Square matrix(m);
+      FillMatrix(comp, m, d, images, value, matrix);
+      NnChain(matrix, m, in.sizes, options.linkage, t_d, log);
+    } else {
+      Condensed matrix(m);
+      FillMatrix(comp, m, d, images, value, matrix);
+      NnChain(matrix, m, in.sizes, options.linkage, t_d, log);
     }
   }
 
-  // Components were clustered one after the other; list the merges closest
-  // first, as one run over all of them would (merge distances of complete
-  // and average linkage never decrease, so children still precede parents;
-  // the stable sort keeps equal distances in creation order), renumbering
-  // the cluster ids.
-  if (groups.size() > 1 && result.merges.size() > 1) {
+  // List the merges closest first, as the closest-pair-first algorithm makes
+  // them (merge distances of complete and average linkage never decrease,
+  // so children still precede parents; the stable sort keeps equal distances
+  // in creation order), renumbering the cluster ids.
+  if (result.merges.size() > 1) {
     std::vector<uint32_t> order(result.merges.size());
     std::iota(order.begin(), order.end(), 0u);
     std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
@@ -414,6 +778,8 @@ double DistanceThreshold(double threshold, int channels, StripDistance kind) {
   return kind == StripDistance::kSsd ? (1.0 - threshold) * channels : 1.0 - threshold;
 }
 
+void SetHacPortableKernelsForTesting(bool portable) { g_portable_kernels = portable; }
+
 HacResult ClusterRegions(const HacInput& in, const HacOptions& options) {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("HAC options: " + e);
   const auto t0 = std::chrono::steady_clock::now();
@@ -465,15 +831,19 @@ HacResult ClusterRegions(const HacInput& in, const HacOptions& options) {
   };
   if (n < 2) return finish();
 
-  // The square matrix while it fits the budget (faster merges), else the
-  // condensed triangle.
+  if (options.linkage != Linkage::kCentroid) {
+    RunReducible(in, options, &result, parent);
+    return finish();
+  }
+  // Centroid: the square matrix while it fits the budget (faster merges),
+  // else the condensed triangle.
   const uint64_t square_bytes = uint64_t(n) * n * sizeof(double);
   if (square_bytes <= options.max_matrix_bytes && square_bytes <= (uint64_t{2} << 30)) {
     Square m(n);
-    RunGeneric(in, options, m, &result, parent);
+    RunCentroid(in, options, m, &result, parent);
   } else {
     Condensed m(n);
-    RunGeneric(in, options, m, &result, parent);
+    RunCentroid(in, options, m, &result, parent);
   }
   return finish();
 }

@@ -114,4 +114,9 @@ double SimilarityOf(double distance, int channels, StripDistance kind);
 // The largest distance that still merges at similarity threshold t.
 double DistanceThreshold(double threshold, int channels, StripDistance kind);
 
+// Testing: with `portable`, the pair and row kernels take their portable
+// (non-AVX2) code even where the CPU has AVX2. Both give the same bits; the
+// tests check it. Not thread-safe against concurrent ClusterRegions calls.
+void SetHacPortableKernelsForTesting(bool portable);
+
 }  // namespace matscan::segmentation
