@@ -160,10 +160,12 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
   const Linkage linkages[] = {Linkage::kComplete, Linkage::kAverage, Linkage::kCentroid};
   const StripDistance distances[] = {StripDistance::kSsd, StripDistance::kCosine};
   int compared = 0, nontrivial = 0;
-  for (int trial = 0; trial < 25; ++trial) {
+  for (int trial = 0; trial < 31; ++trial) {
     // Clustered data: a few centres with noise, so thresholds cut through
-    // the interesting part of the dendrogram.
-    const int n = 5 + static_cast<int>(rng() % 45), images = 1 + static_cast<int>(rng() % 6);
+    // the interesting part of the dendrogram. The last trials have long
+    // strips (32 and 100 images), which take the one-pass path.
+    const int n = 5 + static_cast<int>(rng() % 45);
+    const int images = trial < 25 ? 1 + static_cast<int>(rng() % 6) : trial % 2 ? 32 : 100;
     const int centres = 1 + static_cast<int>(rng() % 6);
     HacInput in;
     in.num_regions = n;

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <memory>
 #include <new>
 #include <numeric>
 #include <stdexcept>
@@ -514,19 +515,29 @@ double MaskedMin(const double* row, const double* penalty, size_t count) {
 // whose nearest neighbour is beyond t_d never merges again: it leaves the
 // active set, and with it the whole chain (whose distances only shrink toward
 // the top).
+//
+// `subset`, when given, are the slots to cluster (the others stay out, as
+// if already inactive): a component clustered on the matrix of all regions.
 template <class Matrix>
 void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linkage linkage, double t_d,
-             MergeLog& log) {
-  std::vector<uint32_t> active(count), position(count);  // active slots, compact, in any order
-  std::iota(active.begin(), active.end(), 0u);
-  std::iota(position.begin(), position.end(), 0u);
+             MergeLog& log, const std::vector<uint32_t>* subset = nullptr) {
+  std::vector<uint32_t> active, position(count, 0);  // active slots, compact, in any order
+  std::vector<double> penalty(count, 0.0);           // +inf for inactive slots
+  if (subset) {
+    active = *subset;
+    std::fill(penalty.begin(), penalty.end(), HUGE_VAL);
+    for (size_t q = 0; q < active.size(); ++q) position[active[q]] = static_cast<uint32_t>(q), penalty[active[q]] = 0;
+  } else {
+    active.resize(count);
+    std::iota(active.begin(), active.end(), 0u);
+    std::iota(position.begin(), position.end(), 0u);
+  }
   std::vector<double> size(count);
   std::vector<uint32_t> regions(count, 1), label(count);
   for (int x = 0; x < count; ++x) {
     size[x] = region_size[log.members[x]];
     label[x] = log.members[x];
   }
-  std::vector<double> penalty(count, 0.0);  // +inf for inactive slots
   auto deactivate = [&](uint32_t x) {
     penalty[x] = HUGE_VAL;
     const uint32_t last = active.back();
@@ -628,9 +639,23 @@ namespace {
 // Complete and average linkage. Both are maxima or weighted means of region
 // distances, so two clusters can only come within t_d if some region pair
 // across them is: clusters never span two components of the graph of region
-// pairs within t_d. A first pass over all pairs finds the components
-// (without keeping the distances); each is then clustered on its own, with
-// a matrix of its own size, and a merge costs the component's size, not n.
+// pairs within t_d. Each component is clustered on its own, and a merge
+// costs the component's size, not n.
+//
+// Two ways to find the components, by what a pair costs:
+//  - short strips (a pair is cheaper than its matrix entry): a first pass
+//    over all pairs finds them without keeping the distances; each
+//    component then gets a matrix of its own size, filled by a second pass
+//    over its pairs. Small components (cosine, typically) never pay for an
+//    n x n matrix.
+//  - long strips (kOnePassDims values or more, while the n x n matrix fits
+//    the budget): one pass fills the n x n matrix and finds the components;
+//    a large component is clustered on that matrix, a small one on a copy
+//    of its part. No pair is computed twice.
+// The distances are the same bits either way (the same kernel), and so are
+// the clusters.
+constexpr int kOnePassDims = 96;
+
 void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out, std::vector<uint32_t>& parent) {
   HacResult& result = *out;
   const int n = in.num_regions, d = in.dims;
@@ -645,6 +670,10 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     rows = unit.data();
   }
   const PairValue value = kind == StripDistance::kSsd ? PairValue::kSsd : PairValue::kOneMinusDot;
+  auto fits_square = [&](uint64_t m) {
+    const uint64_t bytes = m * m * sizeof(double);
+    return bytes <= options.max_matrix_bytes && bytes <= (uint64_t{2} << 30);
+  };
 
   std::vector<uint32_t> group(n);
   std::iota(group.begin(), group.end(), 0u);
@@ -652,17 +681,40 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     while (group[x] != x) x = group[x] = group[group[x]];
     return x;
   };
-  auto join = [&](int i, int j0, const double* v) {
+  auto join = [&](int i, int j) {
+    const uint32_t a = group_of(i), b = group_of(j);
+    if (a != b) group[std::max(a, b)] = std::min(a, b);
+  };
+  // The groups of four with no pair within t_d (most of them, mostly) are
+  // skipped with one test each.
+  auto join_within = [&](int i, int j0, const double* v) {
+    if (v[0] > t_d && v[1] > t_d && v[2] > t_d && v[3] > t_d) return;
     for (int p = 0; p < 4; ++p) {
       const int j = j0 + p;
-      if (j > i && j < n && v[p] <= t_d) {
-        const uint32_t a = group_of(i), b = group_of(j);
-        if (a != b) group[std::max(a, b)] = std::min(a, b);
-      }
+      if (j > i && j < n && v[p] <= t_d) join(i, j);
     }
   };
-  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, join);
-  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, join);
+
+  const bool one_pass = d >= kOnePassDims && fits_square(uint64_t(n));
+  std::unique_ptr<Square> all;  // one_pass: the distances of all pairs
+  if (one_pass) {
+    all = std::make_unique<Square>(n);
+    auto fill_and_join = [&](int i, int j0, const double* v) {
+      for (int p = 0; p < 4; ++p) {
+        const int j = j0 + p;
+        if (j > i && j < n) {
+          all->SetUpper(i, j, v[p]);
+          if (v[p] <= t_d) join(i, j);
+        }
+      }
+    };
+    if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, fill_and_join);
+    else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, fill_and_join);
+    all->Symmetrize();
+  } else {
+    if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, join_within);
+    else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, join_within);
+  }
 
   // The components, each its regions in ascending order.
   std::vector<std::vector<uint32_t>> groups;
@@ -677,10 +729,33 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
       groups[index[g]].push_back(x);
     }
   }
+  std::vector<uint32_t> identity;
   std::vector<double> gathered;
   for (const std::vector<uint32_t>& members : groups) {
     const int m = static_cast<int>(members.size());
     if (m < 2) continue;
+    if (one_pass) {
+      if (2 * m >= n) {
+        // Large: on the matrix of all regions (a row scan costs n, at most
+        // twice the component's size).
+        if (identity.empty()) {
+          identity.resize(n);
+          std::iota(identity.begin(), identity.end(), 0u);
+        }
+        MergeLog log{identity.data(), n, channels, kind, &parent, &result.merges};
+        NnChain(*all, n, in.sizes, options.linkage, t_d, log, &members);
+      } else {
+        // Small: a copy of the component's part of the matrix.
+        MergeLog log{members.data(), n, channels, kind, &parent, &result.merges};
+        Square matrix(m);
+        for (int p = 0; p < m; ++p) {
+          for (int q = p + 1; q < m; ++q) matrix.SetUpper(p, q, all->get(members[p], members[q]));
+        }
+        matrix.Symmetrize();
+        NnChain(matrix, m, in.sizes, options.linkage, t_d, log);
+      }
+      continue;
+    }
     const double* comp = rows;
     if (m < n) {
       gathered.resize(size_t(m) * d);
@@ -688,8 +763,7 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
       comp = gathered.data();
     }
     MergeLog log{members.data(), n, channels, kind, &parent, &result.merges};
-    const uint64_t square_bytes = uint64_t(m) * m * sizeof(double);
-    if (square_bytes <= options.max_matrix_bytes && square_bytes <= (uint64_t{2} << 30)) {
+    if (fits_square(uint64_t(m))) {
       Square matrix(m);
       FillMatrix(comp, m, d, images, value, matrix);
       NnChain(matrix, m, in.sizes, options.linkage, t_d, log);
