@@ -137,6 +137,10 @@ void FourPairsScalar(const double* x, const double* y4, int d, double images, do
   }
 }
 
+// The pair loops call their sink once per four pairs: it must be inlined
+// into them (the AVX2 loop included; a sink uses no AVX2 of its own).
+#define MATSCAN_SINK __attribute__((always_inline))
+
 // Calls sink(i, j0, v) for every strip i of `rows` and every group of four
 // strips j0..j0+3 with j0 + 3 > i, v[p] the value of pair (i, j0 + p). Lanes
 // with j0 + p <= i or j0 + p >= count are to be ignored. Tiles of 64 x 64
@@ -258,7 +262,7 @@ class Square {
 // Fills `m` with the values of all pairs of `rows`.
 template <class Matrix>
 void FillMatrix(const double* rows, int count, int d, double images, PairValue kind, Matrix& m) {
-  auto sink = [&](int i, int j0, const double* v) {
+  auto sink = [&](int i, int j0, const double* v) MATSCAN_SINK {
     for (int p = 0; p < 4; ++p) {
       const int j = j0 + p;
       if (j > i && j < count) m.SetUpper(i, j, v[p]);
@@ -632,6 +636,149 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
   }
 }
 
+
+// The region pairs within t_d, as they come from the pair pass: blocks of a
+// fixed size, so that growing never copies.
+struct Edge {
+  uint32_t i, j;  // i < j
+  double v;
+};
+class EdgeList {
+ public:
+  void Push(uint32_t i, uint32_t j, double v) {
+    if (blocks_.empty() || blocks_.back().size() == kBlock) {
+      blocks_.emplace_back();
+      blocks_.back().reserve(kBlock);
+    }
+    blocks_.back().push_back({i, j, v});
+    ++size_;
+  }
+  size_t size() const { return size_; }
+  template <class F>
+  void ForEach(F&& f) const {
+    for (const std::vector<Edge>& b : blocks_) {
+      for (const Edge& e : b) f(e);
+    }
+  }
+  void Clear() {
+    blocks_.clear();
+    blocks_.shrink_to_fit();
+    size_ = 0;
+  }
+
+ private:
+  static constexpr size_t kBlock = size_t{1} << 16;
+  std::vector<std::vector<Edge>> blocks_;
+  size_t size_ = 0;
+};
+
+// Complete linkage on the graph of region pairs within t_d, without a
+// matrix. The complete linkage of two clusters is within t_d only if every
+// region pair across them is, so a cluster pair is either an edge of the
+// graph (its linkage stored) or never merges: the merged cluster's
+// neighbours are the common neighbours of its two parts, at the larger of
+// the two values. Memory and time follow the edges, not n^2.
+//
+// The same nearest-neighbour chain as NnChain, and the same values (a
+// maximum rounds nothing), so the same clusters; ties go to the chain's
+// previous cluster, then to the lowest slot. Every pair is in both its
+// rows, and each entry knows where its mirror is in the other row (an
+// offset in that row), so a merge updates the mirrors without searching.
+// An entry is dead when its value is above t_d (killed) or its neighbour
+// has merged away (!alive).
+void SparseCompleteChain(const EdgeList& edges, int n, double t_d, MergeLog& log) {
+  std::vector<uint64_t> begin(size_t(n) + 1, 0);
+  edges.ForEach([&](const Edge& e) { ++begin[e.i + 1], ++begin[e.j + 1]; });
+  for (int x = 0; x < n; ++x) begin[x + 1] += begin[x];
+  std::vector<uint64_t> end(begin.begin(), begin.end() - 1);  // the fill cursor, then each row's end
+  std::unique_ptr<uint32_t[]> neighbour(new uint32_t[begin[n]]);
+  std::unique_ptr<uint32_t[]> mirror(new uint32_t[begin[n]]);  // offset of the mirror in the neighbour's row
+  std::unique_ptr<double[]> value(new double[begin[n]]);
+  edges.ForEach([&](const Edge& e) {
+    const uint64_t pi = end[e.i]++, pj = end[e.j]++;
+    neighbour[pi] = e.j, value[pi] = e.v, mirror[pi] = static_cast<uint32_t>(pj - begin[e.j]);
+    neighbour[pj] = e.i, value[pj] = e.v, mirror[pj] = static_cast<uint32_t>(pi - begin[e.i]);
+  });
+
+  std::vector<uint8_t> alive(n, 1);
+  std::vector<uint32_t> active, position(n, 0);  // slots that may still merge
+  for (int x = 0; x < n; ++x) {
+    if (end[x] > begin[x]) position[x] = static_cast<uint32_t>(active.size()), active.push_back(x);
+  }
+  auto deactivate = [&](uint32_t x) {
+    const uint32_t last = active.back();
+    active[position[x]] = last;
+    position[last] = position[x];
+    active.pop_back();
+  };
+  std::vector<double> in_r(n, HUGE_VAL);  // during a merge: the live values of r's row
+  std::vector<uint32_t> regions(n, 1), label(n);
+  std::iota(label.begin(), label.end(), 0u);
+  std::vector<uint32_t> chain;
+  while (!active.empty()) {
+    if (chain.empty()) chain.push_back(active.back());
+    const uint32_t x = chain.back();
+    const bool has_prev = chain.size() >= 2;
+    const uint32_t prev = has_prev ? chain[chain.size() - 2] : x;
+    double best = HUGE_VAL, to_prev = HUGE_VAL;
+    uint32_t arg = x;
+    for (uint64_t q = begin[x]; q < end[x]; ++q) {
+      const double v = value[q];
+      if (!(v <= t_d)) continue;
+      const uint32_t y = neighbour[q];
+      if (!alive[y]) continue;
+      if (v < best || (v == best && y < arg)) best = v, arg = y;
+      if (y == prev) to_prev = v;
+    }
+    if (has_prev && to_prev == best) arg = prev;
+    if (arg == x) {
+      // No live neighbour: x never merges again (only a chain's first
+      // cluster can get here; a later one has its predecessor within t_d).
+      for (const uint32_t c : chain) deactivate(c);
+      chain.clear();
+      continue;
+    }
+    if (!has_prev || arg != prev) {
+      chain.push_back(arg);
+      continue;
+    }
+    // x and prev are each other's nearest: merge them into the lower slot,
+    // whose row becomes the common live neighbours (in place, in order: the
+    // merged row is never longer than the one it overwrites).
+    chain.resize(chain.size() - 2);
+    const uint32_t s = std::min(x, prev), r = std::max(x, prev);
+    alive[r] = 0;
+    deactivate(r);
+    for (uint64_t q = begin[r]; q < end[r]; ++q) {
+      if (value[q] <= t_d && alive[neighbour[q]]) in_r[neighbour[q]] = value[q];
+    }
+    uint64_t w = begin[s];
+    for (uint64_t q = begin[s]; q < end[s]; ++q) {
+      const uint32_t k = neighbour[q];
+      const double vs = value[q];
+      if (!(vs <= t_d) || !alive[k]) continue;
+      const uint64_t back = begin[k] + mirror[q];  // row k's entry for s
+      const double vr = in_r[k];
+      if (vr <= t_d) {
+        const double v = std::max(vs, vr);
+        neighbour[w] = k, value[w] = v, mirror[w] = mirror[q];
+        value[back] = v, mirror[back] = static_cast<uint32_t>(w - begin[s]);
+        ++w;
+      } else {
+        value[back] = HUGE_VAL;  // the merged cluster is beyond t_d from k
+      }
+    }
+    end[s] = w;
+    for (uint64_t q = begin[r]; q < end[r]; ++q) in_r[neighbour[q]] = HUGE_VAL;
+    if (w == begin[s]) deactivate(s);  // no neighbour left: s is final
+    const uint32_t a = std::min(label[s], label[r]), b = std::max(label[s], label[r]);
+    log.merges->push_back({a, b, best, SimilarityOf(best, log.channels, log.kind), regions[s] + regions[r]});
+    (*log.parent)[log.Find(log.members[r])] = log.Find(log.members[s]);
+    regions[s] += regions[r];
+    label[s] = static_cast<uint32_t>(log.num_regions + log.merges->size() - 1);
+  }
+}
+
 }  // namespace
 
 namespace {
@@ -687,7 +834,7 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   };
   // The groups of four with no pair within t_d (most of them, mostly) are
   // skipped with one test each.
-  auto join_within = [&](int i, int j0, const double* v) {
+  auto join_within = [&](int i, int j0, const double* v) MATSCAN_SINK {
     if (v[0] > t_d && v[1] > t_d && v[2] > t_d && v[3] > t_d) return;
     for (int p = 0; p < 4; ++p) {
       const int j = j0 + p;
@@ -695,11 +842,41 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     }
   };
 
-  const bool one_pass = d >= kOnePassDims && fits_square(uint64_t(n));
+  // Complete linkage keeps the pairs within t_d and clusters on them
+  // (SparseCompleteChain), while they are at most 3/8 of all pairs and
+  // within the memory budget: a kept pair costs 48 bytes (list and rows),
+  // the square matrix 16 per pair. Beyond that the pass goes on finding
+  // components for the matrix path instead.
+  bool sparse = options.linkage == Linkage::kComplete;
+  constexpr uint64_t kBytesPerEdge = sizeof(Edge) + 2 * (2 * sizeof(uint32_t) + sizeof(double));
+  const uint64_t sparse_limit = std::min(uint64_t(n) * (n - 1) / 2 * 3 / 8, options.max_matrix_bytes / kBytesPerEdge);
+  EdgeList edges;
+  auto collect_within = [&](int i, int j0, const double* v) MATSCAN_SINK {
+    if (v[0] > t_d && v[1] > t_d && v[2] > t_d && v[3] > t_d) return;
+    for (int p = 0; p < 4; ++p) {
+      const int j = j0 + p;
+      if (!(j > i && j < n && v[p] <= t_d)) continue;
+      if (!sparse) {
+        join(i, j);
+        continue;
+      }
+      edges.Push(i, j, v[p]);
+      if (edges.size() > sparse_limit) {
+        sparse = false;
+        edges.ForEach([&](const Edge& e) { join(e.i, e.j); });
+        edges.Clear();
+      }
+    }
+  };
+
+  const bool one_pass = !sparse && d >= kOnePassDims && fits_square(uint64_t(n));
   std::unique_ptr<Square> all;  // one_pass: the distances of all pairs
-  if (one_pass) {
+  if (sparse) {
+    if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, collect_within);
+    else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, collect_within);
+  } else if (one_pass) {
     all = std::make_unique<Square>(n);
-    auto fill_and_join = [&](int i, int j0, const double* v) {
+    auto fill_and_join = [&](int i, int j0, const double* v) MATSCAN_SINK {
       for (int p = 0; p < 4; ++p) {
         const int j = j0 + p;
         if (j > i && j < n) {
@@ -716,9 +893,15 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, join_within);
   }
 
-  // The components, each its regions in ascending order.
+  // The components, each its regions in ascending order (none when the
+  // sparse path clusters all regions at once).
   std::vector<std::vector<uint32_t>> groups;
-  {
+  if (sparse) {
+    std::vector<uint32_t> identity(n);
+    std::iota(identity.begin(), identity.end(), 0u);
+    MergeLog log{identity.data(), n, channels, kind, &parent, &result.merges};
+    SparseCompleteChain(edges, n, t_d, log);
+  } else {
     std::vector<int32_t> index(n, -1);
     for (int x = 0; x < n; ++x) {
       const uint32_t g = group_of(x);
