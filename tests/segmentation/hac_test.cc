@@ -163,7 +163,7 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
   for (int trial = 0; trial < 31; ++trial) {
     // Clustered data: a few centres with noise, so thresholds cut through
     // the interesting part of the dendrogram. The last trials have long
-    // strips (32 and 100 images), which take the one-pass path.
+    // strips (32 and 100 images: 96 and 300 values, like the benchmark).
     const int n = 5 + static_cast<int>(rng() % 45);
     const int images = trial < 25 ? 1 + static_cast<int>(rng() % 6) : trial % 2 ? 32 : 100;
     const int centres = 1 + static_cast<int>(rng() % 6);

@@ -779,30 +779,22 @@ void SparseCompleteChain(const EdgeList& edges, int n, double t_d, MergeLog& log
   }
 }
 
-}  // namespace
-
-namespace {
-
 // Complete and average linkage. Both are maxima or weighted means of region
 // distances, so two clusters can only come within t_d if some region pair
 // across them is: clusters never span two components of the graph of region
-// pairs within t_d. Each component is clustered on its own, and a merge
-// costs the component's size, not n.
-//
-// Two ways to find the components, by what a pair costs:
-//  - short strips (a pair is cheaper than its matrix entry): a first pass
-//    over all pairs finds them without keeping the distances; each
-//    component then gets a matrix of its own size, filled by a second pass
-//    over its pairs. Small components (cosine, typically) never pay for an
-//    n x n matrix.
-//  - long strips (kOnePassDims values or more, while the n x n matrix fits
-//    the budget): one pass fills the n x n matrix and finds the components;
-//    a large component is clustered on that matrix, a small one on a copy
-//    of its part. No pair is computed twice.
-// The distances are the same bits either way (the same kernel), and so are
-// the clusters.
-constexpr int kOnePassDims = 96;
-
+// pairs within t_d. One pass over all pairs, then by linkage:
+//  - complete: the pass keeps the pairs within t_d, and SparseCompleteChain
+//    clusters on them (no matrix), while they are few enough (below);
+//  - average (or complete with too many pairs within t_d): clusters are
+//    made per component, so a merge costs the component's size, not n.
+//    While the n x n matrix fits the budget, the pass fills it and finds the
+//    components; a large component is clustered on that matrix, a small one
+//    on a copy of its part, and no pair is computed twice. Otherwise (or
+//    when the complete path gave up half-way) the pass finds only the
+//    components, and each gets a matrix of its own size from a second pass
+//    over its pairs.
+// The distances are the same bits on every path (the same kernel), and so
+// are the clusters.
 void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out, std::vector<uint32_t>& parent) {
   HacResult& result = *out;
   const int n = in.num_regions, d = in.dims;
@@ -869,7 +861,7 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     }
   };
 
-  const bool one_pass = !sparse && d >= kOnePassDims && fits_square(uint64_t(n));
+  const bool one_pass = !sparse && fits_square(uint64_t(n));
   std::unique_ptr<Square> all;  // one_pass: the distances of all pairs
   if (sparse) {
     if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, collect_within);
