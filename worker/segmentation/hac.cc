@@ -503,6 +503,34 @@ double MaskedMin(const double* row, const double* penalty, size_t count) {
   return best;
 }
 
+// Appends to `found`, ascending, every z < count with row[z] + seen[z] <=
+// t_d (seen: 0, or +inf for regions already found), and marks them seen.
+__attribute__((target("avx2"))) void TakeNearUnseenAvx2(const double* row, double* seen, size_t count, double t_d,
+                                                       std::vector<uint32_t>& found) {
+  const __m256d t = _mm256_set1_pd(t_d);
+  size_t z = 0;
+  for (; z + 4 <= count; z += 4) {
+    const __m256d v = _mm256_add_pd(_mm256_loadu_pd(row + z), _mm256_loadu_pd(seen + z));
+    int mask = _mm256_movemask_pd(_mm256_cmp_pd(v, t, _CMP_LE_OQ));
+    while (mask) {
+      const int p = __builtin_ctz(mask);
+      mask &= mask - 1;
+      found.push_back(static_cast<uint32_t>(z + p));
+      seen[z + p] = HUGE_VAL;
+    }
+  }
+  for (; z < count; ++z) {
+    if (row[z] + seen[z] <= t_d) found.push_back(static_cast<uint32_t>(z)), seen[z] = HUGE_VAL;
+  }
+}
+
+void TakeNearUnseen(const double* row, double* seen, size_t count, double t_d, std::vector<uint32_t>& found) {
+  if (UseAvx2()) return TakeNearUnseenAvx2(row, seen, count, t_d, found);
+  for (size_t z = 0; z < count; ++z) {
+    if (row[z] + seen[z] <= t_d) found.push_back(static_cast<uint32_t>(z)), seen[z] = HUGE_VAL;
+  }
+}
+
 // Complete and average linkage: the nearest-neighbour chain (Murtagh 1983;
 // Muellner 2011, "NN-chain-linkage") on the distances `m` of one component's
 // `count` regions, stopped at t_d.
@@ -868,18 +896,36 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, collect_within);
   } else if (one_pass) {
     all = std::make_unique<Square>(n);
-    auto fill_and_join = [&](int i, int j0, const double* v) MATSCAN_SINK {
+    Square& m = *all;
+    auto fill = [&](int i, int j0, const double* v) MATSCAN_SINK {
+      if (j0 > i && j0 + 3 < n) {
+        std::copy_n(v, 4, m.row(i) + j0);  // all four in the upper triangle
+        return;
+      }
       for (int p = 0; p < 4; ++p) {
         const int j = j0 + p;
-        if (j > i && j < n) {
-          all->SetUpper(i, j, v[p]);
-          if (v[p] <= t_d) join(i, j);
-        }
+        if (j > i && j < n) m.SetUpper(i, j, v[p]);
       }
     };
-    if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, fill_and_join);
-    else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, fill_and_join);
-    all->Symmetrize();
+    if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, fill);
+    else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, fill);
+    m.Symmetrize();
+    // The components by search over the matrix rows: each row is read once,
+    // and only a region's discovery branches (a vectorised scan skips the
+    // rest), where joining every pair within t_d would branch on each.
+    std::vector<double> seen(n, 0.0);  // +inf once a region is in a component
+    std::vector<uint32_t> stack;
+    for (int x = 0; x < n; ++x) {
+      if (seen[x] != 0) continue;
+      seen[x] = HUGE_VAL;
+      stack.assign(1, x);
+      while (!stack.empty()) {
+        const uint32_t y = stack.back();
+        stack.pop_back();
+        group[y] = x;  // the component's lowest region
+        TakeNearUnseen(m.row(y), seen.data(), n, t_d, stack);
+      }
+    }
   } else {
     if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, join_within);
     else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, join_within);
