@@ -225,6 +225,46 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
   EXPECT_GT(nontrivial, compared / 3);
 }
 
+// Complete linkage on a sparse graph of pairs within t_d (many small,
+// tight groups: the path that keeps only those pairs and needs no matrix)
+// against the reference, also with region sizes that differ.
+TEST(Hac, CompleteLinkageOnSparseGraphsMatchesReference) {
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(0, 1);
+  int nontrivial = 0;
+  for (int trial = 0; trial < 8; ++trial) {
+    const int n = trial < 4 ? 60 : 150, images = 1 + static_cast<int>(rng() % 6);
+    const int centres = n / 5;
+    HacInput in;
+    in.num_regions = n;
+    in.dims = 3 * images;
+    std::vector<double> c(size_t(centres) * in.dims);
+    for (double& v : c) v = u(rng);
+    const double spread = 0.02 + 0.08 * u(rng);
+    for (int r = 0; r < n; ++r) {
+      const int k = static_cast<int>(rng() % centres);
+      for (int j = 0; j < in.dims; ++j) {
+        in.strips.push_back(std::clamp(c[size_t(k) * in.dims + j] + spread * (u(rng) - 0.5), 0.0, 1.0));
+      }
+      in.sizes.push_back(1 + static_cast<double>(rng() % 50));
+    }
+    for (StripDistance d : {StripDistance::kSsd, StripDistance::kCosine}) {
+      for (double t : {0.95, 0.98, 0.99, 0.995, 0.999}) {
+        HacOptions o;
+        o.linkage = Linkage::kComplete;
+        o.distance = d;
+        o.threshold = t;
+        const HacResult fast = ClusterRegions(in, o);
+        ASSERT_TRUE(fast.ok());
+        ASSERT_EQ(fast.cluster_of_region, reference::Hac(in, o))
+            << "trial " << trial << " " << StripDistanceName(d) << " t " << t;
+        nontrivial += fast.num_clusters > 1 && fast.num_clusters < static_cast<uint32_t>(n) - 1;
+      }
+    }
+  }
+  EXPECT_GT(nontrivial, 40);
+}
+
 // The AVX2 kernels and the portable code give the same bits: the same
 // merges at the same distances, on sizes that exercise the 4-strip groups,
 // the 64-pair tiles and the remainders of 8-value runs (dims 3 to 300).

@@ -141,13 +141,15 @@ void FourPairsScalar(const double* x, const double* y4, int d, double images, do
 // into them (the AVX2 loop included; a sink uses no AVX2 of its own).
 #define MATSCAN_SINK __attribute__((always_inline))
 
+constexpr int kPairTile = 64;
+
 // Calls sink(i, j0, v) for every strip i of `rows` and every group of four
 // strips j0..j0+3 with j0 + 3 > i, v[p] the value of pair (i, j0 + p). Lanes
 // with j0 + p <= i or j0 + p >= count are to be ignored. Tiles of 64 x 64
 // pairs keep both tiles' strips in L2. The loop is compiled once per
 // instruction set, so that the kernel and the sink are inlined into it.
 #define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                   \
-  constexpr int kTile = 64;                                                \
+  constexpr int kTile = kPairTile;                                         \
   alignas(32) double v[4];                                                 \
   for (int i0 = 0; i0 < count; i0 += kTile) {                              \
     const int i1 = std::min(count, i0 + kTile);                            \
@@ -852,63 +854,88 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     const uint32_t a = group_of(i), b = group_of(j);
     if (a != b) group[std::max(a, b)] = std::min(a, b);
   };
-  // The groups of four with no pair within t_d (most of them, mostly) are
-  // skipped with one test each.
-  auto join_within = [&](int i, int j0, const double* v) MATSCAN_SINK {
-    if (v[0] > t_d && v[1] > t_d && v[2] > t_d && v[3] > t_d) return;
-    for (int p = 0; p < 4; ++p) {
-      const int j = j0 + p;
-      if (j > i && j < n && v[p] <= t_d) join(i, j);
-    }
-  };
-
-  // Complete linkage keeps the pairs within t_d and clusters on them
-  // (SparseCompleteChain), while they are at most 3/8 of all pairs and
-  // within the memory budget: a kept pair costs 48 bytes (list and rows),
-  // the square matrix 16 per pair. Beyond that the pass goes on finding
-  // components for the matrix path instead.
-  bool sparse = options.linkage == Linkage::kComplete;
+  // What the pass does with each group of four pairs:
+  //  kCollect  complete linkage: keep the pairs within t_d for
+  //            SparseCompleteChain, while they are at most a tenth of all
+  //            pairs and within the memory budget (48 bytes each, list and
+  //            rows). A denser graph is faster on the matrix (measured:
+  //            18-value SSD strips, about a fifth within t_d, are), and the
+  //            pass goes on in kFill (the pairs beyond t_d seen so far are
+  //            +inf there: for complete linkage a value beyond t_d only has
+  //            to stay beyond it) or, if the matrix does not fit, kJoin.
+  //  kFill     store the pair in the n x n matrix (components found after).
+  //  kJoin     only join the components (each gets its own matrix later).
+  enum class Mode { kCollect, kFill, kJoin };
+  const bool square_fits = fits_square(uint64_t(n));
+  Mode mode = options.linkage == Linkage::kComplete ? Mode::kCollect : square_fits ? Mode::kFill : Mode::kJoin;
   constexpr uint64_t kBytesPerEdge = sizeof(Edge) + 2 * (2 * sizeof(uint32_t) + sizeof(double));
-  const uint64_t sparse_limit = std::min(uint64_t(n) * (n - 1) / 2 * 3 / 8, options.max_matrix_bytes / kBytesPerEdge);
+  const uint64_t sparse_limit = std::min(uint64_t(n) * (n - 1) / 2 / 10, options.max_matrix_bytes / kBytesPerEdge);
   EdgeList edges;
-  auto collect_within = [&](int i, int j0, const double* v) MATSCAN_SINK {
-    if (v[0] > t_d && v[1] > t_d && v[2] > t_d && v[3] > t_d) return;
-    for (int p = 0; p < 4; ++p) {
-      const int j = j0 + p;
-      if (!(j > i && j < n && v[p] <= t_d)) continue;
-      if (!sparse) {
-        join(i, j);
-        continue;
-      }
-      edges.Push(i, j, v[p]);
-      if (edges.size() > sparse_limit) {
-        sparse = false;
-        edges.ForEach([&](const Edge& e) { join(e.i, e.j); });
-        edges.Clear();
-      }
-    }
-  };
-
-  const bool one_pass = !sparse && fits_square(uint64_t(n));
-  std::unique_ptr<Square> all;  // one_pass: the distances of all pairs
-  if (sparse) {
-    if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, collect_within);
-    else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, collect_within);
-  } else if (one_pass) {
+  std::unique_ptr<Square> all;  // kFill: the distances of all pairs
+  // Switching to kFill at pair (i, .): the upper triangle of the rows the
+  // pass has begun (i's tile of rows and those before) is +inf but for the
+  // kept pairs; the other rows the pass fills whole.
+  auto start_filling = [&](int i) {
     all = std::make_unique<Square>(n);
-    Square& m = *all;
-    auto fill = [&](int i, int j0, const double* v) MATSCAN_SINK {
+    const int begun = std::min(n, (i / kPairTile + 1) * kPairTile);
+    for (int r = 0; r < begun; ++r) std::fill_n(all->row(r) + r + 1, n - r - 1, HUGE_VAL);
+    edges.ForEach([&](const Edge& e) { all->SetUpper(e.i, e.j, e.v); });
+  };
+  // The graph's density is judged early, on the pairs seen so far (at
+  // least the first tile of rows), not only at the limit.
+  uint64_t seen_pairs = 0;
+  const uint64_t sample = std::max<uint64_t>(uint64_t(kPairTile) * n, uint64_t(n) * (n - 1) / 2 / 64);
+  if (mode == Mode::kFill) all = std::make_unique<Square>(n);
+  auto pass = [&](int i, int j0, const double* v) MATSCAN_SINK {
+    if (mode == Mode::kFill) {
       if (j0 > i && j0 + 3 < n) {
-        std::copy_n(v, 4, m.row(i) + j0);  // all four in the upper triangle
+        std::copy_n(v, 4, all->row(i) + j0);  // all four in the upper triangle
         return;
       }
       for (int p = 0; p < 4; ++p) {
         const int j = j0 + p;
-        if (j > i && j < n) m.SetUpper(i, j, v[p]);
+        if (j > i && j < n) all->SetUpper(i, j, v[p]);
       }
-    };
-    if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, fill);
-    else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, fill);
+      return;
+    }
+    // The groups of four with no pair within t_d (most of them, mostly) are
+    // skipped with one test each.
+    seen_pairs += 4;
+    if (v[0] > t_d && v[1] > t_d && v[2] > t_d && v[3] > t_d) return;
+    for (int p = 0; p < 4; ++p) {
+      const int j = j0 + p;
+      if (!(j > i && j < n && v[p] <= t_d)) continue;
+      if (mode == Mode::kJoin) {
+        join(i, j);
+        continue;
+      }
+      edges.Push(i, j, v[p]);
+      if (edges.size() > sparse_limit || (seen_pairs >= sample && edges.size() * 10 > seen_pairs)) {
+        if (square_fits) {
+          start_filling(i);
+          mode = Mode::kFill;
+          // The rest of this group (the current pair included) is stored again
+          // below: the same values.
+        } else {
+          edges.ForEach([&](const Edge& e) { join(e.i, e.j); });
+          mode = Mode::kJoin;
+        }
+        edges.Clear();
+        if (mode == Mode::kFill) {
+          for (int q = 0; q < 4; ++q) {
+            if (j0 + q > i && j0 + q < n) all->SetUpper(i, j0 + q, v[q]);
+          }
+          return;
+        }
+      }
+    }
+  };
+  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, pass);
+  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, pass);
+  const bool sparse = mode == Mode::kCollect;
+  const bool one_pass = mode == Mode::kFill;
+  if (one_pass) {
+    Square& m = *all;
     m.Symmetrize();
     // The components by search over the matrix rows: each row is read once,
     // and only a region's discovery branches (a vectorised scan skips the
@@ -926,9 +953,6 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
         TakeNearUnseen(m.row(y), seen.data(), n, t_d, stack);
       }
     }
-  } else {
-    if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, join_within);
-    else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, join_within);
   }
 
   // The components, each its regions in ascending order (none when the
