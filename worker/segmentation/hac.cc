@@ -818,13 +818,14 @@ void SparseCompleteChain(const EdgeList& edges, int n, double t_d, MergeLog& log
 //  - average (or complete with too many pairs within t_d): clusters are
 //    made per component, so a merge costs the component's size, not n.
 //    While the n x n matrix fits the budget, the pass fills it and finds the
-//    components; a large component is clustered on that matrix, a small one
-//    on a copy of its part, and no pair is computed twice. Otherwise (or
-//    when the complete path gave up half-way) the pass finds only the
-//    components, and each gets a matrix of its own size from a second pass
-//    over its pairs.
+//    components (a complete-linkage pass that finds the graph too dense
+//    switches to this half-way); a large component is clustered on that
+//    matrix, a small one on a copy of its part, and no pair is computed
+//    twice. Otherwise the pass finds only the components, and each gets a
+//    matrix of its own size (condensed if need be) from a second pass over
+//    its pairs.
 // The distances are the same bits on every path (the same kernel), and so
-// are the clusters.
+// are the clusters (up to ties, see hac.h).
 void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out, std::vector<uint32_t>& parent) {
   HacResult& result = *out;
   const int n = in.num_regions, d = in.dims;

@@ -23,12 +23,19 @@
 //             mean of its regions' strips (eq. 5.1); not monotone: a later
 //             merge can be closer than an earlier one
 //
-// Algorithm: the pairwise matrix, then Muellner's generic heap-based
-// algorithm with Lance-Williams updates (for centroid + cosine, updates of
-// the Gram matrix, which are linear in eq. 5.1). It merges exactly in the
-// order "always the closest pair" that defines HAC, stops at the threshold,
-// and costs O(n^2) memory and, in practice, O(n^2) time (the O(n^2 d) matrix
-// is most of it). Ties between equal distances go to the lower indices.
+// Algorithm (hac.cc): one pass over all pairs (AVX2 where the CPU has it,
+// else portable code giving the same bits). Complete and average linkage
+// are reducible: clusters never span two components of the graph of region
+// pairs within t, and each component is clustered by the nearest-neighbour
+// chain, on the pairwise matrix, or for complete linkage on a sparse graph
+// its pairs within t alone. Centroid: the pairwise matrix and Muellner's
+// generic heap-based algorithm with Lance-Williams updates (for cosine,
+// updates of the Gram matrix, which are linear in eq. 5.1). Every path
+// gives the clusters of "always the closest pair" stopped at the threshold
+// (the tests compare with a plain O(n^3) reference); memory is at most the
+// n x n matrix, time in practice O(n^2). Ties between equal distances are
+// broken deterministically; where a tie decides a merge, complete and
+// average linkage can take another, equally close, pair than the reference.
 
 #include <cstdint>
 #include <string>
