@@ -128,16 +128,18 @@ int main(int argc, char** argv) {
   benchmark::RunSpecifiedBenchmarks();
   matscan::MeasureOverhead();
   const auto& r = matscan::results;
-  std::printf("\nshoe, 8 views at 1280x960: %zu points, Dataset %.1f MB\n", r.points, r.dataset_bytes / 1e6);
-  std::printf("geometry stages (last run): views (read PNGs, gray code, triangulation) %.2f s, of which reading "
-              "%.2f thread-s; fusion + normals + mesh %.2f s; visibility + colours %.2f s; total %.2f s (goal <= 10 s)\n",
-              r.report.decode_seconds, r.report.read_seconds, r.report.surface_seconds,
-              r.report.visibility_seconds, r.report.total_seconds);
-  std::printf("accuracy (noise-free renders): RMS depth error %.3f mm = %.3f%% of the object's %.0f mm "
-              "(goal <= 0.5%%), mean normal error %.2f deg (goal <= 3), occluded mappings %zu of %zu, coverage %.1f%%\n",
-              1000 * r.quality.rms_depth, 100 * r.quality.rms_depth / r.quality.object_size,
-              1000 * r.quality.object_size, r.quality.mean_normal_error, r.quality.occluded, r.quality.mappings,
-              100 * r.quality.coverage);
+  if (r.points > 0) {  // the geometry benchmark ran (not filtered out)
+    std::printf("\nshoe, 8 views at 1280x960: %zu points, Dataset %.1f MB\n", r.points, r.dataset_bytes / 1e6);
+    std::printf("geometry stages (last run): views (read PNGs, gray code, triangulation) %.2f s, of which reading "
+                "%.2f thread-s; fusion + normals + mesh %.2f s; visibility + colours %.2f s; total %.2f s (goal <= 10 s)\n",
+                r.report.decode_seconds, r.report.read_seconds, r.report.surface_seconds,
+                r.report.visibility_seconds, r.report.total_seconds);
+    std::printf("accuracy (noise-free renders): RMS depth error %.3f mm = %.3f%% of the object's %.0f mm "
+                "(goal <= 0.5%%), mean normal error %.2f deg (goal <= 3), occluded mappings %zu of %zu, coverage %.1f%%\n",
+                1000 * r.quality.rms_depth, 100 * r.quality.rms_depth / r.quality.object_size,
+                1000 * r.quality.object_size, r.quality.mean_normal_error, r.quality.occluded, r.quality.mappings,
+                100 * r.quality.coverage);
+  }
   std::printf("capture overhead at time-scale 1 (2 angles, 2 lights): %.1f%% (goal <= 5%%)\n  %s\n",
               100 * r.overhead, r.overhead_line.c_str());
   if (library) matscan::ScanLibrary();
