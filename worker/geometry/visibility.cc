@@ -86,15 +86,15 @@ ViewMapping VisiblePoints(const std::vector<Eigen::Vector3d>& points,
     }
     if (!on_surface) continue;
     if (measured_depth) {
-      bool confirmed = false;
-      for (int dy = -1; dy <= 1 && !confirmed; ++dy) {
-        for (int dx = -1; dx <= 1 && !confirmed; ++dx) {
-          const int xx = x + dx, yy = y + dy;
-          if (xx < 0 || yy < 0 || xx >= w || yy >= h) continue;
-          const float m = (*measured_depth)[static_cast<size_t>(yy) * w + xx];
-          confirmed = m > 0 && std::abs(m - depth[i]) <= tolerance;
+      // At least three of the four pixels its colours come from measured it.
+      int agree = 0;
+      for (int dy = 0; dy < 2; ++dy) {
+        for (int dx = 0; dx < 2; ++dx) {
+          const float m = (*measured_depth)[static_cast<size_t>(y0 + dy) * w + x0 + dx];
+          agree += m > 0 && std::abs(m - depth[i]) <= tolerance;
         }
       }
+      const bool confirmed = agree >= 3;
       if (!confirmed) continue;
     }
     out.point_index.push_back(static_cast<uint32_t>(i));

@@ -33,11 +33,13 @@ struct ViewMapping {
 
 // Points, normals and triangles in the object frame; the view is the table at
 // `angle_deg`. `measured_depth`, when given (camera z per pixel, 0 where
-// this view measured nothing), must confirm a point: some pixel around its
-// projection measured its depth within the tolerance. That catches
-// occluders the mesh lacks (a surface too dark for the projector in every
-// view) at the price of the colours of surfaces this view saw in the
-// projector's shadow.
+// this view measured nothing), must confirm a point: at least three of the
+// four pixels its colours are sampled from measured its depth within the
+// tolerance. That catches occluders the mesh lacks or stops short of (a
+// surface too dark or too grazing for the projector: a metal rod's rim) at
+// the price of the colours of surfaces this view saw in the projector's
+// shadow (on the 1280x960 shoe, 2% of the mappings; the robot toy's
+// mappings behind its metal legs went from 152 to 2).
 ViewMapping VisiblePoints(const std::vector<Eigen::Vector3d>& points,
                           const std::vector<Eigen::Vector3d>& normals,
                           const std::vector<std::array<uint32_t, 3>>& triangles,
