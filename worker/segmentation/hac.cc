@@ -145,7 +145,10 @@ constexpr int kPairTile = 64;
 
 // Calls sink(i, j0, v) for every strip i of `rows` and every group of four
 // strips j0..j0+3 with j0 + 3 > i, v[p] the value of pair (i, j0 + p). Lanes
-// with j0 + p <= i or j0 + p >= count are to be ignored. Tiles of 64 x 64
+// with j0 + p <= i or j0 + p >= count are to be ignored. Where target(i, j0)
+// gives a pointer instead of nullptr, the kernel stores the four values
+// there and the sink is not called (a matrix row: no round trip through
+// v, which measurably stalled the pass on short strips). Tiles of 64 x 64
 // pairs keep both tiles' strips in L2. The loop is compiled once per
 // instruction set, so that the kernel and the sink are inlined into it.
 #define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                   \
@@ -158,6 +161,10 @@ constexpr int kPairTile = 64;
       for (int i = i0; i < i1; ++i) {                                      \
         const double* x = rows + size_t(i) * d;                            \
         for (int g = std::max(j0, i + 1) / 4 * 4; g < j1; g += 4) {        \
+          if (double* const t = target(i, g)) {                            \
+            KERNEL<kind>(x, y4 + size_t(g) * d, d, images, t);             \
+            continue;                                                      \
+          }                                                                \
           KERNEL<kind>(x, y4 + size_t(g) * d, d, images, v);               \
           sink(i, g, v);                                                   \
         }                                                                  \
@@ -165,23 +172,24 @@ constexpr int kPairTile = 64;
     }                                                                      \
   }
 
-template <PairValue kind, class Sink>
+template <PairValue kind, class Target, class Sink>
 __attribute__((target("avx2"))) void UpperPairsAvx2(const double* rows, const double* y4, int count, int d,
-                                                     double images, Sink& sink) {
+                                                     double images, Target& target, Sink& sink) {
   MATSCAN_UPPER_PAIRS_LOOP(FourPairsAvx2)
 }
 
-template <PairValue kind, class Sink>
-void UpperPairsScalar(const double* rows, const double* y4, int count, int d, double images, Sink& sink) {
+template <PairValue kind, class Target, class Sink>
+void UpperPairsScalar(const double* rows, const double* y4, int count, int d, double images, Target& target,
+                      Sink& sink) {
   MATSCAN_UPPER_PAIRS_LOOP(FourPairsScalar)
 }
 #undef MATSCAN_UPPER_PAIRS_LOOP
 
-template <PairValue kind, class Sink>
-void ForUpperPairs(const double* rows, int count, int d, double images, Sink&& sink) {
+template <PairValue kind, class Target, class Sink>
+void ForUpperPairs(const double* rows, int count, int d, double images, Target&& target, Sink&& sink) {
   const std::vector<double> y4 = Interleave(rows, count, d);
-  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, sink);
-  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, sink);
+  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, target, sink);
+  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, target, sink);
 }
 
 // Uninitialised doubles on 2 MB boundaries with transparent huge pages: a
@@ -264,6 +272,12 @@ class Square {
 // Fills `m` with the values of all pairs of `rows`.
 template <class Matrix>
 void FillMatrix(const double* rows, int count, int d, double images, PairValue kind, Matrix& m) {
+  auto target = [&](int i, int j0) MATSCAN_SINK -> double* {
+    if constexpr (std::is_same_v<Matrix, Square>) {
+      if (j0 > i && j0 + 3 < count) return m.row(i) + j0;  // all four in the upper triangle
+    }
+    return nullptr;
+  };
   auto sink = [&](int i, int j0, const double* v) MATSCAN_SINK {
     for (int p = 0; p < 4; ++p) {
       const int j = j0 + p;
@@ -271,9 +285,11 @@ void FillMatrix(const double* rows, int count, int d, double images, PairValue k
     }
   };
   switch (kind) {
-    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, sink); break;
-    case PairValue::kOneMinusDot: ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, sink); break;
-    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, sink); break;
+    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, target, sink); break;
+    case PairValue::kOneMinusDot:
+      ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, target, sink);
+      break;
+    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, target, sink); break;
   }
   m.Symmetrize();
 }
@@ -887,12 +903,12 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   uint64_t seen_pairs = 0;
   const uint64_t sample = std::max<uint64_t>(uint64_t(kPairTile) * n, uint64_t(n) * (n - 1) / 2 / 64);
   if (mode == Mode::kFill) all = std::make_unique<Square>(n);
+  auto target = [&](int i, int j0) MATSCAN_SINK -> double* {
+    // kFill: all four in the upper triangle go straight to the matrix.
+    return mode == Mode::kFill && j0 > i && j0 + 3 < n ? all->row(i) + j0 : nullptr;
+  };
   auto pass = [&](int i, int j0, const double* v) MATSCAN_SINK {
     if (mode == Mode::kFill) {
-      if (j0 > i && j0 + 3 < n) {
-        std::copy_n(v, 4, all->row(i) + j0);  // all four in the upper triangle
-        return;
-      }
       for (int p = 0; p < 4; ++p) {
         const int j = j0 + p;
         if (j > i && j < n) all->SetUpper(i, j, v[p]);
@@ -931,8 +947,8 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
       }
     }
   };
-  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, pass);
-  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, pass);
+  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, target, pass);
+  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, target, pass);
   const bool sparse = mode == Mode::kCollect;
   const bool one_pass = mode == Mode::kFill;
   if (one_pass) {
