@@ -193,10 +193,11 @@ void ForUpperPairs(const double* rows, int count, int d, double images, Target&&
 }
 
 // Uninitialised doubles on 2 MB boundaries with transparent huge pages: a
-// merge writes one matrix column, a page per entry with 4 KB pages.
+// merge writes one matrix column, a page per entry with 4 KB pages. With
+// !huge, 4 KB pages: see start_filling in RunReducible for when.
 class MatrixBuffer {
  public:
-  explicit MatrixBuffer(size_t count) {
+  explicit MatrixBuffer(size_t count, bool huge = true) {
     constexpr size_t kHuge = size_t{2} << 20;
     const size_t bytes = std::max<size_t>(count, 1) * sizeof(double);
     if (bytes < kHuge) {
@@ -205,7 +206,7 @@ class MatrixBuffer {
       const size_t rounded = (bytes + kHuge - 1) / kHuge * kHuge;
       p_ = static_cast<double*>(std::aligned_alloc(kHuge, rounded));
 #ifdef MADV_HUGEPAGE
-      if (p_) madvise(p_, rounded, MADV_HUGEPAGE);  // advice only: failure changes nothing
+      if (p_) madvise(p_, rounded, huge ? MADV_HUGEPAGE : MADV_NOHUGEPAGE);  // advice only
 #endif
     }
     if (!p_) throw std::bad_alloc();
@@ -244,7 +245,7 @@ class Condensed {
 // strided. Used while it fits the memory budget.
 class Square {
  public:
-  explicit Square(size_t n) : n_(n), v_(n * n) {}
+  explicit Square(size_t n, bool huge = true) : n_(n), v_(n * n, huge) {}
   double get(size_t i, size_t j) const { return v_[i * n_ + j]; }
   void set(size_t i, size_t j, double x) { v_[i * n_ + j] = x, v_[j * n_ + i] = x; }
   double* row(size_t i) { return &v_[i * n_]; }
@@ -892,8 +893,17 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   // Switching to kFill at pair (i, .): the upper triangle of the rows the
   // pass has begun (i's tile of rows and those before) is +inf but for the
   // kept pairs; the other rows the pass fills whole.
+  //
+  // Complete linkage writes few column entries (only those within t_d that
+  // grow), so it gains little from huge pages, and a large matrix of fresh
+  // huge pages was measured to cost more to fault in than 4 KB pages here:
+  // on the shared VM, 800 MB of huge pages took 0.1 s when the memory had
+  // just been used and 0.6-1.1 s when it had not (as in a one-shot CLI run
+  // or the benchmark), 4 KB pages 0.3 s either way. 10000 x 18 SSD in the
+  // benchmark: 2.0-2.1 s -> 1.6 s. Below 512 MB huge pages were faster.
   auto start_filling = [&](int i) {
-    all = std::make_unique<Square>(n);
+    const bool huge = uint64_t(n) * n * sizeof(double) < (uint64_t{512} << 20);
+    all = std::make_unique<Square>(n, huge);
     const int begun = std::min(n, (i / kPairTile + 1) * kPairTile);
     for (int r = 0; r < begun; ++r) std::fill_n(all->row(r) + r + 1, n - r - 1, HUGE_VAL);
     edges.ForEach([&](const Edge& e) { all->SetUpper(e.i, e.j, e.v); });
