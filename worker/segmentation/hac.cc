@@ -500,25 +500,52 @@ struct MergeLog {
 };
 
 // The smallest row[y] + penalty[y], y < count: the nearest active cluster
-// (penalty 0 for active slots, +inf for the others; x + 0 is x exactly).
-__attribute__((target("avx2"))) double MaskedMinAvx2(const double* row, const double* penalty, size_t count) {
+// (penalty 0 for active slots, +inf for the others; x + 0 is x exactly),
+// and the first y that has it (any y when all are +inf), in one pass: each
+// lane keeps its first strict minimum and its index, and the lanes'
+// candidates are combined by value, then by index.
+__attribute__((target("avx2"))) double MaskedArgMinAvx2(const double* row, const double* penalty, size_t count,
+                                                       uint32_t* arg) {
   __m256d m0 = _mm256_set1_pd(HUGE_VAL), m1 = m0;
+  __m256d i0 = _mm256_setzero_pd(), i1 = i0;  // indices as doubles: exact
+  __m256d idx = _mm256_set_pd(3, 2, 1, 0);
+  const __m256d four = _mm256_set1_pd(4), eight = _mm256_set1_pd(8);
   size_t y = 0;
   for (; y + 8 <= count; y += 8) {
-    m0 = _mm256_min_pd(m0, _mm256_add_pd(_mm256_loadu_pd(row + y), _mm256_loadu_pd(penalty + y)));
-    m1 = _mm256_min_pd(m1, _mm256_add_pd(_mm256_loadu_pd(row + y + 4), _mm256_loadu_pd(penalty + y + 4)));
+    const __m256d v0 = _mm256_add_pd(_mm256_loadu_pd(row + y), _mm256_loadu_pd(penalty + y));
+    const __m256d v1 = _mm256_add_pd(_mm256_loadu_pd(row + y + 4), _mm256_loadu_pd(penalty + y + 4));
+    const __m256d lt0 = _mm256_cmp_pd(v0, m0, _CMP_LT_OQ), lt1 = _mm256_cmp_pd(v1, m1, _CMP_LT_OQ);
+    m0 = _mm256_blendv_pd(m0, v0, lt0);
+    i0 = _mm256_blendv_pd(i0, idx, lt0);
+    m1 = _mm256_blendv_pd(m1, v1, lt1);
+    i1 = _mm256_blendv_pd(i1, _mm256_add_pd(idx, four), lt1);
+    idx = _mm256_add_pd(idx, eight);
   }
-  alignas(32) double lanes[4];
-  _mm256_store_pd(lanes, _mm256_min_pd(m0, m1));
-  double best = std::min(std::min(lanes[0], lanes[1]), std::min(lanes[2], lanes[3]));
-  for (; y < count; ++y) best = std::min(best, row[y] + penalty[y]);
+  alignas(32) double mv[8], iv[8];
+  _mm256_store_pd(mv, m0), _mm256_store_pd(mv + 4, m1);
+  _mm256_store_pd(iv, i0), _mm256_store_pd(iv + 4, i1);
+  double best = HUGE_VAL, at = 0;
+  for (int l = 0; l < 8; ++l) {
+    if (mv[l] < best || (mv[l] == best && iv[l] < at)) best = mv[l], at = iv[l];
+  }
+  uint32_t a = static_cast<uint32_t>(at);
+  for (; y < count; ++y) {
+    const double v = row[y] + penalty[y];
+    if (v < best) best = v, a = static_cast<uint32_t>(y);
+  }
+  *arg = a;
   return best;
 }
 
-double MaskedMin(const double* row, const double* penalty, size_t count) {
-  if (UseAvx2()) return MaskedMinAvx2(row, penalty, count);
+double MaskedArgMin(const double* row, const double* penalty, size_t count, uint32_t* arg) {
+  if (UseAvx2()) return MaskedArgMinAvx2(row, penalty, count, arg);
   double best = HUGE_VAL;
-  for (size_t y = 0; y < count; ++y) best = std::min(best, row[y] + penalty[y]);
+  uint32_t a = 0;
+  for (size_t y = 0; y < count; ++y) {
+    const double v = row[y] + penalty[y];
+    if (v < best) best = v, a = static_cast<uint32_t>(y);
+  }
+  *arg = a;
   return best;
 }
 
@@ -607,18 +634,12 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     double best;
     uint32_t arg = prev;
     if constexpr (std::is_same_v<Matrix, Square>) {
-      // A vectorised pass over the whole row for the minimum, then the
+      // One vectorised pass over the whole row for the minimum and the
       // first slot that has it.
       const double* row = m.row(x);
-      best = MaskedMin(row, penalty.data(), count);
-      if (!has_prev || row[prev] != best) {
-        for (uint32_t y = 0;; ++y) {
-          if (row[y] + penalty[y] == best) {
-            arg = y;
-            break;
-          }
-        }
-      }
+      uint32_t first = 0;
+      best = MaskedArgMin(row, penalty.data(), count, &first);
+      if (!has_prev || row[prev] != best) arg = first;
     } else {
       best = has_prev ? m.get(x, prev) : HUGE_VAL;
       for (const uint32_t y : active) {
