@@ -145,7 +145,10 @@ constexpr int kPairTile = 64;
 
 // Calls sink(i, j0, v) for every strip i of `rows` and every group of four
 // strips j0..j0+3 with j0 + 3 > i, v[p] the value of pair (i, j0 + p). Lanes
-// with j0 + p <= i or j0 + p >= count are to be ignored. Tiles of 64 x 64
+// with j0 + p <= i or j0 + p >= count are to be ignored. Where target(i, j0)
+// gives a pointer instead of nullptr, the kernel stores the four values
+// there and the sink is not called (a matrix row: no round trip through
+// v, which measurably stalled the pass on short strips). Tiles of 64 x 64
 // pairs keep both tiles' strips in L2. The loop is compiled once per
 // instruction set, so that the kernel and the sink are inlined into it.
 #define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                   \
@@ -158,6 +161,10 @@ constexpr int kPairTile = 64;
       for (int i = i0; i < i1; ++i) {                                      \
         const double* x = rows + size_t(i) * d;                            \
         for (int g = std::max(j0, i + 1) / 4 * 4; g < j1; g += 4) {        \
+          if (double* const t = target(i, g)) {                            \
+            KERNEL<kind>(x, y4 + size_t(g) * d, d, images, t);             \
+            continue;                                                      \
+          }                                                                \
           KERNEL<kind>(x, y4 + size_t(g) * d, d, images, v);               \
           sink(i, g, v);                                                   \
         }                                                                  \
@@ -165,30 +172,32 @@ constexpr int kPairTile = 64;
     }                                                                      \
   }
 
-template <PairValue kind, class Sink>
+template <PairValue kind, class Target, class Sink>
 __attribute__((target("avx2"))) void UpperPairsAvx2(const double* rows, const double* y4, int count, int d,
-                                                     double images, Sink& sink) {
+                                                     double images, Target& target, Sink& sink) {
   MATSCAN_UPPER_PAIRS_LOOP(FourPairsAvx2)
 }
 
-template <PairValue kind, class Sink>
-void UpperPairsScalar(const double* rows, const double* y4, int count, int d, double images, Sink& sink) {
+template <PairValue kind, class Target, class Sink>
+void UpperPairsScalar(const double* rows, const double* y4, int count, int d, double images, Target& target,
+                      Sink& sink) {
   MATSCAN_UPPER_PAIRS_LOOP(FourPairsScalar)
 }
 #undef MATSCAN_UPPER_PAIRS_LOOP
 
-template <PairValue kind, class Sink>
-void ForUpperPairs(const double* rows, int count, int d, double images, Sink&& sink) {
+template <PairValue kind, class Target, class Sink>
+void ForUpperPairs(const double* rows, int count, int d, double images, Target&& target, Sink&& sink) {
   const std::vector<double> y4 = Interleave(rows, count, d);
-  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, sink);
-  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, sink);
+  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, target, sink);
+  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, target, sink);
 }
 
 // Uninitialised doubles on 2 MB boundaries with transparent huge pages: a
-// merge writes one matrix column, a page per entry with 4 KB pages.
+// merge writes one matrix column, a page per entry with 4 KB pages. With
+// !huge, 4 KB pages: see start_filling in RunReducible for when.
 class MatrixBuffer {
  public:
-  explicit MatrixBuffer(size_t count) {
+  explicit MatrixBuffer(size_t count, bool huge = true) {
     constexpr size_t kHuge = size_t{2} << 20;
     const size_t bytes = std::max<size_t>(count, 1) * sizeof(double);
     if (bytes < kHuge) {
@@ -197,7 +206,7 @@ class MatrixBuffer {
       const size_t rounded = (bytes + kHuge - 1) / kHuge * kHuge;
       p_ = static_cast<double*>(std::aligned_alloc(kHuge, rounded));
 #ifdef MADV_HUGEPAGE
-      if (p_) madvise(p_, rounded, MADV_HUGEPAGE);  // advice only: failure changes nothing
+      if (p_) madvise(p_, rounded, huge ? MADV_HUGEPAGE : MADV_NOHUGEPAGE);  // advice only
 #endif
     }
     if (!p_) throw std::bad_alloc();
@@ -236,7 +245,7 @@ class Condensed {
 // strided. Used while it fits the memory budget.
 class Square {
  public:
-  explicit Square(size_t n) : n_(n), v_(n * n) {}
+  explicit Square(size_t n, bool huge = true) : n_(n), v_(n * n, huge) {}
   double get(size_t i, size_t j) const { return v_[i * n_ + j]; }
   void set(size_t i, size_t j, double x) { v_[i * n_ + j] = x, v_[j * n_ + i] = x; }
   double* row(size_t i) { return &v_[i * n_]; }
@@ -264,6 +273,12 @@ class Square {
 // Fills `m` with the values of all pairs of `rows`.
 template <class Matrix>
 void FillMatrix(const double* rows, int count, int d, double images, PairValue kind, Matrix& m) {
+  auto target = [&](int i, int j0) MATSCAN_SINK -> double* {
+    if constexpr (std::is_same_v<Matrix, Square>) {
+      if (j0 > i && j0 + 3 < count) return m.row(i) + j0;  // all four in the upper triangle
+    }
+    return nullptr;
+  };
   auto sink = [&](int i, int j0, const double* v) MATSCAN_SINK {
     for (int p = 0; p < 4; ++p) {
       const int j = j0 + p;
@@ -271,9 +286,11 @@ void FillMatrix(const double* rows, int count, int d, double images, PairValue k
     }
   };
   switch (kind) {
-    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, sink); break;
-    case PairValue::kOneMinusDot: ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, sink); break;
-    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, sink); break;
+    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, target, sink); break;
+    case PairValue::kOneMinusDot:
+      ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, target, sink);
+      break;
+    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, target, sink); break;
   }
   m.Symmetrize();
 }
@@ -483,25 +500,52 @@ struct MergeLog {
 };
 
 // The smallest row[y] + penalty[y], y < count: the nearest active cluster
-// (penalty 0 for active slots, +inf for the others; x + 0 is x exactly).
-__attribute__((target("avx2"))) double MaskedMinAvx2(const double* row, const double* penalty, size_t count) {
+// (penalty 0 for active slots, +inf for the others; x + 0 is x exactly),
+// and the first y that has it (any y when all are +inf), in one pass: each
+// lane keeps its first strict minimum and its index, and the lanes'
+// candidates are combined by value, then by index.
+__attribute__((target("avx2"))) double MaskedArgMinAvx2(const double* row, const double* penalty, size_t count,
+                                                       uint32_t* arg) {
   __m256d m0 = _mm256_set1_pd(HUGE_VAL), m1 = m0;
+  __m256d i0 = _mm256_setzero_pd(), i1 = i0;  // indices as doubles: exact
+  __m256d idx = _mm256_set_pd(3, 2, 1, 0);
+  const __m256d four = _mm256_set1_pd(4), eight = _mm256_set1_pd(8);
   size_t y = 0;
   for (; y + 8 <= count; y += 8) {
-    m0 = _mm256_min_pd(m0, _mm256_add_pd(_mm256_loadu_pd(row + y), _mm256_loadu_pd(penalty + y)));
-    m1 = _mm256_min_pd(m1, _mm256_add_pd(_mm256_loadu_pd(row + y + 4), _mm256_loadu_pd(penalty + y + 4)));
+    const __m256d v0 = _mm256_add_pd(_mm256_loadu_pd(row + y), _mm256_loadu_pd(penalty + y));
+    const __m256d v1 = _mm256_add_pd(_mm256_loadu_pd(row + y + 4), _mm256_loadu_pd(penalty + y + 4));
+    const __m256d lt0 = _mm256_cmp_pd(v0, m0, _CMP_LT_OQ), lt1 = _mm256_cmp_pd(v1, m1, _CMP_LT_OQ);
+    m0 = _mm256_blendv_pd(m0, v0, lt0);
+    i0 = _mm256_blendv_pd(i0, idx, lt0);
+    m1 = _mm256_blendv_pd(m1, v1, lt1);
+    i1 = _mm256_blendv_pd(i1, _mm256_add_pd(idx, four), lt1);
+    idx = _mm256_add_pd(idx, eight);
   }
-  alignas(32) double lanes[4];
-  _mm256_store_pd(lanes, _mm256_min_pd(m0, m1));
-  double best = std::min(std::min(lanes[0], lanes[1]), std::min(lanes[2], lanes[3]));
-  for (; y < count; ++y) best = std::min(best, row[y] + penalty[y]);
+  alignas(32) double mv[8], iv[8];
+  _mm256_store_pd(mv, m0), _mm256_store_pd(mv + 4, m1);
+  _mm256_store_pd(iv, i0), _mm256_store_pd(iv + 4, i1);
+  double best = HUGE_VAL, at = 0;
+  for (int l = 0; l < 8; ++l) {
+    if (mv[l] < best || (mv[l] == best && iv[l] < at)) best = mv[l], at = iv[l];
+  }
+  uint32_t a = static_cast<uint32_t>(at);
+  for (; y < count; ++y) {
+    const double v = row[y] + penalty[y];
+    if (v < best) best = v, a = static_cast<uint32_t>(y);
+  }
+  *arg = a;
   return best;
 }
 
-double MaskedMin(const double* row, const double* penalty, size_t count) {
-  if (UseAvx2()) return MaskedMinAvx2(row, penalty, count);
+double MaskedArgMin(const double* row, const double* penalty, size_t count, uint32_t* arg) {
+  if (UseAvx2()) return MaskedArgMinAvx2(row, penalty, count, arg);
   double best = HUGE_VAL;
-  for (size_t y = 0; y < count; ++y) best = std::min(best, row[y] + penalty[y]);
+  uint32_t a = 0;
+  for (size_t y = 0; y < count; ++y) {
+    const double v = row[y] + penalty[y];
+    if (v < best) best = v, a = static_cast<uint32_t>(y);
+  }
+  *arg = a;
   return best;
 }
 
@@ -590,18 +634,12 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     double best;
     uint32_t arg = prev;
     if constexpr (std::is_same_v<Matrix, Square>) {
-      // A vectorised pass over the whole row for the minimum, then the
+      // One vectorised pass over the whole row for the minimum and the
       // first slot that has it.
       const double* row = m.row(x);
-      best = MaskedMin(row, penalty.data(), count);
-      if (!has_prev || row[prev] != best) {
-        for (uint32_t y = 0;; ++y) {
-          if (row[y] + penalty[y] == best) {
-            arg = y;
-            break;
-          }
-        }
-      }
+      uint32_t first = 0;
+      best = MaskedArgMin(row, penalty.data(), count, &first);
+      if (!has_prev || row[prev] != best) arg = first;
     } else {
       best = has_prev ? m.get(x, prev) : HUGE_VAL;
       for (const uint32_t y : active) {
@@ -876,8 +914,17 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   // Switching to kFill at pair (i, .): the upper triangle of the rows the
   // pass has begun (i's tile of rows and those before) is +inf but for the
   // kept pairs; the other rows the pass fills whole.
+  //
+  // Complete linkage writes few column entries (only those within t_d that
+  // grow), so it gains little from huge pages, and a large matrix of fresh
+  // huge pages was measured to cost more to fault in than 4 KB pages here:
+  // on the shared VM, 800 MB of huge pages took 0.1 s when the memory had
+  // just been used and 0.6-1.1 s when it had not (as in a one-shot CLI run
+  // or the benchmark), 4 KB pages 0.3 s either way. 10000 x 18 SSD in the
+  // benchmark: 2.0-2.1 s -> 1.6 s. Below 512 MB huge pages were faster.
   auto start_filling = [&](int i) {
-    all = std::make_unique<Square>(n);
+    const bool huge = uint64_t(n) * n * sizeof(double) < (uint64_t{512} << 20);
+    all = std::make_unique<Square>(n, huge);
     const int begun = std::min(n, (i / kPairTile + 1) * kPairTile);
     for (int r = 0; r < begun; ++r) std::fill_n(all->row(r) + r + 1, n - r - 1, HUGE_VAL);
     edges.ForEach([&](const Edge& e) { all->SetUpper(e.i, e.j, e.v); });
@@ -887,12 +934,12 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   uint64_t seen_pairs = 0;
   const uint64_t sample = std::max<uint64_t>(uint64_t(kPairTile) * n, uint64_t(n) * (n - 1) / 2 / 64);
   if (mode == Mode::kFill) all = std::make_unique<Square>(n);
+  auto target = [&](int i, int j0) MATSCAN_SINK -> double* {
+    // kFill: all four in the upper triangle go straight to the matrix.
+    return mode == Mode::kFill && j0 > i && j0 + 3 < n ? all->row(i) + j0 : nullptr;
+  };
   auto pass = [&](int i, int j0, const double* v) MATSCAN_SINK {
     if (mode == Mode::kFill) {
-      if (j0 > i && j0 + 3 < n) {
-        std::copy_n(v, 4, all->row(i) + j0);  // all four in the upper triangle
-        return;
-      }
       for (int p = 0; p < 4; ++p) {
         const int j = j0 + p;
         if (j > i && j < n) all->SetUpper(i, j, v[p]);
@@ -931,8 +978,8 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
       }
     }
   };
-  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, pass);
-  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, pass);
+  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, target, pass);
+  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, target, pass);
   const bool sparse = mode == Mode::kCollect;
   const bool one_pass = mode == Mode::kFill;
   if (one_pass) {
