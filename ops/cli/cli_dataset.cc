@@ -25,7 +25,7 @@ const char kDatasetHelp[] =
     "  --out F         the Dataset (.pb or .json; .pb is far smaller) (required)\n"
     "  --voxel M       fusion voxel edge in metres [0.001]\n"
     "  --min-height M  drop points within M of the table's surface (the table) [0.002]\n"
-    "  --normal-neighbours K  neighbours of each normal estimate [48]\n"
+    "  --normal-neighbours K  neighbours of each normal estimate [64]\n"
     "  --json          print the report as JSON\n\n"
     "example:\n"
     "  matscan dataset --capture scans/shoe-0001 --out shoe.pb\n\n"

@@ -80,6 +80,10 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   const double noise = sorted[sorted.size() / 2];
   const double sigma = std::max(options.crease_sigma * spacing, 3 * noise);
   const double inv2s2 = 1.0 / (2 * sigma * sigma);
+  // Near neighbours count more (a bilateral fit): on a ledge narrower than
+  // the neighbourhood the walls beyond it fade out.
+  const double reach = options.crease_reach * spacing;
+  const double inv2r2 = reach > 0 ? 1.0 / (2 * reach * reach) : 0.0;
   // Reweighted plane fits from a start; returns the normal and its support
   // (the summed weights: how many neighbours lie on its plane).
   auto refine = [&](size_t i, std::span<const int> index, Eigen::Vector3d n, double* support) {
@@ -90,7 +94,7 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
       for (int j : index) {
         const Eigen::Vector3d d = points[static_cast<size_t>(j)] - points[i];
         const double off = n.dot(d);
-        const double w = std::exp(-off * off * inv2s2);
+        const double w = std::exp(-off * off * inv2s2 - d.squaredNorm() * inv2r2);
         scatter += w * d * d.transpose();
         total += w;
       }
@@ -141,6 +145,7 @@ std::string SurfaceOptions::Check() const {
   if (mesh_neighbours < 3) return "mesh_neighbours must be >= 3";
   if (threads < 0) return "threads must be >= 0";
   if (crease_iterations < 0 || !(crease_sigma > 0)) return "crease_iterations must be >= 0 and crease_sigma > 0";
+  if (!(crease_reach >= 0)) return "crease_reach must be >= 0";
   return "";
 }
 

@@ -12,7 +12,7 @@ namespace matscan::geometry {
 
 struct SurfaceOptions {
   // Neighbours of the normal estimate (PCL NormalEstimationOMP, k-search).
-  int normal_neighbours = 48;
+  int normal_neighbours = 64;
   // Greedy projection triangulation: search radius as a multiple of the
   // point spacing, mu, neighbours.
   double mesh_radius = 3.0;
@@ -23,6 +23,10 @@ struct SurfaceOptions {
   // point spacing.
   int crease_iterations = 6;
   double crease_sigma = 0.5;
+  // ... and the spatial width of its weights, a multiple of the spacing
+  // (0 = every neighbour alike). 2 with 64 neighbours: the shoe's mean
+  // normal error 3.27 -> 2.91 deg (48 neighbours, no spatial weight: 3.27).
+  double crease_reach = 2.0;
   // 0 = one per core.
   int threads = 0;
   std::string Check() const;
