@@ -9,17 +9,14 @@
 
 #include <atomic>
 #include <chrono>
-#include <filesystem>
 #include <thread>
 
-#include "proto/message_io.h"
 #include "tests/rig_sim/sim_fixtures.h"
 #include "tests/rig_sim/sim_process.h"
 
 namespace matscan {
 namespace {
 
-namespace fs = std::filesystem;
 using testing::RigClient;
 using testing::SimProcess;
 using Clock = std::chrono::steady_clock;
@@ -38,11 +35,7 @@ std::string ScenePath() {
     }
     *s.add_materials() = testing::DefaultMaterial("cotton");
     testing::AddPart(&s, "floor", "plane", "cotton")->mutable_disc()->set_radius(0.2);
-    const fs::path dir = fs::temp_directory_path() / ("matscan_conformance_" + std::to_string(::getpid()));
-    fs::create_directories(dir);
-    const std::string file = (dir / "scene.txtpb").string();
-    WriteMessage(file, s);
-    return file;
+    return testing::WriteSceneFile(s, "conformance");
   }();
   return path;
 }

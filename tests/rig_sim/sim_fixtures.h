@@ -4,10 +4,14 @@
 // geometry helpers here are written independently of the renderer's, so the
 // tests compare the renderer against a second implementation.
 
+#include <unistd.h>
+
 #include <array>
 #include <cmath>
+#include <filesystem>
 #include <string>
 
+#include "proto/message_io.h"
 #include "scene.pb.h"
 #include "worker/reflectance/brdf.h"
 #include "worker/training/training_set.h"
@@ -94,6 +98,17 @@ inline Scene MakeScene(uint32_t w = 160, uint32_t h = 120) {
   s.mutable_sensor()->set_bit_depth(16);
   s.mutable_sensor()->set_noise_free(true);
   return s;
+}
+
+// A scene file for a matscan-rig-sim process of this test run:
+// <tmp>/matscan_<tag>_<pid>/scene.txtpb.
+inline std::string WriteSceneFile(const Scene& s, const std::string& tag) {
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("matscan_" + tag + "_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string file = (dir / "scene.txtpb").string();
+  WriteMessage(file, s);
+  return file;
 }
 
 inline Part* AddPart(Scene* s, const std::string& object, const std::string& name, const std::string& material) {
