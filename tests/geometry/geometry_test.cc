@@ -189,14 +189,19 @@ TEST(Turntable, TurnsCounterClockwiseAboutItsAxis) {
   EXPECT_NEAR(back.x(), 1, 1e-12);
 }
 
-TEST(Dataset, SphereGeometryMatchesTheTruth) {
-  World w;
+// The test world's capture turned into a Dataset (2 mm voxels).
+Dataset SphereDataset(const World& w, DatasetReport* report = nullptr) {
   std::vector<image::Image> frames;
   const CaptureManifest m = Capture(w, &frames);
   DatasetOptions options;
   options.fusion.voxel_size = 0.002;
+  return BuildDatasetFromFrames(m, frames, options, report);
+}
+
+TEST(Dataset, SphereGeometryMatchesTheTruth) {
+  World w;
   DatasetReport report;
-  const Dataset d = BuildDatasetFromFrames(m, frames, options, &report);
+  const Dataset d = SphereDataset(w, &report);
   ASSERT_EQ(d.views_size(), 8);
   const size_t n = d.points_size() / 3;
   ASSERT_GT(n, 1000u);
@@ -234,11 +239,7 @@ TEST(Dataset, SphereGeometryMatchesTheTruth) {
 
 TEST(Dataset, MapsOnlyVisiblePointsWithTheirColours) {
   World w;
-  std::vector<image::Image> frames;
-  const CaptureManifest m = Capture(w, &frames);
-  DatasetOptions options;
-  options.fusion.voxel_size = 0.002;
-  const Dataset d = BuildDatasetFromFrames(m, frames, options);
+  const Dataset d = SphereDataset(w);
   const PinholeDevice cam = PinholeDevice::FromCalibration(w.calibration.camera(), w.calibration.camera_pose(), "camera");
   const Turntable table(w.calibration);
   int colours = 0, off = 0;
@@ -314,11 +315,7 @@ namespace {
 
 TEST(Dataset, ObservationsAreInTheLocalFrame) {
   World w;
-  std::vector<image::Image> frames;
-  const CaptureManifest m = Capture(w, &frames);
-  DatasetOptions options;
-  options.fusion.voxel_size = 0.002;
-  const Dataset d = BuildDatasetFromFrames(m, frames, options);
+  const Dataset d = SphereDataset(w);
   const RegionObservations obs = ObservationsOfPoints(d, {});
   ASSERT_GT(obs.observations_size(), 1000);
   // The test's light frame is 0.8 cos(light, normal): the local light
