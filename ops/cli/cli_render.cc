@@ -121,7 +121,6 @@ int RunRender(const std::vector<std::string>& argv) {
   RenderOptions options;
   options.threads = static_cast<int>(threads);
   options.samples_per_axis = static_cast<int>(samples);
-  options.cache = false;  // one frame: nothing to reuse
   Renderer renderer(scene, options);
   if (pattern >= 0) {
     if (pattern >= renderer.pattern_count()) {

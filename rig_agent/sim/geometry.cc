@@ -209,11 +209,6 @@ V3 MeshBvh::ShadingNormal(uint32_t triangle, double u, double v) const {
   return (1.0 / len) * n;
 }
 
-V3 MeshBvh::Point(uint32_t triangle, double u, double v) const {
-  const auto& t = mesh_.triangles[triangle];
-  return (1 - u - v) * mesh_.vertices[t[0]] + u * mesh_.vertices[t[1]] + v * mesh_.vertices[t[2]];
-}
-
 void PlacedShape::Finish() {
   from_group.a = to_group.a.Inverse();
   from_group.t = -(from_group.a * to_group.t);

@@ -17,7 +17,6 @@ namespace matscan::sim {
 
 inline V3 operator-(V3 a) { return {-a.x, -a.y, -a.z}; }
 inline V3 operator*(V3 a, double s) { return {s * a.x, s * a.y, s * a.z}; }
-inline V3 Mul(V3 a, V3 b) { return {a.x * b.x, a.y * b.y, a.z * b.z}; }
 inline double Get(V3 v, int i) { return i == 0 ? v.x : (i == 1 ? v.y : v.z); }
 
 // Row-major 3x3.
@@ -84,11 +83,9 @@ class MeshBvh {
   bool Intersect(V3 o, V3 d, double t0, double t1, bool any, const std::vector<Clip>& clips,
                  Hit* hit) const;
 
-  const TriangleMesh& mesh() const { return mesh_; }
   const Aabb& bounds() const { return nodes_.empty() ? empty_ : nodes_[0].box; }
   V3 GeometricNormal(uint32_t triangle) const;  // not normalised
   V3 ShadingNormal(uint32_t triangle, double u, double v) const;  // unit
-  V3 Point(uint32_t triangle, double u, double v) const;
 
  private:
   struct Node {

@@ -28,13 +28,12 @@ ProjectorImages MakeProjectorImages(int width, int height) {
   out.images.push_back(std::vector<uint8_t>(n, 0));
   out.images.push_back(std::vector<uint8_t>(n, 255));
   for (const cv::Mat& m : gray) {
-    const cv::Mat& bytes = m;
     if (m.type() != CV_8UC1 || m.rows != height || m.cols != width) {
       throw std::runtime_error("OpenCV gray-code image is not " + std::to_string(width) + "x" +
                                std::to_string(height) + " 8-bit single channel");
     }
     std::vector<uint8_t> image(n);
-    for (int y = 0; y < height; ++y) std::memcpy(image.data() + static_cast<size_t>(y) * width, bytes.ptr(y), width);
+    for (int y = 0; y < height; ++y) std::memcpy(image.data() + static_cast<size_t>(y) * width, m.ptr(y), width);
     out.images.push_back(std::move(image));
   }
   return out;

@@ -141,8 +141,6 @@ class PlyBody {
   const std::string& path_;
 };
 
-V3 Sub(V3 a, V3 b) { return a - b; }
-
 }  // namespace
 
 TriangleMesh ReadPly(const std::string& path) {
@@ -355,7 +353,7 @@ void ComputeVertexNormals(TriangleMesh* mesh) {
   std::vector<V3> sum(mesh->vertices.size());
   for (const auto& t : mesh->triangles) {
     const V3 a = mesh->vertices[t[0]], b = mesh->vertices[t[1]], c = mesh->vertices[t[2]];
-    const V3 n = Cross(Sub(b, a), Sub(c, a));  // length = twice the area: area weighting
+    const V3 n = Cross(b - a, c - a);  // length = twice the area: area weighting
     for (uint32_t k : t) sum[k] = sum[k] + n;
   }
   mesh->normals.resize(mesh->vertices.size());

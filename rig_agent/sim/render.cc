@@ -476,14 +476,15 @@ struct Renderer::Impl {
           }
           if (n > 1) centre_hit = Trace(f, camera.centre, d, 1e-6, kInf, false, &hit);
           if (centre_hit) {
-            const SurfaceSample s = n == 1 ? samples[pixel] : Shade(f, hit, camera.centre, d);
             const CompiledPart& part = parts[hit.part];
+            // The material the centre ray sees (what Shade records), without shading it.
+            const int material = hit.shape.material >= 0 ? hit.shape.material : part.material;
             // The smooth normal, before any bump: the shape's true normal.
             V3 normal = part.shape.normal_to_group * hit.shape.local_shading_normal;
             if (part.group == 1 && f.turning) normal = f.rig_from_object * normal;
             normal = Normalized(normal);
             if (Dot(normal, d) > 0) normal = -normal;
-            truth.material_id[pixel] = static_cast<uint16_t>(s.material + 1);
+            truth.material_id[pixel] = static_cast<uint16_t>(material + 1);
             truth.part_id[pixel] = static_cast<uint16_t>(hit.part + 1);
             truth.depth[pixel] = static_cast<float>(hit.shape.t);
             Store(normal, &truth.normal[pixel * 3]);
@@ -740,7 +741,6 @@ Frame Renderer::Render(const RigView& view, bool with_truth) {
   }
   const uint64_t seed = Mix(view.noise_seed ^ 0x5ca1ab1e0ddba11ull);
   const bool keep_linear = m.options.keep_linear;
-  if (!keep_linear) frame.linear.clear();
   std::vector<const float*> lights_on;
   std::vector<double> lights_level;
   for (size_t l = 0; l < levels.size(); ++l) {
