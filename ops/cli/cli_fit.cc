@@ -26,7 +26,7 @@ const char kHelp[] =
     "  --min-cos-light X  exclude light directions with local z <= X (shadowed) [0.1]\n"
     "  --min-cos-view X   exclude view directions with local z <= X (grazing) [0.1]\n"
     "  --fit-min-observations N  fewer usable observations: insufficient data [40]\n"
-    "  --no-multistart    only the greedy start (faster, less robust)\n\n"
+    "  --no-multistart    only the forward-lobe start (faster, less robust)\n\n"
     "examples:\n"
     "  matscan fit --observations region.pb\n"
     "  matscan fit --observations region.json --model blend --out sig.json --json\n\n"

@@ -104,6 +104,24 @@ TEST(Fit, ReportSaysHowItEnded) {
   EXPECT_GT(rep.excluded_shadowed(), 0u);
 }
 
+// Multi-start off is the cheap, single-start fit, in both model forms.
+TEST(Fit, WithoutMultiStartOneStartRuns) {
+  const Signature truth = MakeSignature({0.3, 0.3, 0.3}, {0.2, 0.1, 0.1}, {{-1, 1, 30}});
+  const RegionObservations obs = SimulateSwatchCapture(truth, RADIOMETRIC, SwatchCaptureOptions{});
+  FitOptions single;
+  single.multi_start = false;
+  for (ReflectanceModel model : {RADIOMETRIC, BLEND}) {
+    single.model = model;
+    FitOptions several = single;
+    several.multi_start = true;
+    const FitResult one = FitRegion(obs, single), many = FitRegion(obs, several);
+    ASSERT_TRUE(one.ok()) << one.report.message();
+    ASSERT_TRUE(many.ok()) << many.report.message();
+    EXPECT_EQ(one.report.starts(), 1u) << ReflectanceModel_Name(model);
+    EXPECT_LE(one.report.starts(), many.report.starts()) << ReflectanceModel_Name(model);
+  }
+}
+
 TEST(Fit, ExcludesDarkSaturatedShadowedAndGrazingObservations) {
   RegionObservations obs;
   auto add = [&](V3 u, V3 v, double c, double e) { AddObservation(u, v, {c, c, c}, e, &obs); };

@@ -720,7 +720,7 @@ std::vector<std::vector<double>> HeuristicStarts(const ReducedProblem& reduced,
       // Forward lobe at the scanned sharpness, a broader forward lobe, an upward one.
       {{-1, 1, n0}, {-1, 1, std::max(1.5, n0 / 8)}, {0.6, 1, 3}},
   };
-  if (multi_start && blend) {
+  if (multi_start) {  // radiometric calls come here only with multi_start off
     // Off-specular, retro-reflective and grazing shapes (fabrics).
     lobe_sets.push_back({{-1, 0.9, n0}, {1, 0.5, 8}, {-0.5, -0.5, 5}});
     {
@@ -905,7 +905,10 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
       best = std::move(outcome);
     }
   };
-  if (layout.model == RADIOMETRIC) {
+  // Radiometric: the greedy dictionary start, or with multi_start off the
+  // forward-lobe start alone. Blend: the heuristic starts (several of them
+  // with multi_start).
+  if (layout.model == RADIOMETRIC && options.multi_start) {
     int greedy_iterations = 0;
     SolveOutcome greedy;
     greedy.theta = GreedyStart(start_problem, start_samples, options.start_iterations,
