@@ -53,13 +53,15 @@ class Session {
     throw CaptureAborted("rig fault during " + during + ": " + FaultName(s.fault_code));
   }
 
-  // Polls STATUS until `done` holds; a fault aborts, a timeout aborts.
+  // Polls STATUS until `done` holds; a fault aborts (unless the wait is for
+  // the fault itself to clear), a timeout aborts.
   template <typename Pred>
-  RigStatus WaitFor(Pred done, std::chrono::milliseconds timeout, const std::string& what) {
+  RigStatus WaitFor(Pred done, std::chrono::milliseconds timeout, const std::string& what,
+                    bool fault_aborts = true) {
     const auto deadline = Clock::now() + timeout;
     for (;;) {
       const RigStatus s = rig_.ReadStatus();
-      if (s.fault) Fault(s, what);
+      if (fault_aborts && s.fault) Fault(s, what);
       if (done(s)) return s;
       if (Clock::now() > deadline) throw CaptureAborted("rig: timed out waiting for " + what);
       CheckStop();
@@ -80,7 +82,9 @@ class Session {
     if (rig_.EmergencyStop()) throw CaptureAborted("rig: emergency stop is engaged");
     if (s.fault) {
       rig_.Command(reg::kClearFault);
-      s = WaitFor([](const RigStatus& st) { return !st.fault; }, o_.settle_timeout, "the fault to clear");
+      // A controller may take a few polls to clear it.
+      s = WaitFor([](const RigStatus& st) { return !st.fault; }, o_.settle_timeout, "the fault to clear",
+                  /*fault_aborts=*/false);
     }
     if (o_.watchdog_ms > 0) rig_.SetWatchdog(o_.watchdog_ms);
     if (!rig_.SafeOff()) throw RigConnectionError("rig: could not switch lights and projector off");
