@@ -1,2 +1,2 @@
-matscan_add_test(matscan_geometry_test SOURCES geometry_test.cc LIBS matscan_geometry ${OpenCV_LIBS})
+matscan_add_test(matscan_geometry_test SOURCES geometry_test.cc LIBS matscan_geometry matscan_storage ${OpenCV_LIBS})
 target_include_directories(matscan_geometry_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})

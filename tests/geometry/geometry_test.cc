@@ -8,9 +8,13 @@
 #include <opencv2/structured_light.hpp>
 
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 
 #include <unistd.h>
 
+#include "proto/message_io.h"
+#include "storage/checksum.h"
 #include "worker/geometry/dataset_builder.h"
 #include "worker/geometry/dataset_views.h"
 
@@ -272,6 +276,37 @@ TEST(Dataset, MapsOnlyVisiblePointsWithTheirColours) {
   EXPECT_LT(off, colours / 200) << off << " of " << colours << " colours off by more than 0.06";
 }
 
+// From a capture directory: every frame is checked against the manifest's
+// checksum before it is used.
+TEST(Dataset, RefusesAFrameThatDoesNotMatchItsChecksum) {
+  World w;
+  std::vector<image::Image> frames;
+  CaptureManifest m = Capture(w, &frames);
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("matscan_geometry_checksum_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  for (int i = 0; i < m.frames_size(); ++i) {
+    const std::string path = (dir / m.frames(i).file()).string();
+    image::WritePng(path, frames[static_cast<size_t>(i)]);
+    m.mutable_frames(i)->set_sha256(Sha256Hex(ReadFileToString(path)));
+  }
+  WriteMessage((dir / "capture.txtpb").string(), m);
+  EXPECT_GT(BuildDataset(dir.string(), {}).points_size(), 0);
+  // One byte of one frame changed on disk.
+  const std::string victim = (dir / m.frames(3).file()).string();
+  std::string bytes = ReadFileToString(victim);
+  bytes[bytes.size() / 2] ^= 0x5a;
+  std::ofstream(victim, std::ios::binary) << bytes;
+  try {
+    BuildDataset(dir.string(), {});
+    ADD_FAILURE() << "an altered frame was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("checksum"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find(m.frames(3).file()), std::string::npos) << e.what();
+  }
+  std::filesystem::remove_all(dir);
+}
+
 TEST(Dataset, RefusesIncompleteAndLightSpinCaptures) {
   World w;
   std::vector<image::Image> frames;
@@ -279,6 +314,40 @@ TEST(Dataset, RefusesIncompleteAndLightSpinCaptures) {
   CaptureManifest spin = m;
   spin.mutable_plan()->set_mode(LIGHT_SPIN);
   EXPECT_THROW(BuildDatasetFromFrames(spin, frames, {}), std::runtime_error);
+  CaptureManifest spin_rig = m;
+  spin_rig.mutable_calibration()->set_mode(LIGHT_SPIN);
+  EXPECT_THROW(BuildDatasetFromFrames(spin_rig, frames, {}), std::runtime_error);
+  // Aborted (with the device's reason) and still in progress.
+  for (CaptureManifest::State state : {CaptureManifest::ABORTED, CaptureManifest::IN_PROGRESS}) {
+    CaptureManifest partial = m;
+    partial.set_state(state);
+    partial.set_abort_reason(state == CaptureManifest::ABORTED ? "emergency stop" : "");
+    try {
+      BuildDatasetFromFrames(partial, frames, {});
+      FAIL() << "a capture in state " << CaptureManifest::State_Name(state) << " was accepted";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("not complete"), std::string::npos) << e.what();
+      if (state == CaptureManifest::ABORTED) {
+        EXPECT_NE(std::string(e.what()).find("emergency stop"), std::string::npos) << e.what();
+      }
+    }
+  }
+  // A light the calibration does not have.
+  {
+    CaptureManifest bad_light = m;
+    for (CapturedFrame& f : *bad_light.mutable_frames()) {
+      if (f.kind() == CapturedFrame::LIGHT) {
+        f.set_light(99);
+        break;
+      }
+    }
+    try {
+      BuildDatasetFromFrames(bad_light, frames, {});
+      FAIL() << "a frame of light 99 was accepted";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("uses light 99"), std::string::npos) << e.what();
+    }
+  }
   // A view missing one gray-code frame.
   CaptureManifest missing = m;
   missing.mutable_frames(5)->set_pattern(1);

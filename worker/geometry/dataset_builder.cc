@@ -105,11 +105,6 @@ CaptureManifest ReadCaptureManifest(const std::string& dir) {
 
 Dataset BuildDataset(const std::string& dir, const DatasetOptions& options, DatasetReport* report) {
   const CaptureManifest manifest = ReadCaptureManifest(dir);
-  if (manifest.state() != CaptureManifest::COMPLETE) {
-    throw std::runtime_error(dir + ": capture is not complete (" +
-                             CaptureManifest::State_Name(manifest.state()) +
-                             (manifest.abort_reason().empty() ? "" : ": " + manifest.abort_reason()) + ")");
-  }
   // Frames are read, verified and decoded as each view needs them, inside
   // the per-view workers: reading overlaps decoding, and only the views in
   // flight and the light frames are in memory, not the whole capture.
@@ -159,6 +154,10 @@ Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("dataset options: " + e);
   const auto t0 = Clock::now();
   const std::string what = "capture of '" + manifest.object() + "'";
+  if (manifest.state() != CaptureManifest::COMPLETE) {
+    throw std::runtime_error(what + " is not complete (" + CaptureManifest::State_Name(manifest.state()) +
+                             (manifest.abort_reason().empty() ? "" : ": " + manifest.abort_reason()) + ")");
+  }
   if (manifest.plan().mode() == LIGHT_SPIN || manifest.calibration().mode() == LIGHT_SPIN) {
     throw std::runtime_error(what + ": a light-spin capture has no 3D geometry (it is an image stack)");
   }
@@ -192,6 +191,10 @@ Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load
     v.angle_sum += f.angle_deg();
     ++v.angle_count;
     if (f.kind() == CapturedFrame::LIGHT) {
+      if (f.light() >= static_cast<uint32_t>(manifest.calibration().lights_size())) {
+        throw std::runtime_error(what + ": frame " + f.file() + " uses light " + std::to_string(f.light()) +
+                                 ", the calibration has " + std::to_string(manifest.calibration().lights_size()));
+      }
       v.lights.push_back(i);
     } else if (f.kind() == CapturedFrame::PATTERN) {
       if (f.pattern() == 0) {
@@ -347,10 +350,6 @@ Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load
       const int fi = view_frames[vi]->lights[li];
       const image::Image& frame = *light_frames[vi][li];
       const CapturedFrame& f = manifest.frames(fi);
-      if (f.light() >= static_cast<uint32_t>(cal.lights_size())) {
-        throw std::runtime_error(what + ": frame " + f.file() + " uses light " + std::to_string(f.light()) +
-                                 ", the calibration has " + std::to_string(cal.lights_size()));
-      }
       const LightSource& light = cal.lights(static_cast<int>(f.light()));
       SetVec3(turntable.RigToObject(ToEigen(light.position()), angle), view->add_light_positions());
       view->add_light_intensities(exposure_gain * light.intensity() * f.level() / 1000.0);
