@@ -7,6 +7,7 @@
 
 #include <opencv2/structured_light.hpp>
 
+#include <atomic>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -16,6 +17,7 @@
 #include "proto/message_io.h"
 #include "storage/checksum.h"
 #include "worker/geometry/dataset_builder.h"
+#include "worker/geometry/parallel.h"
 #include "worker/geometry/dataset_views.h"
 
 namespace matscan::geometry {
@@ -274,6 +276,22 @@ TEST(Dataset, MapsOnlyVisiblePointsWithTheirColours) {
   // Bilinear samples straddling the silhouette may mix in the background:
   // allow a few in a thousand.
   EXPECT_LT(off, colours / 200) << off << " of " << colours << " colours off by more than 0.06";
+}
+
+TEST(ParallelFor, RunsEveryItemOnceAndStopsAfterAFailure) {
+  std::vector<std::atomic<int>> hits(1000);
+  ParallelFor(hits.size(), [&](size_t i) { ++hits[i]; }, 2, 7);
+  for (const auto& h : hits) EXPECT_EQ(h.load(), 1);
+  std::atomic<size_t> ran{0};
+  EXPECT_THROW(ParallelFor(
+                   100000,
+                   [&](size_t i) {
+                     ++ran;
+                     if (i == 10) throw std::runtime_error("item 10");
+                   },
+                   2, 1),
+               std::runtime_error);
+  EXPECT_LT(ran.load(), 100000u) << "work went on after the failure";
 }
 
 // From a capture directory: every frame is checked against the manifest's

@@ -6,14 +6,12 @@
 #include <stdexcept>
 #include <unordered_map>
 #include <atomic>
-#include <exception>
 #include <functional>
 #include <memory>
-#include <mutex>
-#include <thread>
 
 #include "proto/message_io.h"
 #include "storage/checksum.h"
+#include "worker/geometry/parallel.h"
 
 namespace matscan::geometry {
 namespace {
@@ -39,31 +37,6 @@ void Sample(const image::Image& im, const Eigen::Vector2d& px, float* rgb) {
                      (1 - fx) * fy * im.Linear(x0, y1, c) + fx * fy * im.Linear(x1, y1, c);
     rgb[c] = static_cast<float>(v);
   }
-}
-
-// Runs fn(0) .. fn(n - 1) on one thread per core; the first exception is
-// rethrown once all have finished.
-template <typename F>
-void ParallelFor(size_t n, F fn) {
-  const size_t workers = std::max<size_t>(1, std::min<size_t>(n, std::thread::hardware_concurrency()));
-  std::atomic<size_t> next{0};
-  std::exception_ptr failure;
-  std::mutex failure_mutex;
-  std::vector<std::thread> pool;
-  for (size_t w = 0; w < workers; ++w) {
-    pool.emplace_back([&] {
-      for (size_t i; (i = next++) < n;) {
-        try {
-          fn(i);
-        } catch (...) {
-          std::lock_guard<std::mutex> lock(failure_mutex);
-          if (!failure) failure = std::current_exception();
-        }
-      }
-    });
-  }
-  for (std::thread& t : pool) t.join();
-  if (failure) std::rethrow_exception(failure);
 }
 
 struct ViewFrames {

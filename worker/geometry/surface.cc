@@ -8,11 +8,11 @@
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <stdexcept>
 #include <span>
-#include <thread>
+
+#include "worker/geometry/parallel.h"
 
 namespace matscan::geometry {
 
@@ -27,22 +27,8 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
                             pcl::search::KdTree<pcl::PointXYZ>& tree, const SurfaceOptions& options, double spacing,
                             std::vector<Eigen::Vector3d>* normals) {
   const int k = options.normal_neighbours;
-  const int threads = options.threads > 0 ? options.threads
-                                          : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   // Runs body(i) for every point, on every core.
-  auto parallel = [&](auto body) {
-    std::vector<std::thread> pool;
-    std::atomic<size_t> next{0};
-    for (int t = 0; t < threads; ++t) {
-      pool.emplace_back([&] {
-        constexpr size_t kChunk = 256;
-        for (size_t begin; (begin = next.fetch_add(kChunk)) < points.size();) {
-          for (size_t i = begin; i < std::min(points.size(), begin + kChunk); ++i) body(i);
-        }
-      });
-    }
-    for (std::thread& t : pool) t.join();
-  };
+  auto parallel = [&](auto body) { ParallelFor(points.size(), body, options.threads, 256); };
   // The k neighbours of every point, searched once for both passes below
   // (count[i] < 3: too few, the point keeps its normal).
   std::vector<int> neighbours(points.size() * static_cast<size_t>(k));
@@ -185,8 +171,7 @@ Surface EstimateSurface(const std::vector<Eigen::Vector3d>& points,
   }
   pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
   pcl::NormalEstimationOMP<pcl::PointXYZ, pcl::Normal> ne;
-  ne.setNumberOfThreads(options.threads > 0 ? options.threads
-                                            : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+  ne.setNumberOfThreads(ThreadsOrCores(options.threads));
   ne.setInputCloud(cloud);
   ne.setSearchMethod(tree);
   ne.setKSearch(options.normal_neighbours);
