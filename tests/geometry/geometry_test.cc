@@ -266,6 +266,7 @@ TEST(Dataset, MapsOnlyVisiblePointsWithTheirColours) {
       double depth;
       ASSERT_TRUE(cam.Project(table.ObjectToRig(p, v.turntable_angle_deg()), &px, &depth));
       EXPECT_NEAR(px.x(), v.pixel(2 * j), 0.01);
+      EXPECT_NEAR(px.y(), v.pixel(2 * j + 1), 0.01);
       // The colour is the point's shade under the light (Lambertian 0.8).
       const Eigen::Vector3d lp(v.light_positions(0).x(), v.light_positions(0).y(), v.light_positions(0).z());
       const double expected = 0.8 * std::max(0.0, (p - w.sphere_center).normalized().dot((lp - p).normalized()));
@@ -420,6 +421,8 @@ TEST(Dataset, ObservationsAreInTheLocalFrame) {
   EXPECT_GT(checked, 500);
   EXPECT_LT(off, checked / 50);
   EXPECT_THROW(ObservationsOfPoints(d, {static_cast<uint32_t>(d.points_size())}), std::invalid_argument);
+  // The first index past the last point (not only far past it).
+  EXPECT_THROW(ObservationsOfPoints(d, {static_cast<uint32_t>(d.points_size() / 3)}), std::invalid_argument);
 }
 
 TEST(Ply, RoundTripsWithMaterialsAndFaces) {

@@ -3,6 +3,8 @@
 
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
+
+#include <cstdlib>
 #include <netinet/in.h>
 #include <sys/socket.h>
 
@@ -192,6 +194,10 @@ TEST(FaultsTest, FuzzedFramesDoNotBringTheServerDown) {
   EXPECT_EQ(c.Input(5), 1);  // LIGHT_COUNT of this scene
   const std::string status = sim.Console("status");
   EXPECT_NE(status.find("malformed"), std::string::npos) << status;
+  // The server counted the garbage it refused (the line always names the counter).
+  const size_t at = status.find("malformed ");
+  ASSERT_NE(at, std::string::npos) << status;
+  EXPECT_GT(std::strtoull(status.c_str() + at + 10, nullptr, 10), 0u) << status;
   EXPECT_EQ(sim.Stop(), 0);
 }
 

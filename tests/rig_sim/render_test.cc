@@ -381,6 +381,17 @@ TEST(RenderTest, DeterministicForASeedWhateverTheThreadsAndCache) {
   other.table_angle_deg = 200;
   two.Render(other);
   EXPECT_EQ(two.Render(view).pixels, f1.pixels);
+  // Frames served from the cache of an angle already cast: the same frame
+  // again, other levels, other patterns, each equal to the uncached render.
+  EXPECT_EQ(two.Render(view).pixels, f1.pixels);
+  RigView relit = view;
+  relit.light_levels = {0.1, 0.9};
+  relit.projector = {{1, 1.0}};
+  EXPECT_EQ(two.Render(relit).pixels, one.Render(relit).pixels);
+  relit.light_levels = {0.0, 0.5};
+  relit.projector.clear();
+  EXPECT_EQ(two.Render(relit).pixels, one.Render(relit).pixels);
+  EXPECT_EQ(two.Render(view).pixels, f1.pixels);
   view.noise_seed = 10;
   EXPECT_NE(two.Render(view).pixels, f1.pixels);
 }

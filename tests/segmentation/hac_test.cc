@@ -269,6 +269,8 @@ TEST(Hac, CompleteLinkageOnSparseGraphsMatchesReference) {
 // merges at the same distances, on sizes that exercise the 4-strip groups,
 // the 64-pair tiles and the remainders of 8-value runs (dims 3 to 300).
 TEST(Hac, PortableKernelsGiveTheSameBits) {
+  // Without AVX2 both runs take the portable kernels: nothing to compare.
+  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "this CPU has no AVX2";
   std::mt19937_64 rng(11);
   std::uniform_real_distribution<double> u(0, 1);
   struct Shape {
