@@ -612,7 +612,11 @@ Renderer::Renderer(const Scene& resolved, const RenderOptions& options) : impl_(
           break;
         case Part::kMesh:
           s.kind = ShapeKind::kMesh;
-          s.mesh = std::make_shared<sim::MeshBvh>(ReadPly(p.mesh().ply()));
+          try {
+            s.mesh = std::make_shared<sim::MeshBvh>(ReadPly(p.mesh().ply()));
+          } catch (const MeshError& e) {
+            throw SceneError("objects (" + object.name() + ").parts (" + p.name() + ").mesh: " + e.what());
+          }
           s.flat_shading = p.mesh().flat_shading();
           break;
         case Part::kRevolution:

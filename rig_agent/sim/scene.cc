@@ -1,6 +1,7 @@
 #include "rig_agent/sim/scene.h"
 
 #include <cmath>
+#include <fstream>
 #include <filesystem>
 #include <set>
 
@@ -111,10 +112,10 @@ std::string CheckShape(const Part& part, const std::string& name) {
       return "";
     case Part::kMesh:
       if (part.mesh().ply().empty()) return name + ".mesh.ply is empty";
-      try {
-        ReadPly(part.mesh().ply());
-      } catch (const MeshError& e) {
-        return name + ".mesh: " + e.what();
+      // Only that it can be read: the renderer parses it, once, and names
+      // the part if it is malformed.
+      if (!std::ifstream(part.mesh().ply(), std::ios::binary)) {
+        return name + ".mesh: cannot open " + part.mesh().ply();
       }
       return "";
     case Part::kRevolution:

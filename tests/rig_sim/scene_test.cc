@@ -298,6 +298,24 @@ TEST(MeshTest, BvhFindsTheSameClosestHitAsBruteForce) {
   EXPECT_GT(hits, 500);
 }
 
+// A mesh file that is there but malformed: the renderer, which parses it,
+// refuses the scene naming the part and the file's problem.
+TEST(MeshTest, AMalformedMeshIsRefusedWithItsPart) {
+  TempDir dir;
+  WriteText(dir.File("bad.ply"), "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n0\n");
+  Scene s = MakeScene(32, 24);
+  *s.add_materials() = testing::DefaultMaterial("ceramic");
+  AddPart(&s, "ball", "ball", "ceramic")->mutable_mesh()->set_ply(dir.File("bad.ply"));
+  const Scene resolved = ResolveScene(s, "");
+  try {
+    Renderer r(resolved);
+    ADD_FAILURE() << "a malformed mesh was accepted";
+  } catch (const SceneError& e) {
+    EXPECT_NE(std::string(e.what()).find("(ball).mesh"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("lacks x, y or z"), std::string::npos) << e.what();
+  }
+}
+
 TEST(MeshTest, MeshSphereRendersLikeTheAnalyticSphere) {
   TempDir dir;
   WritePly(dir.File("ball.ply"), Icosphere(4, 0.05));
