@@ -65,14 +65,30 @@ TEST(FaultsTest, SpuriousBusyIsRareAndRetriesGetThrough) {
   }
   EXPECT_GT(busy, 45);
   EXPECT_LT(busy, 135);
-  // A busy answer executed nothing: a write retried until taken lands once.
-  int tries = 0;
-  while (c.Write(5, 4242) != 1 && ++tries < 50) {
+  // A busy answer executed nothing: each attempt writes a new value, and
+  // after a busy answer the register still holds the last value taken.
+  auto read_back = [&] {
+    uint16_t v = 0;
+    for (int tries = 0; tries < 50; ++tries) {
+      if (c.ReadHolding(5, 1, &v) == 1) return static_cast<int>(v);
+    }
+    ADD_FAILURE() << "MOVE_SEQ could not be read in 50 tries";
+    return -1;
+  };
+  int taken = read_back(), refused = 0;
+  for (int attempt = 1; attempt <= 40; ++attempt) {
+    const uint16_t value = static_cast<uint16_t>(4200 + attempt);
+    if (c.Write(5, value) == 1) {
+      taken = value;
+    } else {
+      ++refused;
+      EXPECT_EQ(read_back(), taken) << "a write answered busy changed the register";
+    }
   }
+  EXPECT_GT(refused, 0);
   uint16_t seq = 0;
-  while (c.ReadHolding(5, 1, &seq) != 1) {
-  }
-  EXPECT_EQ(seq, 4242);
+  seq = static_cast<uint16_t>(read_back());
+  EXPECT_EQ(seq, taken);
 }
 
 TEST(FaultsTest, DroppedConnectionsFailTheRequestAndTheNextConnectionWorks) {
