@@ -42,8 +42,6 @@ class Session {
     return report_;
   }
 
-  const SessionReport& report() const { return report_; }
-
  private:
   void CheckStop() {
     if (stop_.load()) throw CaptureInterrupted("interrupted");
@@ -96,8 +94,6 @@ class Session {
       report_.motion_seconds += Seconds(Clock::now() - t);
     }
     seq_ = s.last_done_seq;
-    position_deg_ = s.position / 100.0;
-    in_position_ = s.in_position;
   }
 
   void MoveTo(double angle) {
@@ -127,7 +123,6 @@ class Session {
     target_ = target;
     have_target_ = true;
     in_position_ = true;
-    position_deg_ = s.position / 100.0;
   }
 
   void Illuminate(const PlannedFrame& f) {
@@ -209,7 +204,6 @@ class Session {
   int32_t target_ = 0;
   bool have_target_ = false, in_position_ = false, projector_on_ = false;
   uint8_t lights_ = 0;
-  double position_deg_ = 0;
 };
 
 }  // namespace

@@ -88,19 +88,19 @@ void RigClient::Reconnect(const char* what) {
 }
 
 template <typename F>
-void RigClient::Request(const char* what, F&& call, bool retry_busy) {
+void RigClient::Request(const char* what, F&& call) {
   int busy = 0, reconnects = 0;
   for (;;) {
     if (!impl_->ctx) Reconnect(what);
     ++requests_;
     if (call(impl_->ctx) != -1) return;
     const int e = errno;
-    if (e == EMBXSBUSY && retry_busy && busy++ < options_.busy_retries) {
+    if (e == EMBXSBUSY && busy++ < options_.busy_retries) {
       std::this_thread::sleep_for(options_.busy_wait);
       continue;
     }
     if (IsException(e)) {
-      throw RigFaultError(std::string("rig refused ") + what + ": " + modbus_strerror(e), 0);
+      throw RigFaultError(std::string("rig refused ") + what + ": " + modbus_strerror(e));
     }
     // Transport failure: timeout, reset, a garbled reply. Start afresh.
     if (reconnects++ >= options_.reconnect_attempts) {
@@ -114,7 +114,6 @@ RigStatus RigClient::ReadStatus() {
   uint16_t r[7];
   Request("read STATUS", [&](modbus_t* c) { return modbus_read_input_registers(c, reg::kStatus, 7, r); });
   RigStatus s;
-  s.ready = r[0] & 1;
   s.homed = r[0] & 2;
   s.moving = r[0] & 4;
   s.in_position = r[0] & 8;
@@ -167,20 +166,8 @@ void RigClient::Command(uint16_t command) {
 void RigClient::SetWatchdog(uint16_t ms) {
   Request("write WATCHDOG_MS", [&](modbus_t* c) { return modbus_write_register(c, reg::kWatchdogMs, ms); });
 }
-void RigClient::SetSpeed(uint16_t v) {
-  Request("write SPEED", [&](modbus_t* c) { return modbus_write_register(c, reg::kSpeed, v); });
-}
-void RigClient::SetAccel(uint16_t v) {
-  Request("write ACCEL", [&](modbus_t* c) { return modbus_write_register(c, reg::kAccel, v); });
-}
-void RigClient::SetLightRamp(uint16_t ms) {
-  Request("write LIGHT_RAMP_MS", [&](modbus_t* c) { return modbus_write_register(c, reg::kLightRampMs, ms); });
-}
 void RigClient::SetLightLevel(int light, uint16_t level) {
   Request("write LIGHT_LEVEL", [&](modbus_t* c) { return modbus_write_register(c, reg::kLightLevel + light, level); });
-}
-void RigClient::SetLightOn(int light, bool on) {
-  Request("write LIGHT_ON", [&](modbus_t* c) { return modbus_write_bit(c, light, on ? 1 : 0); });
 }
 void RigClient::SetLights(uint8_t mask) {
   uint8_t bits[8];

@@ -26,12 +26,7 @@ class RigConnectionError : public std::runtime_error {
 // The controller reports a fault or an emergency stop, or refused a request.
 class RigFaultError : public std::runtime_error {
  public:
-  RigFaultError(const std::string& what, uint16_t fault_code)
-      : std::runtime_error(what), fault_code_(fault_code) {}
-  uint16_t fault_code() const { return fault_code_; }
-
- private:
-  uint16_t fault_code_;
+  using std::runtime_error::runtime_error;
 };
 
 // Register map (0-based addresses).
@@ -46,7 +41,7 @@ inline constexpr uint16_t kMove = 1, kHome = 2, kStop = 3, kClearFault = 4;
 
 // STATUS bits.
 struct RigStatus {
-  bool ready = false, homed = false, moving = false, in_position = false, fault = false,
+  bool homed = false, moving = false, in_position = false, fault = false,
        lights_settled = false, projector_settled = false;
   int32_t position = 0;  // hundredths of a degree
   uint16_t fault_code = 0;
@@ -96,11 +91,7 @@ class RigClient {
   // Writes COMMAND; a busy answer is retried. Throws RigFaultError when refused.
   void Command(uint16_t command);
   void SetWatchdog(uint16_t ms);
-  void SetSpeed(uint16_t tenths_deg_per_s);
-  void SetAccel(uint16_t deg_per_s2);
-  void SetLightRamp(uint16_t ms);
   void SetLightLevel(int light, uint16_t per_mille);
-  void SetLightOn(int light, bool on);
   // All light coils at once (bit i = light i), one request.
   void SetLights(uint8_t mask);
   void SetProjectorOn(bool on);
@@ -115,7 +106,7 @@ class RigClient {
  private:
   struct Impl;
   template <typename F>
-  void Request(const char* what, F&& call, bool retry_busy = true);
+  void Request(const char* what, F&& call);
   void Reconnect(const char* what);
   RigClientOptions options_;
   std::unique_ptr<Impl> impl_;

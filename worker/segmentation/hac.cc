@@ -301,10 +301,6 @@ class IndexedHeap {
  public:
   explicit IndexedHeap(const std::vector<double>& key) : key_(key), pos_(key.size(), kAbsent) {}
   bool empty() const { return heap_.empty(); }
-  void Clear() {
-    for (uint32_t i : heap_) pos_[i] = kAbsent;
-    heap_.clear();
-  }
   uint32_t top() const { return heap_[0]; }
   void Push(uint32_t i) {
     pos_[i] = heap_.size();
@@ -365,13 +361,11 @@ double CosineFromGram(double g_xy, double g_xx, double g_yy) {
 }
 
 // Unit strips for cosine (a zero strip stays zero: similarity 0).
-std::vector<double> UnitStrips(const HacInput& in, std::vector<double>* norm2) {
+std::vector<double> UnitStrips(const HacInput& in) {
   const int n = in.num_regions, d = in.dims;
   std::vector<double> unit = in.strips;
-  norm2->assign(n, 0.0);
   for (int i = 0; i < n; ++i) {
     const double nn = Dot(&in.strips[size_t(i) * d], &in.strips[size_t(i) * d], d);
-    (*norm2)[i] = nn;
     const double inv = nn > 0 ? 1.0 / std::sqrt(nn) : 0.0;
     for (int k = 0; k < d; ++k) unit[size_t(i) * d + k] *= inv;
   }
@@ -871,10 +865,10 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   const double images = d / channels;
   const StripDistance kind = options.distance;
   const double t_d = DistanceThreshold(options.threshold, channels, kind);
-  std::vector<double> unit, norm2;
+  std::vector<double> unit;
   const double* rows = in.strips.data();
   if (kind == StripDistance::kCosine) {
-    unit = UnitStrips(in, &norm2);
+    unit = UnitStrips(in);
     rows = unit.data();
   }
   const PairValue value = kind == StripDistance::kSsd ? PairValue::kSsd : PairValue::kOneMinusDot;
