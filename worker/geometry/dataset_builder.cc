@@ -281,10 +281,11 @@ Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load
     rep.outliers = cloud.points.size() - kept.points.size();
     cloud = std::move(kept);
   }
+  // The camera in the object frame, once per view.
+  std::vector<Eigen::Vector3d> eyes;
+  for (double angle : angles) eyes.push_back(turntable.RigToObject(camera.center(), angle));
   std::vector<Eigen::Vector3d> viewpoints(cloud.points.size());
-  for (size_t i = 0; i < cloud.points.size(); ++i) {
-    viewpoints[i] = turntable.RigToObject(camera.center(), angles[cloud.view[i]]);
-  }
+  for (size_t i = 0; i < cloud.points.size(); ++i) viewpoints[i] = eyes[cloud.view[i]];
   const Surface surface = EstimateSurface(cloud.points, viewpoints, options.fusion.voxel_size, options.surface);
   rep.fused_points = cloud.points.size();
   rep.triangles = surface.triangles.size();
@@ -312,7 +313,7 @@ Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load
                                               turntable, angle, options.visibility, &measured_depth[vi]);
     CameraView* view = out.add_views();
     view->set_turntable_angle_deg(angle);
-    SetVec3(turntable.RigToObject(camera.center(), angle), view->mutable_camera_position());
+    SetVec3(eyes[vi], view->mutable_camera_position());
     view->mutable_point_index()->Reserve(static_cast<int>(mapping.point_index.size()));
     for (size_t j = 0; j < mapping.point_index.size(); ++j) {
       view->add_point_index(mapping.point_index[j]);
