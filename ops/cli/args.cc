@@ -128,17 +128,21 @@ bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text) {
   return false;
 }
 
-int RunProgram(const char* program, int (*body)(const std::vector<std::string>&), int argc, char** argv) {
-  const std::vector<std::string> args(argv + 1, argv + argc);
+int RunProgram(const std::string& program, int (*body)(const std::vector<std::string>&),
+               const std::vector<std::string>& args) {
   try {
     return body(args);
   } catch (const UsageError& e) {
-    std::fprintf(stderr, "%s: %s (see %s --help)\n", program, e.what(), program);
+    std::fprintf(stderr, "%s: %s (see %s --help)\n", program.c_str(), e.what(), program.c_str());
     return 2;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "%s: %s\n", program, e.what());
+    std::fprintf(stderr, "%s: %s\n", program.c_str(), e.what());
     return 1;
   }
+}
+
+int RunProgram(const char* program, int (*body)(const std::vector<std::string>&), int argc, char** argv) {
+  return RunProgram(std::string(program), body, std::vector<std::string>(argv + 1, argv + argc));
 }
 
 }  // namespace matscan::cli

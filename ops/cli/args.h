@@ -63,6 +63,9 @@ bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text);
 // Runs a program's body with the exit-code conventions: UsageError -> 2 with
 // "<program>: <what> (see <program> --help)", any other exception -> 1 with
 // "<program>: <what>".
+// The first overload takes the words after the program (a subcommand's).
+int RunProgram(const std::string& program, int (*body)(const std::vector<std::string>&),
+               const std::vector<std::string>& args);
 int RunProgram(const char* program, int (*body)(const std::vector<std::string>&), int argc, char** argv);
 
 }  // namespace matscan::cli

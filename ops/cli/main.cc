@@ -64,17 +64,8 @@ int main(int argc, char** argv) {
   }
   for (const auto& command : matscan::cli::Commands()) {
     if (name != command.name) continue;
-    const std::vector<std::string> args(argv + 2, argv + argc);
-    try {
-      return command.run(args);
-    } catch (const matscan::cli::UsageError& e) {
-      std::fprintf(stderr, "matscan %s: %s (see matscan %s --help)\n", command.name, e.what(),
-                   command.name);
-      return 2;
-    } catch (const std::exception& e) {
-      std::fprintf(stderr, "matscan %s: %s\n", command.name, e.what());
-      return 1;
-    }
+    return matscan::cli::RunProgram(std::string("matscan ") + command.name, command.run,
+                                    std::vector<std::string>(argv + 2, argv + argc));
   }
   std::fprintf(stderr, "matscan: unknown command '%s' (see matscan help)\n", name.c_str());
   return 2;
