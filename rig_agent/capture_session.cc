@@ -153,11 +153,21 @@ class Session {
     WaitFor([](const RigStatus& st) { return st.lights_settled && st.projector_settled; }, o_.settle_timeout,
             "the illumination to settle");
     if (f.kind == CapturedFrame::LIGHT) {
-      // LIGHTS_SETTLED says the ramp is over; check it reached the planned level.
+      // LIGHTS_SETTLED says the ramp is over; check it reached the planned
+      // level. A request the network delayed past our timeout is still
+      // carried out when it arrives, after the retry: a stale write can undo
+      // this frame's. So the level and the coils are written again (both
+      // are idempotent) whenever the light is found settled elsewhere.
       const auto deadline = Clock::now() + o_.settle_timeout;
+      const uint8_t mask = static_cast<uint8_t>(1u << f.light);
       while (rig_.LightActual(static_cast<int>(f.light)) != f.level) {
         if (Clock::now() > deadline) throw CaptureAborted("rig: light " + std::to_string(f.light) + " does not reach its level");
         CheckStop();
+        if (const RigStatus st = rig_.ReadStatus(); st.lights_settled) {
+          rig_.SetLightLevel(static_cast<int>(f.light), static_cast<uint16_t>(f.level));
+          rig_.SetLights(mask);
+          lights_ = mask;
+        }
         std::this_thread::sleep_for(o_.poll);
       }
     }
