@@ -61,14 +61,9 @@ int Run(const std::vector<std::string>& argv) {
   const bool json = args.Flag("--json");
   args.Finish();
 
-  const size_t colon = rig_address.rfind(':');
-  if (colon == std::string::npos) throw cli::UsageError("--rig must be HOST:PORT, not '" + rig_address + "'");
-  rig_options.host = rig_address.substr(0, colon);
-  char* end = nullptr;
-  rig_options.port = static_cast<int>(std::strtol(rig_address.c_str() + colon + 1, &end, 10));
-  if (*end != '\0' || rig_options.port <= 0 || rig_options.port > 65535) {
-    throw cli::UsageError("--rig: '" + rig_address.substr(colon + 1) + "' is not a port");
-  }
+  const cli::HostPort rig_at = cli::ParseHostPort("--rig", rig_address, /*allow_zero=*/false);
+  rig_options.host = rig_at.host;
+  rig_options.port = rig_at.port;
   if (std::string e = rig_options.Check(); !e.empty()) throw cli::UsageError(e);
 
   CaptureManifest header;

@@ -128,6 +128,30 @@ bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text) {
   return false;
 }
 
+HostPort ParseHostPort(const std::string& flag, const std::string& text, bool allow_zero) {
+  const size_t colon = text.rfind(':');
+  if (colon == std::string::npos || colon == 0) throw UsageError(flag + " must be HOST:PORT, not '" + text + "'");
+  char* end = nullptr;
+  errno = 0;
+  const long port = std::strtol(text.c_str() + colon + 1, &end, 10);
+  if (colon + 1 == text.size() || *end != '\0' || errno == ERANGE || port < (allow_zero ? 0 : 1) || port > 65535) {
+    throw UsageError(flag + ": '" + text.substr(colon + 1) + "' is not a port (" + (allow_zero ? "0" : "1") +
+                     "..65535)");
+  }
+  return {text.substr(0, colon), static_cast<int>(port)};
+}
+
+void ParseSize(const std::string& flag, const std::string& text, uint32_t* width, uint32_t* height) {
+  unsigned a = 0, b = 0;
+  char x = 0, extra = 0;
+  if (std::sscanf(text.c_str(), "%u%c%u%c", &a, &x, &b, &extra) != 3 || (x != 'x' && x != 'X') || a == 0 ||
+      b == 0 || a > 16384 || b > 16384) {
+    throw UsageError(flag + ": '" + text + "' is not WIDTHxHEIGHT (1..16384 each)");
+  }
+  *width = a;
+  *height = b;
+}
+
 int RunProgram(const std::string& program, int (*body)(const std::vector<std::string>&),
                const std::vector<std::string>& args) {
   try {

@@ -7,6 +7,7 @@
 // naming what was wrong.
 
 #include <optional>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -56,6 +57,17 @@ class Args {
   int Find(const std::string& flag) const;
   std::vector<Item> items_;
 };
+
+// "HOST:PORT" of `flag`; a port in 1..65535, or 0 too with `allow_zero`
+// (an ephemeral port to bind). Throws UsageError naming the flag.
+struct HostPort {
+  std::string host;
+  int port = 0;
+};
+HostPort ParseHostPort(const std::string& flag, const std::string& text, bool allow_zero);
+
+// "WIDTHxHEIGHT" of `flag`, each 1..16384. Throws UsageError naming the flag.
+void ParseSize(const std::string& flag, const std::string& text, uint32_t* width, uint32_t* height);
 
 // Prints `text` when --help/-h is among `args`; returns true if it did.
 bool PrintHelpIfAsked(const std::vector<std::string>& args, const char* text);

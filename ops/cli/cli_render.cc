@@ -43,17 +43,6 @@ const char kHelp[] =
     "  matscan render --scene rig_agent/sim/scenes/bowl_and_pepper_shaker.txtpb --pattern 7 --out gc.png\n\n"
     "exit status: 0 rendered, 1 bad scene or unwritable output, 2 bad usage\n";
 
-void ParseSize(const std::string& text, uint32_t* w, uint32_t* h) {
-  unsigned a = 0, b = 0;
-  char x = 0, extra = 0;
-  if (std::sscanf(text.c_str(), "%u%c%u%c", &a, &x, &b, &extra) != 3 || (x != 'x' && x != 'X') || a == 0 ||
-      b == 0 || a > 16384 || b > 16384) {
-    throw UsageError("--size: '" + text + "' is not WIDTHxHEIGHT (1..16384 each)");
-  }
-  *w = a;
-  *h = b;
-}
-
 long long ParseIndex(const std::string& text, const std::string& flag) {
   char* end = nullptr;
   const long long v = std::strtoll(text.c_str(), &end, 10);
@@ -94,7 +83,7 @@ int RunRender(const std::vector<std::string>& argv) {
   if (seed < 0) throw UsageError("--seed must be >= 0");
 
   uint32_t width = 0, height = 0;
-  if (size) ParseSize(*size, &width, &height);
+  if (size) ParseSize("--size", *size, &width, &height);
   const Scene scene = LoadScene(scene_path, width, height);  // SceneError: exit 1
 
   RigView view;

@@ -90,13 +90,7 @@ int RunRigSim(const std::vector<std::string>& argv) {
   const double time_scale = args.Double("--time-scale", 1.0);
   if (!(time_scale > 0 && time_scale <= 1000)) throw UsageError("--time-scale must be in (0, 1000]");
   uint32_t width = 0, height = 0;
-  if (const auto size = args.Value("--size")) {
-    char x = 0, extra = 0;
-    if (std::sscanf(size->c_str(), "%u%c%u%c", &width, &x, &height, &extra) != 3 || x != 'x' || !width || !height ||
-        width > 16384 || height > 16384) {
-      throw UsageError("--size: '" + *size + "' is not WIDTHxHEIGHT");
-    }
-  }
+  if (const auto size = args.Value("--size")) cli::ParseSize("--size", *size, &width, &height);
   const long long threads = args.Int("--threads", 0);
   if (threads < 0 || threads > 256) throw UsageError("--threads must be in 0..256");
   const long long seed_flag = args.Int("--seed", -1);
@@ -114,14 +108,10 @@ int RunRigSim(const std::vector<std::string>& argv) {
   const double estop_after = args.Double("--estop-after", -1);
   args.Finish();
 
-  const size_t colon = modbus_address.rfind(':');
-  if (colon == std::string::npos) throw UsageError("--modbus: '" + modbus_address + "' is not HOST:PORT");
+  const cli::HostPort modbus_at = cli::ParseHostPort("--modbus", modbus_address, /*allow_zero=*/true);
   ModbusServerOptions modbus_options;
-  modbus_options.host = modbus_address.substr(0, colon);
-  char* end = nullptr;
-  const long port = std::strtol(modbus_address.c_str() + colon + 1, &end, 10);
-  if (*end || colon + 1 == modbus_address.size()) throw UsageError("--modbus: bad port in '" + modbus_address + "'");
-  modbus_options.port = static_cast<int>(port);
+  modbus_options.host = modbus_at.host;
+  modbus_options.port = modbus_at.port;
   modbus_options.max_clients = static_cast<int>(max_clients);
   modbus_options.verbose = verbose;
   if (std::string e = modbus_options.Check(); !e.empty()) throw UsageError("--modbus: " + e);
