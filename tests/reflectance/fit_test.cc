@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <limits>
+#include <vector>
 
 #include "tests/reflectance/signatures.h"
 #include "worker/reflectance/brdf.h"
@@ -223,6 +224,26 @@ TEST(Fit, FewerLobesWork) {
   EXPECT_LT(RelativeBrdfRmse(ResponseTable(ToBrdf(truth, RADIOMETRIC)),
                              ResponseTable(ToBrdf(r.signature, RADIOMETRIC))),
             0.02);
+}
+
+TEST(Fit, LobeSupportRule) {
+  EXPECT_EQ(MinLobeSupport(100), 8u);
+  EXPECT_EQ(MinLobeSupport(10000), 20u);
+  // Observations along the mirror direction at angles theta: a = -sin^2,
+  // b = cos^2. A mirror lobe peaks at grazing; a needle (n = 5000) reaches a
+  // tenth of its peak only on the few most grazing ones.
+  std::vector<double> a, b;
+  for (int k = 0; k < 1000; ++k) {
+    const double theta = 1.4 * k / 999.0;
+    a.push_back(-std::sin(theta) * std::sin(theta));
+    b.push_back(std::cos(theta) * std::cos(theta));
+  }
+  const size_t broad = LobeSupport(a.data(), b.data(), a.size(), -1, 0.7, 3);
+  const size_t needle = LobeSupport(a.data(), b.data(), a.size(), -1, 0.5, 5000);
+  EXPECT_GT(broad, 500u);
+  EXPECT_GT(needle, 0u);
+  EXPECT_LT(needle, MinLobeSupport(a.size()));
+  EXPECT_EQ(LobeSupport(a.data(), b.data(), a.size(), 0, 0, 10), 0u);  // a dead lobe
 }
 
 }  // namespace

@@ -754,18 +754,9 @@ std::vector<std::vector<double>> HeuristicStarts(const ReducedProblem& reduced,
 }
 
 // Observations on which lobe i reaches a tenth of its largest value there.
-size_t LobeSupport(const Layout& layout, const std::vector<double>& theta, const Samples& samples,
-                   int i) {
-  const size_t m = samples.size();
-  std::vector<double> lobe(m), log_base(m);
-  kernel::Lobe(samples.a.data(), samples.b.data(), static_cast<int>(m), theta[3 * i],
-               theta[3 * i + 1], std::exp(theta[3 * i + 2]), lobe.data(), log_base.data(), nullptr);
-  double peak = 0;
-  for (double v : lobe) peak = std::max(peak, v);
-  if (!(peak > 0)) return 0;
-  size_t support = 0;
-  for (double v : lobe) support += v >= 0.1 * peak;
-  return support;
+size_t SupportOf(const std::vector<double>& theta, const Samples& samples, int i) {
+  return matscan::LobeSupport(samples.a.data(), samples.b.data(), samples.size(), theta[3 * i],
+                              theta[3 * i + 1], std::exp(theta[3 * i + 2]));
 }
 
 // Lobes positive somewhere with at least `min_support` supporting observations.
@@ -774,7 +765,7 @@ int LiveLobes(const Layout& layout, const std::vector<double>& theta, const Samp
   int live = 0;
   for (int i = 0; i < layout.lobes; ++i) {
     if (theta[3 * i] == 0 && theta[3 * i + 1] == 0) continue;
-    if (LobeSupport(layout, theta, samples, i) > min_support) ++live;
+    if (SupportOf(theta, samples, i) > min_support) ++live;
   }
   return live;
 }
@@ -785,7 +776,7 @@ bool PruneUnsupportedLobes(const Layout& layout, const Samples& samples, size_t 
   bool pruned = false;
   for (int i = 0; i < layout.lobes; ++i) {
     if ((*theta)[3 * i] == 0 && (*theta)[3 * i + 1] == 0) continue;
-    if (LobeSupport(layout, *theta, samples, i) < min_support) {
+    if (SupportOf(*theta, samples, i) < min_support) {
       (*theta)[3 * i] = 0;
       (*theta)[3 * i + 1] = 0;
       pruned = true;
@@ -950,7 +941,7 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
   // A lobe that is significant on only a handful of observations fits noise
   // (a needle on one highlight pixel) and extrapolates wildly: drop it and
   // refine what is left.
-  const size_t min_support = std::max<size_t>(kMinLobeSupport, samples.size() / 500);
+  const size_t min_support = MinLobeSupport(samples.size());
   if (PruneUnsupportedLobes(layout, samples, min_support, &final_outcome.theta)) {
     final_outcome = Solve(full, final_outcome.theta, options.max_iterations, 1e-7);
     iterations += final_outcome.iterations;
@@ -980,6 +971,21 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
       // A failed last step leaves the best point found, which is still usable.
       return finish(FitStatus::kNoConvergence, "solver stopped early: " + final_outcome.message);
   }
+}
+
+size_t MinLobeSupport(size_t usable_observations) {
+  return std::max<size_t>(kMinLobeSupport, usable_observations / 500);
+}
+
+size_t LobeSupport(const double* a, const double* b, size_t m, double cxy, double cz, double n) {
+  std::vector<double> lobe(m), log_base(m);
+  kernel::Lobe(a, b, static_cast<int>(m), cxy, cz, n, lobe.data(), log_base.data(), nullptr);
+  double peak = 0;
+  for (double v : lobe) peak = std::max(peak, v);
+  if (!(peak > 0)) return 0;
+  size_t support = 0;
+  for (double v : lobe) support += v >= 0.1 * peak;
+  return support;
 }
 
 double FitCost(const RegionObservations& observations, const Signature& signature,

@@ -83,4 +83,12 @@ FitResult FitRegion(const RegionObservations& observations, const FitOptions& op
 double FitCost(const RegionObservations& observations, const Signature& signature,
                const FitOptions& options);
 
+// The lobe rule of FitRegion, public so that a fit made another way can be
+// held to it: a lobe that reaches a tenth of its peak on fewer than
+// MinLobeSupport(m) of a region's m usable observations fits noise (a needle
+// on a few highlight pixels) and is dropped. LobeSupport counts those
+// observations, each given by a = u_x v_x + u_y v_y and b = u_z v_z.
+size_t MinLobeSupport(size_t usable_observations);
+size_t LobeSupport(const double* a, const double* b, size_t m, double cxy, double cz, double n);
+
 }  // namespace matscan

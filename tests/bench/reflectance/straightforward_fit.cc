@@ -80,14 +80,39 @@ StraightforwardResult FitStraightforward(const RegionObservations& in, const Fit
   solver.logging_type = ceres::SILENT;
   ceres::Solver::Summary summary;
   ceres::Solve(solver, &problem, &summary);
-  BrdfParams p;
-  p.specular = {colors[0], colors[1], colors[2]};
-  p.diffuse = {colors[3], colors[4], colors[5]};
-  for (int i = 0; i < 3; ++i) p.lobes.push_back({lobes[3 * i], lobes[3 * i + 1], lobes[3 * i + 2]});
-  p.cd = diffuse[0];
-  p.nd = diffuse[1];
-  out.signature = CanonicalSignature(ToSignature(p), RADIOMETRIC);
-  out.iterations = summary.num_successful_steps + summary.num_unsuccessful_steps;
+  auto signature = [&] {
+    BrdfParams p;
+    p.specular = {colors[0], colors[1], colors[2]};
+    p.diffuse = {colors[3], colors[4], colors[5]};
+    for (int i = 0; i < 3; ++i) p.lobes.push_back({lobes[3 * i], lobes[3 * i + 1], lobes[3 * i + 2]});
+    p.cd = diffuse[0];
+    p.nd = diffuse[1];
+    return CanonicalSignature(ToSignature(p), RADIOMETRIC);
+  };
+  out.unpruned = signature();
+  int iterations = summary.num_successful_steps + summary.num_unsuccessful_steps;
+  // FitRegion's lobe rule. A lobe with cxy = cz = 0 has no positive base, so
+  // the guarded residual gives it neither value nor gradient: it stays dead.
+  std::vector<double> a, b;
+  for (const ObservationResidual& r : data) {
+    a.push_back(r.a);
+    b.push_back(r.b);
+  }
+  const size_t min_support = MinLobeSupport(data.size());
+  for (int i = 0; i < 3; ++i) {
+    if (lobes[3 * i] == 0 && lobes[3 * i + 1] == 0) continue;
+    if (LobeSupport(a.data(), b.data(), a.size(), lobes[3 * i], lobes[3 * i + 1], lobes[3 * i + 2]) <
+        min_support) {
+      lobes[3 * i] = lobes[3 * i + 1] = 0;
+      ++out.pruned_lobes;
+    }
+  }
+  if (out.pruned_lobes > 0) {
+    ceres::Solve(solver, &problem, &summary);
+    iterations += summary.num_successful_steps + summary.num_unsuccessful_steps;
+  }
+  out.signature = signature();
+  out.iterations = iterations;
   out.converged = summary.termination_type == ceres::CONVERGENCE;
   return out;
 }
