@@ -35,7 +35,7 @@ find_package(OpenSSL REQUIRED)   # SHA-256 of stored frames
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ximgproc structured_light)
 # PCL pulls VTK, whose MPI target needs the C language (enabled in project()).
 find_package(PCL REQUIRED COMPONENTS common kdtree search features surface io)
-find_package(PNG REQUIRED)  # the simulated camera's fast PNG encoder (rig_agent/sim/image_io.cc)
+find_package(PNG REQUIRED)  # the fast RGB PNG encoder (worker/image/png.cc)
 # The rig: the controller (libmodbus), the camera endpoint (ZeroMQ; cppzmq is
 # the header-only zmq.hpp).
 find_package(PkgConfig REQUIRED)

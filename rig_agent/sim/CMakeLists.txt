@@ -9,7 +9,7 @@ target_link_libraries(matscan_scene PUBLIC matscan_proto PRIVATE matscan_reflect
 add_library(matscan_render geometry.cc render.cc gray_code.cc image_io.cc)
 target_link_libraries(matscan_render
   PUBLIC matscan_scene matscan_image
-  PRIVATE matscan_reflectance Threads::Threads opencv_core opencv_imgcodecs opencv_structured_light PNG::PNG)
+  PRIVATE matscan_reflectance Threads::Threads opencv_core opencv_imgcodecs opencv_structured_light)
 target_include_directories(matscan_render PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 add_library(matscan_rig_sim rig_model.cc modbus_server.cc camera_server.cc rig_sim.cc)

@@ -4,9 +4,6 @@
 #include <filesystem>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
-#include <png.h>
-
-#include <csetjmp>
 
 #include "proto/message_io.h"
 
@@ -32,48 +29,6 @@ void WriteBytes(const std::string& path, const std::string& bytes) {
   }
 }
 
-void AppendPng(png_structp png, png_bytep data, png_size_t length) {
-  static_cast<std::string*>(png_get_io_ptr(png))->append(reinterpret_cast<const char*>(data), length);
-}
-void FlushPng(png_structp) {}
-
-// libpng directly, for the camera's frames: OpenCV's encoder lets libpng try
-// every row filter, which on a noisy frame doubles the time and gains little.
-// Plain C between setjmp and any longjmp: no destructors to skip.
-bool WritePngRows(const Frame& f, int compression, uint8_t* row, std::string* out) {
-  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
-  if (!png) return false;
-  png_infop info = png_create_info_struct(png);
-  if (!info || setjmp(png_jmpbuf(png))) {
-    png_destroy_write_struct(&png, &info);
-    return false;
-  }
-  png_set_write_fn(png, out, AppendPng, FlushPng);
-  const int depth = f.bit_depth > 8 ? 16 : 8;
-  png_set_IHDR(png, info, static_cast<png_uint_32>(f.width), static_cast<png_uint_32>(f.height), depth,
-               PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
-  // Noise defeats prediction: no row filter at the fast levels.
-  png_set_filter(png, 0, compression <= 1 ? PNG_FILTER_NONE : PNG_ALL_FILTERS);
-  png_set_compression_level(png, compression);
-  png_write_info(png, info);
-  const size_t values = static_cast<size_t>(f.width) * 3;
-  for (int y = 0; y < f.height; ++y) {
-    const uint16_t* p = &f.pixels[static_cast<size_t>(y) * values];
-    if (depth == 16) {
-      for (size_t i = 0; i < values; ++i) {  // PNG is big-endian
-        row[2 * i] = static_cast<uint8_t>(p[i] >> 8);
-        row[2 * i + 1] = static_cast<uint8_t>(p[i] & 0xff);
-      }
-    } else {
-      for (size_t i = 0; i < values; ++i) row[i] = static_cast<uint8_t>(p[i]);
-    }
-    png_write_row(png, row);
-  }
-  png_write_end(png, nullptr);
-  png_destroy_write_struct(&png, &info);
-  return true;
-}
-
 }  // namespace
 
 std::string EncodePng(const Frame& frame, int compression) {
@@ -81,13 +36,11 @@ std::string EncodePng(const Frame& frame, int compression) {
       frame.pixels.size() != static_cast<size_t>(frame.width) * frame.height * 3) {
     throw ImageIoError("frame: pixel buffer does not match its size");
   }
-  std::vector<uint8_t> row(static_cast<size_t>(frame.width) * 3 * (frame.bit_depth > 8 ? 2 : 1));
-  std::string out;
-  out.reserve(static_cast<size_t>(frame.width) * frame.height);
-  if (!WritePngRows(frame, std::clamp(compression, 0, 9), row.data(), &out)) {
-    throw ImageIoError("frame: PNG encoding failed");
+  try {
+    return image::EncodePng(frame.width, frame.height, frame.bit_depth, frame.pixels.data(), compression);
+  } catch (const image::ImageError& e) {
+    throw ImageIoError(std::string("frame: ") + e.what());
   }
-  return out;
 }
 
 void WriteFramePng(const std::string& path, const Frame& frame, int compression) {

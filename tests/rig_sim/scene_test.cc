@@ -426,10 +426,12 @@ TEST(ImageIoTest, PngsKeepChannelOrderAndDepth) {
     f.bit_depth = bits;
     const uint16_t top = bits == 8 ? 255 : 65535;
     f.pixels = {top, 0, 0, 0, top, 0, 0, 0, top, 1, 2, 3, 7, 8, 9, top, top, top};
-    const image::Image d = image::DecodePng(EncodePng(f), "PNG");
-    EXPECT_EQ(d.bit_depth, bits);
-    EXPECT_EQ(d.channels, 3);
-    EXPECT_EQ(d.rgb, f.pixels);
+    for (int level : {0, 1, 6, 9}) {  // 0 and 1 unfiltered, the others every row filter
+      const image::Image d = image::DecodePng(EncodePng(f, level), "PNG");
+      EXPECT_EQ(d.bit_depth, bits);
+      EXPECT_EQ(d.channels, 3);
+      EXPECT_EQ(d.rgb, f.pixels) << bits << " bits, level " << level;
+    }
   }
   EXPECT_THROW(image::DecodePng("not a png", "PNG"), image::ImageError);
 }

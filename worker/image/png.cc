@@ -2,6 +2,10 @@
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <png.h>
+
+#include <algorithm>
+#include <csetjmp>
 
 #include <type_traits>
 
@@ -65,30 +69,68 @@ Image ReadPng(const std::string& path) {
   return DecodePng(bytes, path);
 }
 
+namespace {
+
+void AppendPng(png_structp png, png_bytep data, png_size_t length) {
+  static_cast<std::string*>(png_get_io_ptr(png))->append(reinterpret_cast<const char*>(data), length);
+}
+void FlushPng(png_structp) {}
+
+// Plain C between setjmp and any longjmp: no destructors to skip.
+bool WritePngRows(int width, int height, int bit_depth, const uint16_t* rgb, int compression,
+                  uint8_t* row, std::string* out) {
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  if (!png) return false;
+  png_infop info = png_create_info_struct(png);
+  if (!info || setjmp(png_jmpbuf(png))) {
+    png_destroy_write_struct(&png, &info);
+    return false;
+  }
+  png_set_write_fn(png, out, AppendPng, FlushPng);
+  const int depth = bit_depth > 8 ? 16 : 8;
+  png_set_IHDR(png, info, static_cast<png_uint_32>(width), static_cast<png_uint_32>(height), depth,
+               PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_set_filter(png, 0, compression <= 1 ? PNG_FILTER_NONE : PNG_ALL_FILTERS);
+  png_set_compression_level(png, compression);
+  png_write_info(png, info);
+  const size_t values = static_cast<size_t>(width) * 3;
+  for (int y = 0; y < height; ++y) {
+    const uint16_t* p = rgb + static_cast<size_t>(y) * values;
+    if (depth == 16) {
+      for (size_t i = 0; i < values; ++i) {  // PNG is big-endian
+        row[2 * i] = static_cast<uint8_t>(p[i] >> 8);
+        row[2 * i + 1] = static_cast<uint8_t>(p[i] & 0xff);
+      }
+    } else {
+      for (size_t i = 0; i < values; ++i) row[i] = static_cast<uint8_t>(std::min<uint16_t>(p[i], 255));
+    }
+    png_write_row(png, row);
+  }
+  png_write_end(png, nullptr);
+  png_destroy_write_struct(&png, &info);
+  return true;
+}
+
+}  // namespace
+
+std::string EncodePng(int width, int height, int bit_depth, const uint16_t* rgb, int compression) {
+  if (width <= 0 || height <= 0 || rgb == nullptr) {
+    throw ImageError("cannot encode an empty image");
+  }
+  std::vector<uint8_t> row(static_cast<size_t>(width) * 3 * (bit_depth > 8 ? 2 : 1));
+  std::string out;
+  out.reserve(static_cast<size_t>(width) * height);
+  if (!WritePngRows(width, height, bit_depth, rgb, std::clamp(compression, 0, 9), row.data(), &out)) {
+    throw ImageError("PNG encoding failed");
+  }
+  return out;
+}
+
 std::string EncodePng(const Image& image, int compression) {
   if (image.width <= 0 || image.height <= 0 || image.rgb.size() != image.pixels() * 3) {
     throw ImageError("cannot encode an empty or inconsistent image");
   }
-  const int type = image.bit_depth == 16 ? CV_16UC3 : CV_8UC3;
-  cv::Mat m(image.height, image.width, type);
-  for (int y = 0; y < image.height; ++y) {
-    const uint16_t* src = &image.rgb[3 * static_cast<size_t>(y) * image.width];
-    for (int x = 0; x < image.width; ++x) {
-      for (int c = 0; c < 3; ++c) {
-        const uint16_t v = src[3 * x + (2 - c)];  // RGB -> OpenCV's BGR
-        if (image.bit_depth == 16) {
-          m.ptr<uint16_t>(y)[3 * x + c] = v;
-        } else {
-          m.ptr<uint8_t>(y)[3 * x + c] = static_cast<uint8_t>(std::min<uint16_t>(v, 255));
-        }
-      }
-    }
-  }
-  std::vector<uchar> out;
-  if (!cv::imencode(".png", m, out, {cv::IMWRITE_PNG_COMPRESSION, compression})) {
-    throw ImageError("PNG encoding failed");
-  }
-  return std::string(out.begin(), out.end());
+  return EncodePng(image.width, image.height, image.bit_depth, image.rgb.data(), compression);
 }
 
 void WritePng(const std::string& path, const Image& image, int compression) {

@@ -1,7 +1,7 @@
 #pragma once
 // PNG images as the rig's camera delivers them: RGB (grey expanded), 8 or 16
 // bits per channel, kept as 16-bit numbers with their bit depth. OpenCV's
-// imgcodecs stays in png.cc.
+// imgcodecs and libpng stay in png.cc.
 
 #include <cstdint>
 #include <stdexcept>
@@ -39,7 +39,12 @@ struct Image {
 // 8- or 16-bit PNG.
 Image DecodePng(const std::string& bytes, const std::string& what);
 Image ReadPng(const std::string& path);
+// An RGB PNG, 8 or 16 bits as the image; zlib level 0..9 (clamped). Levels 0
+// and 1 use no row filter: noise defeats prediction, and trying every filter
+// doubles the time of a noisy camera frame for little gain.
 std::string EncodePng(const Image& image, int compression = 3);
+// The same for `width` x `height` RGB values at `rgb` (no copy into an Image).
+std::string EncodePng(int width, int height, int bit_depth, const uint16_t* rgb, int compression);
 // Atomic: written beside `path`, then renamed over it.
 void WritePng(const std::string& path, const Image& image, int compression = 3);
 
