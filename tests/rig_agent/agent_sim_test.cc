@@ -3,11 +3,8 @@
 // physics. What each frame shows is read from the simulator's frame log (its
 // ground truth), what the agent wrote from its manifest.
 
-#include <fcntl.h>
 #include <gtest/gtest.h>
-#include <spawn.h>
-#include <sys/wait.h>
-#include <unistd.h>
+#include <signal.h>
 
 #include <chrono>
 #include <cmath>
@@ -21,6 +18,7 @@
 #include "capture.pb.h"
 #include "proto/message_io.h"
 #include "storage/checksum.h"
+#include "tests/child_process.h"
 #include "tests/rig_sim/sim_process.h"
 
 namespace matscan {
@@ -31,40 +29,27 @@ using testing::SimProcess;
 // A matscan-rig-agent run: stdout and stderr to files, stopped by its pid.
 class Agent {
  public:
-  Agent(const std::vector<std::string>& args, const std::string& dir) : out_(dir + "/agent.out"), err_(dir + "/agent.err") {
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, out_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&actions, 2, err_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    std::vector<std::string> all = {MATSCAN_RIG_AGENT_PATH};
-    all.insert(all.end(), args.begin(), args.end());
-    std::vector<char*> argv;
-    for (std::string& a : all) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    if (posix_spawn(&pid_, argv[0], &actions, nullptr, argv.data(), environ) != 0) {
-      throw std::runtime_error("cannot start matscan-rig-agent");
-    }
-    posix_spawn_file_actions_destroy(&actions);
-  }
-  ~Agent() {
-    if (pid_ > 0) {
-      kill(pid_, SIGKILL);
-      waitpid(pid_, nullptr, 0);
-    }
-  }
-  void Signal(int sig) { kill(pid_, sig); }
-  int Wait() {
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  }
+  Agent(const std::vector<std::string>& args, const std::string& dir)
+      : out_(dir + "/agent.out"), err_(dir + "/agent.err"), child_(Argv(args), Io(out_, err_)) {}
+  void Signal(int sig) { child_.Signal(sig); }
+  int Wait() { return child_.Wait(); }
   std::string out() const { return ReadFileToString(out_); }
   std::string err() const { return ReadFileToString(err_); }
 
  private:
-  pid_t pid_ = -1;
+  static std::vector<std::string> Argv(const std::vector<std::string>& args) {
+    std::vector<std::string> all = {MATSCAN_RIG_AGENT_PATH};
+    all.insert(all.end(), args.begin(), args.end());
+    return all;
+  }
+  static testing::ChildIo Io(const std::string& out, const std::string& err) {
+    testing::ChildIo io;
+    io.stdout_path = out;
+    io.stderr_path = err;
+    return io;
+  }
   std::string out_, err_;
+  testing::Child child_;
 };
 
 std::string Scene(const std::string& name) { return std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/" + name; }

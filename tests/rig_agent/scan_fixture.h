@@ -5,11 +5,6 @@
 // scan tests and the scan benchmark. Needs MATSCAN_RIG_SIM_PATH,
 // MATSCAN_RIG_AGENT_PATH, MATSCAN_CLI_PATH and MATSCAN_SOURCE_DIR defined.
 
-#include <fcntl.h>
-#include <spawn.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -22,27 +17,12 @@
 #include "proto/message_io.h"
 #include "rig_agent/sim/render.h"
 #include "rig_agent/sim/scene.h"
+#include "tests/child_process.h"
 #include "tests/rig_sim/sim_process.h"
 #include "worker/geometry/camera_model.h"
 #include "worker/geometry/dataset_builder.h"
 
 namespace matscan::testing {
-
-inline int Run(std::vector<std::string> argv, const std::string& log) {
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  posix_spawn_file_actions_addopen(&actions, 2, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  std::vector<char*> args;
-  for (std::string& a : argv) args.push_back(a.data());
-  args.push_back(nullptr);
-  pid_t pid;
-  if (posix_spawn(&pid, args[0], &actions, nullptr, args.data(), environ) != 0) return -1;
-  posix_spawn_file_actions_destroy(&actions);
-  int status = 0;
-  waitpid(pid, &status, 0);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
 
 struct ScanQuality {
   double rms_depth = 0;        // metres, point depth vs the true surface's along the camera ray
@@ -81,14 +61,14 @@ inline ScanQuality Scan(const std::string& scene_name, int width, int height, co
   std::ofstream(dir + "/plan.txtpb") << (one_light ? "lights { light: 2 level: 1000 }\n" : "");
   const std::string log = dir + "/log.txt";
   const std::string rig = sim.modbus_host() + ":" + std::to_string(sim.modbus_port());
-  if (Run({MATSCAN_RIG_AGENT_PATH, "--rig", rig, "--camera", sim.camera(), "--plan", dir + "/plan.txtpb",
+  if (RunToExit({MATSCAN_RIG_AGENT_PATH, "--rig", rig, "--camera", sim.camera(), "--plan", dir + "/plan.txtpb",
            "--calibration", dir + "/cal.txtpb", "--object", "thing", "--out", dir + "/capture", "--spool",
            dir + "/spool"},
           log) != 0) {
     throw std::runtime_error("the capture of " + scene_name + " failed: " + ReadFileToString(log));
   }
   sim.Stop();
-  if (Run({MATSCAN_CLI_PATH, "dataset", "--capture", dir + "/capture", "--out", dir + "/dataset.pb"}, log) != 0) {
+  if (RunToExit({MATSCAN_CLI_PATH, "dataset", "--capture", dir + "/capture", "--out", dir + "/dataset.pb"}, log) != 0) {
     throw std::runtime_error("the Dataset of " + scene_name + " failed: " + ReadFileToString(log));
   }
   Dataset d;

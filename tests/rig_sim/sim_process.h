@@ -7,19 +7,17 @@
 #include <gtest/gtest.h>
 #include <modbus/modbus.h>
 #include <poll.h>
-#include <signal.h>
-#include <spawn.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <cstring>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
 
-extern char** environ;
+#include "tests/child_process.h"
 
 namespace matscan::testing {
 
@@ -29,22 +27,18 @@ class SimProcess {
   // ephemeral loopback ports unless given) and waits for both endpoints.
   explicit SimProcess(std::vector<std::string> args) {
     int out[2], in[2];
-    if (::pipe(out) != 0 || ::pipe(in) != 0) throw std::runtime_error("pipe failed");
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_adddup2(&actions, in[0], 0);
-    posix_spawn_file_actions_adddup2(&actions, out[1], 1);
-    posix_spawn_file_actions_addclose(&actions, in[1]);
-    posix_spawn_file_actions_addclose(&actions, out[0]);
+    if (::pipe2(out, O_CLOEXEC) != 0 || ::pipe2(in, O_CLOEXEC) != 0) throw std::runtime_error("pipe failed");
     std::vector<std::string> all = {MATSCAN_RIG_SIM_PATH};
     all.insert(all.end(), args.begin(), args.end());
-    std::vector<char*> argv;
-    for (std::string& a : all) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    if (posix_spawn(&pid_, argv[0], &actions, nullptr, argv.data(), environ) != 0) {
-      throw std::runtime_error("cannot start matscan-rig-sim");
+    ChildIo io;
+    io.stdin_fd = in[0];
+    io.stdout_fd = out[1];
+    try {
+      child_ = std::make_unique<Child>(all, io);
+    } catch (...) {
+      for (int fd : {in[0], in[1], out[0], out[1]}) ::close(fd);
+      throw;
     }
-    posix_spawn_file_actions_destroy(&actions);
     ::close(in[0]);
     ::close(out[1]);
     stdin_ = in[1];
@@ -69,44 +63,17 @@ class SimProcess {
   }
   ~SimProcess() { Stop(); }
 
-  // SIGTERM to our own child, then its exit status (-1 if it did not exit cleanly).
+  // SIGTERM to our own child (SIGKILL after 10 s), then its exit code (128 +
+  // the signal if one ended it).
   int Stop() {
-    if (pid_ <= 0) {
-      if (stdin_ >= 0) ::close(stdin_);
-      if (stdout_ >= 0) ::close(stdout_);
-      stdin_ = stdout_ = -1;
-      return exit_status_;
-    }
-    ::kill(pid_, SIGTERM);
-    int status = 0;
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-    while (::waitpid(pid_, &status, WNOHANG) == 0) {
-      if (std::chrono::steady_clock::now() > deadline) {
-        ::kill(pid_, SIGKILL);
-        ::waitpid(pid_, &status, 0);
-        break;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    }
-    exit_status_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    pid_ = -1;
+    const int status = child_->Terminate(std::chrono::seconds(10));
     if (stdin_ >= 0) ::close(stdin_);
     if (stdout_ >= 0) ::close(stdout_);
     stdin_ = stdout_ = -1;
-    return exit_status_;
+    return status;
   }
 
-  // Reaps the child if it has exited (so Stop never signals a stranger).
-  bool Alive() {
-    if (pid_ <= 0) return false;
-    int status = 0;
-    if (::waitpid(pid_, &status, WNOHANG) == pid_) {
-      exit_status_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-      pid_ = -1;
-      return false;
-    }
-    return true;
-  }
+  bool Alive() { return child_->Alive(); }
 
   // Sends a console line and returns the answer line.
   std::string Console(const std::string& line) {
@@ -139,9 +106,8 @@ class SimProcess {
     }
   }
 
-  pid_t pid_ = -1;
+  std::unique_ptr<Child> child_;
   int stdin_ = -1, stdout_ = -1;
-  int exit_status_ = -1;
   std::string buffer_;
   std::string modbus_host_;
   int modbus_port_ = 0;

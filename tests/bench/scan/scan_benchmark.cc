@@ -71,7 +71,7 @@ void MeasureOverhead() {
   std::ofstream(dir + "/plan.txtpb") << "skip_structured_light: true\nangles_deg: [0, 90]\n"
                                         "lights { light: 0 level: 1000 }\nlights { light: 3 level: 800 }\n";
   const std::string log = dir + "/log.txt";
-  const int rc = testing::Run({MATSCAN_RIG_AGENT_PATH, "--rig", sim.modbus_host() + ":" + std::to_string(sim.modbus_port()),
+  const int rc = testing::RunToExit({MATSCAN_RIG_AGENT_PATH, "--rig", sim.modbus_host() + ":" + std::to_string(sim.modbus_port()),
                                "--camera", sim.camera(), "--plan", dir + "/plan.txtpb", "--calibration", dir + "/cal.txtpb",
                                "--object", "wood", "--out", dir + "/capture", "--spool", dir + "/spool", "--json"},
                               log);
