@@ -163,7 +163,12 @@ struct CompiledPart {
   std::unique_ptr<ValueNoise> noise;
 };
 
-// A pinhole device with OpenCV's distortion model.
+// A pinhole device with OpenCV's distortion model. Deliberately not
+// worker/geometry's camera model: the renderer is the ground truth that
+// geometry is measured against, and one model shared by both would let a
+// mistake in it (a sign in the distortion, a half-pixel offset) cancel out.
+// The scan tests triangulate rendered frames with the other model and measure
+// the points against this one's truth, so a disagreement shows there.
 struct PinholeDevice {
   double fx = 1, fy = 1, cx = 0, cy = 0;
   double k1 = 0, k2 = 0, p1 = 0, p2 = 0, k3 = 0;
