@@ -108,7 +108,8 @@ __attribute__((target_clones("avx2", "default"))) void Deinterleave(const uint8_
 // passes of convolve_even: along x, then along y), so the values are
 // bit-identical; the loops run over whole rows so that they vectorise.
 // Rows smoothed along x are kept from one call to the next: consecutive
-// bands of one image share 2 (len - 1) of them.
+// bands of one image share 2 (len - 1) of them. (Only a single image gains:
+// a stack smooths every image's band in turn, and the cache holds one image.)
 class BandSmoother {
  public:
   // Its buffers, kept by the caller (a workspace) between smoothers.
@@ -135,7 +136,7 @@ class BandSmoother {
     const int h1 = std::min(height_, r1 + (len_ - 1));
     const size_t row_floats = 3 * size_t(width_);
     // Rows [h0, h1) along x, reusing those the last call computed.
-    int have0 = h0, have1 = h0;
+    int have1 = h0;
     if (rgb == cached_rgb_ && h0 >= cached0_ && h0 < cached1_) {
       have1 = std::min(cached1_, h1);
       std::memmove(horizontal_.data(), &horizontal_[(h0 - cached0_) * row_floats],
@@ -143,7 +144,6 @@ class BandSmoother {
     }
     horizontal_.resize(static_cast<size_t>(h1 - h0) * row_floats);
     for (int y = have1; y < h1; ++y) Horizontal(rgb, y, &horizontal_[(y - h0) * row_floats]);
-    (void)have0;
     cached_rgb_ = rgb;
     cached0_ = h0;
     cached1_ = h1;
