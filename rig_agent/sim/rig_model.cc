@@ -43,6 +43,7 @@ std::string RigModelOptions::Check() const {
   if (!(projector_settle_ms >= 0 && projector_settle_ms <= 10000)) return "projector_settle_ms must be in 0..10000";
   if (!(initial_angle_deg >= 0 && initial_angle_deg < 360)) return "initial_angle_deg must be in [0, 360)";
   if (!(stall_probability >= 0 && stall_probability <= 1)) return "stall_probability must be in 0..1";
+  if (!(fault_clear_ms >= 0 && fault_clear_ms <= 60000)) return "fault_clear_ms must be in 0..60000";
   return "";
 }
 
@@ -192,6 +193,8 @@ void RigModel::Fault(uint16_t code) {
   if (code == rig::kEmergencyStop || fault_ == rig::kNoFault) fault_ = code;
 }
 
+void RigModel::ClearFault() { fault_ = emergency_stop_ ? rig::kEmergencyStop : rig::kNoFault; }
+
 // ---------------------------------------------------------------- lights, projector
 
 void RigModel::RetargetLight(int i, double t) {
@@ -233,10 +236,14 @@ void RigModel::Advance(double now) {
     const uint16_t watchdog_ms = holding_[rig::kWatchdogMs];
     const double t_watchdog = watchdog_ms != 0 && !watchdog_fired_ ? last_request_ + watchdog_ms / 1000.0 : kInf;
     const double t_stall = stall_at_ >= 0 && move_active_ ? stall_at_ : kInf;
-    const double t = std::min(t_watchdog, t_stall);
+    const double t_clear = fault_clear_at_ >= 0 ? fault_clear_at_ : kInf;
+    const double t = std::min({t_watchdog, t_stall, t_clear});
     if (t > now) break;
     FinishMotionUpTo(t);
-    if (t == t_stall) {
+    if (t == t_clear) {
+      fault_clear_at_ = -1;
+      ClearFault();
+    } else if (t == t_stall) {
       // Lost steps: the table stops where it is; the count no longer matches it.
       StopDead(t);
       homed_ = false;
@@ -424,10 +431,10 @@ uint8_t RigModel::ApplyCommand(uint16_t command, double t) {
       StopSmoothly(t);
       return rig::kOk;
     case rig::kClearFault:
-      if (emergency_stop_) {
-        fault_ = rig::kEmergencyStop;
+      if (options_.fault_clear_ms > 0 && fault_ != rig::kNoFault) {
+        if (fault_clear_at_ < 0) fault_clear_at_ = t + options_.fault_clear_ms / 1000.0 * options_.time_scale;
       } else {
-        fault_ = rig::kNoFault;
+        ClearFault();
       }
       return rig::kOk;
     default:

@@ -94,6 +94,9 @@ struct RigModelOptions {
   uint16_t light_ramp_ms = 200;    // LIGHT_RAMP_MS at power-up
   // Fault injection: each move (and homing) stalls part way with this probability.
   double stall_probability = 0;
+  // A slow controller: CLEAR_FAULT takes effect this long after the command
+  // (physical ms; 0 = at once), FAULT staying up meanwhile.
+  double fault_clear_ms = 0;
   uint64_t seed = 1;
 
   // Empty when valid; else one line naming the field.
@@ -164,6 +167,7 @@ class RigModel {
   void StopSmoothly(double t);
   void StopDead(double t);
   void Fault(uint16_t code);
+  void ClearFault();  // FAULT down, unless the emergency stop is engaged
   void LightsOff(double t);
   void ProjectorOff(double t);
   void RetargetLight(int i, double t);
@@ -199,6 +203,7 @@ class RigModel {
   double encoder_zero_ = 0;      // POSITION = true angle - encoder_zero_
   uint16_t last_done_seq_ = 0;
   uint16_t fault_ = 0;
+  double fault_clear_at_ = -1;   // real time a pending CLEAR_FAULT takes effect, < 0: none
 
   double last_request_ = 0;
   bool watchdog_fired_ = false;

@@ -52,6 +52,7 @@ const char kHelp[] =
     "  --delay-probability P  each request: the reply comes --delay-ms late (default 1500)\n"
     "  --busy-probability P   each request: exception 0x06 (busy) without executing it\n"
     "  --estop-after S        press the emergency stop S real seconds after start\n"
+    "  --fault-clear-ms MS    a slow controller: CLEAR_FAULT takes effect MS physical ms later\n"
     "console (stdin): estop on | estop off | stall | drop | status | quit\n\n"
     "examples:\n"
     "  matscan-rig-sim --scene rig_agent/sim/scenes/shoe.txtpb\n"
@@ -106,6 +107,8 @@ int RunRigSim(const std::vector<std::string>& argv) {
   faults.busy_probability = Probability(args, "--busy-probability");
   const double stall = Probability(args, "--stall-probability");
   const double estop_after = args.Double("--estop-after", -1);
+  const double fault_clear_ms = args.Double("--fault-clear-ms", 0);
+  if (!(fault_clear_ms >= 0 && fault_clear_ms <= 60000)) throw UsageError("--fault-clear-ms must be in 0..60000");
   args.Finish();
 
   const cli::HostPort modbus_at = cli::ParseHostPort("--modbus", modbus_address, /*allow_zero=*/true);
@@ -137,6 +140,7 @@ int RunRigSim(const std::vector<std::string>& argv) {
   model_options.initial_angle_deg = initial_angle >= 0 ? initial_angle : scene.controller().initial_angle_deg();
   model_options.light_ramp_ms = static_cast<uint16_t>(scene.controller().light_ramp_ms());
   model_options.stall_probability = stall;
+  model_options.fault_clear_ms = fault_clear_ms;
   model_options.seed = seed;
   if (std::string e = model_options.Check(); !e.empty()) throw UsageError(e);
   const auto start = std::chrono::steady_clock::now();

@@ -250,6 +250,37 @@ TEST_F(AgentSim, WatchdogSwitchesTheRigOffWhenTheAgentHangs) {
   EXPECT_EQ(Spooled().state(), CaptureManifest::ABORTED);
 }
 
+// A controller that takes many polls to clear a fault: the agent left the
+// rig faulted (its watchdog fired while it hung); the next agent's
+// CLEAR_FAULT takes 100 ms real time to act (5 s physical at time scale
+// 0.02, some 50 polls), and the agent waits for it instead of taking the
+// FAULT still shown for a new one - then resumes and completes the capture.
+TEST_F(AgentSim, WaitsForASlowControllerToClearAFault) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--fault-clear-ms", "5000"}));
+  const std::string plan = WritePlan(LightsOnlyPlan(2));
+  {
+    Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= 2) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    agent.Signal(SIGSTOP);
+    std::this_thread::sleep_for(std::chrono::milliseconds(800));
+    agent.Signal(SIGCONT);
+    EXPECT_EQ(agent.Wait(), 1);
+  }
+  const std::string status = sim.Console("status");
+  EXPECT_EQ(status.find("fault 0x00"), std::string::npos) << "the watchdog did not fire: " << status;
+  Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.state(), CaptureManifest::COMPLETE);
+  EXPECT_EQ(m.frames_size(), 6);
+  ExpectEverythingOff(sim);
+}
+
 // An agent killed mid-capture resumes where it stopped; an interrupted one
 // (SIGINT) switches everything off and leaves the capture to resume.
 TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {

@@ -95,6 +95,29 @@ TEST_F(RigModelTest, MovingBeforeHomingFaults0x30) {
   EXPECT_TRUE(Status() & kReady);
 }
 
+// A slow controller (fault_clear_ms): FAULT stays up for that long after
+// CLEAR_FAULT, scaled like every physical duration; a second CLEAR_FAULT
+// meanwhile does not restart the wait, and a rig without a fault clears at once.
+TEST_F(RigModelTest, ASlowControllerClearsAFaultLater) {
+  RigModelOptions o;
+  o.fault_clear_ms = 500;
+  o.time_scale = 0.5;
+  Make(o);
+  EXPECT_EQ(Command(kClearFault), kOk);  // nothing to clear
+  EXPECT_EQ(Input(kFaultCode), 0);
+  EXPECT_EQ(MoveTo(9000, 1), kOk);  // not homed: fault 0x30
+  ASSERT_EQ(Input(kFaultCode), kNotHomed);
+  EXPECT_EQ(Command(kClearFault), kOk);
+  now_ += 0.2;
+  EXPECT_EQ(Command(kClearFault), kOk);
+  now_ += 0.0499;
+  EXPECT_EQ(Input(kFaultCode), kNotHomed);
+  EXPECT_TRUE(Status() & kFault);
+  now_ += 0.0002;  // 0.25 s after the first CLEAR_FAULT
+  EXPECT_EQ(Input(kFaultCode), 0);
+  EXPECT_TRUE(Status() & kReady);
+}
+
 TEST_F(RigModelTest, HomingTurnsBackToTheSwitchAndZeroesPosition) {
   Write(kMoveSeq, {7});
   ASSERT_EQ(Command(kHome), kOk);
