@@ -101,6 +101,15 @@ class AgentSim : public ::testing::Test {
     ReadMessage(Path("spool/thing/capture.txtpb"), &m);
     return m;
   }
+  // Waits (up to 20 s) for the agent to have spooled `n` frames.
+  void WaitSpooled(int n) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= n) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    ADD_FAILURE() << "the agent did not reach " << n << " frames";
+  }
   // Every light coil and the projector are off (read back over Modbus).
   void ExpectEverythingOff(const SimProcess& sim) {
     testing::RigClient rig(sim.modbus_host(), sim.modbus_port());
@@ -236,11 +245,7 @@ TEST_F(AgentSim, WatchdogSwitchesTheRigOffWhenTheAgentHangs) {
   SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
   const std::string plan = WritePlan(LightsOnlyPlan(8));
   Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
-  while (std::chrono::steady_clock::now() < deadline) {
-    if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= 2) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  }
+  WaitSpooled(2);
   agent.Signal(SIGSTOP);
   std::this_thread::sleep_for(std::chrono::milliseconds(1200));
   ExpectEverythingOff(sim);  // the watchdog did it
@@ -260,11 +265,7 @@ TEST_F(AgentSim, WaitsForASlowControllerToClearAFault) {
   const std::string plan = WritePlan(LightsOnlyPlan(2));
   {
     Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
-    while (std::chrono::steady_clock::now() < deadline) {
-      if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= 2) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    }
+    WaitSpooled(2);
     agent.Signal(SIGSTOP);
     std::this_thread::sleep_for(std::chrono::milliseconds(800));
     agent.Signal(SIGCONT);
@@ -286,17 +287,9 @@ TEST_F(AgentSim, WaitsForASlowControllerToClearAFault) {
 TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
   SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
   const std::string plan = WritePlan(LightsOnlyPlan(8));
-  auto wait_frames = [&](int n) {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
-    while (std::chrono::steady_clock::now() < deadline) {
-      if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= n) return;
-      std::this_thread::sleep_for(std::chrono::milliseconds(2));
-    }
-    FAIL() << "the agent did not reach " << n << " frames";
-  };
   {
     Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
-    wait_frames(4);
+    WaitSpooled(4);
     agent.Signal(SIGKILL);
     agent.Wait();
   }
@@ -304,7 +297,7 @@ TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
   EXPECT_FALSE(fs::exists(Path("capture")));
   {
     Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
-    wait_frames(10);
+    WaitSpooled(10);
     agent.Signal(SIGINT);
     EXPECT_EQ(agent.Wait(), 1);
     EXPECT_NE(agent.err().find("interrupted"), std::string::npos) << agent.err();
