@@ -4,7 +4,8 @@
 // of ratios and final costs at the end. Both fits are held to the same lobe
 // rule (MinLobeSupport), so "plain cost" is the straightforward fit's answer
 // to FitRegion's problem; "raw cost" is where its solver first stopped, with
-// any lobe the rule drops still in.
+// any lobe the rule drops still in; "vs 1st solve" is the speed-up against
+// that first solve alone.
 
 #include <benchmark/benchmark.h>
 
@@ -55,6 +56,7 @@ struct Outcome {
   double truth_cost = 0;  // of the generating signature: the noise floor
   double raw_cost = 0;    // plain: before the lobe rule
   int pruned = 0;         // plain: lobes the rule dropped
+  double first_solve_seconds = 0;  // plain: its first solve alone
   int iterations = 0;
   size_t observations = 0;
 };
@@ -94,6 +96,7 @@ void BM_Straightforward(benchmark::State& state) {
   o.cost = FitCost(obs, r.signature, options);
   o.raw_cost = FitCost(obs, r.unpruned, options);
   o.pruned = r.pruned_lobes;
+  o.first_solve_seconds = r.first_solve_seconds;
   o.iterations = r.iterations;
   state.counters["obs_per_s"] = benchmark::Counter(static_cast<double>(obs.observations_size()),
                                                    benchmark::Counter::kIsIterationInvariantRate);
@@ -127,16 +130,17 @@ int main(int argc, char** argv) {
   benchmark::RunSpecifiedBenchmarks(&reporter);
   auto& out = matscan::Outcomes();
   std::printf("\nfit of one region, one core: variable projection (all starts) vs straightforward\n");
-  std::printf("%10s %12s %14s %12s %10s %14s %14s %14s %22s\n", "obs", "fast ms", "fast obs/s", "plain ms",
-              "speedup", "fast cost", "plain cost", "truth cost", "plain raw cost (lobes)");
+  std::printf("%10s %12s %14s %12s %10s %14s %14s %14s %14s %22s\n", "obs", "fast ms", "fast obs/s", "plain ms",
+              "speedup", "vs 1st solve", "fast cost", "plain cost", "truth cost", "plain raw cost (lobes)");
   for (int n : {1000, 10000, 100000}) {
     const std::string k = std::to_string(n);
     if (!out.count("fast/" + k) || !out.count("plain/" + k)) continue;
     const auto& f = out["fast/" + k];
     const auto& p = out["plain/" + k];
-    std::printf("%10zu %12.1f %14.0f %12.1f %9.1fx %14.6g %14.6g %14.6g %14.6g (-%d)%s\n", f.observations,
-                1e3 * f.seconds, f.observations / f.seconds, 1e3 * p.seconds, p.seconds / f.seconds, f.cost, p.cost,
-                f.truth_cost, p.raw_cost, p.pruned, f.cost <= p.cost * (1 + 1e-6) ? "" : "  (fast cost higher)");
+    std::printf("%10zu %12.1f %14.0f %12.1f %9.1fx %13.1fx %14.6g %14.6g %14.6g %14.6g (-%d)%s\n", f.observations,
+                1e3 * f.seconds, f.observations / f.seconds, 1e3 * p.seconds, p.seconds / f.seconds,
+                p.first_solve_seconds / f.seconds, f.cost, p.cost, f.truth_cost, p.raw_cost, p.pruned,
+                f.cost <= p.cost * (1 + 1e-6) ? "" : "  (fast cost higher)");
   }
   benchmark::Shutdown();
   return 0;

@@ -3,6 +3,7 @@
 #include <ceres/ceres.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <vector>
 
@@ -79,7 +80,9 @@ StraightforwardResult FitStraightforward(const RegionObservations& in, const Fit
   solver.num_threads = 1;
   solver.logging_type = ceres::SILENT;
   ceres::Solver::Summary summary;
+  const auto t0 = std::chrono::steady_clock::now();
   ceres::Solve(solver, &problem, &summary);
+  out.first_solve_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   auto signature = [&] {
     BrdfParams p;
     p.specular = {colors[0], colors[1], colors[2]};

@@ -18,6 +18,7 @@ struct StraightforwardResult {
   Signature signature;  // canonical, held to the lobe rule
   Signature unpruned;   // canonical, every lobe the first solve ended with
   int pruned_lobes = 0;
+  double first_solve_seconds = 0;  // the first solve alone, before the lobe rule
   int iterations = 0;
   bool converged = false;
 };
