@@ -14,6 +14,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <stdexcept>
 #include <string>
@@ -61,12 +62,20 @@ struct ScanQuality {
   }
 };
 
-inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int width, int height);
+// Called for every measured mapping (a point on the true surface): the view's
+// index and ground truth, the pixel, the point, its normal error in degrees.
+using MappingHook = std::function<void(size_t view, const GroundTruthMaps& truth, size_t pixel, uint32_t point,
+                                       double normal_error_deg)>;
 
-// Captures `scene` (a copy, noise-free) at `size` and measures the Dataset's
-// geometry against the ground truth of every view. Throws std::runtime_error
-// (with the programs' output) when a program fails.
-inline ScanQuality Scan(const std::string& scene_name, int width, int height, const std::string& dir, bool one_light) {
+inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int width, int height,
+                            const MappingHook& hook = nullptr);
+
+// Captures `scene` (a copy, noise-free) at `size` into dir/capture with the
+// real simulator and agent; returns the path of the scene copy (dir/scene.txtpb)
+// the ground truth comes from. Throws std::runtime_error (with the programs'
+// output) when a program fails.
+inline std::string Capture(const std::string& scene_name, int width, int height, const std::string& dir,
+                           bool one_light) {
   const std::string source = std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/";
   // The scene, noise-free, its calibration file found from the copy.
   std::string text = ReadFileToString(source + scene_name);
@@ -88,6 +97,14 @@ inline ScanQuality Scan(const std::string& scene_name, int width, int height, co
     throw std::runtime_error("the capture of " + scene_name + " failed: " + ReadFileToString(log));
   }
   sim.Stop();
+  return scene_path;
+}
+
+// Captures `scene` as Capture does, turns it into the Dataset with matscan
+// dataset and measures its geometry against the ground truth of every view.
+inline ScanQuality Scan(const std::string& scene_name, int width, int height, const std::string& dir, bool one_light) {
+  const std::string scene_path = Capture(scene_name, width, height, dir, one_light);
+  const std::string log = dir + "/log.txt";
   if (Run({MATSCAN_CLI_PATH, "dataset", "--capture", dir + "/capture", "--out", dir + "/dataset.pb"}, log) != 0) {
     throw std::runtime_error("the Dataset of " + scene_name + " failed: " + ReadFileToString(log));
   }
@@ -98,7 +115,8 @@ inline ScanQuality Scan(const std::string& scene_name, int width, int height, co
 
 // The geometry of a Dataset against the ground truth of the (resolved) scene
 // it was captured from, at the capture's size.
-inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int width, int height) {
+inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int width, int height,
+                            const MappingHook& hook) {
   // Ground truth of every view, from the renderer itself.
   const Scene resolved = LoadScene(scene_path, static_cast<uint32_t>(width), static_cast<uint32_t>(height));
   Renderer renderer(resolved);
@@ -125,7 +143,8 @@ inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int
   q.object_size = (hi - lo).maxCoeff();
   double sq = 0, angle_sum = 0;
   size_t object_pixels = 0, covered_pixels = 0;
-  for (const CameraView& view : d.views()) {
+  for (int vi = 0; vi < d.views_size(); ++vi) {
+    const CameraView& view = d.views(vi);
     RigView rv;
     rv.table_angle_deg = view.turntable_angle_deg();
     rv.noise_free = true;
@@ -173,6 +192,7 @@ inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int
       const double angle = std::acos(std::clamp(rig_normal.normalized().dot(true_normal), -1.0, 1.0)) * 180 / M_PI;
       angle_sum += angle;
       q.normal_errors.push_back(angle);
+      if (hook) hook(static_cast<size_t>(vi), gt, k, i, angle);
       if (angle > 30 && gt.part_id[k] > 0) ++q.bad_normals[part_names[gt.part_id[k] - 1]];
     }
     // Coverage of the object's visible pixels (within a pixel of a mapped point).

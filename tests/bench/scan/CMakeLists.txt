@@ -2,9 +2,15 @@
 # of one 8-view 1280x960 object, capture overhead at time-scale 1.
 matscan_add_benchmark(matscan_scan_benchmark SOURCES scan_benchmark.cc
   LIBS matscan_proto matscan_geometry matscan_render matscan_scene PkgConfig::MODBUS GTest::gtest)
-target_compile_definitions(matscan_scan_benchmark PRIVATE
-  MATSCAN_RIG_SIM_PATH="$<TARGET_FILE:matscan-rig-sim>"
-  MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
-  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>"
-  MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(matscan_scan_benchmark matscan-rig-sim matscan-rig-agent matscan)
+# Where a scan's normal error is (by size, part, distance to creases and
+# edges), for one scene captured once and rebuilt with other options.
+matscan_add_benchmark(matscan_scan_diagnose SOURCES scan_diagnose.cc
+  LIBS matscan_proto matscan_geometry matscan_render matscan_scene PkgConfig::MODBUS)
+foreach(target matscan_scan_benchmark matscan_scan_diagnose)
+  target_compile_definitions(${target} PRIVATE
+    MATSCAN_RIG_SIM_PATH="$<TARGET_FILE:matscan-rig-sim>"
+    MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
+    MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>"
+    MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(${target} matscan-rig-sim matscan-rig-agent matscan)
+endforeach()
