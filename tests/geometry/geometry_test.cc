@@ -223,8 +223,10 @@ TEST(Dataset, SphereGeometryMatchesTheTruth) {
     angle_sum += std::acos(std::clamp(nn.normalized().dot(truth), -1.0, 1.0)) * 180 / kPi;
   }
   const double rms = std::sqrt(sq / n);
-  EXPECT_LT(rms, 0.005 * 2 * w.radius) << "RMS point-to-surface error " << rms;
-  EXPECT_LT(angle_sum / n, 3.0) << "mean normal error in degrees";
+  // 0.18 mm and 1.0 degree (0.39 mm and 1.5 degrees with each projector
+  // pixel's own camera centroid, subpixel_window 0).
+  EXPECT_LT(rms, 0.0025 * 2 * w.radius) << "RMS point-to-surface error " << rms;
+  EXPECT_LT(angle_sum / n, 1.5) << "mean normal error in degrees";
   // Coverage: the fused points cover the sphere's upper, seen part densely.
   int bins_hit = 0, bins = 0;
   for (int t = 0; t < 6; ++t) {      // polar bands 0..~60 degrees from the top
@@ -423,6 +425,69 @@ TEST(Dataset, ObservationsAreInTheLocalFrame) {
   EXPECT_THROW(ObservationsOfPoints(d, {static_cast<uint32_t>(d.points_size())}), std::invalid_argument);
   // The first index past the last point (not only far past it).
   EXPECT_THROW(ObservationsOfPoints(d, {static_cast<uint32_t>(d.points_size() / 3)}), std::invalid_argument);
+}
+
+// Correspondences of the test world's camera and projector looking at a
+// plane through `point` with normal `normal` (rig frame) where `in_front(x)`
+// holds for camera column x, and at the same plane `step` metres farther
+// along the camera's axis elsewhere: each camera pixel decodes to the
+// projector pixel that lights the point its centre sees (exact, quantised).
+Correspondences PlaneCorrespondences(const PinholeDevice& cam, const PinholeDevice& proj, const Eigen::Vector3d& point,
+                                     const Eigen::Vector3d& normal, double step, int step_column) {
+  Correspondences c;
+  c.width = cam.width();
+  c.height = cam.height();
+  c.projector_width = proj.width();
+  c.projector_height = proj.height();
+  c.projector_pixel.assign(static_cast<size_t>(c.width) * c.height, -1);
+  for (int y = 0; y < c.height; ++y) {
+    for (int x = 0; x < c.width; ++x) {
+      const Eigen::Vector3d d = cam.Ray({x, y});
+      const Eigen::Vector3d on = point + (x >= step_column ? step : 0.0) * cam.axis();
+      const double t = (on - cam.center()).dot(normal) / d.dot(normal);
+      Eigen::Vector2d px;
+      double depth;
+      if (!(t > 0) || !proj.Project(cam.center() + t * d, &px, &depth)) continue;
+      const long u = std::lround(px.x()), v = std::lround(px.y());
+      if (u < 0 || v < 0 || u >= proj.width() || v >= proj.height()) continue;
+      c.projector_pixel[static_cast<size_t>(y) * c.width + x] = static_cast<int32_t>(v * proj.width() + u);
+    }
+  }
+  return c;
+}
+
+// The camera position of a projector pixel fitted over its neighbours
+// (subpixel_window) takes out most of the quantisation of the camera pixels
+// it covers: the points of a slanted plane lie much closer to it than with
+// each projector pixel's own centroid, and a depth step stays a step (no
+// point between the two surfaces).
+TEST(Triangulate, SubpixelFitLowersTheQuantisationNoiseAndKeepsSteps) {
+  const World w;
+  const PinholeDevice cam = PinholeDevice::FromCalibration(w.calibration.camera(), w.calibration.camera_pose(), "camera");
+  const PinholeDevice proj = PinholeDevice::FromCalibration(w.calibration.projector(), w.calibration.projector_pose(), "projector");
+  const Eigen::Vector3d point(0, 0, 0.06), normal = Eigen::Vector3d(0.3, -1, 0.4).normalized();
+  const double step = 0.01;
+  const Correspondences c = PlaneCorrespondences(cam, proj, point, normal, step, cam.width() / 2);
+  auto rms = [&](int window, size_t* between) {
+    TriangulationOptions options;
+    options.subpixel_window = window;
+    const std::vector<ViewPoint> points = Triangulate(c, cam, proj, options);
+    double sq = 0;
+    *between = 0;
+    for (const ViewPoint& p : points) {
+      const double near = (p.position - point).dot(normal);
+      const double far = (p.position - point - step * cam.axis()).dot(normal);
+      const double off = std::min(std::abs(near), std::abs(far));
+      sq += off * off;
+      *between += off > 0.25 * std::abs(step * cam.axis().dot(normal));
+    }
+    EXPECT_GT(points.size(), 5000u);
+    return std::sqrt(sq / points.size());
+  };
+  size_t between0, between1;
+  const double own = rms(0, &between0), fitted = rms(1, &between1);
+  EXPECT_LT(fitted, 0.5 * own) << "RMS off the plane: " << fitted << " m fitted, " << own << " m own centroid";
+  EXPECT_EQ(between1, 0u) << "points between the two sides of the step";
 }
 
 TEST(Ply, RoundTripsWithMaterialsAndFaces) {

@@ -3,9 +3,10 @@
 #include <opencv2/core.hpp>
 #include <opencv2/structured_light.hpp>
 
+#include <Eigen/LU>
 #include <cmath>
 #include <stdexcept>
-#include <unordered_map>
+#include <vector>
 
 namespace matscan::geometry {
 namespace {
@@ -53,6 +54,7 @@ std::string DecodeOptions::Check() const {
 std::string TriangulationOptions::Check() const {
   if (!(max_ray_gap > 0)) return "max_ray_gap must be > 0";
   if (min_camera_pixels < 1) return "min_camera_pixels must be >= 1";
+  if (subpixel_window < 0) return "subpixel_window must be >= 0";
   return "";
 }
 
@@ -121,27 +123,102 @@ std::vector<ViewPoint> Triangulate(const Correspondences& c, const PinholeDevice
                                    const PinholeDevice& projector, const TriangulationOptions& options) {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("triangulation options: " + e);
   struct Sum {
+    int32_t p = -1;  // the projector pixel
     double x = 0, y = 0;
     int n = 0;
   };
-  std::unordered_map<int32_t, Sum> sums;
-  sums.reserve(c.decoded());
+  // The projector pixels in order of first appearance, and where each one's
+  // sum is (a dense index over the projector: the neighbour look-ups below).
+  const int pw = c.projector_width, ph = c.projector_height;
+  std::vector<Sum> sums;
+  std::vector<int32_t> slot(static_cast<size_t>(pw) * ph, -1);
   for (int y = 0; y < c.height; ++y) {
     for (int x = 0; x < c.width; ++x) {
       const int32_t p = c.projector_pixel[static_cast<size_t>(y) * c.width + x];
-      if (p < 0) continue;
-      Sum& s = sums[p];
+      if (p < 0 || p >= pw * ph) continue;
+      int32_t& k = slot[static_cast<size_t>(p)];
+      if (k < 0) {
+        k = static_cast<int32_t>(sums.size());
+        sums.push_back({p, 0, 0, 0});
+      }
+      Sum& s = sums[static_cast<size_t>(k)];
       s.x += x;
       s.y += y;
       ++s.n;
     }
   }
+  // The camera position of a projector pixel's centre. Its own camera pixels'
+  // centroid is quantised: a projector pixel covers only a few camera pixels
+  // (about 2 on the standard rig), and which ones fall inside it moves the
+  // centroid by a quarter pixel or more, which the triangulation turns into
+  // depth noise of a third of the point spacing (most of the normals' error
+  // on flat faces). The projector -> camera map is smooth on a surface, so
+  // fit it as affine over the projector pixel's neighbourhood (centroids
+  // weighted by their pixel counts) and take the fit at its centre: the
+  // quantisation averages out over the window's ~9x more camera pixels.
+  // Neighbours across a depth edge (far from the fit) are dropped and the
+  // fit repeated; with too few neighbours the own centroid stands.
+  const int r = options.subpixel_window;
+  auto camera_position = [&](int32_t p, const Sum& own) -> Eigen::Vector2d {
+    const Eigen::Vector2d centroid(own.x / own.n, own.y / own.n);
+    if (r == 0) return centroid;
+    struct Sample {
+      double du, dv, w;
+      Eigen::Vector2d c;
+    };
+    thread_local std::vector<Sample> samples;
+    samples.clear();
+    const int pu = p % pw, pv = p / pw;
+    for (int dv = -r; dv <= r; ++dv) {
+      for (int du = -r; du <= r; ++du) {
+        const int u = pu + du, v = pv + dv;
+        if (u < 0 || v < 0 || u >= pw || v >= ph) continue;
+        const int32_t k = slot[static_cast<size_t>(v) * pw + u];
+        if (k < 0) continue;
+        const Sum& s = sums[static_cast<size_t>(k)];
+        samples.push_back({double(du), double(dv), double(s.n), {s.x / s.n, s.y / s.n}});
+      }
+    }
+    Eigen::Vector2d at = centroid;
+    for (int pass = 0; pass < 2; ++pass) {
+      Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+      Eigen::Matrix<double, 3, 2> b = Eigen::Matrix<double, 3, 2>::Zero();
+      int used = 0;
+      for (const Sample& s : samples) {
+        if (s.w <= 0) continue;
+        const Eigen::Vector3d row(1, s.du, s.dv);
+        a += s.w * row * row.transpose();
+        b += s.w * row * s.c.transpose();
+        ++used;
+      }
+      if (used < 4) return at;
+      // Closed-form 3x3 inverse (fast); collinear samples leave it singular.
+      const double det = a.determinant();
+      if (!(std::abs(det) > 1e-9 * std::pow(a.trace(), 3))) return at;
+      const Eigen::Matrix<double, 3, 2> m = a.inverse() * b;
+      if (!m.allFinite()) return at;
+      at = m.row(0).transpose();
+      // A sample more than 1.5 camera pixels from the fit is another surface.
+      bool dropped = false;
+      for (Sample& s : samples) {
+        if (s.w <= 0) continue;
+        const Eigen::Vector2d fit = m.row(0).transpose() + s.du * m.row(1).transpose() + s.dv * m.row(2).transpose();
+        if ((fit - s.c).squaredNorm() > 1.5 * 1.5) {
+          s.w = 0;
+          dropped = true;
+        }
+      }
+      if (!dropped) break;
+    }
+    return at;
+  };
   std::vector<ViewPoint> out;
   out.reserve(sums.size());
   const Eigen::Vector3d oc = camera.center(), op = projector.center();
-  for (const auto& [p, s] : sums) {
+  for (const Sum& s : sums) {
+    const int32_t p = s.p;
     if (s.n < options.min_camera_pixels) continue;
-    const Eigen::Vector2d cam_px(s.x / s.n, s.y / s.n);
+    const Eigen::Vector2d cam_px = camera_position(p, s);
     const Eigen::Vector2d proj_px(p % c.projector_width, p / c.projector_width);
     const Eigen::Vector3d dc = camera.Ray(cam_px), dp = projector.Ray(proj_px);
     // Closest approach of oc + t dc and op + u dp.

@@ -53,6 +53,10 @@ struct TriangulationOptions {
   // Projector pixels seen by fewer camera pixels than this are rejected
   // (stray decodes).
   int min_camera_pixels = 1;
+  // Sub-pixel camera position of each projector pixel from its neighbours
+  // within this many projector pixels (a (2r+1)^2 window; 0 = the centroid
+  // of its own camera pixels alone). See Triangulate.
+  int subpixel_window = 1;
   std::string Check() const;
 };
 
@@ -63,9 +67,11 @@ struct ViewPoint {
   int32_t projector_pixel;
 };
 
-// One point per decoded projector pixel: the ray through the centroid of the
-// camera pixels that decoded to it against the ray through the projector
-// pixel's centre, at their closest approach.
+// One point per decoded projector pixel: the ray through the camera position
+// of the projector pixel's centre (the centroid of the camera pixels that
+// decoded to it, refined from its neighbours' when subpixel_window > 0)
+// against the ray through the projector pixel's centre, at their closest
+// approach.
 std::vector<ViewPoint> Triangulate(const Correspondences& c, const PinholeDevice& camera,
                                    const PinholeDevice& projector, const TriangulationOptions& options);
 
