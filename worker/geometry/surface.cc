@@ -18,6 +18,61 @@ namespace matscan::geometry {
 
 namespace {
 
+// Heights of a point's neighbours over the tangent plane of n (in units of
+// the spacing, for conditioning), fitted with weights as a plane, h = c0 +
+// c1 u + c2 v, and as a quadric, h = ... + c3 u^2 + c4 uv + c5 v^2.
+struct HeightFit {
+  bool ok = false;
+  Eigen::Vector3d t1, t2;                  // the plane's axes u, v
+  Eigen::Vector2d plane_slope, quadric_slope;  // (c1, c2) of each
+  double rss_plane = 0, rss_quadric = 0;   // weighted residual sums, spacings^2
+  double weight = 0, effective = 0;        // summed weights; neighbours as the weights count them
+  // The normal of a fit's slope at the point.
+  Eigen::Vector3d Normal(const Eigen::Vector3d& n, const Eigen::Vector2d& slope) const {
+    return (n - slope.x() * t1 - slope.y() * t2).normalized();
+  }
+};
+
+template <typename Weight>
+HeightFit FitHeights(const std::vector<Eigen::Vector3d>& points, size_t i, std::span<const int> index,
+                     const Eigen::Vector3d& n, double spacing, Weight weight) {
+  HeightFit fit;
+  fit.t1 = n.unitOrthogonal();
+  fit.t2 = n.cross(fit.t1);
+  Eigen::Matrix<double, 6, 6> a = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
+  double hh = 0, sw2 = 0;
+  for (int j : index) {
+    const Eigen::Vector3d d = points[static_cast<size_t>(j)] - points[i];
+    const double off = n.dot(d);
+    const double w = weight(off, d.squaredNorm());
+    const double u = d.dot(fit.t1) / spacing, v = d.dot(fit.t2) / spacing, h = off / spacing;
+    Eigen::Matrix<double, 6, 1> row;
+    row << 1, u, v, u * u, u * v, v * v;
+    a.selfadjointView<Eigen::Lower>().rankUpdate(row, w);
+    b += w * h * row;
+    hh += w * h * h;
+    fit.weight += w;
+    sw2 += w * w;
+  }
+  a = a.selfadjointView<Eigen::Lower>();
+  fit.effective = sw2 > 0 ? fit.weight * fit.weight / sw2 : 0;
+  if (!(fit.effective > 12)) return fit;  // too few for six parameters
+  const Eigen::LDLT<Eigen::Matrix3d> plane(a.topLeftCorner<3, 3>());
+  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> quadric(a);
+  if (plane.info() != Eigen::Success || quadric.info() != Eigen::Success || !(quadric.rcond() > 1e-9)) return fit;
+  const Eigen::Vector3d cp = plane.solve(b.head<3>());
+  const Eigen::Matrix<double, 6, 1> cq = quadric.solve(b);
+  if (!cp.allFinite() || !cq.allFinite()) return fit;
+  // The residual sum of a least-squares fit is hh - c . b.
+  fit.rss_plane = std::max(0.0, hh - cp.dot(b.head<3>()));
+  fit.rss_quadric = std::max(0.0, hh - cq.dot(b));
+  fit.plane_slope = cp.segment<2>(1);
+  fit.quadric_slope = cq.segment<2>(1);
+  fit.ok = true;
+  return fit;
+}
+
 // A plane fit that lets one side of a crease win: the neighbours are
 // reweighted by their distance to the plane through the point itself (a
 // Gaussian of `crease_sigma` x spacing), and the plane refitted, a few times.
@@ -48,8 +103,9 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
       body(i, std::span<const int>(&neighbours[i * static_cast<size_t>(k)], static_cast<size_t>(count[i])));
     });
   };
-  // The cloud's noise: the median RMS distance of a point's neighbours to its
-  // plane. The weights must be wider than that, or they chase the noise.
+  // How well a plane fits each point's neighbourhood (the RMS distance of
+  // the neighbours to its plane), and the typical fit, the median: a fit
+  // much worse than that is at a crease (below).
   std::vector<double> residual(points.size(), 0.0);
   each_neighbourhood([&](size_t i, std::span<const int> index) {
     const Eigen::Vector3d& n = (*normals)[i];
@@ -61,15 +117,33 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
     }
     residual[i] = std::sqrt(sq / index.size());
   });
-  std::vector<double> sorted = residual;
-  std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
-  const double noise = sorted[sorted.size() / 2];
-  const double sigma = std::max(options.crease_sigma * spacing, 3 * noise);
-  const double inv2s2 = 1.0 / (2 * sigma * sigma);
-  // Near neighbours count more (a bilateral fit): on a ledge narrower than
-  // the neighbourhood the walls beyond it fade out.
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  const double typical = median(residual);
+  // The cloud's noise: the median RMS residual of a quadric fitted to each
+  // point's near neighbours. The weights below must be wider than that, or
+  // they chase the noise. (A plane's residual, as before, counts the
+  // surface's bending as noise: 0.35 mm on the starfruit, whose points are
+  // good to 0.1 mm; the weights then let the two faces of a box's edge mix.)
+  // (Near neighbours count more, below and here: a bilateral fit; on a ledge
+  // narrower than the neighbourhood the walls beyond it fade out.)
   const double reach = options.crease_reach * spacing;
   const double inv2r2 = reach > 0 ? 1.0 / (2 * reach * reach) : 0.0;
+  std::vector<double> quadric_residual(points.size(), 0.0);
+  each_neighbourhood([&](size_t i, std::span<const int> index) {
+    const Eigen::Vector3d& n = (*normals)[i];
+    if (!n.allFinite() || n.norm() < 0.5) return;
+    const HeightFit fit = FitHeights(points, i, index, n, spacing, [&](double, double d2) { return std::exp(-d2 * inv2r2); });
+    quadric_residual[i] = fit.ok ? spacing * std::sqrt(fit.rss_quadric / fit.weight * fit.effective / (fit.effective - 6)) : 0;
+  });
+  const double noise = median(quadric_residual);
+  const double sigma = std::max(options.crease_sigma * spacing, 3 * noise);
+  const double inv2s2 = 1.0 / (2 * sigma * sigma);
+  // A neighbour's weight: by its distance `off` to the plane through the
+  // point and its squared distance `d2` to the point.
+  auto bilateral = [&](double off, double d2) { return std::exp(-off * off * inv2s2 - d2 * inv2r2); };
   // Reweighted plane fits from a start; returns the normal and its support
   // (the summed weights: how many neighbours lie on its plane).
   auto refine = [&](size_t i, std::span<const int> index, Eigen::Vector3d n, double* support) {
@@ -80,7 +154,7 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
       for (int j : index) {
         const Eigen::Vector3d d = points[static_cast<size_t>(j)] - points[i];
         const double off = n.dot(d);
-        const double w = std::exp(-off * off * inv2s2 - d.squaredNorm() * inv2r2);
+        const double w = bilateral(off, d.squaredNorm());
         scatter += w * d * d.transpose();
         total += w;
       }
@@ -92,6 +166,20 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
     *support = total;
     return n;
   };
+  // The plane through the point that most neighbours lie on is chosen
+  // above; its normal is biased where the surface bends within the
+  // neighbourhood (the starfruit's ribs). Refit the heights over it, with the
+  // plane fit's own weights (the chosen face's neighbours), as a plane and
+  // as a quadric, and take the quadric's slope at the point where its
+  // bending terms are significant (an F test). Elsewhere the plane's: a
+  // quadric's slope is noisier, most in a one-sided neighbourhood by an edge,
+  // and bends towards the few neighbours of the other face there.
+  auto unbend = [&](size_t i, std::span<const int> index, const Eigen::Vector3d& n) -> Eigen::Vector3d {
+    const HeightFit fit = FitHeights(points, i, index, n, spacing, bilateral);
+    if (!fit.ok) return n;
+    const double f = ((fit.rss_plane - fit.rss_quadric) / 3) / (std::max(fit.rss_quadric, 1e-30) / (fit.effective - 6));
+    return fit.Normal(n, f > options.quadric_f ? fit.quadric_slope : fit.plane_slope);
+  };
   each_neighbourhood([&](size_t i, std::span<const int> index) {
     const Eigen::Vector3d n0 = (*normals)[i];
     if (!n0.allFinite() || n0.norm() < 0.5) return;
@@ -102,7 +190,7 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
     // normal can settle on a face the point does not lie on. Start also
     // from the neighbourhood's other two axes and keep the plane through
     // the point that most neighbours lie on.
-    if (residual[i] > 2 * noise) {
+    if (residual[i] > 2 * typical) {
       Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
       for (int j : index) {
         const Eigen::Vector3d d = points[static_cast<size_t>(j)] - points[i];
@@ -118,6 +206,7 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
         }
       }
     }
+    if (options.quadric_f > 0) best = unbend(i, index, best);
     (*normals)[i] = best;
   });
 }
@@ -132,6 +221,7 @@ std::string SurfaceOptions::Check() const {
   if (threads < 0) return "threads must be >= 0";
   if (crease_iterations < 0 || !(crease_sigma > 0)) return "crease_iterations must be >= 0 and crease_sigma > 0";
   if (!(crease_reach >= 0)) return "crease_reach must be >= 0";
+  if (!(quadric_f >= 0)) return "quadric_f must be >= 0";
   return "";
 }
 

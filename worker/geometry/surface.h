@@ -20,13 +20,21 @@ struct SurfaceOptions {
   int mesh_neighbours = 100;
   // Crease-aware refinement of the normals: iterations of the reweighted
   // plane fit (0 = off) and the width of its weights, a multiple of the
-  // point spacing.
+  // point spacing (at least three times the cloud's noise).
   int crease_iterations = 6;
   double crease_sigma = 0.5;
   // ... and the spatial width of its weights, a multiple of the spacing
   // (0 = every neighbour alike). 2 with 64 neighbours: the shoe's mean
   // normal error 3.27 -> 2.91 deg (48 neighbours, no spatial weight: 3.27).
   double crease_reach = 2.0;
+  // Where the surface bends within the neighbourhood, the chosen plane's
+  // normal is refined by a quadric fitted with the same weights, when an F
+  // test finds its bending terms significant at this level (0 = planes
+  // only). 20 on the 1280x960 library: the starfruit 2.87 -> 2.35 deg, the
+  // robot 2.96 -> 2.53 (with the noise estimate that no longer counts
+  // bending as noise); 10 lets more crease points bend to the other face,
+  // 50 leaves the ribs planar.
+  double quadric_f = 20;
   // 0 = one per core.
   int threads = 0;
   std::string Check() const;

@@ -84,15 +84,23 @@ int Main(int argc, char** argv) {
   s.crease_reach = std::atof(Option(argc, argv, "--crease-reach", std::to_string(s.crease_reach)).c_str());
   s.crease_sigma = std::atof(Option(argc, argv, "--crease-sigma", std::to_string(s.crease_sigma)).c_str());
   s.crease_iterations = std::atoi(Option(argc, argv, "--crease-iterations", std::to_string(s.crease_iterations)).c_str());
+  s.quadric_f = std::atof(Option(argc, argv, "--quadric-f", std::to_string(s.quadric_f)).c_str());
+  options.triangulation.subpixel_window =
+      std::atoi(Option(argc, argv, "--subpixel-window", std::to_string(options.triangulation.subpixel_window)).c_str());
   geometry::DatasetReport report;
   const Dataset d = geometry::BuildDataset(dir + "/capture", options, &report);
+  std::printf("per view: points");
+  for (const auto& v : report.views) std::printf(" %zu", v.points);
+  std::printf(", visible");
+  for (const auto& v : report.views) std::printf(" %zu", v.visible);
+  std::printf("; %zu triangles, %zu outliers\n", report.triangles, report.outliers);
   std::printf("%s: %zu fused points; views %.2f s, fusion + normals + mesh %.2f s, visibility %.2f s, total %.2f s\n",
               scene.c_str(), report.fused_points, report.decode_seconds, report.surface_seconds,
               report.visibility_seconds, report.total_seconds);
 
   const Scene resolved = LoadScene(scene_path, static_cast<uint32_t>(width), static_cast<uint32_t>(height));
   const std::vector<std::string> parts = Renderer(resolved).PartNames();
-  std::map<std::string, Bin> by_size, by_part, by_crease, by_edge;
+  std::map<std::string, Bin> by_size, by_part, by_crease, by_edge, far_by_part;
   const std::array<double, 9> edges{1, 2, 3, 5, 10, 20, 45, 90, 181};
   constexpr int kReach = 8;
   auto label = [](int r) {
@@ -110,13 +118,16 @@ int Main(int argc, char** argv) {
         by_size[name].Add(e);
         by_part[gt.part_id[k] ? parts[gt.part_id[k] - 1] : "?"].Add(e);
         const float* n = &gt.normal[3 * k];
-        by_crease[label(Nearest(gt, k, kReach, [&](size_t, size_t o) {
+        const int crease = Nearest(gt, k, kReach, [&](size_t, size_t o) {
           const float* m = &gt.normal[3 * o];
           return gt.depth[o] > 0 && n[0] * m[0] + n[1] * m[1] + n[2] * m[2] < std::cos(20 * M_PI / 180);
-        }))].Add(e);
-        by_edge[label(Nearest(gt, k, kReach, [&](size_t, size_t o) {
+        });
+        const int edge = Nearest(gt, k, kReach, [&](size_t, size_t o) {
           return gt.depth[o] <= 0 || std::abs(gt.depth[o] - gt.depth[k]) > 0.003;
-        }))].Add(e);
+        });
+        by_crease[label(crease)].Add(e);
+        by_edge[label(edge)].Add(e);
+        if (crease > kReach && edge > kReach) far_by_part[gt.part_id[k] ? parts[gt.part_id[k] - 1] : "?"].Add(e);
       });
   double sum = 0;
   for (double e : q.normal_errors) sum += e;
@@ -124,11 +135,13 @@ int Main(int argc, char** argv) {
   std::printf("RMS %.3f%% of %.0f mm, mean normal %.3f deg over %zu mappings, coverage %.1f%%, occluded %zu\n",
               100 * q.rms_depth / q.object_size, 1000 * q.object_size, q.mean_normal_error, n, 100 * q.coverage,
               q.occluded);
+  std::printf("|depth error| median %.3f mm, 90%% %.3f mm\n", 1000 * q.Percentile(0.5), 1000 * q.Percentile(0.9));
   std::printf("mappings off by > 30 deg, by part:");
   for (const auto& [part, count] : q.bad_normals) std::printf(" %s %zu;", part.c_str(), count);
   std::printf("\n");
   Print("by error", by_size, n, sum);
   Print("by part", by_part, n, sum);
+  Print("by part, farther than 8 px from creases and edges", far_by_part, n, sum);
   Print("by distance to a crease (true normal turns > 20 deg)", by_crease, n, sum);
   Print("by distance to a depth edge (> 3 mm) or the silhouette", by_edge, n, sum);
   return 0;
