@@ -38,7 +38,9 @@ TEST_F(ScanTest, HemisphereOnSphereMatchesTheGroundTruth) {
   // At 320x240 a camera pixel is 0.7 mm on the object; the goals (0.5% RMS,
   // 3 degrees) are for 1280x960 and measured there (matscan_scan_benchmark).
   EXPECT_LT(q.rms_depth, 0.01 * q.object_size) << "RMS " << q.rms_depth << " m of " << q.object_size;
-  EXPECT_LT(q.mean_normal_error, 4.0);
+  // 2.2 degrees (2.6 before the sub-pixel triangulation and the quadric
+  // refinement of the normals).
+  EXPECT_LT(q.mean_normal_error, 3.0);
   EXPECT_GT(q.coverage, 0.75);
 }
 
