@@ -131,12 +131,17 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   // narrower than the neighbourhood the walls beyond it fade out.)
   const double reach = options.crease_reach * spacing;
   const double inv2r2 = reach > 0 ? 1.0 / (2 * reach * reach) : 0.0;
-  std::vector<double> quadric_residual(points.size(), 0.0);
+  // A median needs no more than some thousands of samples: every stride-th
+  // point (a sixth of the cost of the crease pass on the shoe otherwise).
+  const size_t stride = std::max<size_t>(1, points.size() / 8192);
+  std::vector<double> quadric_residual((points.size() + stride - 1) / stride, 0.0);
   each_neighbourhood([&](size_t i, std::span<const int> index) {
     const Eigen::Vector3d& n = (*normals)[i];
-    if (!n.allFinite() || n.norm() < 0.5) return;
+    if (i % stride != 0 || !n.allFinite() || n.norm() < 0.5) return;
     const HeightFit fit = FitHeights(points, i, index, n, spacing, [&](double, double d2) { return std::exp(-d2 * inv2r2); });
-    quadric_residual[i] = fit.ok ? spacing * std::sqrt(fit.rss_quadric / fit.weight * fit.effective / (fit.effective - 6)) : 0;
+    if (fit.ok) {
+      quadric_residual[i / stride] = spacing * std::sqrt(fit.rss_quadric / fit.weight * fit.effective / (fit.effective - 6));
+    }
   });
   const double noise = median(quadric_residual);
   const double sigma = std::max(options.crease_sigma * spacing, 3 * noise);
