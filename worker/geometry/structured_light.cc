@@ -54,7 +54,7 @@ std::string DecodeOptions::Check() const {
 std::string TriangulationOptions::Check() const {
   if (!(max_ray_gap > 0)) return "max_ray_gap must be > 0";
   if (min_camera_pixels < 1) return "min_camera_pixels must be >= 1";
-  if (subpixel_window < 0) return "subpixel_window must be >= 0";
+  if (subpixel_window < 0 || subpixel_window > 5) return "subpixel_window must be in 0..5";
   return "";
 }
 
@@ -162,21 +162,24 @@ std::vector<ViewPoint> Triangulate(const Correspondences& c, const PinholeDevice
   auto camera_position = [&](int32_t p, const Sum& own) -> Eigen::Vector2d {
     const Eigen::Vector2d centroid(own.x / own.n, own.y / own.n);
     if (r == 0) return centroid;
-    struct Sample {
-      double du, dv, w;
-      Eigen::Vector2d c;
-    };
-    thread_local std::vector<Sample> samples;
-    samples.clear();
+    // The window's samples: offset in the projector, weight, centroid.
+    constexpr int kMaxSamples = 121;  // r <= 5
+    double du[kMaxSamples], dv[kMaxSamples], w[kMaxSamples], cx[kMaxSamples], cy[kMaxSamples];
+    int count = 0;
     const int pu = p % pw, pv = p / pw;
-    for (int dv = -r; dv <= r; ++dv) {
-      for (int du = -r; du <= r; ++du) {
-        const int u = pu + du, v = pv + dv;
+    for (int ov = -r; ov <= r; ++ov) {
+      for (int ou = -r; ou <= r; ++ou) {
+        const int u = pu + ou, v = pv + ov;
         if (u < 0 || v < 0 || u >= pw || v >= ph) continue;
         const int32_t k = slot[static_cast<size_t>(v) * pw + u];
         if (k < 0) continue;
         const Sum& s = sums[static_cast<size_t>(k)];
-        samples.push_back({double(du), double(dv), double(s.n), {s.x / s.n, s.y / s.n}});
+        du[count] = ou;
+        dv[count] = ov;
+        w[count] = s.n;
+        cx[count] = s.x / s.n;
+        cy[count] = s.y / s.n;
+        ++count;
       }
     }
     Eigen::Vector2d at = centroid;
@@ -184,27 +187,29 @@ std::vector<ViewPoint> Triangulate(const Correspondences& c, const PinholeDevice
       Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
       Eigen::Matrix<double, 3, 2> b = Eigen::Matrix<double, 3, 2>::Zero();
       int used = 0;
-      for (const Sample& s : samples) {
-        if (s.w <= 0) continue;
-        const Eigen::Vector3d row(1, s.du, s.dv);
-        a += s.w * row * row.transpose();
-        b += s.w * row * s.c.transpose();
+      for (int j = 0; j < count; ++j) {
+        if (w[j] <= 0) continue;
+        const Eigen::Vector3d row(1, du[j], dv[j]);
+        a.noalias() += w[j] * row * row.transpose();
+        b.col(0).noalias() += (w[j] * cx[j]) * row;
+        b.col(1).noalias() += (w[j] * cy[j]) * row;
         ++used;
       }
       if (used < 4) return at;
       // Closed-form 3x3 inverse (fast); collinear samples leave it singular.
-      const double det = a.determinant();
-      if (!(std::abs(det) > 1e-9 * std::pow(a.trace(), 3))) return at;
+      const double det = a.determinant(), scale = a.trace();
+      if (!(std::abs(det) > 1e-9 * scale * scale * scale)) return at;
       const Eigen::Matrix<double, 3, 2> m = a.inverse() * b;
       if (!m.allFinite()) return at;
       at = m.row(0).transpose();
       // A sample more than 1.5 camera pixels from the fit is another surface.
       bool dropped = false;
-      for (Sample& s : samples) {
-        if (s.w <= 0) continue;
-        const Eigen::Vector2d fit = m.row(0).transpose() + s.du * m.row(1).transpose() + s.dv * m.row(2).transpose();
-        if ((fit - s.c).squaredNorm() > 1.5 * 1.5) {
-          s.w = 0;
+      for (int j = 0; j < count; ++j) {
+        if (w[j] <= 0) continue;
+        const double ex = m(0, 0) + du[j] * m(1, 0) + dv[j] * m(2, 0) - cx[j];
+        const double ey = m(0, 1) + du[j] * m(1, 1) + dv[j] * m(2, 1) - cy[j];
+        if (ex * ex + ey * ey > 1.5 * 1.5) {
+          w[j] = 0;
           dropped = true;
         }
       }

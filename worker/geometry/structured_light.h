@@ -55,7 +55,7 @@ struct TriangulationOptions {
   int min_camera_pixels = 1;
   // Sub-pixel camera position of each projector pixel from its neighbours
   // within this many projector pixels (a (2r+1)^2 window; 0 = the centroid
-  // of its own camera pixels alone). See Triangulate.
+  // of its own camera pixels alone; at most 5). See Triangulate.
   int subpixel_window = 1;
   std::string Check() const;
 };
