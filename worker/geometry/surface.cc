@@ -127,8 +127,8 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   // they chase the noise. (A plane's residual, as before, counts the
   // surface's bending as noise: 0.35 mm on the starfruit, whose points are
   // good to 0.1 mm; the weights then let the two faces of a box's edge mix.)
-  // (Near neighbours count more, below and here: a bilateral fit; on a ledge
-  // narrower than the neighbourhood the walls beyond it fade out.)
+  // Near neighbours count more, here and below (a bilateral fit: on a ledge
+  // narrower than the neighbourhood the walls beyond it fade out).
   const double reach = options.crease_reach * spacing;
   const double inv2r2 = reach > 0 ? 1.0 / (2 * reach * reach) : 0.0;
   // A median needs no more than some thousands of samples: every stride-th
@@ -171,14 +171,15 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
     *support = total;
     return n;
   };
-  // The plane through the point that most neighbours lie on is chosen
-  // above; its normal is biased where the surface bends within the
-  // neighbourhood (the starfruit's ribs). Refit the heights over it, with the
-  // plane fit's own weights (the chosen face's neighbours), as a plane and
-  // as a quadric, and take the quadric's slope at the point where its
-  // bending terms are significant (an F test). Elsewhere the plane's: a
-  // quadric's slope is noisier, most in a one-sided neighbourhood by an edge,
-  // and bends towards the few neighbours of the other face there.
+  // The plane through the point that most neighbours lie on (chosen below)
+  // is biased where the surface bends within the neighbourhood (the
+  // starfruit's ribs). Refit the heights over it, with the plane fit's own
+  // weights (the chosen face's neighbours), as a plane and as a quadric, and
+  // take the quadric's slope at the point where its bending terms are
+  // significant (an F test). Elsewhere the refitted plane's (with a free
+  // offset, so the point's own noise does not tilt it): a quadric's slope is
+  // noisier, most in a one-sided neighbourhood by an edge, and bends towards
+  // the few neighbours of the other face there.
   auto unbend = [&](size_t i, std::span<const int> index, const Eigen::Vector3d& n) -> Eigen::Vector3d {
     const HeightFit fit = FitHeights(points, i, index, n, spacing, bilateral);
     if (!fit.ok) return n;

@@ -29,11 +29,12 @@ struct SurfaceOptions {
   double crease_reach = 2.0;
   // Where the surface bends within the neighbourhood, the chosen plane's
   // normal is refined by a quadric fitted with the same weights, when an F
-  // test finds its bending terms significant at this level (0 = planes
-  // only). 20 on the 1280x960 library: the starfruit 2.87 -> 2.35 deg, the
-  // robot 2.96 -> 2.53 (with the noise estimate that no longer counts
-  // bending as noise); 10 lets more crease points bend to the other face,
-  // 50 leaves the ribs planar.
+  // test finds its bending terms significant at this level, and by a plane
+  // refitted with the same weights elsewhere (0 = neither: the reweighted
+  // plane through the point). 20 on the 1280x960 library: the starfruit
+  // 2.87 -> 2.35 deg, the robot 2.96 -> 2.53 (with the noise estimate that
+  // no longer counts bending as noise); 10 lets more crease points bend to
+  // the other face, 50 leaves the ribs planar.
   double quadric_f = 20;
   // 0 = one per core.
   int threads = 0;
