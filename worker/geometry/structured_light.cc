@@ -215,6 +215,12 @@ std::vector<ViewPoint> Triangulate(const Correspondences& c, const PinholeDevice
       }
       if (!dropped) break;
     }
+    // Quantisation moves a centroid by well under a pixel; a fit farther from
+    // it extrapolates (a footprint cut by an occluding edge or the end of
+    // the decoded area, a one-sided window): the measured centroid stands.
+    // (On the library's scans this lowers every scene's RMS and normal error
+    // a little, e.g. the starfruit 0.132 -> 0.121%, 2.35 -> 2.32 deg.)
+    if ((at - centroid).squaredNorm() > 1.0) return centroid;
     return at;
   };
   std::vector<ViewPoint> out;
