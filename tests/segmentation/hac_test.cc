@@ -265,6 +265,68 @@ TEST(Hac, CompleteLinkageOnSparseGraphsMatchesReference) {
   EXPECT_GT(nontrivial, 40);
 }
 
+// Inputs dense enough for the n x n matrix and large enough for several
+// tiles of 64 x 64 pairs: complete linkage switches from the sparse graph to
+// the matrix part-way through the pair pass (the tiles finished by then are
+// mirrored at the switch), and average linkage writes a merge's values into
+// its row only (the columns are taken from the merged rows when a row is
+// next needed). Both give the reference's clusters, and bit for bit the
+// merges of the condensed triangle, which keeps one copy of every value.
+TEST(Hac, DenseMatrixPathsMatchTheCondensedTriangleAndTheReference) {
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> u(0, 1);
+  struct Shape {
+    int n, images;
+    bool reference;  // the O(n^3) reference is slow beyond a few hundred
+  };
+  int compared = 0;
+  for (const Shape shape : {Shape{200, 6, true}, Shape{700, 2, false}}) {
+    HacInput in;
+    in.num_regions = shape.n;
+    in.dims = 3 * shape.images;
+    const int centres = std::max(3, shape.n / 30);
+    std::vector<double> c(size_t(centres) * in.dims);
+    for (double& v : c) v = 0.1 + 0.8 * u(rng);
+    for (int r = 0; r < shape.n; ++r) {
+      const int k = static_cast<int>(rng() % centres);
+      for (int j = 0; j < in.dims; ++j) {
+        in.strips.push_back(std::clamp(c[size_t(k) * in.dims + j] + 0.4 * (u(rng) - 0.5), 0.0, 1.0));
+      }
+      in.sizes.push_back(1 + static_cast<double>(rng() % 20));
+    }
+    for (Linkage l : {Linkage::kComplete, Linkage::kAverage}) {
+      for (StripDistance d : {StripDistance::kSsd, StripDistance::kCosine}) {
+        for (double t : {0.9, 0.95}) {
+          HacOptions o;
+          o.linkage = l;
+          o.distance = d;
+          o.threshold = t;
+          const std::string what = std::to_string(shape.n) + "x" + std::to_string(in.dims) + " " + LinkageName(l) +
+                                   " " + StripDistanceName(d) + " t " + std::to_string(t);
+          const HacResult square = ClusterRegions(in, o);
+          o.max_matrix_bytes = uint64_t(shape.n) * (shape.n - 1) / 2 * sizeof(double);
+          const HacResult condensed = ClusterRegions(in, o);
+          ASSERT_TRUE(square.ok() && condensed.ok()) << what;
+          ASSERT_EQ(square.cluster_of_region, condensed.cluster_of_region) << what;
+          ASSERT_EQ(square.merges.size(), condensed.merges.size()) << what;
+          for (size_t m = 0; m < square.merges.size(); ++m) {
+            ASSERT_EQ(square.merges[m].a, condensed.merges[m].a) << what << " merge " << m;
+            ASSERT_EQ(square.merges[m].b, condensed.merges[m].b) << what << " merge " << m;
+            ASSERT_EQ(std::memcmp(&square.merges[m].distance, &condensed.merges[m].distance, sizeof(double)), 0)
+                << what << " merge " << m;
+          }
+          if (shape.reference) ASSERT_EQ(square.cluster_of_region, reference::Hac(in, o)) << what;
+          // Cut through the dendrogram, with many merges.
+          EXPECT_GT(square.merges.size(), size_t(shape.n) / 2) << what;
+          EXPECT_GT(square.num_clusters, 1u) << what;
+          ++compared;
+        }
+      }
+    }
+  }
+  EXPECT_EQ(compared, 16);
+}
+
 // The AVX2 kernels and the portable code give the same bits: the same
 // merges at the same distances, on sizes that exercise the 4-strip groups,
 // the 64-pair tiles and the remainders of 8-value runs (dims 3 to 300).

@@ -149,8 +149,10 @@ constexpr int kPairTile = 64;
 // gives a pointer instead of nullptr, the kernel stores the four values
 // there and the sink is not called (a matrix row: no round trip through
 // v, which measurably stalled the pass on short strips). Tiles of 64 x 64
-// pairs keep both tiles' strips in L2. The loop is compiled once per
-// instruction set, so that the kernel and the sink are inlined into it.
+// pairs keep both tiles' strips in L2; tile_done(i0, i1, j0, j1) follows
+// each tile's pairs (i in [i0, i1), j in [j0, j1), j > i), while they are
+// in cache. The loop is compiled once per instruction set, so that the
+// kernel and the sink are inlined into it.
 #define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                   \
   constexpr int kTile = kPairTile;                                         \
   alignas(32) double v[4];                                                 \
@@ -169,32 +171,36 @@ constexpr int kPairTile = 64;
           sink(i, g, v);                                                   \
         }                                                                  \
       }                                                                    \
+      tile_done(i0, i1, j0, j1);                                           \
     }                                                                      \
   }
 
-template <PairValue kind, class Target, class Sink>
+template <PairValue kind, class Target, class Sink, class TileDone>
 __attribute__((target("avx2"))) void UpperPairsAvx2(const double* rows, const double* y4, int count, int d,
-                                                     double images, Target& target, Sink& sink) {
+                                                     double images, Target& target, Sink& sink,
+                                                     TileDone& tile_done) {
   MATSCAN_UPPER_PAIRS_LOOP(FourPairsAvx2)
 }
 
-template <PairValue kind, class Target, class Sink>
+template <PairValue kind, class Target, class Sink, class TileDone>
 void UpperPairsScalar(const double* rows, const double* y4, int count, int d, double images, Target& target,
-                      Sink& sink) {
+                      Sink& sink, TileDone& tile_done) {
   MATSCAN_UPPER_PAIRS_LOOP(FourPairsScalar)
 }
 #undef MATSCAN_UPPER_PAIRS_LOOP
 
-template <PairValue kind, class Target, class Sink>
-void ForUpperPairs(const double* rows, int count, int d, double images, Target&& target, Sink&& sink) {
+template <PairValue kind, class Target, class Sink, class TileDone>
+void ForUpperPairs(const double* rows, int count, int d, double images, Target&& target, Sink&& sink,
+                   TileDone&& tile_done) {
   const std::vector<double> y4 = Interleave(rows, count, d);
-  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, target, sink);
-  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, target, sink);
+  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, target, sink, tile_done);
+  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, target, sink, tile_done);
 }
 
 // Uninitialised doubles on 2 MB boundaries with transparent huge pages: a
-// merge writes one matrix column, a page per entry with 4 KB pages. With
-// !huge, 4 KB pages: see start_filling in RunReducible for when.
+// merge that writes a matrix column (centroid, complete linkage) writes a
+// page per entry with 4 KB pages. With !huge, 4 KB pages: see RunReducible
+// for when.
 class MatrixBuffer {
  public:
   explicit MatrixBuffer(size_t count, bool huge = true) {
@@ -215,7 +221,7 @@ class MatrixBuffer {
   MatrixBuffer(const MatrixBuffer&) = delete;
   MatrixBuffer& operator=(const MatrixBuffer&) = delete;
   double& operator[](size_t i) { return p_[i]; }
-  double operator[](size_t i) const { return p_[i]; }
+  const double& operator[](size_t i) const { return p_[i]; }
 
  private:
   double* p_ = nullptr;
@@ -228,7 +234,7 @@ class Condensed {
   double get(size_t i, size_t j) const { return v_[Index(i, j)]; }
   void set(size_t i, size_t j, double x) { v_[Index(i, j)] = x; }
   void SetUpper(size_t i, size_t j, double x) { v_[Index(i, j)] = x; }
-  void Symmetrize() {}
+  void MirrorTile(size_t, size_t, size_t, size_t) {}
 
  private:
   size_t Index(size_t i, size_t j) const {  // i != j
@@ -249,18 +255,24 @@ class Square {
   double get(size_t i, size_t j) const { return v_[i * n_ + j]; }
   void set(size_t i, size_t j, double x) { v_[i * n_ + j] = x, v_[j * n_ + i] = x; }
   double* row(size_t i) { return &v_[i * n_]; }
-  // Filling: the upper triangle, then the lower one from it in tiles (not
-  // one strided write per entry), and +inf on the diagonal, so that a row's
-  // minimum is over the other clusters.
+  const double* row(size_t i) const { return &v_[i * n_]; }
+  // Filling: the upper triangle, and the lower one from it a tile at a
+  // time (MirrorTile: rows [i0, i1), columns [j0, j1), j0 >= i0), while
+  // the tile is in cache, not one strided write per entry; +inf on the
+  // diagonal, so that a row's minimum is over the other clusters.
   void SetUpper(size_t i, size_t j, double x) { v_[i * n_ + j] = x; }
+  void MirrorTile(size_t i0, size_t i1, size_t j0, size_t j1) {
+    for (size_t j = j0; j < j1; ++j) {
+      double* out = &v_[j * n_];
+      const double* in = &v_[j];
+      for (size_t i = i0; i < std::min(i1, j); ++i) out[i] = in[i * n_];
+      if (j < i1) out[j] = HUGE_VAL;
+    }
+  }
   void Symmetrize() {
-    for (size_t i = 0; i < n_; ++i) v_[i * n_ + i] = HUGE_VAL;
-    constexpr size_t kTile = 64;
-    for (size_t i0 = 0; i0 < n_; i0 += kTile) {
-      for (size_t j0 = i0; j0 < n_; j0 += kTile) {
-        for (size_t i = i0; i < std::min(n_, i0 + kTile); ++i) {
-          for (size_t j = std::max(j0, i + 1); j < std::min(n_, j0 + kTile); ++j) v_[j * n_ + i] = v_[i * n_ + j];
-        }
+    for (size_t i0 = 0; i0 < n_; i0 += kPairTile) {
+      for (size_t j0 = i0; j0 < n_; j0 += kPairTile) {
+        MirrorTile(i0, std::min(n_, i0 + kPairTile), j0, std::min(n_, j0 + kPairTile));
       }
     }
   }
@@ -285,14 +297,14 @@ void FillMatrix(const double* rows, int count, int d, double images, PairValue k
       if (j > i && j < count) m.SetUpper(i, j, v[p]);
     }
   };
+  auto tile_done = [&](int i0, int i1, int j0, int j1) { m.MirrorTile(i0, i1, j0, j1); };
   switch (kind) {
-    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, target, sink); break;
+    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, target, sink, tile_done); break;
     case PairValue::kOneMinusDot:
-      ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, target, sink);
+      ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, target, sink, tile_done);
       break;
-    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, target, sink); break;
+    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, target, sink, tile_done); break;
   }
-  m.Symmetrize();
 }
 
 // A binary min-heap of indices keyed by key[i], ties to the lower index,
@@ -543,32 +555,24 @@ double MaskedArgMin(const double* row, const double* penalty, size_t count, uint
   return best;
 }
 
-// Appends to `found`, ascending, every z < count with row[z] + seen[z] <=
-// t_d (seen: 0, or +inf for regions already found), and marks them seen.
-__attribute__((target("avx2"))) void TakeNearUnseenAvx2(const double* row, double* seen, size_t count, double t_d,
-                                                       std::vector<uint32_t>& found) {
+// Bit z of the result: whether row[z] <= t_d, z < count <= 64.
+__attribute__((target("avx2"))) uint64_t NearMaskAvx2(const double* row, int count, double t_d) {
   const __m256d t = _mm256_set1_pd(t_d);
-  size_t z = 0;
+  uint64_t mask = 0;
+  int z = 0;
   for (; z + 4 <= count; z += 4) {
-    const __m256d v = _mm256_add_pd(_mm256_loadu_pd(row + z), _mm256_loadu_pd(seen + z));
-    int mask = _mm256_movemask_pd(_mm256_cmp_pd(v, t, _CMP_LE_OQ));
-    while (mask) {
-      const int p = __builtin_ctz(mask);
-      mask &= mask - 1;
-      found.push_back(static_cast<uint32_t>(z + p));
-      seen[z + p] = HUGE_VAL;
-    }
+    const uint64_t m = _mm256_movemask_pd(_mm256_cmp_pd(_mm256_loadu_pd(row + z), t, _CMP_LE_OQ));
+    mask |= m << z;
   }
-  for (; z < count; ++z) {
-    if (row[z] + seen[z] <= t_d) found.push_back(static_cast<uint32_t>(z)), seen[z] = HUGE_VAL;
-  }
+  for (; z < count; ++z) mask |= uint64_t{row[z] <= t_d} << z;
+  return mask;
 }
 
-void TakeNearUnseen(const double* row, double* seen, size_t count, double t_d, std::vector<uint32_t>& found) {
-  if (UseAvx2()) return TakeNearUnseenAvx2(row, seen, count, t_d, found);
-  for (size_t z = 0; z < count; ++z) {
-    if (row[z] + seen[z] <= t_d) found.push_back(static_cast<uint32_t>(z)), seen[z] = HUGE_VAL;
-  }
+uint64_t NearMask(const double* row, int count, double t_d) {
+  if (UseAvx2()) return NearMaskAvx2(row, count, t_d);
+  uint64_t mask = 0;
+  for (int z = 0; z < count; ++z) mask |= uint64_t{row[z] <= t_d} << z;
+  return mask;
 }
 
 // Complete and average linkage: the nearest-neighbour chain (Murtagh 1983;
@@ -617,10 +621,36 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     position[last] = position[x];
     active.pop_back();
   };
+  // Average linkage on the square matrix writes a merge's new values into
+  // the merged slot's row only, not its column (a cache miss per entry).
+  // The value of a pair is then in the row of whichever of its two slots
+  // was made whole last: whole_at[x] is the number of merges made when row
+  // x was last whole. Before a row is scanned or merged, Refresh makes it
+  // whole again, taking from their own rows the values of the slots merged
+  // since (each once, the active ones only): a row read once per merge
+  // after its last refresh, not written at every merge.
+  constexpr bool kSquare = std::is_same_v<Matrix, Square>;
+  const bool lazy = kSquare && linkage == Linkage::kAverage;
+  std::vector<uint32_t> whole_at, merged_at, merged_slot;  // merged_slot[t]: the slot merge t wrote
+  if (lazy) whole_at.assign(count, 0), merged_at.assign(count, 0);
+  auto refresh = [&](uint32_t x) {
+    if constexpr (kSquare) {
+      if (!lazy) return;
+      double* row = m.row(x);
+      const uint32_t made = static_cast<uint32_t>(merged_slot.size());
+      for (uint32_t t = whole_at[x]; t < made; ++t) {
+        const uint32_t y = merged_slot[t];
+        // Only the last merge into y counts; inactive slots are not read.
+        if (merged_at[y] == t + 1 && penalty[y] == 0) row[y] = m.row(y)[x];
+      }
+      whole_at[x] = made;
+    }
+  };
   std::vector<uint32_t> chain;
   while (active.size() > 1) {
     if (chain.empty()) chain.push_back(active.back());
     const uint32_t x = chain.back();
+    refresh(x);
     // Nearest active neighbour of x; the chain's previous cluster wins ties
     // (so the chain cannot cycle), the others go to the first found.
     const bool has_prev = chain.size() >= 2;
@@ -654,9 +684,22 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     // x and prev are each other's nearest: merge them into the lower slot.
     chain.resize(chain.size() - 2);
     const uint32_t s = std::min(x, prev), r = std::max(x, prev);
+    refresh(prev);  // scanned before the chain's last merge, maybe
     deactivate(r);
     const double ss = size[s], sr = size[r], total = ss + sr;
-    if (linkage == Linkage::kComplete) {
+    if (lazy) {
+      if constexpr (kSquare) {
+        double* rs = m.row(s);
+        const double* rr = m.row(r);
+        for (const uint32_t k : active) {
+          if (k == s) continue;
+          const double ds = rs[k], dr = rr[k];
+          rs[k] = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
+        }
+        merged_slot.push_back(s);
+        merged_at[s] = whole_at[s] = static_cast<uint32_t>(merged_slot.size());
+      }
+    } else if (linkage == Linkage::kComplete) {
       // Beyond t_d a value only has to stay beyond t_d (it can never be a
       // merge): then the maximum need not be written.
       for (const uint32_t k : active) {
@@ -664,22 +707,6 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
         const double ds = m.get(s, k), dr = m.get(r, k);
         if (ds > t_d || ds >= dr) continue;
         m.set(s, k, dr);
-      }
-    } else if constexpr (std::is_same_v<Matrix, Square>) {
-      double* rs = m.row(s);
-      const double* rr = m.row(r);
-      const size_t stride = count;
-      double* column = rs - size_t(s) * stride + s;  // column s: row k at k * stride
-      const size_t na = active.size();
-      for (size_t q = 0; q < na; ++q) {
-        const uint32_t k = active[q];
-        // The column writes miss the cache, one line each: ask for lines ahead.
-        if (q + 16 < na) __builtin_prefetch(column + active[q + 16] * stride, 1);
-        if (k == s) continue;
-        const double ds = rs[k], dr = rr[k];
-        const double v = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
-        rs[k] = v;
-        column[k * stride] = v;
       }
     } else {
       for (const uint32_t k : active) {
@@ -887,6 +914,25 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     const uint32_t a = group_of(i), b = group_of(j);
     if (a != b) group[std::max(a, b)] = std::min(a, b);
   };
+  // Joins the pairs within t_d of a tile of the matrix's upper triangle.
+  auto join_tile = [&](const Square& m, int i0, int i1, int j0, int j1) {
+    for (int i = i0; i < i1; ++i) {
+      const int jb = std::max(j0, i + 1);
+      if (jb >= j1) continue;
+      uint64_t near = NearMask(m.row(i) + jb, j1 - jb, t_d);
+      if (!near) continue;
+      uint32_t root = group_of(i);
+      do {
+        const uint32_t j = jb + __builtin_ctzll(near);
+        near &= near - 1;
+        if (group[j] == root) continue;
+        const uint32_t b = group_of(j);
+        if (b == root) continue;
+        group[std::max(root, b)] = std::min(root, b);
+        root = std::min(root, b);
+      } while (near);
+    }
+  };
   // What the pass does with each group of four pairs:
   //  kCollect  complete linkage: keep the pairs within t_d for
   //            SparseCompleteChain, while they are at most a tenth of all
@@ -896,7 +942,8 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   //            pass goes on in kFill (the pairs beyond t_d seen so far are
   //            +inf there: for complete linkage a value beyond t_d only has
   //            to stay beyond it) or, if the matrix does not fit, kJoin.
-  //  kFill     store the pair in the n x n matrix (components found after).
+  //  kFill     store the pair in the n x n matrix, a finished tile mirrored
+  //            into the lower triangle and its pairs within t_d joined.
   //  kJoin     only join the components (each gets its own matrix later).
   enum class Mode { kCollect, kFill, kJoin };
   const bool square_fits = fits_square(uint64_t(n));
@@ -909,25 +956,39 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   // pass has begun (i's tile of rows and those before) is +inf but for the
   // kept pairs; the other rows the pass fills whole.
   //
-  // Complete linkage writes few column entries (only those within t_d that
-  // grow), so it gains little from huge pages, and a large matrix of fresh
-  // huge pages was measured to cost more to fault in than 4 KB pages here:
-  // on the shared VM, 800 MB of huge pages took 0.1 s when the memory had
-  // just been used and 0.6-1.1 s when it had not (as in a one-shot CLI run
-  // or the benchmark), 4 KB pages 0.3 s either way. 10000 x 18 SSD in the
-  // benchmark: 2.0-2.1 s -> 1.6 s. Below 512 MB huge pages were faster.
-  auto start_filling = [&](int i) {
-    const bool huge = uint64_t(n) * n * sizeof(double) < (uint64_t{512} << 20);
+  // Pages: the merges write few matrix columns (complete linkage only the
+  // entries within t_d that grow, average linkage none: see NnChain), so
+  // they gain little from huge pages, and a large matrix of fresh huge
+  // pages was measured to cost more to fault in than 4 KB pages here: on
+  // the shared VM, 800 MB of huge pages took 0.1 s when the memory had just
+  // been used and 0.6-1.1 s when it had not (as in a one-shot CLI run or
+  // the benchmark), 4 KB pages 0.3 s either way. 10000 x 18 SSD: complete
+  // 2.0-2.1 s -> 1.6 s, average 2.2 s -> 1.8 s. Below 512 MB huge pages
+  // were faster (3000 x 18 average SSD: 0.11 s, 0.13 s on 4 KB pages).
+  const bool huge = uint64_t(n) * n * sizeof(double) < (uint64_t{512} << 20);
+  auto finish_tile = [&](int i0, int i1, int j0, int j1) {
+    all->MirrorTile(i0, i1, j0, j1);
+    join_tile(*all, i0, i1, j0, j1);
+  };
+  auto start_filling = [&](int i, int j) {
     all = std::make_unique<Square>(n, huge);
-    const int begun = std::min(n, (i / kPairTile + 1) * kPairTile);
+    const int ti = i / kPairTile * kPairTile, tj = j / kPairTile * kPairTile;
+    const int begun = std::min(n, ti + kPairTile);
     for (int r = 0; r < begun; ++r) std::fill_n(all->row(r) + r + 1, n - r - 1, HUGE_VAL);
     edges.ForEach([&](const Edge& e) { all->SetUpper(e.i, e.j, e.v); });
+    // The tiles the pass has finished: those of the rows before i's tile,
+    // and those of i's tile before j's.
+    for (int a = 0; a < ti + kPairTile; a += kPairTile) {
+      for (int b = a; b < (a < ti ? n : tj); b += kPairTile) {
+        finish_tile(a, std::min(n, a + kPairTile), b, std::min(n, b + kPairTile));
+      }
+    }
   };
   // The graph's density is judged early, on the pairs seen so far (at
   // least the first tile of rows), not only at the limit.
   uint64_t seen_pairs = 0;
   const uint64_t sample = std::max<uint64_t>(uint64_t(kPairTile) * n, uint64_t(n) * (n - 1) / 2 / 64);
-  if (mode == Mode::kFill) all = std::make_unique<Square>(n);
+  if (mode == Mode::kFill) all = std::make_unique<Square>(n, huge);
   auto target = [&](int i, int j0) MATSCAN_SINK -> double* {
     // kFill: all four in the upper triangle go straight to the matrix.
     return mode == Mode::kFill && j0 > i && j0 + 3 < n ? all->row(i) + j0 : nullptr;
@@ -954,7 +1015,7 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
       edges.Push(i, j, v[p]);
       if (edges.size() > sparse_limit || (seen_pairs >= sample && edges.size() * 10 > seen_pairs)) {
         if (square_fits) {
-          start_filling(i);
+          start_filling(i, j);
           mode = Mode::kFill;
           // The rest of this group (the current pair included) is stored again
           // below: the same values.
@@ -972,31 +1033,13 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
       }
     }
   };
-  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, target, pass);
-  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, target, pass);
+  auto tile_done = [&](int i0, int i1, int j0, int j1) {
+    if (mode == Mode::kFill) finish_tile(i0, i1, j0, j1);
+  };
+  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, target, pass, tile_done);
+  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, target, pass, tile_done);
   const bool sparse = mode == Mode::kCollect;
   const bool one_pass = mode == Mode::kFill;
-  if (one_pass) {
-    Square& m = *all;
-    m.Symmetrize();
-    // The components by search over the matrix rows: each row is read once,
-    // and only a region's discovery branches (a vectorised scan skips the
-    // rest), where joining every pair within t_d would branch on each.
-    std::vector<double> seen(n, 0.0);  // +inf once a region is in a component
-    std::vector<uint32_t> stack;
-    for (int x = 0; x < n; ++x) {
-      if (seen[x] != 0) continue;
-      seen[x] = HUGE_VAL;
-      stack.assign(1, x);
-      while (!stack.empty()) {
-        const uint32_t y = stack.back();
-        stack.pop_back();
-        group[y] = x;  // the component's lowest region
-        TakeNearUnseen(m.row(y), seen.data(), n, t_d, stack);
-      }
-    }
-  }
-
   // The components, each its regions in ascending order (none when the
   // sparse path clusters all regions at once).
   std::vector<std::vector<uint32_t>> groups;
