@@ -197,13 +197,13 @@ void ForUpperPairs(const double* rows, int count, int d, double images, Target&&
   else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, target, sink, tile_done);
 }
 
-// Uninitialised doubles on 2 MB boundaries with transparent huge pages: a
-// merge that writes a matrix column (centroid, complete linkage) writes a
-// page per entry with 4 KB pages. With !huge, 4 KB pages: see RunReducible
-// for when.
+// Uninitialised doubles, on 4 KB pages or with `huge` on 2 MB boundaries
+// with transparent huge pages: a merge that writes a whole matrix column
+// (centroid linkage) writes a page per entry with 4 KB pages. The others
+// take 4 KB pages: see RunReducible.
 class MatrixBuffer {
  public:
-  explicit MatrixBuffer(size_t count, bool huge = true) {
+  explicit MatrixBuffer(size_t count, bool huge = false) {
     constexpr size_t kHuge = size_t{2} << 20;
     const size_t bytes = std::max<size_t>(count, 1) * sizeof(double);
     if (bytes < kHuge) {
@@ -251,7 +251,7 @@ class Condensed {
 // strided. Used while it fits the memory budget.
 class Square {
  public:
-  explicit Square(size_t n, bool huge = true) : n_(n), v_(n * n, huge) {}
+  explicit Square(size_t n, bool huge = false) : n_(n), v_(n * n, huge) {}
   double get(size_t i, size_t j) const { return v_[i * n_ + j]; }
   void set(size_t i, size_t j, double x) { v_[i * n_ + j] = x, v_[j * n_ + i] = x; }
   double* row(size_t i) { return &v_[i * n_]; }
@@ -958,20 +958,21 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   //
   // Pages: the merges write few matrix columns (complete linkage only the
   // entries within t_d that grow, average linkage none: see NnChain), so
-  // they gain little from huge pages, and a large matrix of fresh huge
-  // pages was measured to cost more to fault in than 4 KB pages here: on
-  // the shared VM, 800 MB of huge pages took 0.1 s when the memory had just
-  // been used and 0.6-1.1 s when it had not (as in a one-shot CLI run or
-  // the benchmark), 4 KB pages 0.3 s either way. 10000 x 18 SSD: complete
-  // 2.0-2.1 s -> 1.6 s, average 2.2 s -> 1.8 s. Below 512 MB huge pages
-  // were faster (3000 x 18 average SSD: 0.11 s, 0.13 s on 4 KB pages).
-  const bool huge = uint64_t(n) * n * sizeof(double) < (uint64_t{512} << 20);
+  // the matrices here take 4 KB pages. Fresh huge pages were measured to
+  // cost far more to fault in here: on the shared VM, 800 MB of huge pages
+  // took 0.1 s when the memory had just been used and 0.6-1.2 s when it
+  // had not (as in a one-shot CLI run or the benchmark: 0.9-1.5 ms/MB), 4 KB
+  // pages 0.3 s either way (0.35 ms/MB). 10000 x 18 SSD: complete 2.0-2.1 s
+  // -> 1.6 s, average 2.2 s -> 1.8 s; 3000 x 18 SSD in fresh processes:
+  // complete 0.13-0.17 s -> 0.12 s, average 0.18 s -> 0.14 s. (Reused huge
+  // pages are faster at 3000, 0.11 s against 0.13 s for average SSD, but a
+  // one-shot run never has them.)
   auto finish_tile = [&](int i0, int i1, int j0, int j1) {
     all->MirrorTile(i0, i1, j0, j1);
     join_tile(*all, i0, i1, j0, j1);
   };
   auto start_filling = [&](int i, int j) {
-    all = std::make_unique<Square>(n, huge);
+    all = std::make_unique<Square>(n);
     const int ti = i / kPairTile * kPairTile, tj = j / kPairTile * kPairTile;
     const int begun = std::min(n, ti + kPairTile);
     for (int r = 0; r < begun; ++r) std::fill_n(all->row(r) + r + 1, n - r - 1, HUGE_VAL);
@@ -988,7 +989,7 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   // least the first tile of rows), not only at the limit.
   uint64_t seen_pairs = 0;
   const uint64_t sample = std::max<uint64_t>(uint64_t(kPairTile) * n, uint64_t(n) * (n - 1) / 2 / 64);
-  if (mode == Mode::kFill) all = std::make_unique<Square>(n, huge);
+  if (mode == Mode::kFill) all = std::make_unique<Square>(n);
   auto target = [&](int i, int j0) MATSCAN_SINK -> double* {
     // kFill: all four in the upper triangle go straight to the matrix.
     return mode == Mode::kFill && j0 > i && j0 + 3 < n ? all->row(i) + j0 : nullptr;
@@ -1239,11 +1240,12 @@ HacResult ClusterRegions(const HacInput& in, const HacOptions& options) {
     RunReducible(in, options, &result, parent);
     return finish();
   }
-  // Centroid: the square matrix while it fits the budget (faster merges),
-  // else the condensed triangle.
+  // Centroid: the square matrix while it fits the budget (faster merges;
+  // on huge pages, as every merge writes a whole column), else the
+  // condensed triangle.
   const uint64_t square_bytes = uint64_t(n) * n * sizeof(double);
   if (square_bytes <= options.max_matrix_bytes && square_bytes <= (uint64_t{2} << 30)) {
-    Square m(n);
+    Square m(n, /*huge=*/true);
     RunCentroid(in, options, m, &result, parent);
   } else {
     Condensed m(n);
