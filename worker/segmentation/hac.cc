@@ -16,41 +16,32 @@
 namespace matscan::segmentation {
 namespace {
 
-// Sum of squared differences with eight independent partial sums, combined
-// in a fixed order. The file is built without FMA contraction, and the
-// vector kernels below do the same operations lane by lane, so every
-// distance has the same bits whichever code computes it.
-double SquaredDistance(const double* x, const double* y, int d) {
-  double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-  int k = 0;
-  for (; k + 8 <= d; k += 8) {
-    for (int l = 0; l < 8; ++l) {
-      const double t = x[k + l] - y[k + l];
-      acc[l] += t * t;
-    }
-  }
-  for (int l = 0; k < d; ++k, ++l) {
+// Sum of squared differences with four independent partial sums of fused
+// multiply-adds (std::fma: one rounding, whatever the CPU), combined in a
+// fixed order. The file is built without FMA contraction, and the vector
+// kernels below do the same operations lane by lane, so every distance has
+// the same bits whichever code computes it. Compiled also for CPUs with FMA,
+// where std::fma is one instruction.
+__attribute__((target_clones("fma", "default"))) double SquaredDistance(const double* x, const double* y, int d) {
+  double acc[4] = {0, 0, 0, 0};
+  for (int k = 0; k < d; ++k) {
     const double t = x[k] - y[k];
-    acc[l] += t * t;
+    acc[k % 4] = std::fma(t, t, acc[k % 4]);
   }
-  return ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+  return (acc[0] + acc[1]) + (acc[2] + acc[3]);
 }
 
-double Dot(const double* x, const double* y, int d) {
-  double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-  int k = 0;
-  for (; k + 8 <= d; k += 8) {
-    for (int l = 0; l < 8; ++l) acc[l] += x[k + l] * y[k + l];
-  }
-  for (int l = 0; k < d; ++k, ++l) acc[l] += x[k] * y[k];
-  return ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+__attribute__((target_clones("fma", "default"))) double Dot(const double* x, const double* y, int d) {
+  double acc[4] = {0, 0, 0, 0};
+  for (int k = 0; k < d; ++k) acc[k % 4] = std::fma(x[k], y[k], acc[k % 4]);
+  return (acc[0] + acc[1]) + (acc[2] + acc[3]);
 }
 
-// Whether to run the AVX2 kernels: where the CPU has AVX2, unless a test
-// asked for the portable code (SetHacPortableKernelsForTesting).
+// Whether to run the AVX2 kernels (with FMA): where the CPU has both,
+// unless a test asked for the portable code (SetHacPortableKernelsForTesting).
 bool g_portable_kernels = false;
 bool UseAvx2() {
-  static const bool has_avx2 = __builtin_cpu_supports("avx2");
+  static const bool has_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
   return has_avx2 && !g_portable_kernels;
 }
 
@@ -74,66 +65,66 @@ std::vector<double> Interleave(const double* rows, int count, int d) {
   return out;
 }
 
-// The value of pairs (x, y_p), p = 0..3, y4 a group from Interleave: lane
-// p repeats SquaredDistance(x, y_p) or Dot(x, y_p) operation for operation.
-template <PairValue kind>
-__attribute__((target("avx2"), always_inline)) inline void Step(const double* x, const double* y4, int k,
-                                                               __m256d& acc) {
-  const __m256d xv = _mm256_broadcast_sd(x + k);
+// Step k of the pairs (x_r, y_p), r < kRows, p = 0..3, y4 a group from
+// Interleave: lane p of acc[r] repeats step k of SquaredDistance(x_r, y_p)
+// or Dot(x_r, y_p). Two strips x share each load of y4: with one, the loads
+// (not the arithmetic) bounded the kernel.
+template <PairValue kind, int kRows>
+__attribute__((target("avx2,fma"), always_inline)) inline void Step(const double* const* x, const double* y4, int k,
+                                                                   __m256d* acc) {
   const __m256d yv = _mm256_loadu_pd(y4 + 4 * size_t(k));
-  if constexpr (kind == PairValue::kSsd) {
-    const __m256d t = _mm256_sub_pd(xv, yv);
-    acc = _mm256_add_pd(acc, _mm256_mul_pd(t, t));
-  } else {
-    acc = _mm256_add_pd(acc, _mm256_mul_pd(xv, yv));
-  }
-}
-
-template <PairValue kind>
-__attribute__((target("avx2"), always_inline)) inline void FourPairsAvx2(const double* x, const double* y4, int d, double images,
-                                                    double* out) {
-  __m256d a0 = _mm256_setzero_pd(), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
-  int k = 0;
-  for (; k + 8 <= d; k += 8) {
-    Step<kind>(x, y4, k, a0);
-    Step<kind>(x, y4, k + 1, a1);
-    Step<kind>(x, y4, k + 2, a2);
-    Step<kind>(x, y4, k + 3, a3);
-    Step<kind>(x, y4, k + 4, a4);
-    Step<kind>(x, y4, k + 5, a5);
-    Step<kind>(x, y4, k + 6, a6);
-    Step<kind>(x, y4, k + 7, a7);
-  }
-  // The remainder goes to the first partial sums, as in SquaredDistance.
-  if (k < d) Step<kind>(x, y4, k, a0);
-  if (k + 1 < d) Step<kind>(x, y4, k + 1, a1);
-  if (k + 2 < d) Step<kind>(x, y4, k + 2, a2);
-  if (k + 3 < d) Step<kind>(x, y4, k + 3, a3);
-  if (k + 4 < d) Step<kind>(x, y4, k + 4, a4);
-  if (k + 5 < d) Step<kind>(x, y4, k + 5, a5);
-  if (k + 6 < d) Step<kind>(x, y4, k + 6, a6);
-  __m256d r = _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(a0, a1), _mm256_add_pd(a2, a3)),
-                            _mm256_add_pd(_mm256_add_pd(a4, a5), _mm256_add_pd(a6, a7)));
-  if constexpr (kind == PairValue::kSsd) r = _mm256_div_pd(r, _mm256_set1_pd(images));
-  if constexpr (kind == PairValue::kOneMinusDot) r = _mm256_sub_pd(_mm256_set1_pd(1.0), r);
-  _mm256_storeu_pd(out, r);
-}
-
-template <PairValue kind>
-void FourPairsScalar(const double* x, const double* y4, int d, double images, double* out) {
-  for (int p = 0; p < 4; ++p) {
-    double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-    for (int k = 0; k < d; ++k) {
-      const double y = y4[4 * size_t(k) + p];
-      if constexpr (kind == PairValue::kSsd) {
-        const double t = x[k] - y;
-        acc[k % 8] += t * t;
-      } else {
-        acc[k % 8] += x[k] * y;
-      }
+  for (int r = 0; r < kRows; ++r) {
+    const __m256d xv = _mm256_broadcast_sd(x[r] + k);
+    if constexpr (kind == PairValue::kSsd) {
+      const __m256d t = _mm256_sub_pd(xv, yv);
+      acc[r] = _mm256_fmadd_pd(t, t, acc[r]);
+    } else {
+      acc[r] = _mm256_fmadd_pd(xv, yv, acc[r]);
     }
-    const double r = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
-    out[p] = kind == PairValue::kSsd ? r / images : kind == PairValue::kOneMinusDot ? 1.0 - r : r;
+  }
+}
+
+// The values of pairs (x[r], y_p) into out[r][p], r < kRows (1 or 2).
+template <PairValue kind, int kRows>
+__attribute__((target("avx2,fma"), always_inline)) inline void PairsAvx2(const double* const* x, const double* y4,
+                                                                        int d, double images, double* const* out) {
+  __m256d a0[kRows], a1[kRows], a2[kRows], a3[kRows];
+  for (int r = 0; r < kRows; ++r) a0[r] = a1[r] = a2[r] = a3[r] = _mm256_setzero_pd();
+  int k = 0;
+  for (; k + 4 <= d; k += 4) {
+    Step<kind, kRows>(x, y4, k, a0);
+    Step<kind, kRows>(x, y4, k + 1, a1);
+    Step<kind, kRows>(x, y4, k + 2, a2);
+    Step<kind, kRows>(x, y4, k + 3, a3);
+  }
+  if (k < d) Step<kind, kRows>(x, y4, k, a0);
+  if (k + 1 < d) Step<kind, kRows>(x, y4, k + 1, a1);
+  if (k + 2 < d) Step<kind, kRows>(x, y4, k + 2, a2);
+  for (int r = 0; r < kRows; ++r) {
+    __m256d v = _mm256_add_pd(_mm256_add_pd(a0[r], a1[r]), _mm256_add_pd(a2[r], a3[r]));
+    if constexpr (kind == PairValue::kSsd) v = _mm256_div_pd(v, _mm256_set1_pd(images));
+    if constexpr (kind == PairValue::kOneMinusDot) v = _mm256_sub_pd(_mm256_set1_pd(1.0), v);
+    _mm256_storeu_pd(out[r], v);
+  }
+}
+
+template <PairValue kind, int kRows>
+void PairsScalar(const double* const* x, const double* y4, int d, double images, double* const* out) {
+  for (int r = 0; r < kRows; ++r) {
+    for (int p = 0; p < 4; ++p) {
+      double acc[4] = {0, 0, 0, 0};
+      for (int k = 0; k < d; ++k) {
+        const double y = y4[4 * size_t(k) + p];
+        if constexpr (kind == PairValue::kSsd) {
+          const double t = x[r][k] - y;
+          acc[k % 4] = std::fma(t, t, acc[k % 4]);
+        } else {
+          acc[k % 4] = std::fma(x[r][k], y, acc[k % 4]);
+        }
+      }
+      const double v = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+      out[r][p] = kind == PairValue::kSsd ? v / images : kind == PairValue::kOneMinusDot ? 1.0 - v : v;
+    }
   }
 }
 
@@ -148,46 +139,64 @@ constexpr int kPairTile = 64;
 // with j0 + p <= i or j0 + p >= count are to be ignored. Where target(i, j0)
 // gives a pointer instead of nullptr, the kernel stores the four values
 // there and the sink is not called (a matrix row: no round trip through
-// v, which measurably stalled the pass on short strips). Tiles of 64 x 64
-// pairs keep both tiles' strips in L2; tile_done(i0, i1, j0, j1) follows
+// v, which measurably stalled the pass on short strips). Rows go through
+// the kernel two at a time, sharing its loads of the four strips. Tiles of
+// 64 x 64 pairs keep both tiles' strips in L2; tile_done(i0, i1, j0, j1) follows
 // each tile's pairs (i in [i0, i1), j in [j0, j1), j > i), while they are
 // in cache. The loop is compiled once per instruction set, so that the
 // kernel and the sink are inlined into it.
-#define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                   \
-  constexpr int kTile = kPairTile;                                         \
-  alignas(32) double v[4];                                                 \
-  for (int i0 = 0; i0 < count; i0 += kTile) {                              \
-    const int i1 = std::min(count, i0 + kTile);                            \
-    for (int j0 = i0; j0 < count; j0 += kTile) {                           \
-      const int j1 = std::min(count, j0 + kTile);                          \
-      for (int i = i0; i < i1; ++i) {                                      \
-        const double* x = rows + size_t(i) * d;                            \
-        for (int g = std::max(j0, i + 1) / 4 * 4; g < j1; g += 4) {        \
-          if (double* const t = target(i, g)) {                            \
-            KERNEL<kind>(x, y4 + size_t(g) * d, d, images, t);             \
-            continue;                                                      \
-          }                                                                \
-          KERNEL<kind>(x, y4 + size_t(g) * d, d, images, v);               \
-          sink(i, g, v);                                                   \
-        }                                                                  \
-      }                                                                    \
-      tile_done(i0, i1, j0, j1);                                           \
-    }                                                                      \
+// Group g of rows i..i+ROWS-1: to their matrix rows or through v[r] to the
+// sink (a macro, not a lambda: a lambda would not get the AVX2 target).
+#define MATSCAN_PAIR_GROUP(KERNEL, ROWS, x, i, g)                                         \
+  {                                                                                        \
+    double* out[ROWS];                                                                     \
+    for (int r = 0; r < ROWS; ++r) {                                                       \
+      double* const t = target(i + r, g);                                                  \
+      out[r] = t ? t : v[r];                                                               \
+    }                                                                                      \
+    KERNEL<kind, ROWS>(x, y4 + size_t(g) * d, d, images, out);                             \
+    for (int r = 0; r < ROWS; ++r) {                                                       \
+      if (out[r] == v[r]) sink(i + r, g, v[r]);                                            \
+    }                                                                                      \
+  }
+#define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                                   \
+  constexpr int kTile = kPairTile;                                                         \
+  alignas(32) double v[2][4];                                                              \
+  for (int i0 = 0; i0 < count; i0 += kTile) {                                              \
+    const int i1 = std::min(count, i0 + kTile);                                            \
+    for (int j0 = i0; j0 < count; j0 += kTile) {                                           \
+      const int j1 = std::min(count, j0 + kTile);                                          \
+      int i = i0;                                                                          \
+      for (; i + 1 < i1; i += 2) { /* rows i and i + 1 together */                         \
+        const double* x[2] = {rows + size_t(i) * d, rows + size_t(i + 1) * d};             \
+        const int g0 = std::max(j0, i + 1) / 4 * 4, g1 = std::max(j0, i + 2) / 4 * 4;      \
+        if (g0 < g1 && g0 < j1) MATSCAN_PAIR_GROUP(KERNEL, 1, x, i, g0) /* row i only */   \
+        for (int g = g1; g < j1; g += 4) MATSCAN_PAIR_GROUP(KERNEL, 2, x, i, g)            \
+      }                                                                                    \
+      for (; i < i1; ++i) {                                                                \
+        const double* x[1] = {rows + size_t(i) * d};                                       \
+        for (int g = std::max(j0, i + 1) / 4 * 4; g < j1; g += 4) {                        \
+          MATSCAN_PAIR_GROUP(KERNEL, 1, x, i, g)                                           \
+        }                                                                                  \
+      }                                                                                    \
+      tile_done(i0, i1, j0, j1);                                                           \
+    }                                                                                      \
   }
 
 template <PairValue kind, class Target, class Sink, class TileDone>
-__attribute__((target("avx2"))) void UpperPairsAvx2(const double* rows, const double* y4, int count, int d,
+__attribute__((target("avx2,fma"))) void UpperPairsAvx2(const double* rows, const double* y4, int count, int d,
                                                      double images, Target& target, Sink& sink,
                                                      TileDone& tile_done) {
-  MATSCAN_UPPER_PAIRS_LOOP(FourPairsAvx2)
+  MATSCAN_UPPER_PAIRS_LOOP(PairsAvx2)
 }
 
 template <PairValue kind, class Target, class Sink, class TileDone>
 void UpperPairsScalar(const double* rows, const double* y4, int count, int d, double images, Target& target,
                       Sink& sink, TileDone& tile_done) {
-  MATSCAN_UPPER_PAIRS_LOOP(FourPairsScalar)
+  MATSCAN_UPPER_PAIRS_LOOP(PairsScalar)
 }
 #undef MATSCAN_UPPER_PAIRS_LOOP
+#undef MATSCAN_PAIR_GROUP
 
 template <PairValue kind, class Target, class Sink, class TileDone>
 void ForUpperPairs(const double* rows, int count, int d, double images, Target&& target, Sink&& sink,

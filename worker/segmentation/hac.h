@@ -23,12 +23,13 @@
 //             mean of its regions' strips (eq. 5.1); not monotone: a later
 //             merge can be closer than an earlier one
 //
-// Algorithm (hac.cc): one pass over all pairs (AVX2 where the CPU has it,
-// else portable code giving the same bits). Complete and average linkage
-// are reducible: clusters never span two components of the graph of region
-// pairs within t, and each component is clustered by the nearest-neighbour
-// chain, on the pairwise matrix, or for complete linkage on a sparse graph
-// its pairs within t alone. Centroid: the pairwise matrix and Muellner's
+// Algorithm (hac.cc): one pass over all pairs (AVX2 and FMA where the CPU
+// has them, else portable code giving the same bits). Complete and average
+// linkage are reducible: clusters never span two components of the graph of
+// region pairs within t, and each component is clustered by the
+// nearest-neighbour chain, on the pairwise matrix (average linkage's merges
+// write rows only, the columns are read back from them when needed), or
+// for complete linkage on a sparse graph its pairs within t alone. Centroid: the pairwise matrix and Muellner's
 // generic heap-based algorithm with Lance-Williams updates (for cosine,
 // updates of the Gram matrix, which are linear in eq. 5.1). Every path
 // gives the clusters of "always the closest pair" stopped at the threshold
@@ -127,8 +128,8 @@ double SimilarityOf(double distance, int channels, StripDistance kind);
 double DistanceThreshold(double threshold, int channels, StripDistance kind);
 
 // Testing: with `portable`, the pair and row kernels take their portable
-// (non-AVX2) code even where the CPU has AVX2. Both give the same bits; the
-// tests check it. Not thread-safe against concurrent ClusterRegions calls.
+// (non-AVX2) code even where the CPU has AVX2 and FMA. Both give the same
+// bits; the tests check it. Not thread-safe against concurrent ClusterRegions calls.
 void SetHacPortableKernelsForTesting(bool portable);
 
 }  // namespace matscan::segmentation
