@@ -315,7 +315,9 @@ TEST(Hac, DenseMatrixPathsMatchTheCondensedTriangleAndTheReference) {
             ASSERT_EQ(std::memcmp(&square.merges[m].distance, &condensed.merges[m].distance, sizeof(double)), 0)
                 << what << " merge " << m;
           }
-          if (shape.reference) ASSERT_EQ(square.cluster_of_region, reference::Hac(in, o)) << what;
+          if (shape.reference) {
+            ASSERT_EQ(square.cluster_of_region, reference::Hac(in, o)) << what;
+          }
           // Cut through the dendrogram, with many merges.
           EXPECT_GT(square.merges.size(), size_t(shape.n) / 2) << what;
           EXPECT_GT(square.num_clusters, 1u) << what;
