@@ -584,6 +584,25 @@ uint64_t NearMask(const double* row, int count, double t_d) {
   return mask;
 }
 
+// Average linkage's merge of rows rs and rr (sizes ss and sr) into rs, for
+// every k < count: the size-weighted mean, clamped into the range of the two
+// (rounding cannot take it out). The same operations as NnChain's loop over
+// the active slots, four at a time; for +inf (the diagonal) it gives +inf.
+__attribute__((target("avx2"))) void MergeRowsAvx2(double* rs, const double* rr, size_t count, double ss, double sr) {
+  const double total = ss + sr;
+  const __m256d vs = _mm256_set1_pd(ss), vr = _mm256_set1_pd(sr), vt = _mm256_set1_pd(total);
+  size_t k = 0;
+  for (; k + 4 <= count; k += 4) {
+    const __m256d ds = _mm256_loadu_pd(rs + k), dr = _mm256_loadu_pd(rr + k);
+    const __m256d v = _mm256_div_pd(_mm256_add_pd(_mm256_mul_pd(vs, ds), _mm256_mul_pd(vr, dr)), vt);
+    _mm256_storeu_pd(rs + k, _mm256_min_pd(_mm256_max_pd(v, _mm256_min_pd(ds, dr)), _mm256_max_pd(ds, dr)));
+  }
+  for (; k < count; ++k) {
+    const double ds = rs[k], dr = rr[k];
+    rs[k] = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
+  }
+}
+
 // Complete and average linkage: the nearest-neighbour chain (Murtagh 1983;
 // Muellner 2011, "NN-chain-linkage") on the distances `m` of one component's
 // `count` regions, stopped at t_d.
@@ -700,10 +719,16 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
       if constexpr (kSquare) {
         double* rs = m.row(s);
         const double* rr = m.row(r);
-        for (const uint32_t k : active) {
-          if (k == s) continue;
-          const double ds = rs[k], dr = rr[k];
-          rs[k] = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
+        if (UseAvx2() && 2 * active.size() >= size_t(count)) {
+          // Most slots active: the whole row, four at a time (the inactive
+          // slots' values do not matter).
+          MergeRowsAvx2(rs, rr, count, ss, sr);
+        } else {
+          for (const uint32_t k : active) {
+            if (k == s) continue;
+            const double ds = rs[k], dr = rr[k];
+            rs[k] = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
+          }
         }
         merged_slot.push_back(s);
         merged_at[s] = whole_at[s] = static_cast<uint32_t>(merged_slot.size());
