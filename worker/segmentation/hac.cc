@@ -278,6 +278,18 @@ class Square {
       if (j < i1) out[j] = HUGE_VAL;
     }
   }
+  // Keeps rows and columns `keep` (ascending) only, in place: row p of the
+  // result is row keep[p] at columns keep[...]. Forward copies are safe:
+  // every value is read at or after the place it is written to.
+  void Compact(const std::vector<uint32_t>& keep) {
+    const size_t m = keep.size();
+    for (size_t p = 0; p < m; ++p) {
+      const double* in = &v_[keep[p] * n_];
+      double* out = &v_[p * m];
+      for (size_t q = 0; q < m; ++q) out[q] = in[keep[q]];
+    }
+    n_ = m;
+  }
   void Symmetrize() {
     for (size_t i0 = 0; i0 < n_; i0 += kPairTile) {
       for (size_t j0 = i0; j0 < n_; j0 += kPairTile) {
@@ -622,6 +634,9 @@ __attribute__((target("avx2"))) void MergeRowsAvx2(double* rs, const double* rr,
 //
 // `subset`, when given, are the slots to cluster (the others stay out, as
 // if already inactive): a component clustered on the matrix of all regions.
+// A square matrix is compacted to the active slots whenever they are at
+// most half of its rows (scans and merges then cost the active slots, not
+// the rows): it is left unusable for anything else.
 template <class Matrix>
 void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linkage linkage, double t_d,
              MergeLog& log, const std::vector<uint32_t>* subset = nullptr) {
@@ -637,10 +652,10 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     std::iota(position.begin(), position.end(), 0u);
   }
   std::vector<double> size(count);
-  std::vector<uint32_t> regions(count, 1), label(count);
+  std::vector<uint32_t> regions(count, 1), label(count), member(log.members, log.members + count);
   for (int x = 0; x < count; ++x) {
-    size[x] = region_size[log.members[x]];
-    label[x] = log.members[x];
+    size[x] = region_size[member[x]];
+    label[x] = member[x];
   }
   auto deactivate = [&](uint32_t x) {
     penalty[x] = HUGE_VAL;
@@ -675,7 +690,32 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     }
   };
   std::vector<uint32_t> chain;
+  // Slot p of the compacted matrix is old slot keep[p]; every row whole
+  // first, so that the values are where the rows say.
+  auto compact = [&]() {
+    if constexpr (kSquare) {
+      for (const uint32_t a : active) refresh(a);
+      std::vector<uint32_t> keep(active);
+      std::sort(keep.begin(), keep.end());
+      std::vector<uint32_t> slot(count, 0);
+      for (size_t p = 0; p < keep.size(); ++p) slot[keep[p]] = static_cast<uint32_t>(p);
+      m.Compact(keep);
+      for (size_t p = 0; p < keep.size(); ++p) {
+        size[p] = size[keep[p]], regions[p] = regions[keep[p]];
+        label[p] = label[keep[p]], member[p] = member[keep[p]];
+      }
+      for (uint32_t& c : chain) c = slot[c];
+      // The active slots keep their order (the chains start where they would
+      // have: the same merges, ties included).
+      for (size_t q = 0; q < active.size(); ++q) active[q] = slot[active[q]], position[active[q]] = q;
+      count = static_cast<int>(keep.size());
+      std::fill_n(penalty.begin(), count, 0.0);
+      if (lazy) std::fill_n(whole_at.begin(), count, 0), std::fill_n(merged_at.begin(), count, 0), merged_slot.clear();
+    }
+  };
+  constexpr size_t kMinCompacted = 256;  // below, compacting gains nothing
   while (active.size() > 1) {
+    if (kSquare && active.size() >= kMinCompacted && 2 * active.size() <= size_t(count)) compact();
     if (chain.empty()) chain.push_back(active.back());
     const uint32_t x = chain.back();
     refresh(x);
@@ -752,7 +792,7 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     }
     const uint32_t a = std::min(label[s], label[r]), b = std::max(label[s], label[r]);
     log.merges->push_back({a, b, best, SimilarityOf(best, log.channels, log.kind), regions[s] + regions[r]});
-    (*log.parent)[log.Find(log.members[r])] = log.Find(log.members[s]);
+    (*log.parent)[log.Find(member[r])] = log.Find(member[s]);
     size[s] = total;
     regions[s] += regions[r];
     label[s] = static_cast<uint32_t>(log.num_regions + log.merges->size() - 1);
@@ -1096,11 +1136,18 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   }
   std::vector<uint32_t> identity;
   std::vector<double> gathered;
+  // A large component is clustered last: it compacts the matrix of all
+  // regions, which the others copy their parts from.
+  size_t large = groups.size();
+  for (size_t g = 0; g < groups.size(); ++g) {
+    if (one_pass && 2 * groups[g].size() >= size_t(n) && large == groups.size()) large = g;
+  }
+  if (large < groups.size()) std::swap(groups[large], groups.back());
   for (const std::vector<uint32_t>& members : groups) {
     const int m = static_cast<int>(members.size());
     if (m < 2) continue;
     if (one_pass) {
-      if (2 * m >= n) {
+      if (&members == &groups.back() && large < groups.size()) {
         // Large: on the matrix of all regions (a row scan costs n, at most
         // twice the component's size).
         if (identity.empty()) {
