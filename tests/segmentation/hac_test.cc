@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstring>
 #include <random>
+#include <string>
 
 #include "tests/segmentation/reference_hac.h"
 #include "worker/segmentation/hac.h"
@@ -23,6 +24,18 @@ HacInput Line(const std::vector<double>& x, const std::vector<double>& sizes) {
   in.strips = x;
   in.sizes = sizes;
   return in;
+}
+
+// The same clusters and merges, the merge distances bit for bit.
+void SameMergesBitForBit(const HacResult& x, const HacResult& y, const std::string& what) {
+  ASSERT_EQ(x.cluster_of_region, y.cluster_of_region) << what;
+  ASSERT_EQ(x.merges.size(), y.merges.size()) << what;
+  for (size_t m = 0; m < x.merges.size(); ++m) {
+    ASSERT_EQ(x.merges[m].a, y.merges[m].a) << what << " merge " << m;
+    ASSERT_EQ(x.merges[m].b, y.merges[m].b) << what << " merge " << m;
+    // Bit-identical, not merely close.
+    ASSERT_EQ(std::memcmp(&x.merges[m].distance, &y.merges[m].distance, sizeof(double)), 0) << what << " merge " << m;
+  }
 }
 
 HacResult Cluster(const HacInput& in, Linkage l, StripDistance d, double t) {
@@ -307,14 +320,7 @@ TEST(Hac, DenseMatrixPathsMatchTheCondensedTriangleAndTheReference) {
           o.max_matrix_bytes = uint64_t(shape.n) * (shape.n - 1) / 2 * sizeof(double);
           const HacResult condensed = ClusterRegions(in, o);
           ASSERT_TRUE(square.ok() && condensed.ok()) << what;
-          ASSERT_EQ(square.cluster_of_region, condensed.cluster_of_region) << what;
-          ASSERT_EQ(square.merges.size(), condensed.merges.size()) << what;
-          for (size_t m = 0; m < square.merges.size(); ++m) {
-            ASSERT_EQ(square.merges[m].a, condensed.merges[m].a) << what << " merge " << m;
-            ASSERT_EQ(square.merges[m].b, condensed.merges[m].b) << what << " merge " << m;
-            ASSERT_EQ(std::memcmp(&square.merges[m].distance, &condensed.merges[m].distance, sizeof(double)), 0)
-                << what << " merge " << m;
-          }
+          ASSERT_NO_FATAL_FAILURE(SameMergesBitForBit(square, condensed, what));
           if (shape.reference) {
             ASSERT_EQ(square.cluster_of_region, reference::Hac(in, o)) << what;
           }
@@ -372,15 +378,7 @@ TEST(Hac, PortableKernelsGiveTheSameBits) {
             const std::string what = std::to_string(shape.n) + "x" + std::to_string(in.dims) + " " +
                                      LinkageName(l) + " " + StripDistanceName(d) + " t " + std::to_string(t) +
                                      (condensed ? " condensed" : "");
-            ASSERT_EQ(fast.cluster_of_region, portable.cluster_of_region) << what;
-            ASSERT_EQ(fast.merges.size(), portable.merges.size()) << what;
-            for (size_t m = 0; m < fast.merges.size(); ++m) {
-              ASSERT_EQ(fast.merges[m].a, portable.merges[m].a) << what << " merge " << m;
-              ASSERT_EQ(fast.merges[m].b, portable.merges[m].b) << what << " merge " << m;
-              // Bit-identical, not merely close.
-              ASSERT_EQ(std::memcmp(&fast.merges[m].distance, &portable.merges[m].distance, sizeof(double)), 0)
-                  << what << " merge " << m;
-            }
+            ASSERT_NO_FATAL_FAILURE(SameMergesBitForBit(fast, portable, what));
           }
         }
       }
