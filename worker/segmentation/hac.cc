@@ -953,8 +953,8 @@ void SparseCompleteChain(const EdgeList& edges, int n, double t_d, MergeLog& log
 //    While the n x n matrix fits the budget, the pass fills it and finds the
 //    components (a complete-linkage pass that finds the graph too dense
 //    switches to this half-way); a large component is clustered on that
-//    matrix, a small one on a copy of its part, and no pair is computed
-//    twice. Otherwise the pass finds only the components, and each gets a
+//    matrix (last: NnChain compacts it), a small one on a copy of its part,
+//    and no pair is computed twice. Otherwise the pass finds only the components, and each gets a
 //    matrix of its own size (condensed if need be) from a second pass over
 //    its pairs.
 // The distances are the same bits on every path (the same kernel), and so
