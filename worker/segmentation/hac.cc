@@ -209,7 +209,11 @@ void ForUpperPairs(const double* rows, int count, int d, double images, Target&&
 // Uninitialised doubles, on 4 KB pages or with `huge` on 2 MB boundaries
 // with transparent huge pages: a merge that writes a whole matrix column
 // (centroid linkage) writes a page per entry with 4 KB pages. The others
-// take 4 KB pages: see RunReducible.
+// take 4 KB pages (see RunReducible), faulted in by one madvise call
+// (MADV_POPULATE_WRITE, Linux 5.14; advice only) rather than one fault per
+// page: every matrix is written whole anyway. Measured: about 5% off
+// (3000 x 18 average cosine 0.104 -> 0.099 s, 10000 x 18 average SSD 1.65
+// -> 1.57 s).
 class MatrixBuffer {
  public:
   explicit MatrixBuffer(size_t count, bool huge = false) {
@@ -222,6 +226,9 @@ class MatrixBuffer {
       p_ = static_cast<double*>(std::aligned_alloc(kHuge, rounded));
 #ifdef MADV_HUGEPAGE
       if (p_) madvise(p_, rounded, huge ? MADV_HUGEPAGE : MADV_NOHUGEPAGE);  // advice only
+#endif
+#ifdef MADV_POPULATE_WRITE
+      if (p_ && !huge) madvise(p_, bytes, MADV_POPULATE_WRITE);  // advice only
 #endif
     }
     if (!p_) throw std::bad_alloc();
