@@ -16,41 +16,32 @@
 namespace matscan::segmentation {
 namespace {
 
-// Sum of squared differences with eight independent partial sums, combined
-// in a fixed order. The file is built without FMA contraction, and the
-// vector kernels below do the same operations lane by lane, so every
-// distance has the same bits whichever code computes it.
-double SquaredDistance(const double* x, const double* y, int d) {
-  double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-  int k = 0;
-  for (; k + 8 <= d; k += 8) {
-    for (int l = 0; l < 8; ++l) {
-      const double t = x[k + l] - y[k + l];
-      acc[l] += t * t;
-    }
-  }
-  for (int l = 0; k < d; ++k, ++l) {
+// Sum of squared differences with four independent partial sums of fused
+// multiply-adds (std::fma: one rounding, whatever the CPU), combined in a
+// fixed order. The file is built without FMA contraction, and the vector
+// kernels below do the same operations lane by lane, so every distance has
+// the same bits whichever code computes it. Compiled also for CPUs with FMA,
+// where std::fma is one instruction.
+__attribute__((target_clones("fma", "default"))) double SquaredDistance(const double* x, const double* y, int d) {
+  double acc[4] = {0, 0, 0, 0};
+  for (int k = 0; k < d; ++k) {
     const double t = x[k] - y[k];
-    acc[l] += t * t;
+    acc[k % 4] = std::fma(t, t, acc[k % 4]);
   }
-  return ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+  return (acc[0] + acc[1]) + (acc[2] + acc[3]);
 }
 
-double Dot(const double* x, const double* y, int d) {
-  double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-  int k = 0;
-  for (; k + 8 <= d; k += 8) {
-    for (int l = 0; l < 8; ++l) acc[l] += x[k + l] * y[k + l];
-  }
-  for (int l = 0; k < d; ++k, ++l) acc[l] += x[k] * y[k];
-  return ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+__attribute__((target_clones("fma", "default"))) double Dot(const double* x, const double* y, int d) {
+  double acc[4] = {0, 0, 0, 0};
+  for (int k = 0; k < d; ++k) acc[k % 4] = std::fma(x[k], y[k], acc[k % 4]);
+  return (acc[0] + acc[1]) + (acc[2] + acc[3]);
 }
 
-// Whether to run the AVX2 kernels: where the CPU has AVX2, unless a test
-// asked for the portable code (SetHacPortableKernelsForTesting).
+// Whether to run the AVX2 kernels (with FMA): where the CPU has both,
+// unless a test asked for the portable code (SetHacPortableKernelsForTesting).
 bool g_portable_kernels = false;
 bool UseAvx2() {
-  static const bool has_avx2 = __builtin_cpu_supports("avx2");
+  static const bool has_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
   return has_avx2 && !g_portable_kernels;
 }
 
@@ -74,66 +65,66 @@ std::vector<double> Interleave(const double* rows, int count, int d) {
   return out;
 }
 
-// The value of pairs (x, y_p), p = 0..3, y4 a group from Interleave: lane
-// p repeats SquaredDistance(x, y_p) or Dot(x, y_p) operation for operation.
-template <PairValue kind>
-__attribute__((target("avx2"), always_inline)) inline void Step(const double* x, const double* y4, int k,
-                                                               __m256d& acc) {
-  const __m256d xv = _mm256_broadcast_sd(x + k);
+// Step k of the pairs (x_r, y_p), r < kRows, p = 0..3, y4 a group from
+// Interleave: lane p of acc[r] repeats step k of SquaredDistance(x_r, y_p)
+// or Dot(x_r, y_p). Two strips x share each load of y4: with one, the loads
+// (not the arithmetic) bounded the kernel.
+template <PairValue kind, int kRows>
+__attribute__((target("avx2,fma"), always_inline)) inline void Step(const double* const* x, const double* y4, int k,
+                                                                   __m256d* acc) {
   const __m256d yv = _mm256_loadu_pd(y4 + 4 * size_t(k));
-  if constexpr (kind == PairValue::kSsd) {
-    const __m256d t = _mm256_sub_pd(xv, yv);
-    acc = _mm256_add_pd(acc, _mm256_mul_pd(t, t));
-  } else {
-    acc = _mm256_add_pd(acc, _mm256_mul_pd(xv, yv));
-  }
-}
-
-template <PairValue kind>
-__attribute__((target("avx2"), always_inline)) inline void FourPairsAvx2(const double* x, const double* y4, int d, double images,
-                                                    double* out) {
-  __m256d a0 = _mm256_setzero_pd(), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
-  int k = 0;
-  for (; k + 8 <= d; k += 8) {
-    Step<kind>(x, y4, k, a0);
-    Step<kind>(x, y4, k + 1, a1);
-    Step<kind>(x, y4, k + 2, a2);
-    Step<kind>(x, y4, k + 3, a3);
-    Step<kind>(x, y4, k + 4, a4);
-    Step<kind>(x, y4, k + 5, a5);
-    Step<kind>(x, y4, k + 6, a6);
-    Step<kind>(x, y4, k + 7, a7);
-  }
-  // The remainder goes to the first partial sums, as in SquaredDistance.
-  if (k < d) Step<kind>(x, y4, k, a0);
-  if (k + 1 < d) Step<kind>(x, y4, k + 1, a1);
-  if (k + 2 < d) Step<kind>(x, y4, k + 2, a2);
-  if (k + 3 < d) Step<kind>(x, y4, k + 3, a3);
-  if (k + 4 < d) Step<kind>(x, y4, k + 4, a4);
-  if (k + 5 < d) Step<kind>(x, y4, k + 5, a5);
-  if (k + 6 < d) Step<kind>(x, y4, k + 6, a6);
-  __m256d r = _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(a0, a1), _mm256_add_pd(a2, a3)),
-                            _mm256_add_pd(_mm256_add_pd(a4, a5), _mm256_add_pd(a6, a7)));
-  if constexpr (kind == PairValue::kSsd) r = _mm256_div_pd(r, _mm256_set1_pd(images));
-  if constexpr (kind == PairValue::kOneMinusDot) r = _mm256_sub_pd(_mm256_set1_pd(1.0), r);
-  _mm256_storeu_pd(out, r);
-}
-
-template <PairValue kind>
-void FourPairsScalar(const double* x, const double* y4, int d, double images, double* out) {
-  for (int p = 0; p < 4; ++p) {
-    double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-    for (int k = 0; k < d; ++k) {
-      const double y = y4[4 * size_t(k) + p];
-      if constexpr (kind == PairValue::kSsd) {
-        const double t = x[k] - y;
-        acc[k % 8] += t * t;
-      } else {
-        acc[k % 8] += x[k] * y;
-      }
+  for (int r = 0; r < kRows; ++r) {
+    const __m256d xv = _mm256_broadcast_sd(x[r] + k);
+    if constexpr (kind == PairValue::kSsd) {
+      const __m256d t = _mm256_sub_pd(xv, yv);
+      acc[r] = _mm256_fmadd_pd(t, t, acc[r]);
+    } else {
+      acc[r] = _mm256_fmadd_pd(xv, yv, acc[r]);
     }
-    const double r = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
-    out[p] = kind == PairValue::kSsd ? r / images : kind == PairValue::kOneMinusDot ? 1.0 - r : r;
+  }
+}
+
+// The values of pairs (x[r], y_p) into out[r][p], r < kRows (1 or 2).
+template <PairValue kind, int kRows>
+__attribute__((target("avx2,fma"), always_inline)) inline void PairsAvx2(const double* const* x, const double* y4,
+                                                                        int d, double images, double* const* out) {
+  __m256d a0[kRows], a1[kRows], a2[kRows], a3[kRows];
+  for (int r = 0; r < kRows; ++r) a0[r] = a1[r] = a2[r] = a3[r] = _mm256_setzero_pd();
+  int k = 0;
+  for (; k + 4 <= d; k += 4) {
+    Step<kind, kRows>(x, y4, k, a0);
+    Step<kind, kRows>(x, y4, k + 1, a1);
+    Step<kind, kRows>(x, y4, k + 2, a2);
+    Step<kind, kRows>(x, y4, k + 3, a3);
+  }
+  if (k < d) Step<kind, kRows>(x, y4, k, a0);
+  if (k + 1 < d) Step<kind, kRows>(x, y4, k + 1, a1);
+  if (k + 2 < d) Step<kind, kRows>(x, y4, k + 2, a2);
+  for (int r = 0; r < kRows; ++r) {
+    __m256d v = _mm256_add_pd(_mm256_add_pd(a0[r], a1[r]), _mm256_add_pd(a2[r], a3[r]));
+    if constexpr (kind == PairValue::kSsd) v = _mm256_div_pd(v, _mm256_set1_pd(images));
+    if constexpr (kind == PairValue::kOneMinusDot) v = _mm256_sub_pd(_mm256_set1_pd(1.0), v);
+    _mm256_storeu_pd(out[r], v);
+  }
+}
+
+template <PairValue kind, int kRows>
+void PairsScalar(const double* const* x, const double* y4, int d, double images, double* const* out) {
+  for (int r = 0; r < kRows; ++r) {
+    for (int p = 0; p < 4; ++p) {
+      double acc[4] = {0, 0, 0, 0};
+      for (int k = 0; k < d; ++k) {
+        const double y = y4[4 * size_t(k) + p];
+        if constexpr (kind == PairValue::kSsd) {
+          const double t = x[r][k] - y;
+          acc[k % 4] = std::fma(t, t, acc[k % 4]);
+        } else {
+          acc[k % 4] = std::fma(x[r][k], y, acc[k % 4]);
+        }
+      }
+      const double v = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+      out[r][p] = kind == PairValue::kSsd ? v / images : kind == PairValue::kOneMinusDot ? 1.0 - v : v;
+    }
   }
 }
 
@@ -148,56 +139,84 @@ constexpr int kPairTile = 64;
 // with j0 + p <= i or j0 + p >= count are to be ignored. Where target(i, j0)
 // gives a pointer instead of nullptr, the kernel stores the four values
 // there and the sink is not called (a matrix row: no round trip through
-// v, which measurably stalled the pass on short strips). Tiles of 64 x 64
-// pairs keep both tiles' strips in L2. The loop is compiled once per
-// instruction set, so that the kernel and the sink are inlined into it.
-#define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                   \
-  constexpr int kTile = kPairTile;                                         \
-  alignas(32) double v[4];                                                 \
-  for (int i0 = 0; i0 < count; i0 += kTile) {                              \
-    const int i1 = std::min(count, i0 + kTile);                            \
-    for (int j0 = i0; j0 < count; j0 += kTile) {                           \
-      const int j1 = std::min(count, j0 + kTile);                          \
-      for (int i = i0; i < i1; ++i) {                                      \
-        const double* x = rows + size_t(i) * d;                            \
-        for (int g = std::max(j0, i + 1) / 4 * 4; g < j1; g += 4) {        \
-          if (double* const t = target(i, g)) {                            \
-            KERNEL<kind>(x, y4 + size_t(g) * d, d, images, t);             \
-            continue;                                                      \
-          }                                                                \
-          KERNEL<kind>(x, y4 + size_t(g) * d, d, images, v);               \
-          sink(i, g, v);                                                   \
-        }                                                                  \
-      }                                                                    \
-    }                                                                      \
+// v, which measurably stalled the pass on short strips). Rows go through
+// the kernel two at a time, sharing its loads of the four strips. Tiles of
+// 64 x 64 pairs keep both tiles' strips in L2; tile_done(i0, i1, j0, j1) follows
+// each tile's pairs (i in [i0, i1), j in [j0, j1), j > i), while they are
+// in cache. The loop is compiled once per instruction set, so that the
+// kernel and the sink are inlined into it.
+// Group g of rows i..i+ROWS-1: to their matrix rows or through v[r] to the
+// sink (a macro, not a lambda: a lambda would not get the AVX2 target).
+#define MATSCAN_PAIR_GROUP(KERNEL, ROWS, x, i, g)                                         \
+  {                                                                                        \
+    double* out[ROWS];                                                                     \
+    for (int r = 0; r < ROWS; ++r) {                                                       \
+      double* const t = target(i + r, g);                                                  \
+      out[r] = t ? t : v[r];                                                               \
+    }                                                                                      \
+    KERNEL<kind, ROWS>(x, y4 + size_t(g) * d, d, images, out);                             \
+    for (int r = 0; r < ROWS; ++r) {                                                       \
+      if (out[r] == v[r]) sink(i + r, g, v[r]);                                            \
+    }                                                                                      \
+  }
+#define MATSCAN_UPPER_PAIRS_LOOP(KERNEL)                                                   \
+  constexpr int kTile = kPairTile;                                                         \
+  alignas(32) double v[2][4];                                                              \
+  for (int i0 = 0; i0 < count; i0 += kTile) {                                              \
+    const int i1 = std::min(count, i0 + kTile);                                            \
+    for (int j0 = i0; j0 < count; j0 += kTile) {                                           \
+      const int j1 = std::min(count, j0 + kTile);                                          \
+      int i = i0;                                                                          \
+      for (; i + 1 < i1; i += 2) { /* rows i and i + 1 together */                         \
+        const double* x[2] = {rows + size_t(i) * d, rows + size_t(i + 1) * d};             \
+        const int g0 = std::max(j0, i + 1) / 4 * 4, g1 = std::max(j0, i + 2) / 4 * 4;      \
+        if (g0 < g1 && g0 < j1) MATSCAN_PAIR_GROUP(KERNEL, 1, x, i, g0) /* row i only */   \
+        for (int g = g1; g < j1; g += 4) MATSCAN_PAIR_GROUP(KERNEL, 2, x, i, g)            \
+      }                                                                                    \
+      for (; i < i1; ++i) {                                                                \
+        const double* x[1] = {rows + size_t(i) * d};                                       \
+        for (int g = std::max(j0, i + 1) / 4 * 4; g < j1; g += 4) {                        \
+          MATSCAN_PAIR_GROUP(KERNEL, 1, x, i, g)                                           \
+        }                                                                                  \
+      }                                                                                    \
+      tile_done(i0, i1, j0, j1);                                                           \
+    }                                                                                      \
   }
 
-template <PairValue kind, class Target, class Sink>
-__attribute__((target("avx2"))) void UpperPairsAvx2(const double* rows, const double* y4, int count, int d,
-                                                     double images, Target& target, Sink& sink) {
-  MATSCAN_UPPER_PAIRS_LOOP(FourPairsAvx2)
+template <PairValue kind, class Target, class Sink, class TileDone>
+__attribute__((target("avx2,fma"))) void UpperPairsAvx2(const double* rows, const double* y4, int count, int d,
+                                                     double images, Target& target, Sink& sink,
+                                                     TileDone& tile_done) {
+  MATSCAN_UPPER_PAIRS_LOOP(PairsAvx2)
 }
 
-template <PairValue kind, class Target, class Sink>
+template <PairValue kind, class Target, class Sink, class TileDone>
 void UpperPairsScalar(const double* rows, const double* y4, int count, int d, double images, Target& target,
-                      Sink& sink) {
-  MATSCAN_UPPER_PAIRS_LOOP(FourPairsScalar)
+                      Sink& sink, TileDone& tile_done) {
+  MATSCAN_UPPER_PAIRS_LOOP(PairsScalar)
 }
 #undef MATSCAN_UPPER_PAIRS_LOOP
+#undef MATSCAN_PAIR_GROUP
 
-template <PairValue kind, class Target, class Sink>
-void ForUpperPairs(const double* rows, int count, int d, double images, Target&& target, Sink&& sink) {
+template <PairValue kind, class Target, class Sink, class TileDone>
+void ForUpperPairs(const double* rows, int count, int d, double images, Target&& target, Sink&& sink,
+                   TileDone&& tile_done) {
   const std::vector<double> y4 = Interleave(rows, count, d);
-  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, target, sink);
-  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, target, sink);
+  if (UseAvx2()) UpperPairsAvx2<kind>(rows, y4.data(), count, d, images, target, sink, tile_done);
+  else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, target, sink, tile_done);
 }
 
-// Uninitialised doubles on 2 MB boundaries with transparent huge pages: a
-// merge writes one matrix column, a page per entry with 4 KB pages. With
-// !huge, 4 KB pages: see start_filling in RunReducible for when.
+// Uninitialised doubles, on 4 KB pages or with `huge` on 2 MB boundaries
+// with transparent huge pages: a merge that writes a whole matrix column
+// (centroid linkage) writes a page per entry with 4 KB pages. The others
+// take 4 KB pages (see RunReducible), faulted in by one madvise call
+// (MADV_POPULATE_WRITE, Linux 5.14; advice only) rather than one fault per
+// page: every matrix is written whole anyway. Measured: about 5% off
+// (3000 x 18 average cosine 0.104 -> 0.099 s, 10000 x 18 average SSD 1.65
+// -> 1.57 s).
 class MatrixBuffer {
  public:
-  explicit MatrixBuffer(size_t count, bool huge = true) {
+  explicit MatrixBuffer(size_t count, bool huge = false) {
     constexpr size_t kHuge = size_t{2} << 20;
     const size_t bytes = std::max<size_t>(count, 1) * sizeof(double);
     if (bytes < kHuge) {
@@ -208,6 +227,9 @@ class MatrixBuffer {
 #ifdef MADV_HUGEPAGE
       if (p_) madvise(p_, rounded, huge ? MADV_HUGEPAGE : MADV_NOHUGEPAGE);  // advice only
 #endif
+#ifdef MADV_POPULATE_WRITE
+      if (p_ && !huge) madvise(p_, bytes, MADV_POPULATE_WRITE);  // advice only
+#endif
     }
     if (!p_) throw std::bad_alloc();
   }
@@ -215,7 +237,7 @@ class MatrixBuffer {
   MatrixBuffer(const MatrixBuffer&) = delete;
   MatrixBuffer& operator=(const MatrixBuffer&) = delete;
   double& operator[](size_t i) { return p_[i]; }
-  double operator[](size_t i) const { return p_[i]; }
+  const double& operator[](size_t i) const { return p_[i]; }
 
  private:
   double* p_ = nullptr;
@@ -228,7 +250,7 @@ class Condensed {
   double get(size_t i, size_t j) const { return v_[Index(i, j)]; }
   void set(size_t i, size_t j, double x) { v_[Index(i, j)] = x; }
   void SetUpper(size_t i, size_t j, double x) { v_[Index(i, j)] = x; }
-  void Symmetrize() {}
+  void MirrorTile(size_t, size_t, size_t, size_t) {}
 
  private:
   size_t Index(size_t i, size_t j) const {  // i != j
@@ -245,22 +267,40 @@ class Condensed {
 // strided. Used while it fits the memory budget.
 class Square {
  public:
-  explicit Square(size_t n, bool huge = true) : n_(n), v_(n * n, huge) {}
+  explicit Square(size_t n, bool huge = false) : n_(n), v_(n * n, huge) {}
   double get(size_t i, size_t j) const { return v_[i * n_ + j]; }
   void set(size_t i, size_t j, double x) { v_[i * n_ + j] = x, v_[j * n_ + i] = x; }
   double* row(size_t i) { return &v_[i * n_]; }
-  // Filling: the upper triangle, then the lower one from it in tiles (not
-  // one strided write per entry), and +inf on the diagonal, so that a row's
-  // minimum is over the other clusters.
+  const double* row(size_t i) const { return &v_[i * n_]; }
+  // Filling: the upper triangle, and the lower one from it a tile at a
+  // time (MirrorTile: rows [i0, i1), columns [j0, j1), j0 >= i0), while
+  // the tile is in cache, not one strided write per entry; +inf on the
+  // diagonal, so that a row's minimum is over the other clusters.
   void SetUpper(size_t i, size_t j, double x) { v_[i * n_ + j] = x; }
+  void MirrorTile(size_t i0, size_t i1, size_t j0, size_t j1) {
+    for (size_t j = j0; j < j1; ++j) {
+      double* out = &v_[j * n_];
+      const double* in = &v_[j];
+      for (size_t i = i0; i < std::min(i1, j); ++i) out[i] = in[i * n_];
+      if (j < i1) out[j] = HUGE_VAL;
+    }
+  }
+  // Keeps rows and columns `keep` (ascending) only, in place: row p of the
+  // result is row keep[p] at columns keep[...]. Forward copies are safe:
+  // every value is read at or after the place it is written to.
+  void Compact(const std::vector<uint32_t>& keep) {
+    const size_t m = keep.size();
+    for (size_t p = 0; p < m; ++p) {
+      const double* in = &v_[keep[p] * n_];
+      double* out = &v_[p * m];
+      for (size_t q = 0; q < m; ++q) out[q] = in[keep[q]];
+    }
+    n_ = m;
+  }
   void Symmetrize() {
-    for (size_t i = 0; i < n_; ++i) v_[i * n_ + i] = HUGE_VAL;
-    constexpr size_t kTile = 64;
-    for (size_t i0 = 0; i0 < n_; i0 += kTile) {
-      for (size_t j0 = i0; j0 < n_; j0 += kTile) {
-        for (size_t i = i0; i < std::min(n_, i0 + kTile); ++i) {
-          for (size_t j = std::max(j0, i + 1); j < std::min(n_, j0 + kTile); ++j) v_[j * n_ + i] = v_[i * n_ + j];
-        }
+    for (size_t i0 = 0; i0 < n_; i0 += kPairTile) {
+      for (size_t j0 = i0; j0 < n_; j0 += kPairTile) {
+        MirrorTile(i0, std::min(n_, i0 + kPairTile), j0, std::min(n_, j0 + kPairTile));
       }
     }
   }
@@ -285,14 +325,14 @@ void FillMatrix(const double* rows, int count, int d, double images, PairValue k
       if (j > i && j < count) m.SetUpper(i, j, v[p]);
     }
   };
+  auto tile_done = [&](int i0, int i1, int j0, int j1) { m.MirrorTile(i0, i1, j0, j1); };
   switch (kind) {
-    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, target, sink); break;
+    case PairValue::kSsd: ForUpperPairs<PairValue::kSsd>(rows, count, d, images, target, sink, tile_done); break;
     case PairValue::kOneMinusDot:
-      ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, target, sink);
+      ForUpperPairs<PairValue::kOneMinusDot>(rows, count, d, images, target, sink, tile_done);
       break;
-    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, target, sink); break;
+    case PairValue::kDot: ForUpperPairs<PairValue::kDot>(rows, count, d, images, target, sink, tile_done); break;
   }
-  m.Symmetrize();
 }
 
 // A binary min-heap of indices keyed by key[i], ties to the lower index,
@@ -543,31 +583,42 @@ double MaskedArgMin(const double* row, const double* penalty, size_t count, uint
   return best;
 }
 
-// Appends to `found`, ascending, every z < count with row[z] + seen[z] <=
-// t_d (seen: 0, or +inf for regions already found), and marks them seen.
-__attribute__((target("avx2"))) void TakeNearUnseenAvx2(const double* row, double* seen, size_t count, double t_d,
-                                                       std::vector<uint32_t>& found) {
+// Bit z of the result: whether row[z] <= t_d, z < count <= 64.
+__attribute__((target("avx2"))) uint64_t NearMaskAvx2(const double* row, int count, double t_d) {
   const __m256d t = _mm256_set1_pd(t_d);
-  size_t z = 0;
+  uint64_t mask = 0;
+  int z = 0;
   for (; z + 4 <= count; z += 4) {
-    const __m256d v = _mm256_add_pd(_mm256_loadu_pd(row + z), _mm256_loadu_pd(seen + z));
-    int mask = _mm256_movemask_pd(_mm256_cmp_pd(v, t, _CMP_LE_OQ));
-    while (mask) {
-      const int p = __builtin_ctz(mask);
-      mask &= mask - 1;
-      found.push_back(static_cast<uint32_t>(z + p));
-      seen[z + p] = HUGE_VAL;
-    }
+    const uint64_t m = _mm256_movemask_pd(_mm256_cmp_pd(_mm256_loadu_pd(row + z), t, _CMP_LE_OQ));
+    mask |= m << z;
   }
-  for (; z < count; ++z) {
-    if (row[z] + seen[z] <= t_d) found.push_back(static_cast<uint32_t>(z)), seen[z] = HUGE_VAL;
-  }
+  for (; z < count; ++z) mask |= uint64_t{row[z] <= t_d} << z;
+  return mask;
 }
 
-void TakeNearUnseen(const double* row, double* seen, size_t count, double t_d, std::vector<uint32_t>& found) {
-  if (UseAvx2()) return TakeNearUnseenAvx2(row, seen, count, t_d, found);
-  for (size_t z = 0; z < count; ++z) {
-    if (row[z] + seen[z] <= t_d) found.push_back(static_cast<uint32_t>(z)), seen[z] = HUGE_VAL;
+uint64_t NearMask(const double* row, int count, double t_d) {
+  if (UseAvx2()) return NearMaskAvx2(row, count, t_d);
+  uint64_t mask = 0;
+  for (int z = 0; z < count; ++z) mask |= uint64_t{row[z] <= t_d} << z;
+  return mask;
+}
+
+// Average linkage's merge of rows rs and rr (sizes ss and sr) into rs, for
+// every k < count: the size-weighted mean, clamped into the range of the two
+// (rounding cannot take it out). The same operations as NnChain's loop over
+// the active slots, four at a time; for +inf (the diagonal) it gives +inf.
+__attribute__((target("avx2"))) void MergeRowsAvx2(double* rs, const double* rr, size_t count, double ss, double sr) {
+  const double total = ss + sr;
+  const __m256d vs = _mm256_set1_pd(ss), vr = _mm256_set1_pd(sr), vt = _mm256_set1_pd(total);
+  size_t k = 0;
+  for (; k + 4 <= count; k += 4) {
+    const __m256d ds = _mm256_loadu_pd(rs + k), dr = _mm256_loadu_pd(rr + k);
+    const __m256d v = _mm256_div_pd(_mm256_add_pd(_mm256_mul_pd(vs, ds), _mm256_mul_pd(vr, dr)), vt);
+    _mm256_storeu_pd(rs + k, _mm256_min_pd(_mm256_max_pd(v, _mm256_min_pd(ds, dr)), _mm256_max_pd(ds, dr)));
+  }
+  for (; k < count; ++k) {
+    const double ds = rs[k], dr = rr[k];
+    rs[k] = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
   }
 }
 
@@ -590,6 +641,9 @@ void TakeNearUnseen(const double* row, double* seen, size_t count, double t_d, s
 //
 // `subset`, when given, are the slots to cluster (the others stay out, as
 // if already inactive): a component clustered on the matrix of all regions.
+// A square matrix is compacted to the active slots whenever they are at
+// most half of its rows (scans and merges then cost the active slots, not
+// the rows): it is left unusable for anything else.
 template <class Matrix>
 void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linkage linkage, double t_d,
              MergeLog& log, const std::vector<uint32_t>* subset = nullptr) {
@@ -605,10 +659,10 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     std::iota(position.begin(), position.end(), 0u);
   }
   std::vector<double> size(count);
-  std::vector<uint32_t> regions(count, 1), label(count);
+  std::vector<uint32_t> regions(count, 1), label(count), member(log.members, log.members + count);
   for (int x = 0; x < count; ++x) {
-    size[x] = region_size[log.members[x]];
-    label[x] = log.members[x];
+    size[x] = region_size[member[x]];
+    label[x] = member[x];
   }
   auto deactivate = [&](uint32_t x) {
     penalty[x] = HUGE_VAL;
@@ -617,10 +671,61 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     position[last] = position[x];
     active.pop_back();
   };
+  // Average linkage on the square matrix writes a merge's new values into
+  // the merged slot's row only, not its column (a cache miss per entry).
+  // The value of a pair is then in the row of whichever of its two slots
+  // was made whole last: whole_at[x] is the number of merges made when row
+  // x was last whole. Before a row is scanned or merged, Refresh makes it
+  // whole again, taking from their own rows the values of the slots merged
+  // since (each once, the active ones only): a row read once per merge
+  // after its last refresh, not written at every merge.
+  constexpr bool kSquare = std::is_same_v<Matrix, Square>;
+  const bool lazy = kSquare && linkage == Linkage::kAverage;
+  std::vector<uint32_t> whole_at, merged_at, merged_slot;  // merged_slot[t]: the slot merge t wrote
+  if (lazy) whole_at.assign(count, 0), merged_at.assign(count, 0);
+  auto refresh = [&](uint32_t x) {
+    if constexpr (kSquare) {
+      if (!lazy) return;
+      double* row = m.row(x);
+      const uint32_t made = static_cast<uint32_t>(merged_slot.size());
+      for (uint32_t t = whole_at[x]; t < made; ++t) {
+        const uint32_t y = merged_slot[t];
+        // Only the last merge into y counts; inactive slots are not read.
+        if (merged_at[y] == t + 1 && penalty[y] == 0) row[y] = m.row(y)[x];
+      }
+      whole_at[x] = made;
+    }
+  };
   std::vector<uint32_t> chain;
+  // Slot p of the compacted matrix is old slot keep[p]; every row whole
+  // first, so that the values are where the rows say.
+  auto compact = [&]() {
+    if constexpr (kSquare) {
+      for (const uint32_t a : active) refresh(a);
+      std::vector<uint32_t> keep(active);
+      std::sort(keep.begin(), keep.end());
+      std::vector<uint32_t> slot(count, 0);
+      for (size_t p = 0; p < keep.size(); ++p) slot[keep[p]] = static_cast<uint32_t>(p);
+      m.Compact(keep);
+      for (size_t p = 0; p < keep.size(); ++p) {
+        size[p] = size[keep[p]], regions[p] = regions[keep[p]];
+        label[p] = label[keep[p]], member[p] = member[keep[p]];
+      }
+      for (uint32_t& c : chain) c = slot[c];
+      // The active slots keep their order (the chains start where they would
+      // have: the same merges, ties included).
+      for (size_t q = 0; q < active.size(); ++q) active[q] = slot[active[q]], position[active[q]] = q;
+      count = static_cast<int>(keep.size());
+      std::fill_n(penalty.begin(), count, 0.0);
+      if (lazy) std::fill_n(whole_at.begin(), count, 0), std::fill_n(merged_at.begin(), count, 0), merged_slot.clear();
+    }
+  };
+  constexpr size_t kMinCompacted = 256;  // below, compacting gains nothing
   while (active.size() > 1) {
+    if (kSquare && active.size() >= kMinCompacted && 2 * active.size() <= size_t(count)) compact();
     if (chain.empty()) chain.push_back(active.back());
     const uint32_t x = chain.back();
+    refresh(x);
     // Nearest active neighbour of x; the chain's previous cluster wins ties
     // (so the chain cannot cycle), the others go to the first found.
     const bool has_prev = chain.size() >= 2;
@@ -654,9 +759,28 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     // x and prev are each other's nearest: merge them into the lower slot.
     chain.resize(chain.size() - 2);
     const uint32_t s = std::min(x, prev), r = std::max(x, prev);
+    refresh(prev);  // scanned before the chain's last merge, maybe
     deactivate(r);
     const double ss = size[s], sr = size[r], total = ss + sr;
-    if (linkage == Linkage::kComplete) {
+    if (lazy) {
+      if constexpr (kSquare) {
+        double* rs = m.row(s);
+        const double* rr = m.row(r);
+        if (UseAvx2() && 2 * active.size() >= size_t(count)) {
+          // Most slots active: the whole row, four at a time (the inactive
+          // slots' values do not matter).
+          MergeRowsAvx2(rs, rr, count, ss, sr);
+        } else {
+          for (const uint32_t k : active) {
+            if (k == s) continue;
+            const double ds = rs[k], dr = rr[k];
+            rs[k] = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
+          }
+        }
+        merged_slot.push_back(s);
+        merged_at[s] = whole_at[s] = static_cast<uint32_t>(merged_slot.size());
+      }
+    } else if (linkage == Linkage::kComplete) {
       // Beyond t_d a value only has to stay beyond t_d (it can never be a
       // merge): then the maximum need not be written.
       for (const uint32_t k : active) {
@@ -664,22 +788,6 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
         const double ds = m.get(s, k), dr = m.get(r, k);
         if (ds > t_d || ds >= dr) continue;
         m.set(s, k, dr);
-      }
-    } else if constexpr (std::is_same_v<Matrix, Square>) {
-      double* rs = m.row(s);
-      const double* rr = m.row(r);
-      const size_t stride = count;
-      double* column = rs - size_t(s) * stride + s;  // column s: row k at k * stride
-      const size_t na = active.size();
-      for (size_t q = 0; q < na; ++q) {
-        const uint32_t k = active[q];
-        // The column writes miss the cache, one line each: ask for lines ahead.
-        if (q + 16 < na) __builtin_prefetch(column + active[q + 16] * stride, 1);
-        if (k == s) continue;
-        const double ds = rs[k], dr = rr[k];
-        const double v = std::clamp((ss * ds + sr * dr) / total, std::min(ds, dr), std::max(ds, dr));
-        rs[k] = v;
-        column[k * stride] = v;
       }
     } else {
       for (const uint32_t k : active) {
@@ -691,7 +799,7 @@ void NnChain(Matrix& m, int count, const std::vector<double>& region_size, Linka
     }
     const uint32_t a = std::min(label[s], label[r]), b = std::max(label[s], label[r]);
     log.merges->push_back({a, b, best, SimilarityOf(best, log.channels, log.kind), regions[s] + regions[r]});
-    (*log.parent)[log.Find(log.members[r])] = log.Find(log.members[s]);
+    (*log.parent)[log.Find(member[r])] = log.Find(member[s]);
     size[s] = total;
     regions[s] += regions[r];
     label[s] = static_cast<uint32_t>(log.num_regions + log.merges->size() - 1);
@@ -852,8 +960,8 @@ void SparseCompleteChain(const EdgeList& edges, int n, double t_d, MergeLog& log
 //    While the n x n matrix fits the budget, the pass fills it and finds the
 //    components (a complete-linkage pass that finds the graph too dense
 //    switches to this half-way); a large component is clustered on that
-//    matrix, a small one on a copy of its part, and no pair is computed
-//    twice. Otherwise the pass finds only the components, and each gets a
+//    matrix (last: NnChain compacts it), a small one on a copy of its part,
+//    and no pair is computed twice. Otherwise the pass finds only the components, and each gets a
 //    matrix of its own size (condensed if need be) from a second pass over
 //    its pairs.
 // The distances are the same bits on every path (the same kernel), and so
@@ -887,6 +995,25 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
     const uint32_t a = group_of(i), b = group_of(j);
     if (a != b) group[std::max(a, b)] = std::min(a, b);
   };
+  // Joins the pairs within t_d of a tile of the matrix's upper triangle.
+  auto join_tile = [&](const Square& m, int i0, int i1, int j0, int j1) {
+    for (int i = i0; i < i1; ++i) {
+      const int jb = std::max(j0, i + 1);
+      if (jb >= j1) continue;
+      uint64_t near = NearMask(m.row(i) + jb, j1 - jb, t_d);
+      if (!near) continue;
+      uint32_t root = group_of(i);
+      do {
+        const uint32_t j = jb + __builtin_ctzll(near);
+        near &= near - 1;
+        if (group[j] == root) continue;
+        const uint32_t b = group_of(j);
+        if (b == root) continue;
+        group[std::max(root, b)] = std::min(root, b);
+        root = std::min(root, b);
+      } while (near);
+    }
+  };
   // What the pass does with each group of four pairs:
   //  kCollect  complete linkage: keep the pairs within t_d for
   //            SparseCompleteChain, while they are at most a tenth of all
@@ -896,7 +1023,8 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   //            pass goes on in kFill (the pairs beyond t_d seen so far are
   //            +inf there: for complete linkage a value beyond t_d only has
   //            to stay beyond it) or, if the matrix does not fit, kJoin.
-  //  kFill     store the pair in the n x n matrix (components found after).
+  //  kFill     store the pair in the n x n matrix, a finished tile mirrored
+  //            into the lower triangle and its pairs within t_d joined.
   //  kJoin     only join the components (each gets its own matrix later).
   enum class Mode { kCollect, kFill, kJoin };
   const bool square_fits = fits_square(uint64_t(n));
@@ -909,19 +1037,34 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   // pass has begun (i's tile of rows and those before) is +inf but for the
   // kept pairs; the other rows the pass fills whole.
   //
-  // Complete linkage writes few column entries (only those within t_d that
-  // grow), so it gains little from huge pages, and a large matrix of fresh
-  // huge pages was measured to cost more to fault in than 4 KB pages here:
-  // on the shared VM, 800 MB of huge pages took 0.1 s when the memory had
-  // just been used and 0.6-1.1 s when it had not (as in a one-shot CLI run
-  // or the benchmark), 4 KB pages 0.3 s either way. 10000 x 18 SSD in the
-  // benchmark: 2.0-2.1 s -> 1.6 s. Below 512 MB huge pages were faster.
-  auto start_filling = [&](int i) {
-    const bool huge = uint64_t(n) * n * sizeof(double) < (uint64_t{512} << 20);
-    all = std::make_unique<Square>(n, huge);
-    const int begun = std::min(n, (i / kPairTile + 1) * kPairTile);
+  // Pages: the merges write few matrix columns (complete linkage only the
+  // entries within t_d that grow, average linkage none: see NnChain), so
+  // the matrices here take 4 KB pages. Fresh huge pages were measured to
+  // cost far more to fault in here: on the shared VM, 800 MB of huge pages
+  // took 0.1 s when the memory had just been used and 0.6-1.2 s when it
+  // had not (as in a one-shot CLI run or the benchmark: 0.9-1.5 ms/MB), 4 KB
+  // pages 0.3 s either way (0.35 ms/MB). 10000 x 18 SSD: complete 2.0-2.1 s
+  // -> 1.6 s, average 2.2 s -> 1.8 s; 3000 x 18 SSD in fresh processes:
+  // complete 0.13-0.17 s -> 0.12 s, average 0.18 s -> 0.14 s. (Reused huge
+  // pages are faster at 3000, 0.11 s against 0.13 s for average SSD, but a
+  // one-shot run never has them.)
+  auto finish_tile = [&](int i0, int i1, int j0, int j1) {
+    all->MirrorTile(i0, i1, j0, j1);
+    join_tile(*all, i0, i1, j0, j1);
+  };
+  auto start_filling = [&](int i, int j) {
+    all = std::make_unique<Square>(n);
+    const int ti = i / kPairTile * kPairTile, tj = j / kPairTile * kPairTile;
+    const int begun = std::min(n, ti + kPairTile);
     for (int r = 0; r < begun; ++r) std::fill_n(all->row(r) + r + 1, n - r - 1, HUGE_VAL);
     edges.ForEach([&](const Edge& e) { all->SetUpper(e.i, e.j, e.v); });
+    // The tiles the pass has finished: those of the rows before i's tile,
+    // and those of i's tile before j's.
+    for (int a = 0; a < ti + kPairTile; a += kPairTile) {
+      for (int b = a; b < (a < ti ? n : tj); b += kPairTile) {
+        finish_tile(a, std::min(n, a + kPairTile), b, std::min(n, b + kPairTile));
+      }
+    }
   };
   // The graph's density is judged early, on the pairs seen so far (at
   // least the first tile of rows), not only at the limit.
@@ -954,7 +1097,7 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
       edges.Push(i, j, v[p]);
       if (edges.size() > sparse_limit || (seen_pairs >= sample && edges.size() * 10 > seen_pairs)) {
         if (square_fits) {
-          start_filling(i);
+          start_filling(i, j);
           mode = Mode::kFill;
           // The rest of this group (the current pair included) is stored again
           // below: the same values.
@@ -972,31 +1115,13 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
       }
     }
   };
-  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, target, pass);
-  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, target, pass);
+  auto tile_done = [&](int i0, int i1, int j0, int j1) {
+    if (mode == Mode::kFill) finish_tile(i0, i1, j0, j1);
+  };
+  if (value == PairValue::kSsd) ForUpperPairs<PairValue::kSsd>(rows, n, d, images, target, pass, tile_done);
+  else ForUpperPairs<PairValue::kOneMinusDot>(rows, n, d, images, target, pass, tile_done);
   const bool sparse = mode == Mode::kCollect;
   const bool one_pass = mode == Mode::kFill;
-  if (one_pass) {
-    Square& m = *all;
-    m.Symmetrize();
-    // The components by search over the matrix rows: each row is read once,
-    // and only a region's discovery branches (a vectorised scan skips the
-    // rest), where joining every pair within t_d would branch on each.
-    std::vector<double> seen(n, 0.0);  // +inf once a region is in a component
-    std::vector<uint32_t> stack;
-    for (int x = 0; x < n; ++x) {
-      if (seen[x] != 0) continue;
-      seen[x] = HUGE_VAL;
-      stack.assign(1, x);
-      while (!stack.empty()) {
-        const uint32_t y = stack.back();
-        stack.pop_back();
-        group[y] = x;  // the component's lowest region
-        TakeNearUnseen(m.row(y), seen.data(), n, t_d, stack);
-      }
-    }
-  }
-
   // The components, each its regions in ascending order (none when the
   // sparse path clusters all regions at once).
   std::vector<std::vector<uint32_t>> groups;
@@ -1018,11 +1143,18 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   }
   std::vector<uint32_t> identity;
   std::vector<double> gathered;
+  // A large component is clustered last: it compacts the matrix of all
+  // regions, which the others copy their parts from.
+  size_t large = groups.size();
+  for (size_t g = 0; g < groups.size(); ++g) {
+    if (one_pass && 2 * groups[g].size() >= size_t(n) && large == groups.size()) large = g;
+  }
+  if (large < groups.size()) std::swap(groups[large], groups.back());
   for (const std::vector<uint32_t>& members : groups) {
     const int m = static_cast<int>(members.size());
     if (m < 2) continue;
     if (one_pass) {
-      if (2 * m >= n) {
+      if (&members == &groups.back() && large < groups.size()) {
         // Large: on the matrix of all regions (a row scan costs n, at most
         // twice the component's size).
         if (identity.empty()) {
@@ -1196,11 +1328,12 @@ HacResult ClusterRegions(const HacInput& in, const HacOptions& options) {
     RunReducible(in, options, &result, parent);
     return finish();
   }
-  // Centroid: the square matrix while it fits the budget (faster merges),
-  // else the condensed triangle.
+  // Centroid: the square matrix while it fits the budget (faster merges;
+  // on huge pages, as every merge writes a whole column), else the
+  // condensed triangle.
   const uint64_t square_bytes = uint64_t(n) * n * sizeof(double);
   if (square_bytes <= options.max_matrix_bytes && square_bytes <= (uint64_t{2} << 30)) {
-    Square m(n);
+    Square m(n, /*huge=*/true);
     RunCentroid(in, options, m, &result, parent);
   } else {
     Condensed m(n);
