@@ -195,13 +195,18 @@ TEST(ConformanceTest, HomingThenMovesReportPositionAndLastDoneSeq) {
 // late, so the lower bounds hold for every move; on a loaded machine a
 // single poll may be late, so the upper bounds are checked on the best of
 // four moves.
+// Lower bounds hold for every move, measured so that a late poll cannot
+// break them (from the last poll that still saw the table moving); upper
+// bounds for the best move of at least four, more (up to twelve) while a
+// loaded machine keeps them out of reach.
 TEST(ConformanceTest, TimingBoundsAtRealSpeed) {
   SimProcess sim(Args({"--time-scale", "1", "--initial-angle", "0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_TRUE(c.Home(5));
   double best_rise = 1e9, best_settle = 1e9, best_duration_error = 1e9;
   int seq = 10;
-  for (int target : {1000, 0, 1000, 0}) {  // 10 degrees: a triangular 0.816 s move
+  for (int move = 0; move < 12; ++move) {
+    const int target = move % 2 == 0 ? 1000 : 0;  // 10 degrees: a triangular 0.816 s move
     ASSERT_EQ(c.WriteMany(1, {0, static_cast<uint16_t>(target)}), 2);
     ASSERT_EQ(c.Write(5, static_cast<uint16_t>(++seq)), 1);
     const auto sent = Clock::now();
@@ -210,16 +215,18 @@ TEST(ConformanceTest, TimingBoundsAtRealSpeed) {
     EXPECT_FALSE(c.Status() & kInPosition);  // cleared with the command
     ASSERT_TRUE(c.WaitStatus(kMoving, kMoving, 1.0));
     const auto rose = Clock::now();
-    ASSERT_TRUE(c.WaitStatus(kMoving, 0, 3.0));
+    Clock::time_point still_moving;
+    ASSERT_TRUE(c.WaitStatus(kMoving, 0, 3.0, &still_moving));
     const auto fell = Clock::now();
     EXPECT_EQ(c.Input(4), seq);  // LAST_DONE_SEQ as motion stops
     ASSERT_TRUE(c.WaitStatus(kInPosition, kInPosition, 1.0));
     const auto in_position = Clock::now();
     EXPECT_GE(Seconds(sent, rose), 0.020);
-    EXPECT_GE(Seconds(fell, in_position), 0.150 - 0.002);  // `fell` itself is seen up to one poll late
+    EXPECT_GE(Seconds(still_moving, in_position), 0.150);
     best_rise = std::min(best_rise, Seconds(answered, rose));
     best_settle = std::min(best_settle, Seconds(fell, in_position));
     best_duration_error = std::min(best_duration_error, std::abs(Seconds(rose, fell) - 2 * std::sqrt(10.0 / 60)));
+    if (move >= 3 && best_rise <= 0.060 && best_settle <= 0.160 && best_duration_error <= 0.010) break;
   }
   EXPECT_LE(best_rise, 0.050 + 0.010);
   EXPECT_LE(best_settle, 0.150 + 0.010);

@@ -164,11 +164,18 @@ class RigClient {
     return Write(0, 1);
   }
   // Polls STATUS until (status & mask) == value; false on timeout (seconds).
-  bool WaitStatus(uint16_t mask, uint16_t value, double timeout_s) {
+  // With `before`: when the last poll that did not match was sent, so that
+  // the change happened in [*before, return time] however late this thread
+  // was scheduled.
+  bool WaitStatus(uint16_t mask, uint16_t value, double timeout_s,
+                  std::chrono::steady_clock::time_point* before = nullptr) {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    if (before) *before = std::chrono::steady_clock::now();
     while (std::chrono::steady_clock::now() < deadline) {
+      const auto sent = std::chrono::steady_clock::now();
       uint16_t s = 0;
       if (ReadInput(0, 1, &s) == 1 && (s & mask) == value) return true;
+      if (before) *before = sent;
       std::this_thread::sleep_for(std::chrono::microseconds(500));
     }
     return false;
