@@ -281,6 +281,37 @@ TEST(Dataset, MapsOnlyVisiblePointsWithTheirColours) {
   EXPECT_LT(off, colours / 200) << off << " of " << colours << " colours off by more than 0.06";
 }
 
+// The measured-depth rule of VisiblePoints: of the four pixels a point's
+// colours are sampled from, three must have measured its depth, the nearest
+// among them (a plane facing the camera, splatted densely enough that the
+// mesh's depth test passes everywhere; one point under test at (160.3, 120.4)).
+TEST(Visibility, TheNearestOfThreeMeasuredPixelsMustBeOneOfThem) {
+  World w;
+  const PinholeDevice cam = PinholeDevice::FromCalibration(w.calibration.camera(), w.calibration.camera_pose(), "camera");
+  const Turntable table(w.calibration);
+  const double depth = 0.6;
+  auto at = [&](double u, double v) {
+    const Eigen::Vector3d ray = cam.Ray({u, v});
+    return Eigen::Vector3d(cam.center() + depth / ray.dot(cam.axis()) * ray);
+  };
+  std::vector<Eigen::Vector3d> points = {at(160.3, 120.4)};
+  for (double v = 115; v <= 126; v += 0.25) {
+    for (double u = 155; u <= 166; u += 0.25) points.push_back(at(u, v));
+  }
+  const std::vector<Eigen::Vector3d> normals(points.size(), -cam.axis());
+  auto mapped = [&](std::vector<std::pair<int, int>> unmeasured) {
+    std::vector<float> measured(static_cast<size_t>(cam.width()) * cam.height(), static_cast<float>(depth));
+    for (auto [x, y] : unmeasured) measured[static_cast<size_t>(y) * cam.width() + x] = 0;
+    const ViewMapping m = VisiblePoints(points, normals, {}, cam, table, 0, VisibilityOptions{}, &measured);
+    return !m.point_index.empty() && m.point_index[0] == 0;
+  };
+  EXPECT_TRUE(mapped({}));
+  EXPECT_TRUE(mapped({{161, 121}}));              // one far pixel unmeasured: three agree
+  EXPECT_FALSE(mapped({{160, 120}}));             // the nearest unmeasured
+  EXPECT_FALSE(mapped({{161, 120}, {160, 121}}));  // two unmeasured
+  EXPECT_TRUE(mapped({{162, 120}, {159, 119}}));   // outside its four pixels
+}
+
 TEST(ParallelFor, RunsEveryItemOnceAndStopsAfterAFailure) {
   std::vector<std::atomic<int>> hits(1000);
   ParallelFor(hits.size(), [&](size_t i) { ++hits[i]; }, 2, 7);

@@ -86,16 +86,20 @@ ViewMapping VisiblePoints(const std::vector<Eigen::Vector3d>& points,
     }
     if (!on_surface) continue;
     if (measured_depth) {
-      // At least three of the four pixels its colours come from measured it.
+      // At least three of the four pixels its colours come from measured
+      // it, the nearest (the largest bilinear weight, the pixel the point
+      // is seen in) among them.
       int agree = 0;
+      bool nearest = false;
       for (int dy = 0; dy < 2; ++dy) {
         for (int dx = 0; dx < 2; ++dx) {
           const float m = (*measured_depth)[static_cast<size_t>(y0 + dy) * w + x0 + dx];
-          agree += m > 0 && std::abs(m - depth[i]) <= tolerance;
+          const bool measured = m > 0 && std::abs(m - depth[i]) <= tolerance;
+          agree += measured;
+          nearest |= measured && x0 + dx == x && y0 + dy == y;
         }
       }
-      const bool confirmed = agree >= 3;
-      if (!confirmed) continue;
+      if (agree < 3 || !nearest) continue;
     }
     out.point_index.push_back(static_cast<uint32_t>(i));
     out.pixel.push_back(pixel[i]);

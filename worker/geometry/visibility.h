@@ -35,7 +35,10 @@ struct ViewMapping {
 // `angle_deg`. `measured_depth`, when given (camera z per pixel, 0 where
 // this view measured nothing), must confirm a point: at least three of the
 // four pixels its colours are sampled from measured its depth within the
-// tolerance. That catches occluders the mesh lacks or stops short of (a
+// tolerance, the one nearest the point among them (else the largest share
+// of its colour is another surface's: on the 1280x960 bowl, a rim whose edge
+// the projector did not measure, in front of the far inner wall). That
+// catches occluders the mesh lacks or stops short of (a
 // surface too dark or too grazing for the projector: a metal rod's rim) at
 // the price of the colours of surfaces this view saw in the projector's
 // shadow (on the 1280x960 shoe, 2% of the mappings; the robot toy's
