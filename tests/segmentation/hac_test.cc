@@ -38,6 +38,34 @@ void SameMergesBitForBit(const HacResult& x, const HacResult& y, const std::stri
   }
 }
 
+// Clustered random strips: `centres` random centres (values uniform in
+// [centre_lo, centre_hi]), each region one of them plus uniform noise of
+// width `spread` (drawn in [spread_lo, spread_hi] once, after the centres),
+// clamped to [0, 1]; sizes 1..max_size. Draws from `rng` in that order.
+struct Clusters {
+  int n, images, centres;
+  double spread_lo, spread_hi;
+  int max_size;
+  double centre_lo = 0, centre_hi = 1;
+};
+HacInput ClusteredInput(std::mt19937_64& rng, const Clusters& c) {
+  std::uniform_real_distribution<double> u(0, 1);
+  HacInput in;
+  in.num_regions = c.n;
+  in.dims = 3 * c.images;
+  std::vector<double> centre(size_t(c.centres) * in.dims);
+  for (double& v : centre) v = c.centre_lo + (c.centre_hi - c.centre_lo) * u(rng);
+  const double spread = c.spread_hi > c.spread_lo ? c.spread_lo + (c.spread_hi - c.spread_lo) * u(rng) : c.spread_lo;
+  for (int r = 0; r < c.n; ++r) {
+    const int k = static_cast<int>(rng() % c.centres);
+    for (int j = 0; j < in.dims; ++j) {
+      in.strips.push_back(std::clamp(centre[size_t(k) * in.dims + j] + spread * (u(rng) - 0.5), 0.0, 1.0));
+    }
+    in.sizes.push_back(1 + static_cast<double>(rng() % c.max_size));
+  }
+  return in;
+}
+
 HacResult Cluster(const HacInput& in, Linkage l, StripDistance d, double t) {
   HacOptions o;
   o.linkage = l;
@@ -169,7 +197,6 @@ TEST(HacByHand, CentroidCanInvert) {
 
 TEST(Hac, MatchesReferenceOnRandomInputs) {
   std::mt19937_64 rng(3);
-  std::uniform_real_distribution<double> u(0, 1);
   const Linkage linkages[] = {Linkage::kComplete, Linkage::kAverage, Linkage::kCentroid};
   const StripDistance distances[] = {StripDistance::kSsd, StripDistance::kCosine};
   int compared = 0, nontrivial = 0;
@@ -180,19 +207,7 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
     const int n = 5 + static_cast<int>(rng() % 45);
     const int images = trial < 25 ? 1 + static_cast<int>(rng() % 6) : trial % 2 ? 32 : 100;
     const int centres = 1 + static_cast<int>(rng() % 6);
-    HacInput in;
-    in.num_regions = n;
-    in.dims = 3 * images;
-    std::vector<double> c(size_t(centres) * in.dims);
-    for (double& v : c) v = u(rng);
-    const double spread = 0.05 + 0.2 * u(rng);
-    for (int r = 0; r < n; ++r) {
-      const int k = static_cast<int>(rng() % centres);
-      for (int j = 0; j < in.dims; ++j) {
-        in.strips.push_back(std::clamp(c[size_t(k) * in.dims + j] + spread * (u(rng) - 0.5), 0.0, 1.0));
-      }
-      in.sizes.push_back(1 + static_cast<double>(rng() % 500));
-    }
+    const HacInput in = ClusteredInput(rng, {n, images, centres, 0.05, 0.25, 500});
     for (Linkage l : linkages) {
       for (StripDistance d : distances) {
         for (double t : {0.5, 0.8, 0.85, 0.9, 0.95, 0.99}) {
@@ -243,24 +258,10 @@ TEST(Hac, MatchesReferenceOnRandomInputs) {
 // against the reference, also with region sizes that differ.
 TEST(Hac, CompleteLinkageOnSparseGraphsMatchesReference) {
   std::mt19937_64 rng(5);
-  std::uniform_real_distribution<double> u(0, 1);
   int nontrivial = 0;
   for (int trial = 0; trial < 8; ++trial) {
     const int n = trial < 4 ? 60 : 150, images = 1 + static_cast<int>(rng() % 6);
-    const int centres = n / 5;
-    HacInput in;
-    in.num_regions = n;
-    in.dims = 3 * images;
-    std::vector<double> c(size_t(centres) * in.dims);
-    for (double& v : c) v = u(rng);
-    const double spread = 0.02 + 0.08 * u(rng);
-    for (int r = 0; r < n; ++r) {
-      const int k = static_cast<int>(rng() % centres);
-      for (int j = 0; j < in.dims; ++j) {
-        in.strips.push_back(std::clamp(c[size_t(k) * in.dims + j] + spread * (u(rng) - 0.5), 0.0, 1.0));
-      }
-      in.sizes.push_back(1 + static_cast<double>(rng() % 50));
-    }
+    const HacInput in = ClusteredInput(rng, {n, images, n / 5, 0.02, 0.10, 50});
     for (StripDistance d : {StripDistance::kSsd, StripDistance::kCosine}) {
       for (double t : {0.95, 0.98, 0.99, 0.995, 0.999}) {
         HacOptions o;
@@ -287,26 +288,14 @@ TEST(Hac, CompleteLinkageOnSparseGraphsMatchesReference) {
 // merges of the condensed triangle, which keeps one copy of every value.
 TEST(Hac, DenseMatrixPathsMatchTheCondensedTriangleAndTheReference) {
   std::mt19937_64 rng(17);
-  std::uniform_real_distribution<double> u(0, 1);
   struct Shape {
     int n, images;
     bool reference;  // the O(n^3) reference is slow beyond a few hundred
   };
   int compared = 0;
   for (const Shape shape : {Shape{200, 6, true}, Shape{700, 2, false}}) {
-    HacInput in;
-    in.num_regions = shape.n;
-    in.dims = 3 * shape.images;
-    const int centres = std::max(3, shape.n / 30);
-    std::vector<double> c(size_t(centres) * in.dims);
-    for (double& v : c) v = 0.1 + 0.8 * u(rng);
-    for (int r = 0; r < shape.n; ++r) {
-      const int k = static_cast<int>(rng() % centres);
-      for (int j = 0; j < in.dims; ++j) {
-        in.strips.push_back(std::clamp(c[size_t(k) * in.dims + j] + 0.4 * (u(rng) - 0.5), 0.0, 1.0));
-      }
-      in.sizes.push_back(1 + static_cast<double>(rng() % 20));
-    }
+    const HacInput in =
+        ClusteredInput(rng, {shape.n, shape.images, std::max(3, shape.n / 30), 0.4, 0.4, 20, 0.1, 0.9});
     for (Linkage l : {Linkage::kComplete, Linkage::kAverage}) {
       for (StripDistance d : {StripDistance::kSsd, StripDistance::kCosine}) {
         for (double t : {0.9, 0.95}) {
@@ -342,24 +331,11 @@ TEST(Hac, PortableKernelsGiveTheSameBits) {
   // Without AVX2 both runs take the portable kernels: nothing to compare.
   if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "this CPU has no AVX2";
   std::mt19937_64 rng(11);
-  std::uniform_real_distribution<double> u(0, 1);
   struct Shape {
     int n, images;
   };
   for (const Shape shape : {Shape{7, 1}, Shape{70, 3}, Shape{131, 6}, Shape{203, 11}, Shape{150, 100}}) {
-    HacInput in;
-    in.num_regions = shape.n;
-    in.dims = 3 * shape.images;
-    const int centres = 2 + shape.n / 20;
-    std::vector<double> c(size_t(centres) * in.dims);
-    for (double& v : c) v = u(rng);
-    for (int r = 0; r < shape.n; ++r) {
-      const int k = static_cast<int>(rng() % centres);
-      for (int j = 0; j < in.dims; ++j) {
-        in.strips.push_back(std::clamp(c[size_t(k) * in.dims + j] + 0.3 * (u(rng) - 0.5), 0.0, 1.0));
-      }
-      in.sizes.push_back(1 + static_cast<double>(rng() % 100));
-    }
+    const HacInput in = ClusteredInput(rng, {shape.n, shape.images, 2 + shape.n / 20, 0.3, 0.3, 100});
     for (Linkage l : {Linkage::kComplete, Linkage::kAverage, Linkage::kCentroid}) {
       for (StripDistance d : {StripDistance::kSsd, StripDistance::kCosine}) {
         for (double t : {0.8, 0.9, 0.97}) {
