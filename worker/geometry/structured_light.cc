@@ -182,7 +182,7 @@ std::vector<ViewPoint> Triangulate(const Correspondences& c, const PinholeDevice
         ++count;
       }
     }
-    Eigen::Vector2d at = centroid;
+    Eigen::Vector2d at;
     for (int pass = 0; pass < 2; ++pass) {
       Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
       Eigen::Matrix<double, 3, 2> b = Eigen::Matrix<double, 3, 2>::Zero();
@@ -195,12 +195,14 @@ std::vector<ViewPoint> Triangulate(const Correspondences& c, const PinholeDevice
         b.col(1).noalias() += (w[j] * cy[j]) * row;
         ++used;
       }
-      if (used < 4) return at;
+      // Without a fit the own centroid stands (on the second pass too: the
+      // first pass's fit had the dropped samples of another surface in it).
+      if (used < 4) return centroid;
       // Closed-form 3x3 inverse (fast); collinear samples leave it singular.
       const double det = a.determinant(), scale = a.trace();
-      if (!(std::abs(det) > 1e-9 * scale * scale * scale)) return at;
+      if (!(std::abs(det) > 1e-9 * scale * scale * scale)) return centroid;
       const Eigen::Matrix<double, 3, 2> m = a.inverse() * b;
-      if (!m.allFinite()) return at;
+      if (!m.allFinite()) return centroid;
       at = m.row(0).transpose();
       // A sample more than 1.5 camera pixels from the fit is another surface.
       bool dropped = false;
