@@ -9,6 +9,7 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <span>
 
@@ -106,7 +107,9 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   // How well a plane fits each point's neighbourhood (the RMS distance of
   // the neighbours to its plane), and the typical fit, the median: a fit
   // much worse than that is at a crease (below).
-  std::vector<double> residual(points.size(), 0.0);
+  // NaN where there is no fit: the medians are of the fits there are.
+  constexpr double kNone = std::numeric_limits<double>::quiet_NaN();
+  std::vector<double> residual(points.size(), kNone);
   each_neighbourhood([&](size_t i, std::span<const int> index) {
     const Eigen::Vector3d& n = (*normals)[i];
     if (!n.allFinite() || n.norm() < 0.5) return;
@@ -118,6 +121,8 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
     residual[i] = std::sqrt(sq / index.size());
   });
   auto median = [](std::vector<double> v) {
+    std::erase_if(v, [](double x) { return std::isnan(x); });
+    if (v.empty()) return 0.0;
     std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
     return v[v.size() / 2];
   };
@@ -134,7 +139,7 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   // A median needs no more than some thousands of samples: every stride-th
   // point (a sixth of the cost of the crease pass on the shoe otherwise).
   const size_t stride = std::max<size_t>(1, points.size() / 8192);
-  std::vector<double> quadric_residual((points.size() + stride - 1) / stride, 0.0);
+  std::vector<double> quadric_residual((points.size() + stride - 1) / stride, kNone);
   each_neighbourhood([&](size_t i, std::span<const int> index) {
     const Eigen::Vector3d& n = (*normals)[i];
     if (i % stride != 0 || !n.allFinite() || n.norm() < 0.5) return;
@@ -154,16 +159,18 @@ void RefineNormalsAtCreases(const std::vector<Eigen::Vector3d>& points, const pc
   auto refine = [&](size_t i, std::span<const int> index, Eigen::Vector3d n, double* support) {
     double total = 0;
     for (int it = 0; it <= options.crease_iterations; ++it) {
+      // The last pass only measures the support: no scatter to build.
+      const bool last = it == options.crease_iterations;
       Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
       total = 0;
       for (int j : index) {
         const Eigen::Vector3d d = points[static_cast<size_t>(j)] - points[i];
         const double off = n.dot(d);
         const double w = bilateral(off, d.squaredNorm());
-        scatter += w * d * d.transpose();
+        if (!last) scatter += w * d * d.transpose();
         total += w;
       }
-      if (it == options.crease_iterations || !(total > 1e-9)) break;
+      if (last || !(total > 1e-9)) break;
       const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
       const Eigen::Vector3d refined = eig.eigenvectors().col(0);
       n = refined.dot(n) < 0 ? -refined : refined;
