@@ -74,7 +74,9 @@ Eigen::Vector3d PinholeDevice::Ray(const Eigen::Vector2d& pixel) const {
   const double xd = (pixel.x() - cx_) / fx_, yd = (pixel.y() - cy_) / fy_;
   double x = xd, y = yd;
   // Fixed-point inversion of the distortion (as cv::undistortPoints), until
-  // the step is below rounding; nothing to invert without distortion.
+  // the step is below 1e-14 in normalised coordinates (some 1e-11 pixel: a
+  // tighter bound can sit one ulp away for all 20 steps); nothing to invert
+  // without distortion.
   const bool distorted = k1_ != 0 || k2_ != 0 || k3_ != 0 || p1_ != 0 || p2_ != 0;
   for (int i = 0; distorted && i < 20; ++i) {
     double dx, dy;
@@ -82,7 +84,7 @@ Eigen::Vector3d PinholeDevice::Ray(const Eigen::Vector2d& pixel) const {
     const double ex = xd - dx, ey = yd - dy;
     x += ex;
     y += ey;
-    if (std::abs(ex) < 1e-16 && std::abs(ey) < 1e-16) break;
+    if (std::abs(ex) < 1e-14 && std::abs(ey) < 1e-14) break;
   }
   return (rotation_ * Eigen::Vector3d(x, y, 1)).normalized();
 }
