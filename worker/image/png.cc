@@ -1,7 +1,6 @@
 #include "worker/image/png.h"
 
 #include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 #include <png.h>
 
 #include <algorithm>
