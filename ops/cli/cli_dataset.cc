@@ -95,8 +95,8 @@ int RunDataset(const std::vector<std::string>& argv) {
       std::printf("view %zu at %7.2f deg: %8zu pixels decoded, %7zu points, %7zu visible after fusion\n", v,
                   r.angle_deg, r.decoded_pixels, r.points, r.visible);
     }
-    std::printf("fused: %zu points (%zu outliers removed), %zu triangles; %s: %.1f MB; %.2f s (views %.2f, of which "
-                "reading frames %.2f thread-s; surface %.2f, visibility %.2f)\n",
+    std::printf("fused: %zu points (%zu outliers removed), %zu triangles; %s: %.1f MB; %.2f s (views %.2f s wall, frame "
+                "reading %.2f thread-s; surface %.2f, visibility %.2f)\n",
                 report.fused_points, report.outliers, report.triangles, out.c_str(), bytes / 1e6, report.total_seconds,
                 report.decode_seconds, report.read_seconds, report.surface_seconds, report.visibility_seconds);
   }

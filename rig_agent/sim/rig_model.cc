@@ -190,7 +190,12 @@ void RigModel::FinishMotionUpTo(double t) {
 }
 
 void RigModel::Fault(uint16_t code) {
-  if (code == rig::kEmergencyStop || fault_ == rig::kNoFault) fault_ = code;
+  // A fault while a slow CLEAR_FAULT is pending is a new one: it stands, and
+  // the pending clear (of the old one) is void.
+  if (code == rig::kEmergencyStop || fault_ == rig::kNoFault || fault_clear_at_ >= 0) {
+    fault_ = code;
+    fault_clear_at_ = -1;
+  }
 }
 
 void RigModel::ClearFault() { fault_ = emergency_stop_ ? rig::kEmergencyStop : rig::kNoFault; }

@@ -343,14 +343,16 @@ TEST(Dataset, RefusesAFrameThatDoesNotMatchItsChecksum) {
     m.mutable_frames(i)->set_sha256(Sha256Hex(ReadFileToString(path)));
   }
   WriteMessage((dir / "capture.txtpb").string(), m);
-  EXPECT_GT(BuildDataset(dir.string(), {}).points_size(), 0);
+  DatasetOptions options;
+  options.fusion.voxel_size = 0.002;  // as SphereDataset: this test is about the frames
+  EXPECT_GT(BuildDataset(dir.string(), options).points_size(), 0);
   // One byte of one frame changed on disk.
   const std::string victim = (dir / m.frames(3).file()).string();
   std::string bytes = ReadFileToString(victim);
   bytes[bytes.size() / 2] ^= 0x5a;
   std::ofstream(victim, std::ios::binary) << bytes;
   try {
-    BuildDataset(dir.string(), {});
+    BuildDataset(dir.string(), options);
     ADD_FAILURE() << "an altered frame was accepted";
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("checksum"), std::string::npos) << e.what();

@@ -120,6 +120,11 @@ TEST(Fit, WithoutMultiStartOneStartRuns) {
     ASSERT_TRUE(many.ok()) << many.report.message();
     EXPECT_EQ(one.report.starts(), 1u) << ReflectanceModel_Name(model);
     EXPECT_LE(one.report.starts(), many.report.starts()) << ReflectanceModel_Name(model);
+    // The blend form's multi-start runs several heuristic starts (the
+    // radiometric one a single greedy dictionary start).
+    if (model == BLEND) {
+      EXPECT_GT(many.report.starts(), 1u);
+    }
   }
 }
 

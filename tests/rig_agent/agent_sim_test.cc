@@ -341,9 +341,8 @@ TEST_F(AgentSim, LightSpinCapturesAnImageStack) {
     images.insert(ReadFileToString(Path("stack/" + f.file())));
   }
   EXPECT_EQ(images.size(), 8u);  // the light moved: every frame differs
-  const int rc = std::system((std::string(MATSCAN_CLI_PATH) + " segment --dir " + Path("stack") + " --out " +
-                              Path("labels.png") + " > " + Path("segment.log") + " 2>&1")
-                                 .c_str());
+  const int rc = testing::RunToExit(
+      {MATSCAN_CLI_PATH, "segment", "--dir", Path("stack"), "--out", Path("labels.png")}, Path("segment.log"));
   EXPECT_EQ(rc, 0) << ReadFileToString(Path("segment.log"));
   ExpectEverythingOff(sim);
 }

@@ -191,18 +191,16 @@ TEST(ConformanceTest, HomingThenMovesReportPositionAndLastDoneSeq) {
 }
 
 // Timing bounds at time scale 1: MOVING 20-50 ms late, IN_POSITION 150 ms
-// after motion stops, the trapezoid's duration. A poll can only see a bit
-// late, so the lower bounds hold for every move; on a loaded machine a
-// single poll may be late, so the upper bounds are checked on the best of
-// four moves.
-// Lower bounds hold for every move, measured so that a late poll cannot
-// break them (from the last poll that still saw the table moving); upper
-// bounds for the best move of at least four, more (up to twelve) while a
-// loaded machine keeps them out of reach.
+// after motion stops, the trapezoid's duration. Lower bounds hold for every
+// move, measured so that a late poll cannot break them (from the last poll
+// that still saw the table moving); upper bounds for the best move of at
+// least four, more (up to twelve) while a loaded machine keeps them out of
+// reach.
 TEST(ConformanceTest, TimingBoundsAtRealSpeed) {
   SimProcess sim(Args({"--time-scale", "1", "--initial-angle", "0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_TRUE(c.Home(5));
+  constexpr double kMaxRise = 0.050 + 0.010, kMaxSettle = 0.150 + 0.010, kMaxDurationError = 0.010;
   double best_rise = 1e9, best_settle = 1e9, best_duration_error = 1e9;
   int seq = 10;
   for (int move = 0; move < 12; ++move) {
@@ -226,11 +224,13 @@ TEST(ConformanceTest, TimingBoundsAtRealSpeed) {
     best_rise = std::min(best_rise, Seconds(answered, rose));
     best_settle = std::min(best_settle, Seconds(fell, in_position));
     best_duration_error = std::min(best_duration_error, std::abs(Seconds(rose, fell) - 2 * std::sqrt(10.0 / 60)));
-    if (move >= 3 && best_rise <= 0.060 && best_settle <= 0.160 && best_duration_error <= 0.010) break;
+    if (move >= 3 && best_rise <= kMaxRise && best_settle <= kMaxSettle && best_duration_error <= kMaxDurationError) {
+      break;
+    }
   }
-  EXPECT_LE(best_rise, 0.050 + 0.010);
-  EXPECT_LE(best_settle, 0.150 + 0.010);
-  EXPECT_LE(best_duration_error, 0.010);
+  EXPECT_LE(best_rise, kMaxRise);
+  EXPECT_LE(best_settle, kMaxSettle);
+  EXPECT_LE(best_duration_error, kMaxDurationError);
 }
 
 TEST(ConformanceTest, SpeedAndAccelShapeTheMove) {

@@ -116,6 +116,14 @@ TEST_F(RigModelTest, ASlowControllerClearsAFaultLater) {
   now_ += 0.0002;  // 0.25 s after the first CLEAR_FAULT
   EXPECT_EQ(Input(kFaultCode), 0);
   EXPECT_TRUE(Status() & kReady);
+  // A new fault while a clear is pending stands: the watchdog (100 real ms)
+  // fires 0.1 s into a 0.25 s clear.
+  EXPECT_EQ(MoveTo(9000, 2), kOk);
+  ASSERT_EQ(Input(kFaultCode), kNotHomed);
+  Write(kWatchdogMs, {100});
+  EXPECT_EQ(Command(kClearFault), kOk);
+  now_ += 0.4;
+  EXPECT_EQ(Input(kFaultCode), kWatchdog);
 }
 
 TEST_F(RigModelTest, HomingTurnsBackToTheSwitchAndZeroesPosition) {

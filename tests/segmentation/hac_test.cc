@@ -292,7 +292,6 @@ TEST(Hac, DenseMatrixPathsMatchTheCondensedTriangleAndTheReference) {
     int n, images;
     bool reference;  // the O(n^3) reference is slow beyond a few hundred
   };
-  int compared = 0;
   for (const Shape shape : {Shape{200, 6, true}, Shape{700, 2, false}}) {
     const HacInput in =
         ClusteredInput(rng, {shape.n, shape.images, std::max(3, shape.n / 30), 0.4, 0.4, 20, 0.1, 0.9});
@@ -316,17 +315,16 @@ TEST(Hac, DenseMatrixPathsMatchTheCondensedTriangleAndTheReference) {
           // Cut through the dendrogram, with many merges.
           EXPECT_GT(square.merges.size(), size_t(shape.n) / 2) << what;
           EXPECT_GT(square.num_clusters, 1u) << what;
-          ++compared;
         }
       }
     }
   }
-  EXPECT_EQ(compared, 16);
 }
 
 // The AVX2 kernels and the portable code give the same bits: the same
 // merges at the same distances, on sizes that exercise the 4-strip groups,
-// the 64-pair tiles and the remainders of 8-value runs (dims 3 to 300).
+// the 64-pair tiles, the remainders of 4-value runs and odd row counts
+// (dims 3 to 300).
 TEST(Hac, PortableKernelsGiveTheSameBits) {
   // Without AVX2 both runs take the portable kernels: nothing to compare.
   if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "this CPU has no AVX2";

@@ -687,8 +687,8 @@ std::vector<double> GreedyStart(const ReducedProblem& reduced, const Samples& sa
 }
 
 // Hand-picked initialisations: a forward lobe sized by a scan of exponents
-// with companions of other shapes. The only starts of the blend form, and a
-// second opinion for the radiometric one.
+// with companions of other shapes. The starts of the blend form, and the
+// radiometric fit's one start (the first) when multi_start is off.
 std::vector<std::vector<double>> HeuristicStarts(const ReducedProblem& reduced,
                                                  const Samples& samples, bool multi_start) {
   const Layout& layout = reduced.layout();
@@ -723,10 +723,8 @@ std::vector<std::vector<double>> HeuristicStarts(const ReducedProblem& reduced,
   if (multi_start) {  // radiometric calls come here only with multi_start off
     // Off-specular, retro-reflective and grazing shapes (fabrics).
     lobe_sets.push_back({{-1, 0.9, n0}, {1, 0.5, 8}, {-0.5, -0.5, 5}});
-    {
-      lobe_sets.push_back({{-1, 1, 4 * n0}, {-1, 1, n0}, {-1, 0.3, 3}});
-      lobe_sets.push_back({{-1, 1, n0}, {0, 1, 2}, {1, -0.2, 20}});
-    }
+    lobe_sets.push_back({{-1, 1, 4 * n0}, {-1, 1, n0}, {-1, 0.3, 3}});
+    lobe_sets.push_back({{-1, 1, n0}, {0, 1, 2}, {1, -0.2, 20}});
   }
   const std::vector<double> nd_starts = {0.0, 0.5, 0.0, 0.0};
 

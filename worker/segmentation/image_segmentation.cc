@@ -497,7 +497,6 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
   uint32_t* keys = wk.keys.Reserve(num_pixels * 4);
   ws.coarse.Reset(internal::FloatKey(0.0f), internal::FloatKey(442.0f));
   size_t num_edges = 0;
-  int edges_in_row[4];
   for (int y0 = 0; y0 < height; y0 += band) {
     const int y1 = std::min(height, y0 + band);
     const int r0 = std::max(0, y0 - 1);
@@ -678,19 +677,19 @@ StackSegmentation SegmentImageStack(std::span<const RgbImage> images, const Mask
           }
         }
         for (int x = count; x < width; ++x) out[x] = internal::kNoEdge;
-        edges_in_row[dir] = count;
+        int edges = count;
         if (mask && count > 0) {
           const uint8_t* inside = mask->inside.data() + size_t(y) * width;
           const uint8_t* other = mask->inside.data() + size_t(yn) * width + kDx[dir];
           for (int x = 0; x < count; ++x) {
             const bool none = !inside[x] || !other[x];
             if (none) out[x] = internal::kNoEdge;
-            edges_in_row[dir] -= none;
+            edges -= none;
           }
         }
         // The histogram of every fourth row is plenty for the stages.
         if (y % 4 == 0) ws.coarse.AddSlots(out, width);
-        num_edges += edges_in_row[dir];
+        num_edges += edges;
       }
     }
   }

@@ -31,6 +31,7 @@ struct ObservationResidual {
 }  // namespace
 
 StraightforwardResult FitStraightforward(const RegionObservations& in, const FitOptions& options) {
+  std::vector<double> a, b;
   std::vector<ObservationResidual> data;
   double mean_y = 0, mean_w = 0;
   for (const Observation& o : in.observations()) {
@@ -46,6 +47,8 @@ StraightforwardResult FitStraightforward(const RegionObservations& in, const Fit
       continue;
     }
     data.push_back({u.x * v.x + u.y * v.y, u.z * v.z, o.irradiance() * u.z, {c[0], c[1], c[2]}});
+    a.push_back(data.back().a);  // for the lobe rule below
+    b.push_back(data.back().b);
     mean_y += (c[0] + c[1] + c[2]) / 3;
     mean_w += o.irradiance() * u.z;
   }
@@ -96,11 +99,6 @@ StraightforwardResult FitStraightforward(const RegionObservations& in, const Fit
   int iterations = summary.num_successful_steps + summary.num_unsuccessful_steps;
   // FitRegion's lobe rule. A lobe with cxy = cz = 0 has no positive base, so
   // the guarded residual gives it neither value nor gradient: it stays dead.
-  std::vector<double> a, b;
-  for (const ObservationResidual& r : data) {
-    a.push_back(r.a);
-    b.push_back(r.b);
-  }
   const size_t min_support = MinLobeSupport(data.size());
   for (int i = 0; i < 3; ++i) {
     if (lobes[3 * i] == 0 && lobes[3 * i + 1] == 0) continue;

@@ -130,7 +130,7 @@ int main(int argc, char** argv) {
   const auto& r = matscan::results;
   if (r.points > 0) {  // the geometry benchmark ran (not filtered out)
     std::printf("\nshoe, 8 views at 1280x960: %zu points, Dataset %.1f MB\n", r.points, r.dataset_bytes / 1e6);
-    std::printf("geometry stages (last run): views (read PNGs, gray code, triangulation) %.2f s, of which reading "
+    std::printf("geometry stages (last run): views (read PNGs, gray code, triangulation) %.2f s wall, frame reading "
                 "%.2f thread-s; fusion + normals + mesh %.2f s; visibility + colours %.2f s; total %.2f s (goal <= 10 s)\n",
                 r.report.decode_seconds, r.report.read_seconds, r.report.surface_seconds,
                 r.report.visibility_seconds, r.report.total_seconds);
