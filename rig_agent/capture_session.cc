@@ -116,13 +116,25 @@ class Session {
     const double t_move = d / v + v / a;
     const auto timeout = std::chrono::milliseconds(static_cast<int64_t>(1000 * (o_.move_timeout_factor * t_move + 5)));
     const uint16_t seq = seq_;
-    const RigStatus s = WaitFor([seq](const RigStatus& st) { return st.last_done_seq == seq && st.in_position; },
-                                timeout, "the move to " + std::to_string(angle) + " deg");
+    WaitFor([seq](const RigStatus& st) { return st.last_done_seq == seq && st.in_position; },
+            timeout, "the move to " + std::to_string(angle) + " deg");
     report_.motion_seconds += Seconds(Clock::now() - t);
     ++report_.moves;
     target_ = target;
     have_target_ = true;
     in_position_ = true;
+  }
+
+  // The frame's light at its level, and exactly it on. With coils_known the
+  // coils are written only if our record says they differ; without, always
+  // (a stale write may have changed them behind our back).
+  void WriteLight(const PlannedFrame& f, bool coils_known) {
+    rig_.SetLightLevel(static_cast<int>(f.light), static_cast<uint16_t>(f.level));
+    const uint8_t mask = static_cast<uint8_t>(1u << f.light);
+    if (!coils_known || lights_ != mask) {
+      rig_.SetLights(mask);
+      lights_ = mask;
+    }
   }
 
   void Illuminate(const PlannedFrame& f) {
@@ -142,12 +154,7 @@ class Session {
         rig_.SetProjectorOn(false);
         projector_on_ = false;
       }
-      rig_.SetLightLevel(static_cast<int>(f.light), static_cast<uint16_t>(f.level));
-      const uint8_t mask = static_cast<uint8_t>(1u << f.light);
-      if (lights_ != mask) {
-        rig_.SetLights(mask);
-        lights_ = mask;
-      }
+      WriteLight(f, /*coils_known=*/true);
     }
     const auto t = Clock::now();
     WaitFor([](const RigStatus& st) { return st.lights_settled && st.projector_settled; }, o_.settle_timeout,
@@ -159,15 +166,10 @@ class Session {
       // this frame's. So the level and the coils are written again (both
       // are idempotent) whenever the light is found settled elsewhere.
       const auto deadline = Clock::now() + o_.settle_timeout;
-      const uint8_t mask = static_cast<uint8_t>(1u << f.light);
       while (rig_.LightActual(static_cast<int>(f.light)) != f.level) {
         if (Clock::now() > deadline) throw CaptureAborted("rig: light " + std::to_string(f.light) + " does not reach its level");
         CheckStop();
-        if (const RigStatus st = rig_.ReadStatus(); st.lights_settled) {
-          rig_.SetLightLevel(static_cast<int>(f.light), static_cast<uint16_t>(f.level));
-          rig_.SetLights(mask);
-          lights_ = mask;
-        }
+        if (const RigStatus st = rig_.ReadStatus(); st.lights_settled) WriteLight(f, /*coils_known=*/false);
         std::this_thread::sleep_for(o_.poll);
       }
     }

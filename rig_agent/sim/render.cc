@@ -154,6 +154,9 @@ struct MaterialEval {
 struct CompiledPart {
   PlacedShape shape;
   int material = 0;
+  // The material of a hit on this part: the shape's own (a mesh's per-face
+  // material) where it has one.
+  int MaterialOf(int shape_material) const { return shape_material >= 0 ? shape_material : material; }
   int group = 0;  // 0 fixed (rig frame), 1 turning (object frame)
   std::string name;
   std::string object;
@@ -408,7 +411,7 @@ struct Renderer::Impl {
     Store(ng, s.ng);
     Store(ns, s.ns);
     s.albedo = static_cast<float>(albedo);
-    s.material = static_cast<int16_t>(hit.shape.material >= 0 ? hit.shape.material : part.material);
+    s.material = static_cast<int16_t>(part.MaterialOf(hit.shape.material));
     s.part = static_cast<int16_t>(hit.part);
     return s;
   }
@@ -483,7 +486,7 @@ struct Renderer::Impl {
           if (centre_hit) {
             const CompiledPart& part = parts[hit.part];
             // The material the centre ray sees (what Shade records), without shading it.
-            const int material = hit.shape.material >= 0 ? hit.shape.material : part.material;
+            const int material = part.MaterialOf(hit.shape.material);
             // The smooth normal, before any bump: the shape's true normal.
             V3 normal = part.shape.normal_to_group * hit.shape.local_shading_normal;
             if (part.group == 1 && f.turning) normal = f.rig_from_object * normal;
