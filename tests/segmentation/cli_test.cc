@@ -33,12 +33,7 @@ class CliTest : public ::testing::Test {
             ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::remove_all(dir_);
     fs::create_directories(dir_ / "stack");
-    SyntheticStackOptions o;
-    o.width = 120;
-    o.height = 80;
-    o.images = 4;
-    o.facets = 10;
-    const SyntheticStack s = RenderSyntheticStack(o);
+    const SyntheticStack s = RenderSyntheticStack({.width = 120, .height = 80, .images = 4, .facets = 10});
     for (size_t i = 0; i < s.images.size(); ++i) {
       WriteRgbImage(Path("stack/img" + std::to_string(i) + ".png"), s.images[i]);
     }

@@ -117,23 +117,15 @@ TEST(ImageSegmentationReference, LargeImagesMatchExactly) {
   // Big enough for every stage, filter and bucket size of the fast code
   // (and the benchmark's kind of image: noisy facets, nearly every weight
   // distinct), plus one of flat blocks (long runs of equal weights).
-  SyntheticStackOptions so;
-  so.width = 481;
-  so.height = 321;
-  so.images = 1;
-  so.facets = 40;
-  const SyntheticStack stack = RenderSyntheticStack(so);
+  // The benchmark's image: 481x321, 40 facets.
+  const SyntheticStack stack = RenderSyntheticStack({.width = 481, .height = 321, .images = 1, .facets = 40});
   ExpectSameAsReference(stack.images[0], 0.8, 300, 50);
   ExpectSameAsReference(stack.images[0], 0.5, 10, 20);
   ExpectSameAsReference(BlockImage(400, 300, 9, 1, 5), 0.8, 150, 30);
 }
 
 TEST(ImageSegmentation, AWorkspaceReusedAcrossImagesChangesNothing) {
-  SyntheticStackOptions so;
-  so.width = 160;
-  so.height = 120;
-  so.images = 1;
-  const RgbImage a = RenderSyntheticStack(so).images[0];
+  const RgbImage a = RenderSyntheticStack({.width = 160, .height = 120, .images = 1}).images[0];
   const RgbImage b = BlockImage(200, 90, 7, 3, 9);
   StackSegmentationOptions o;
   o.k = 50;

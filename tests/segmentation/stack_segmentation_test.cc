@@ -206,11 +206,7 @@ TEST(StackSegmentation, EveryMetricOnStacksOf1_2_6_100) {
 }
 
 TEST(StackSegmentation, MeanAndMedianOfTwoIdenticalImagesIsTheSingleImage) {
-  SyntheticStackOptions so;
-  so.width = 70;
-  so.height = 50;
-  so.images = 1;
-  const RgbImage im = RenderSyntheticStack(so).images[0];
+  const RgbImage im = RenderSyntheticStack({.width = 70, .height = 50, .images = 1}).images[0];
   StackSegmentationOptions o;
   const std::vector<uint32_t> one = Segment({im}, o).labels.labels;
   for (StackMetric m : {StackMetric::kMean, StackMetric::kMedian, StackMetric::kMax}) {
