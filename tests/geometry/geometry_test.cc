@@ -8,9 +8,12 @@
 #include <opencv2/structured_light.hpp>
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <numeric>
+#include <thread>
 
 #include <unistd.h>
 
@@ -312,20 +315,114 @@ TEST(Visibility, TheNearestOfThreeMeasuredPixelsMustBeOneOfThem) {
   EXPECT_TRUE(mapped({{162, 120}, {159, 119}}));   // outside its four pixels
 }
 
-TEST(ParallelFor, RunsEveryItemOnceAndStopsAfterAFailure) {
-  std::vector<std::atomic<int>> hits(1000);
-  ParallelFor(hits.size(), [&](size_t i) { ++hits[i]; }, 2, 7);
-  for (const auto& h : hits) EXPECT_EQ(h.load(), 1);
-  std::atomic<size_t> ran{0};
-  EXPECT_THROW(ParallelFor(
-                   100000,
-                   [&](size_t i) {
-                     ++ran;
-                     if (i == 10) throw std::runtime_error("item 10");
-                   },
-                   2, 1),
-               std::runtime_error);
-  EXPECT_LT(ran.load(), 100000u) << "work went on after the failure";
+// Every test below holds in every interleaving of the threads: none counts on
+// a thread being scheduled within some time (a count of calls after a failure
+// is not bounded by anything ParallelFor controls while the failing thread is
+// descheduled between its throw and its catch).
+
+// Counts the calls in progress: ParallelFor must not return while one runs.
+struct InFlight {
+  explicit InFlight(std::atomic<int>& n) : n_(n) { ++n_; }
+  ~InFlight() { --n_; }
+  std::atomic<int>& n_;
+};
+
+TEST(ParallelFor, RunsEveryItemOnceAndReturnsAfterTheLastCall) {
+  for (size_t chunk : {1, 7, 1000, 5000}) {
+    std::vector<std::atomic<int>> hits(1000);
+    std::atomic<int> in_flight{0};
+    ParallelFor(
+        hits.size(),
+        [&](size_t i) {
+          InFlight guard(in_flight);
+          ++hits[i];
+        },
+        2, chunk);
+    for (const auto& h : hits) EXPECT_EQ(h.load(), 1) << "chunk " << chunk;
+    EXPECT_EQ(in_flight.load(), 0) << "chunk " << chunk;
+  }
+}
+
+TEST(ParallelFor, OneThreadStopsAtTheFailingCall) {
+  // One worker: the calls are in order, so exactly items 0..10 run, also with
+  // a chunk that goes past the failing item (its rest is skipped).
+  for (size_t chunk : {1, 7}) {
+    std::vector<size_t> ran;
+    try {
+      ParallelFor(
+          100,
+          [&](size_t i) {
+            ran.push_back(i);
+            if (i == 10) throw std::runtime_error("item 10");
+          },
+          1, chunk);
+      ADD_FAILURE() << "no exception, chunk " << chunk;
+    } catch (const std::runtime_error& e) {
+      EXPECT_STREQ(e.what(), "item 10");
+    }
+    std::vector<size_t> expected(11);
+    std::iota(expected.begin(), expected.end(), 0);
+    EXPECT_EQ(ran, expected) << "chunk " << chunk;
+  }
+}
+
+// What ParallelFor promises across threads: once a call has thrown and its
+// thread has recorded the failure, no other thread starts another chunk; the
+// chunk a thread already holds is finished. To make "once recorded" a fact
+// rather than a guess about scheduling, the pool thread's first call throws,
+// and every call of the calling thread waits, first until that throw, then
+// until the pool thread has exited (a thread_local's destructor says so):
+// the failure was recorded before that. So in every interleaving the pool
+// thread makes exactly one call and the calling thread exactly the calls of
+// the one chunk it holds, or none (when the pool thread threw and exited
+// before the calling thread took its first chunk). Without the stop, the
+// calling thread would run every other item.
+TEST(ParallelFor, AFailureStopsTheOtherThreadAfterItsCurrentChunk) {
+  struct ExitSignal {
+    std::atomic<bool>* flag = nullptr;
+    ~ExitSignal() {
+      if (flag) flag->store(true);
+    }
+  };
+  const auto hang_guard = std::chrono::seconds(120);  // only against a hang; never the assertion
+  for (size_t chunk : {1, 7}) {
+    const std::thread::id caller = std::this_thread::get_id();
+    std::atomic<bool> thrown{false}, pool_exited{false}, timed_out{false};
+    std::atomic<size_t> caller_calls{0}, pool_calls{0};
+    std::atomic<int> in_flight{0};
+    const auto deadline = std::chrono::steady_clock::now() + hang_guard;
+    auto wait_for = [&](const std::atomic<bool>& flag) {
+      while (!flag.load()) {
+        if (std::chrono::steady_clock::now() > deadline) {
+          timed_out = true;
+          return;
+        }
+        std::this_thread::yield();
+      }
+    };
+    EXPECT_THROW(ParallelFor(
+                     100000,
+                     [&](size_t) {
+                       InFlight guard(in_flight);
+                       if (std::this_thread::get_id() != caller) {
+                         ++pool_calls;
+                         thread_local ExitSignal on_exit;
+                         on_exit.flag = &pool_exited;
+                         thrown = true;
+                         throw std::runtime_error("pool thread");
+                       }
+                       ++caller_calls;
+                       wait_for(thrown);
+                       wait_for(pool_exited);
+                     },
+                     2, chunk),
+                 std::runtime_error);
+    ASSERT_FALSE(timed_out) << "chunk " << chunk << ": the pool thread never threw or never exited";
+    EXPECT_EQ(pool_calls.load(), 1u) << "chunk " << chunk;
+    EXPECT_TRUE(caller_calls.load() == 0 || caller_calls.load() == chunk)
+        << "chunk " << chunk << ": " << caller_calls.load() << " calls: work went on after the failure";
+    EXPECT_EQ(in_flight.load(), 0) << "chunk " << chunk;
+  }
 }
 
 // From a capture directory: every frame is checked against the manifest's
