@@ -14,6 +14,7 @@ add_library(matscan_reflectance
   reflectance/lobe_kernel.cc
   reflectance/synthetic.cc
   reflectance/classify.cc
+  reflectance/observation_match.cc
   training/training_set.cc
   ${CMAKE_CURRENT_BINARY_DIR}/default_training_set_data.cc)
 target_include_directories(matscan_reflectance PUBLIC ${PROJECT_SOURCE_DIR})

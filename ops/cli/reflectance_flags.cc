@@ -40,18 +40,24 @@ FitOptions FitOptionsFlags(Args& args, ReflectanceModel model) {
   return o;
 }
 
-ClassifyOptions ClassifyOptionsFlags(Args& args) {
+ClassifyOptions ClassifyOptionsFlags(Args& args, bool have_observations) {
   ClassifyOptions o;
-  const std::string metric = args.Value("--metric", "brdf");
-  if (metric == "brdf") {
+  const std::string metric = args.Value("--metric", have_observations ? "observations" : "brdf");
+  if (metric == "observations") {
+    if (!have_observations) throw UsageError("--metric observations needs --observations (a signature alone has none)");
+    o.metric = ClassifyOptions::Metric::kObservations;
+  } else if (metric == "brdf") {
     o.metric = ClassifyOptions::Metric::kBrdf;
   } else if (metric == "parameter") {
     o.metric = ClassifyOptions::Metric::kParameter;
   } else {
-    throw UsageError("--metric must be brdf or parameter, not '" + metric + "'");
+    throw UsageError("--metric must be observations, brdf or parameter, not '" + metric + "'");
   }
   o.unknown_distance = args.Double("--unknown-distance", o.unknown_distance);
   o.ambiguity_margin = args.Double("--ambiguity-margin", o.ambiguity_margin);
+  o.unknown_error = args.Double("--unknown-error", o.unknown_error);
+  o.unknown_excess = args.Double("--unknown-excess", o.unknown_excess);
+  o.ambiguity_error_margin = args.Double("--ambiguity-error-margin", o.ambiguity_error_margin);
   o.min_observations = static_cast<int>(args.Int("--min-observations", o.min_observations));
   o.min_points = static_cast<int>(args.Int("--min-points", o.min_points));
   if (std::string e = o.Check(); !e.empty()) throw UsageError(e);
@@ -153,6 +159,15 @@ std::string DescribeClassification(const Classification& c) {
                   c.reason().c_str(), c.confidence());
   }
   out << line;
+  if (c.metric() == "observations" && c.observations_compared() + c.observations_outliers() > 0) {
+    std::snprintf(line, sizeof line,
+                  "observations: %llu compared, %llu outliers to the region's own fit (its error %.3f); "
+                  "hemisphere covered %.0f%%, nearest to the mirror direction %.1f deg\n",
+                  static_cast<unsigned long long>(c.observations_compared()),
+                  static_cast<unsigned long long>(c.observations_outliers()), c.own_fit_error(),
+                  100 * c.coverage(), c.min_half_angle_deg());
+    out << line;
+  }
   if (c.nearest_size() > 0) {
     out << "nearest:";
     for (const Candidate& n : c.nearest()) {

@@ -18,8 +18,11 @@ const char* ModelName(ReflectanceModel model);
 
 // --lobes, --dark, --saturation, --min-cos-light, --min-cos-view, --no-multistart.
 FitOptions FitOptionsFlags(Args& args, ReflectanceModel model);
-// --metric, --unknown-distance, --ambiguity-margin, --min-observations, --min-points.
-ClassifyOptions ClassifyOptionsFlags(Args& args);
+// --metric (default: observations when the region's observations are at
+// hand, else brdf), --unknown-error, --unknown-excess,
+// --ambiguity-error-margin, --unknown-distance, --ambiguity-margin,
+// --min-observations, --min-points.
+ClassifyOptions ClassifyOptionsFlags(Args& args, bool have_observations);
 
 // Where a signature comes from: --signature F (a file) or --observations F
 // (fitted first). Exactly one; with the model form and fit options.

@@ -1,3 +1,4 @@
 matscan_add_test(matscan_brdf_test SOURCES brdf_test.cc LIBS matscan_reflectance)
 matscan_add_test(matscan_fit_test SOURCES fit_test.cc LIBS matscan_reflectance)
 matscan_add_test(matscan_classify_test SOURCES classify_test.cc LIBS matscan_reflectance)
+matscan_add_test(matscan_observation_classify_test SOURCES observation_classify_test.cc LIBS matscan_reflectance)

@@ -5,22 +5,51 @@
 // far is *unknown*, and two materials nearly equally close make it
 // *ambiguous*. Every answer carries a confidence in [0, 1].
 //
-// Distances are measured in BRDF space (BrdfDistance over the fixed direction
-// pairs: about the typical relative difference of the two reflectances), or,
-// as an option, between canonical parameter vectors (ParameterDistance).
+// A region is classified on its own observations (ClassifyObservations, the
+// default; see observation_match.h): each training sample predicts what the
+// region's capture saw, and the distance is the mean relative error of that
+// prediction over the region's inliers. Two signatures alone are compared in
+// BRDF space (BrdfDistance over the fixed direction pairs: about the typical
+// relative difference of the two reflectances), or, as an option, between
+// canonical parameter vectors (ParameterDistance).
 
 #include <string>
 #include <vector>
 
 #include "classification.pb.h"
+#include "observations.pb.h"
 #include "signature.pb.h"
+#include "worker/reflectance/brdf.h"
+#include "worker/reflectance/fit.h"
+#include "worker/reflectance/observation_match.h"
 
 namespace matscan {
 
 struct ClassifyOptions {
-  enum class Metric { kBrdf, kParameter };
-  // How signatures are compared.
-  Metric metric = Metric::kBrdf;
+  enum class Metric { kObservations, kBrdf, kParameter };
+  // How a region is compared with the training set: by predicting its
+  // observations (ClassifyObservations), or by its fitted signature. A
+  // signature alone (Classify) is compared in BRDF space under
+  // kObservations, there being no observations.
+  Metric metric = Metric::kObservations;
+
+  // --- the observations metric (distances are mean relative errors r) ---
+  // The nearest material's error above this: unknown. A material of the
+  // set, on rendered captures, comes within ~0.03 of its region; a stranger
+  // stays above ~0.1 from every material.
+  double unknown_error = 0.07;
+  // The nearest material's error above the region's own fit's error (the
+  // floor: noise, the model's limits) by more than this: unknown. A region
+  // whose own fit explains it well but no material does is a stranger, also
+  // when its own fit is poor (a metal, a mixed region).
+  double unknown_excess = 0.04;
+  // Runner-up within this of the nearest: ambiguous.
+  double ambiguity_error_margin = 0.005;
+  // Width of the confidence kernel over the errors above the own fit's.
+  double confidence_error_scale = 0.02;
+  ObservationMatchOptions match;
+
+  // --- the signature metrics (brdf, parameter) ---
   // Nearest material farther than this: unknown (not in the training set).
   // In BRDF space 0.35 is a typical reflectance difference of about 40%.
   double unknown_distance = 0.35;
@@ -61,15 +90,41 @@ class TrainingIndex {
   Classification Classify(const Signature& query, ReflectanceModel model,
                           const RegionEvidence& evidence, const ClassifyOptions& options) const;
 
+  // Classifies a region from its observations (in the `model` form) by the
+  // observations metric, whatever options.metric says. `own_fit` is the
+  // region's fitted signature: it decides which observations are outliers
+  // (nullptr when the fit failed: then none are) and its error is the floor
+  // the unknown_excess rule measures from. The answer also carries the
+  // coverage of the hemisphere. Throws std::invalid_argument when the options
+  // fail Check() or `own_fit` is invalid.
+  Classification ClassifyObservations(const RegionObservations& observations, const Signature* own_fit,
+                                      ReflectanceModel model, const RegionEvidence& evidence,
+                                      const ClassifyOptions& options) const;
+
  private:
   struct Entry {
     std::string material, family;
     ReflectanceModel model;
     Signature signature;
     std::vector<double> table;
+    BrdfParams brdf;
+    BinCorrection correction;  // from the sample's own observations, when it was scanned
   };
   std::vector<Entry> entries_;
   size_t num_materials_ = 0;
 };
+
+// A region from its observations to its answer: fitted (the signature stays
+// in the result: it describes the region), then classified by
+// options.metric - the observations metric (default), or the fitted
+// signature in BRDF or parameter space. `points` is the region's surface
+// points when known (-1: not known). A fit that fails outright gives an
+// unknown answer whose reason is the fit's message.
+struct RegionAnswer {
+  FitResult fit;
+  Classification classification;
+};
+RegionAnswer ClassifyRegion(const TrainingIndex& index, const RegionObservations& observations,
+                            const FitOptions& fit_options, const ClassifyOptions& options, long long points = -1);
 
 }  // namespace matscan

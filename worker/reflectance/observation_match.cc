@@ -1,0 +1,317 @@
+#include "worker/reflectance/observation_match.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <stdexcept>
+
+namespace matscan {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+V3 HalfVector(V3 u, V3 v) {
+  const V3 h = u + v;
+  const double n = Norm(h);
+  return n > 1e-12 ? (1.0 / n) * h : V3{0, 0, 1};
+}
+
+// Why an observation is left out, or kUsable; `u` and `v` come back unit.
+enum class Use { kUsable, kSaturated, kGrazing, kInvalid };
+Use Classify(const Observation& o, const ObservationMatchOptions& options, V3* u, V3* v) {
+  *u = {o.light().x(), o.light().y(), o.light().z()};
+  *v = {o.view().x(), o.view().y(), o.view().z()};
+  const double c[3] = {o.color().r(), o.color().g(), o.color().b()};
+  if (!IsFinite(*u) || !IsFinite(*v) || !std::isfinite(o.irradiance()) || o.irradiance() < 0) return Use::kInvalid;
+  const double nu = Norm(*u), nv = Norm(*v);
+  if (!(nu > 1e-9) || !(nv > 1e-9)) return Use::kInvalid;
+  for (double x : c) {
+    if (!std::isfinite(x) || x < 0) return Use::kInvalid;
+  }
+  *u = (1.0 / nu) * *u;
+  *v = (1.0 / nv) * *v;
+  if (u->z <= options.min_cos_light || v->z <= options.min_cos_view) return Use::kGrazing;
+  for (double x : c) {
+    if (x >= options.saturation_threshold) return Use::kSaturated;
+  }
+  return Use::kUsable;
+}
+
+std::array<double, 3> Predict(const BrdfParams& p, double a, double b, double uz, double irradiance) {
+  double fs = 0;
+  for (const LobeParams& l : p.lobes) {
+    const double d = l.cxy * a + l.cz * b;
+    if (d > 0) fs += std::pow(d, l.n);
+  }
+  const double fd = p.cd * std::pow(b, p.nd);
+  std::array<double, 3> out;
+  if (p.model == BLEND) {
+    const double total = fs + fd;
+    for (int c = 0; c < 3; ++c) out[c] = total > 0 ? (fs * p.specular[c] + fd * p.diffuse[c]) / total : 0;
+  } else {
+    const double scale = irradiance * uz;
+    for (int c = 0; c < 3; ++c) out[c] = scale * (fs * p.specular[c] + fd * p.diffuse[c]);
+  }
+  return out;
+}
+
+double RelativeError(const std::array<float, 3>& o, const std::array<double, 3>& p, double floor) {
+  double d2 = 0, o2 = 0, p2 = 0;
+  for (int c = 0; c < 3; ++c) {
+    const double d = o[c] - p[c];
+    d2 += d * d;
+    o2 += static_cast<double>(o[c]) * o[c];
+    p2 += p[c] * p[c];
+  }
+  return std::sqrt(d2) / (std::sqrt(o2) + std::sqrt(p2) + floor);
+}
+
+}  // namespace
+
+std::string ObservationMatchOptions::Check() const {
+  if (!(saturation_threshold > 0)) return "saturation_threshold must be > 0";
+  if (!(min_cos_light >= 0 && min_cos_light < 1)) return "min_cos_light must be in [0, 1)";
+  if (!(min_cos_view >= 0 && min_cos_view < 1)) return "min_cos_view must be in [0, 1)";
+  if (!(error_floor > 0)) return "error_floor must be > 0";
+  if (!(outlier_factor >= 1)) return "outlier_factor must be >= 1";
+  if (!(outlier_min > 0 && outlier_min <= 1)) return "outlier_min must be in (0, 1]";
+  if (max_observations < 1) return "max_observations must be >= 1";
+  return "";
+}
+
+int ObservationBin(V3 u, V3 v) {
+  const V3 h = HalfVector(u, v);
+  const double theta_h = std::acos(std::clamp(h.z, -1.0, 1.0));
+  const double phi_h = std::atan2(h.y, h.x);
+  // u in the frame where h is the pole: rotate by -phi_h about z, then by
+  // -theta_h about y.
+  const double cp = std::cos(phi_h), sp = std::sin(phi_h);
+  const V3 u1{cp * u.x + sp * u.y, -sp * u.x + cp * u.y, u.z};
+  const double ct = std::cos(theta_h), st = std::sin(theta_h);
+  const V3 d{ct * u1.x - st * u1.z, u1.y, st * u1.x + ct * u1.z};
+  const double theta_d = std::acos(std::clamp(d.z, -1.0, 1.0));
+  double phi_d = std::atan2(d.y, d.x);
+  if (phi_d < 0) phi_d += kPi;  // reciprocity: phi_d and phi_d + 180 are the same pair
+  const int ih = std::min(11, static_cast<int>(std::sqrt(std::max(0.0, theta_h) / (kPi / 2)) * 12));
+  const int id = std::min(5, static_cast<int>(theta_d / (kPi / 2) * 6));
+  const int ip = std::min(5, static_cast<int>(phi_d / kPi * 6));
+  return (ih * 6 + id) * 6 + ip;
+}
+
+int HemisphereCell(V3 u, V3 v) {
+  const V3 h = HalfVector(u, v);
+  const int ring = std::clamp(static_cast<int>((1 - h.z) * 8), 0, 7);
+  const int sector = static_cast<int>((std::atan2(h.y, h.x) + kPi) / (2 * kPi) * 16) % 16;
+  return ring * 16 + sector;
+}
+
+PreparedObservations PrepareObservations(const RegionObservations& observations,
+                                         const ObservationMatchOptions& options) {
+  if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("observation match options: " + e);
+  PreparedObservations out;
+  out.total = static_cast<size_t>(observations.observations_size());
+  std::vector<int> usable;
+  usable.reserve(out.total);
+  for (int i = 0; i < observations.observations_size(); ++i) {
+    V3 u, v;
+    switch (Classify(observations.observations(i), options, &u, &v)) {
+      case Use::kUsable: usable.push_back(i); break;
+      case Use::kSaturated: ++out.saturated; break;
+      case Use::kGrazing: ++out.grazing; break;
+      case Use::kInvalid: ++out.invalid; break;
+    }
+  }
+  const size_t limit = static_cast<size_t>(options.max_observations);
+  const size_t stride = usable.size() > limit ? (usable.size() + limit - 1) / limit : 1;
+  for (size_t k = 0; k < usable.size(); k += stride) {
+    const Observation& o = observations.observations(usable[k]);
+    V3 u, v;
+    Classify(o, options, &u, &v);
+    out.a.push_back(u.x * v.x + u.y * v.y);
+    out.b.push_back(u.z * v.z);
+    out.uz.push_back(u.z);
+    out.irradiance.push_back(o.irradiance());
+    out.color.push_back({static_cast<float>(o.color().r()), static_cast<float>(o.color().g()),
+                         static_cast<float>(o.color().b())});
+    out.bin.push_back(static_cast<uint16_t>(ObservationBin(u, v)));
+    out.cell.push_back(static_cast<uint8_t>(HemisphereCell(u, v)));
+  }
+  return out;
+}
+
+BinCorrection CorrectionOf(const ObservationSummary& summary) {
+  BinCorrection out;
+  if (summary.bins_size() == 0) return out;
+  if (summary.layout() != 1) {
+    throw std::invalid_argument("observation summary: bin layout " + std::to_string(summary.layout()) +
+                                " is not known (this matscan reads layout 1)");
+  }
+  out.factor.assign(kObservationBins, {1.0f, 1.0f, 1.0f});
+  for (const ObservationBinSummary& b : summary.bins()) {
+    if (b.bin() >= static_cast<uint32_t>(kObservationBins)) {
+      throw std::invalid_argument("observation summary: bin " + std::to_string(b.bin()) + " is out of range");
+    }
+    const double r[3] = {b.ratio().r(), b.ratio().g(), b.ratio().b()};
+    for (int c = 0; c < 3; ++c) {
+      if (!(std::isfinite(r[c]) && r[c] >= 0)) {
+        throw std::invalid_argument("observation summary: bin " + std::to_string(b.bin()) +
+                                    " has a ratio that is negative or not finite");
+      }
+      out.factor[b.bin()][c] = static_cast<float>(r[c]);
+    }
+  }
+  return out;
+}
+
+void ObservationErrors(const BrdfParams& brdf, const PreparedObservations& obs, const BinCorrection& correction,
+                       double error_floor, std::vector<float>* errors) {
+  errors->resize(obs.size());
+  const bool corrected = !correction.factor.empty();
+  for (size_t i = 0; i < obs.size(); ++i) {
+    std::array<double, 3> p = Predict(brdf, obs.a[i], obs.b[i], obs.uz[i], obs.irradiance[i]);
+    if (corrected) {
+      const auto& f = correction.factor[obs.bin[i]];
+      for (int c = 0; c < 3; ++c) p[c] *= f[c];
+    }
+    (*errors)[i] = static_cast<float>(RelativeError(obs.color[i], p, error_floor));
+  }
+}
+
+std::vector<uint8_t> InlierMask(const std::vector<float>& own_errors, const ObservationMatchOptions& options) {
+  std::vector<uint8_t> mask(own_errors.size(), 1);
+  if (own_errors.empty()) return mask;
+  std::vector<float> sorted = own_errors;
+  auto mid = sorted.begin() + sorted.size() / 2;
+  std::nth_element(sorted.begin(), mid, sorted.end());
+  const double limit = std::max(options.outlier_factor * *mid, options.outlier_min);
+  for (size_t i = 0; i < own_errors.size(); ++i) mask[i] = own_errors[i] <= limit;
+  return mask;
+}
+
+double MeanError(const std::vector<float>& errors, const std::vector<uint8_t>& inlier) {
+  double sum = 0;
+  size_t n = 0;
+  for (size_t i = 0; i < errors.size(); ++i) {
+    if (inlier[i]) {
+      sum += errors[i];
+      ++n;
+    }
+  }
+  return n > 0 ? sum / static_cast<double>(n) : 0;
+}
+
+Coverage CoverageOf(const RegionObservations& observations, const ObservationMatchOptions& options) {
+  std::vector<uint8_t> seen(kHemisphereCells, 0);
+  Coverage out;
+  for (const Observation& o : observations.observations()) {
+    V3 u, v;
+    if (Classify(o, options, &u, &v) != Use::kUsable) continue;
+    seen[HemisphereCell(u, v)] = 1;
+    const V3 h = HalfVector(u, v);
+    out.min_half_angle_deg =
+        std::min(out.min_half_angle_deg, std::acos(std::clamp(h.z, -1.0, 1.0)) * 180 / kPi);
+  }
+  out.observed_cells = static_cast<int>(std::count(seen.begin(), seen.end(), 1));
+  out.fraction = static_cast<double>(out.observed_cells) / kHemisphereCells;
+  return out;
+}
+
+CoveragePicture DrawCoverage(const RegionObservations& observations, const ObservationMatchOptions& options,
+                             int size) {
+  if (size < 32) throw std::invalid_argument("coverage picture: size must be >= 32");
+  CoveragePicture pic;
+  pic.size = size;
+  pic.rgb.assign(static_cast<size_t>(size) * size * 3, 255);
+  std::vector<uint8_t> seen(kHemisphereCells, 0);
+  std::vector<V3> halves;
+  for (const Observation& o : observations.observations()) {
+    V3 u, v;
+    if (Classify(o, options, &u, &v) != Use::kUsable) continue;
+    seen[HemisphereCell(u, v)] = 1;
+    halves.push_back(HalfVector(u, v));
+  }
+  const double radius = 0.5 * (size - 4);
+  const double centre = 0.5 * size;
+  auto set = [&](int x, int y, uint16_t r, uint16_t g, uint16_t b) {
+    if (x < 0 || y < 0 || x >= size || y >= size) return;
+    uint16_t* p = &pic.rgb[3 * (static_cast<size_t>(y) * size + x)];
+    p[0] = r;
+    p[1] = g;
+    p[2] = b;
+  };
+  // The disk: the hemisphere seen from above (x right, y up), its observed
+  // cells shaded, rings every 30 degrees.
+  for (int y = 0; y < size; ++y) {
+    for (int x = 0; x < size; ++x) {
+      const double hx = (x + 0.5 - centre) / radius, hy = (centre - y - 0.5) / radius;
+      const double r2 = hx * hx + hy * hy;
+      if (r2 > 1) continue;
+      const V3 h{hx, hy, std::sqrt(1 - r2)};
+      const int cell = HemisphereCell(h, h);
+      const double theta = std::acos(h.z) * 180 / kPi;
+      const double ring_gap = std::abs(std::fmod(theta + 15, 30) - 15);
+      if (ring_gap < 0.35 && theta > 1) {
+        set(x, y, 150, 150, 150);
+      } else if (seen[cell]) {
+        set(x, y, 190, 215, 240);
+      } else {
+        set(x, y, 235, 235, 235);
+      }
+    }
+  }
+  for (int k = 0; k < 720; ++k) {  // the rim: grazing
+    const double a = k * kPi / 360;
+    set(static_cast<int>(centre + radius * std::cos(a)), static_cast<int>(centre - radius * std::sin(a)), 60, 60, 60);
+  }
+  for (const V3& h : halves) {
+    const int x = static_cast<int>(centre + radius * h.x), y = static_cast<int>(centre - radius * h.y);
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) set(x + dx, y + dy, 200, 60, 20);
+    }
+  }
+  return pic;
+}
+
+ObservationSummary SummariseObservations(const RegionObservations& observations, const Signature& fitted,
+                                         ReflectanceModel model, const ObservationMatchOptions& options,
+                                         int min_count) {
+  ObservationMatchOptions all = options;
+  all.max_observations = std::max(options.max_observations, observations.observations_size());
+  const PreparedObservations obs = PrepareObservations(observations, all);
+  const BrdfParams brdf = ToBrdf(fitted, model);
+  std::vector<std::array<double, 3>> observed(kObservationBins, {0, 0, 0}), predicted(kObservationBins, {0, 0, 0});
+  std::vector<uint32_t> count(kObservationBins, 0);
+  for (size_t i = 0; i < obs.size(); ++i) {
+    const std::array<double, 3> p = Predict(brdf, obs.a[i], obs.b[i], obs.uz[i], obs.irradiance[i]);
+    for (int c = 0; c < 3; ++c) {
+      observed[obs.bin[i]][c] += obs.color[i][c];
+      predicted[obs.bin[i]][c] += p[c];
+    }
+    ++count[obs.bin[i]];
+  }
+  ObservationSummary out;
+  out.set_layout(1);
+  out.set_observations(obs.size());
+  for (int b = 0; b < kObservationBins; ++b) {
+    if (count[b] < static_cast<uint32_t>(std::max(1, min_count))) continue;
+    ObservationBinSummary* s = out.add_bins();
+    s->set_bin(static_cast<uint32_t>(b));
+    s->set_count(count[b]);
+    double r[3];
+    for (int c = 0; c < 3; ++c) {
+      // A channel the signature predicts (next to) nothing in, or the sample
+      // shows nothing in: no correction there. Ratios are bounded so that one
+      // bin cannot turn the signature into something else.
+      const double floor = 1e-4 * count[b];
+      r[c] = predicted[b][c] > floor && observed[b][c] > floor
+                 ? std::clamp(observed[b][c] / predicted[b][c], 1.0 / 16, 16.0)
+                 : 1.0;
+    }
+    s->mutable_ratio()->set_r(r[0]);
+    s->mutable_ratio()->set_g(r[1]);
+    s->mutable_ratio()->set_b(r[2]);
+  }
+  return out;
+}
+
+}  // namespace matscan
