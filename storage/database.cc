@@ -48,9 +48,13 @@ CREATE VIEW training_set AS
   FROM materials m LEFT JOIN material_samples s ON s.material_id = m.id
   GROUP BY m.id;
 )sql"},
+    {2, "training samples keep a summary of what their capture saw",
+     R"sql(
+ALTER TABLE material_samples ADD COLUMN observed BLOB;
+)sql"},
 };
 
-constexpr int kLatestVersion = 1;
+constexpr int kLatestVersion = 2;
 
 std::string ModelName(ReflectanceModel m) { return m == BLEND ? "blend" : "radiometric"; }
 
@@ -65,6 +69,10 @@ class Statement {
 
   Statement& Bind(int i, const std::string& v) {
     Check(sqlite3_bind_text(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT), "bind");
+    return *this;
+  }
+  Statement& BindNull(int i) {
+    Check(sqlite3_bind_null(stmt_, i), "bind");
     return *this;
   }
   Statement& BindBlob(int i, const std::string& v) {
@@ -206,7 +214,7 @@ class SqliteDatabase final : public Database {
     TrainingSet set;
     Statement m(db_, "SELECT id, name, family, source FROM materials ORDER BY name");
     Statement s(db_,
-                "SELECT model, signature, source, observations, rmse FROM material_samples "
+                "SELECT model, signature, source, observations, rmse, observed FROM material_samples "
                 "WHERE material_id = ?1 ORDER BY id");
     while (m.Step()) {
       Material* material = set.add_materials();
@@ -225,6 +233,11 @@ class SqliteDatabase final : public Database {
         sample->set_source(s.Text(2));
         sample->set_observations(static_cast<uint64_t>(s.Int(3)));
         sample->set_rmse(s.Real(4));
+        const std::string observed = s.Blob(5);
+        if (!observed.empty() && !sample->mutable_observed()->ParseFromString(observed)) {
+          throw StorageError(path_ + ": material '" + material->name() +
+                             "' has a corrupt observation summary blob");
+        }
       }
     }
     return set;
@@ -283,16 +296,25 @@ class SqliteDatabase final : public Database {
   int64_t InsertSample(int64_t material_id, const TrainingSample& sample) {
     std::string blob;
     if (!sample.signature().SerializeToString(&blob)) throw StorageError("cannot serialise a signature");
+    std::string observed;
+    if (sample.has_observed() && !sample.observed().SerializeToString(&observed)) {
+      throw StorageError("cannot serialise an observation summary");
+    }
     Statement s(db_,
-                "INSERT INTO material_samples (material_id, model, signature, source, observations, rmse) "
-                "VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
+                "INSERT INTO material_samples (material_id, model, signature, source, observations, rmse, observed) "
+                "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)");
     s.Bind(1, material_id)
         .Bind(2, ModelName(sample.model()))
         .BindBlob(3, blob)
         .Bind(4, sample.source())
         .Bind(5, static_cast<int64_t>(sample.observations()))
-        .Bind(6, sample.rmse())
-        .Run();
+        .Bind(6, sample.rmse());
+    if (observed.empty()) {
+      s.BindNull(7);
+    } else {
+      s.BindBlob(7, observed);
+    }
+    s.Run();
     return sqlite3_last_insert_rowid(db_);
   }
 

@@ -61,6 +61,14 @@ int RunClassify(const std::vector<std::string>& argv) {
   args.Finish();
   if (viz && !observations_path) throw UsageError("--viz needs --observations");
 
+  // The input is read (and refused) before the database is opened.
+  std::optional<Signature> signature;
+  RegionObservations observations;
+  if (signature_path) {
+    signature = ReadSignature(*signature_path);
+  } else {
+    observations = ReadObservations(*observations_path);
+  }
   const auto db = storage::OpenDatabase(db_path);
   const TrainingSet set = db->LoadTrainingSet();
   if (set.materials_size() == 0) {
@@ -69,14 +77,12 @@ int RunClassify(const std::vector<std::string>& argv) {
   }
   const TrainingIndex index(set);
   Classification c;
-  if (signature_path) {
+  if (signature) {
     RegionEvidence evidence;
     evidence.points = points;
-    c = index.Classify(ReadSignature(*signature_path), model, evidence, options);
+    c = index.Classify(*signature, model, evidence, options);
   } else {
-    const RegionObservations observations = ReadObservations(*observations_path);
-    const RegionAnswer answer = ClassifyRegion(index, observations, fit_options, options, points);
-    c = answer.classification;
+    c = ClassifyRegion(index, observations, fit_options, options, points).classification;
     if (viz) {
       const CoveragePicture pic = DrawCoverage(observations, options.match);
       try {

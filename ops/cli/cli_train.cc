@@ -17,8 +17,9 @@ const char kHelp[] =
     "  matscan train list [--json]\n"
     "  matscan train add --name N [--family F] [--source S]\n"
     "                    (--signature F | --observations F [fit flags]) [--model M]\n"
-    "      adds a sample (a signature file, or observations fitted first); creates\n"
-    "      the material when it is new\n"
+    "      adds a sample (a signature file, or a swatch's observations fitted first,\n"
+    "      kept with a summary of the directions they saw); creates the material\n"
+    "      when it is new\n"
     "  matscan train remove --name N\n"
     "  matscan train import (--file F | --default) [--mode fail|replace|add]\n"
     "      imports a matscan.TrainingSet (.txtpb, .json or .pb) in one transaction;\n"
@@ -79,11 +80,14 @@ int Add(Args& args) {
     sample.set_source(source.empty() ? *signature_path : source);
     *sample.mutable_signature() = ReadSignature(*signature_path);
   } else {
-    const FitResult fit = FitOrFail(ReadObservations(*observations_path), fit_options, *observations_path);
+    const RegionObservations observations = ReadObservations(*observations_path);
+    const FitResult fit = FitOrFail(observations, fit_options, *observations_path);
     sample.set_source(source.empty() ? *observations_path : source);
     *sample.mutable_signature() = fit.signature;
     sample.set_observations(fit.report.observations_used());
     sample.set_rmse(fit.report.rmse());
+    // What the swatch saw, so that classification can compare where it was seen.
+    *sample.mutable_observed() = SummariseObservations(observations, fit.signature, model, ObservationMatchOptions{});
   }
   TrainingSet one;
   Material* m = one.add_materials();

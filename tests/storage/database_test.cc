@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <string>
 
@@ -133,6 +134,50 @@ TEST(Database, PersistsAcrossOpensInWalMode) {
   EXPECT_EQ(db->SchemaVersion(), LatestSchemaVersion());
   std::ifstream wal(file.path() + "-wal");
   EXPECT_TRUE(wal.good());  // journal_mode = WAL took effect
+}
+
+// A scanned sample keeps the summary of what its capture saw; a sample
+// without one reads back without one.
+TEST(Database, ObservationSummariesRoundTrip) {
+  const auto db = OpenDatabase(":memory:");
+  db->AddMaterial("oak", "tile", "");
+  TrainingSample scanned = Sample(0.3, "swatch scan");
+  scanned.mutable_observed()->set_layout(1);
+  scanned.mutable_observed()->set_observations(4000);
+  ObservationBinSummary* bin = scanned.mutable_observed()->add_bins();
+  bin->set_bin(17);
+  bin->set_count(40);
+  bin->mutable_ratio()->set_r(1.5);
+  db->AddSample("oak", scanned);
+  db->AddSample("oak", Sample(0.31, "publication"));
+  const TrainingSet set = db->LoadTrainingSet();
+  ASSERT_EQ(set.materials(0).samples_size(), 2);
+  EXPECT_EQ(set.materials(0).samples(0).observed().SerializeAsString(), scanned.observed().SerializeAsString());
+  EXPECT_FALSE(set.materials(0).samples(1).has_observed());
+}
+
+// A database made by a matscan of schema 1 (before summaries) is migrated on
+// open and keeps its samples.
+TEST(Database, MigratesASchemaOneDatabase) {
+  TempFile file;
+  const std::string create =
+      "sqlite3 '" + file.path() +
+      "' \"CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, description TEXT NOT NULL, applied_at TEXT "
+      "NOT NULL DEFAULT 'then'); INSERT INTO schema_migrations (version, description) VALUES (1, 'v1'); "
+      "CREATE TABLE materials (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE, family TEXT NOT NULL DEFAULT '', "
+      "source TEXT NOT NULL DEFAULT '', created_at TEXT NOT NULL DEFAULT 'then'); "
+      "CREATE TABLE material_samples (id INTEGER PRIMARY KEY, material_id INTEGER NOT NULL REFERENCES materials(id) "
+      "ON DELETE CASCADE, model TEXT NOT NULL, signature BLOB NOT NULL, source TEXT NOT NULL DEFAULT '', "
+      "observations INTEGER NOT NULL DEFAULT 0, rmse REAL NOT NULL DEFAULT 0, created_at TEXT NOT NULL DEFAULT "
+      "'then'); INSERT INTO materials (name) VALUES ('wool'); INSERT INTO material_samples (material_id, model, "
+      "signature) VALUES (1, 'radiometric', x''); PRAGMA user_version = 1;\"";
+  ASSERT_EQ(std::system(create.c_str()), 0);
+  const auto db = OpenDatabase(file.path());
+  EXPECT_EQ(db->SchemaVersion(), 2);
+  const TrainingSet set = db->LoadTrainingSet();
+  ASSERT_EQ(set.materials_size(), 1);
+  ASSERT_EQ(set.materials(0).samples_size(), 1);
+  EXPECT_FALSE(set.materials(0).samples(0).has_observed());
 }
 
 TEST(Database, RefusesAFileThatIsNotADatabase) {

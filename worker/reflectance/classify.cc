@@ -199,12 +199,10 @@ Classification TrainingIndex::ClassifyObservations(const RegionObservations& obs
   model = Normalise(model);
   Classification out;
   out.set_metric("observations");
-  const Coverage coverage = CoverageOf(observations, options.match);
-  out.set_coverage(coverage.fraction);
-  out.set_min_half_angle_deg(coverage.min_half_angle_deg);
-  if (TooSmall(evidence, options, &out)) return out;
-
   const PreparedObservations obs = PrepareObservations(observations, options.match);
+  out.set_coverage(obs.coverage.fraction);
+  out.set_min_half_angle_deg(obs.coverage.min_half_angle_deg);
+  if (TooSmall(evidence, options, &out)) return out;
   if (obs.size() == 0) {
     SetUnknown("the region has no usable observations (" + std::to_string(obs.saturated) + " saturated, " +
                    std::to_string(obs.grazing) + " grazing, " + std::to_string(obs.invalid) + " invalid)",

@@ -5,6 +5,8 @@
 #include <numbers>
 #include <stdexcept>
 
+#include "worker/reflectance/lobe_kernel.h"
+
 namespace matscan {
 namespace {
 
@@ -37,24 +39,6 @@ Use Classify(const Observation& o, const ObservationMatchOptions& options, V3* u
   return Use::kUsable;
 }
 
-std::array<double, 3> Predict(const BrdfParams& p, double a, double b, double uz, double irradiance) {
-  double fs = 0;
-  for (const LobeParams& l : p.lobes) {
-    const double d = l.cxy * a + l.cz * b;
-    if (d > 0) fs += std::pow(d, l.n);
-  }
-  const double fd = p.cd * std::pow(b, p.nd);
-  std::array<double, 3> out;
-  if (p.model == BLEND) {
-    const double total = fs + fd;
-    for (int c = 0; c < 3; ++c) out[c] = total > 0 ? (fs * p.specular[c] + fd * p.diffuse[c]) / total : 0;
-  } else {
-    const double scale = irradiance * uz;
-    for (int c = 0; c < 3; ++c) out[c] = scale * (fs * p.specular[c] + fd * p.diffuse[c]);
-  }
-  return out;
-}
-
 double RelativeError(const std::array<float, 3>& o, const std::array<double, 3>& p, double floor) {
   double d2 = 0, o2 = 0, p2 = 0;
   for (int c = 0; c < 3; ++c) {
@@ -79,22 +63,52 @@ std::string ObservationMatchOptions::Check() const {
   return "";
 }
 
+namespace {
+
+// The bins' edges as cosines, so that binning needs no trigonometry: index =
+// the number of edges an angle has passed (its cosine is at or below).
+struct BinEdges {
+  std::array<double, 11> theta_h;  // square-root spaced: (k / 12)^2 x 90 degrees
+  std::array<double, 5> theta_d, phi_d;  // evenly over 90 and 180 degrees
+  BinEdges() {
+    for (int k = 1; k <= 11; ++k) theta_h[k - 1] = std::cos((k / 12.0) * (k / 12.0) * kPi / 2);
+    for (int k = 1; k <= 5; ++k) {
+      theta_d[k - 1] = std::cos(k * kPi / 12);
+      phi_d[k - 1] = std::cos(k * kPi / 6);
+    }
+  }
+};
+
+template <size_t N>
+int Passed(const std::array<double, N>& edges, double cosine) {
+  int i = 0;
+  while (i < static_cast<int>(N) && cosine <= edges[i]) ++i;
+  return i;
+}
+
+}  // namespace
+
 int ObservationBin(V3 u, V3 v) {
+  static const BinEdges edges;
   const V3 h = HalfVector(u, v);
-  const double theta_h = std::acos(std::clamp(h.z, -1.0, 1.0));
-  const double phi_h = std::atan2(h.y, h.x);
-  // u in the frame where h is the pole: rotate by -phi_h about z, then by
-  // -theta_h about y.
-  const double cp = std::cos(phi_h), sp = std::sin(phi_h);
-  const V3 u1{cp * u.x + sp * u.y, -sp * u.x + cp * u.y, u.z};
-  const double ct = std::cos(theta_h), st = std::sin(theta_h);
-  const V3 d{ct * u1.x - st * u1.z, u1.y, st * u1.x + ct * u1.z};
-  const double theta_d = std::acos(std::clamp(d.z, -1.0, 1.0));
-  double phi_d = std::atan2(d.y, d.x);
-  if (phi_d < 0) phi_d += kPi;  // reciprocity: phi_d and phi_d + 180 are the same pair
-  const int ih = std::min(11, static_cast<int>(std::sqrt(std::max(0.0, theta_h) / (kPi / 2)) * 12));
-  const int id = std::min(5, static_cast<int>(theta_d / (kPi / 2) * 6));
-  const int ip = std::min(5, static_cast<int>(phi_d / kPi * 6));
+  // The half vector's frame: h, a bitangent normal to h and the normal (any
+  // when h is the normal), and the tangent; u's difference angles in it.
+  V3 b = Cross(V3{0, 0, 1}, h);
+  const double nb = Norm(b);
+  b = nb > 1e-9 ? (1.0 / nb) * b : V3{0, 1, 0};
+  const V3 t = Cross(b, h);
+  const double cos_theta_d = std::clamp(Dot(u, h), -1.0, 1.0);
+  // phi_d folded to [0, 180) by reciprocity: the sign of its sine is dropped.
+  double x = Dot(u, t), y = Dot(u, b);
+  if (y < 0) {
+    x = -x;
+    y = -y;
+  }
+  const double r = std::hypot(x, y);
+  const double cos_phi_d = r > 1e-12 ? x / r : 1.0;
+  const int ih = Passed(edges.theta_h, h.z);
+  const int id = Passed(edges.theta_d, cos_theta_d);
+  const int ip = Passed(edges.phi_d, cos_phi_d);
   return (ih * 6 + id) * 6 + ip;
 }
 
@@ -110,31 +124,48 @@ PreparedObservations PrepareObservations(const RegionObservations& observations,
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("observation match options: " + e);
   PreparedObservations out;
   out.total = static_cast<size_t>(observations.observations_size());
-  std::vector<int> usable;
+  struct Usable {
+    int index;
+    V3 u, v;
+  };
+  std::vector<Usable> usable;
   usable.reserve(out.total);
+  std::vector<uint8_t> seen(kHemisphereCells, 0);
+  double max_cos_half = 0;
   for (int i = 0; i < observations.observations_size(); ++i) {
     V3 u, v;
     switch (Classify(observations.observations(i), options, &u, &v)) {
-      case Use::kUsable: usable.push_back(i); break;
+      case Use::kUsable:
+        usable.push_back({i, u, v});
+        seen[HemisphereCell(u, v)] = 1;
+        max_cos_half = std::max(max_cos_half, HalfVector(u, v).z);
+        break;
       case Use::kSaturated: ++out.saturated; break;
       case Use::kGrazing: ++out.grazing; break;
       case Use::kInvalid: ++out.invalid; break;
     }
   }
+  out.coverage.observed_cells = static_cast<int>(std::count(seen.begin(), seen.end(), 1));
+  out.coverage.fraction = static_cast<double>(out.coverage.observed_cells) / kHemisphereCells;
+  if (!usable.empty()) out.coverage.min_half_angle_deg = std::acos(std::min(1.0, max_cos_half)) * 180 / kPi;
+
   const size_t limit = static_cast<size_t>(options.max_observations);
   const size_t stride = usable.size() > limit ? (usable.size() + limit - 1) / limit : 1;
+  const size_t kept = (usable.size() + stride - 1) / stride;
+  for (auto* column : {&out.a, &out.b, &out.log_b, &out.uz, &out.irradiance}) column->reserve(kept);
+  out.color.reserve(kept);
+  out.bin.reserve(kept);
   for (size_t k = 0; k < usable.size(); k += stride) {
-    const Observation& o = observations.observations(usable[k]);
-    V3 u, v;
-    Classify(o, options, &u, &v);
+    const Observation& o = observations.observations(usable[k].index);
+    const V3 u = usable[k].u, v = usable[k].v;
     out.a.push_back(u.x * v.x + u.y * v.y);
     out.b.push_back(u.z * v.z);
+    out.log_b.push_back(std::log(u.z * v.z));
     out.uz.push_back(u.z);
     out.irradiance.push_back(o.irradiance());
     out.color.push_back({static_cast<float>(o.color().r()), static_cast<float>(o.color().g()),
                          static_cast<float>(o.color().b())});
     out.bin.push_back(static_cast<uint16_t>(ObservationBin(u, v)));
-    out.cell.push_back(static_cast<uint8_t>(HemisphereCell(u, v)));
   }
   return out;
 }
@@ -163,18 +194,58 @@ BinCorrection CorrectionOf(const ObservationSummary& summary) {
   return out;
 }
 
+namespace {
+
+// Calls visit(i, p) with the prediction p (RGB) of every prepared
+// observation i. The transcendental terms are computed column by column in
+// the vectorised kernels (the time of a classification is in them): f_s as
+// the sum of the live lobes, f_d = cd b^nd; the columns are per-thread
+// buffers reused from call to call (no allocation, no page faults per
+// material).
+template <typename Visit>
+void ForEachPrediction(const BrdfParams& brdf, const PreparedObservations& obs, Visit visit) {
+  const int m = static_cast<int>(obs.size());
+  thread_local std::vector<double> fs, fd, lobe, scratch;
+  fs.assign(obs.size(), 0.0);
+  fd.assign(obs.size(), brdf.cd);
+  lobe.resize(obs.size());
+  scratch.resize(obs.size());
+  for (const LobeParams& l : brdf.lobes) {
+    if (l.cxy == 0 && l.cz == 0) continue;  // a dead lobe
+    kernel::Lobe(obs.a.data(), obs.b.data(), m, l.cxy, l.cz, l.n, lobe.data(), scratch.data(), nullptr);
+    for (int i = 0; i < m; ++i) fs[i] += lobe[i];
+  }
+  if (brdf.nd != 0) {
+    kernel::Power(obs.log_b.data(), m, brdf.nd, fd.data());
+    for (int i = 0; i < m; ++i) fd[i] *= brdf.cd;
+  }
+  const bool blend = brdf.model == BLEND;
+  for (int i = 0; i < m; ++i) {
+    std::array<double, 3> p;
+    if (blend) {
+      const double total = fs[i] + fd[i];
+      for (int c = 0; c < 3; ++c) p[c] = total > 0 ? (fs[i] * brdf.specular[c] + fd[i] * brdf.diffuse[c]) / total : 0;
+    } else {
+      const double scale = obs.irradiance[i] * obs.uz[i];
+      for (int c = 0; c < 3; ++c) p[c] = scale * (fs[i] * brdf.specular[c] + fd[i] * brdf.diffuse[c]);
+    }
+    visit(i, p);
+  }
+}
+
+}  // namespace
+
 void ObservationErrors(const BrdfParams& brdf, const PreparedObservations& obs, const BinCorrection& correction,
                        double error_floor, std::vector<float>* errors) {
   errors->resize(obs.size());
   const bool corrected = !correction.factor.empty();
-  for (size_t i = 0; i < obs.size(); ++i) {
-    std::array<double, 3> p = Predict(brdf, obs.a[i], obs.b[i], obs.uz[i], obs.irradiance[i]);
+  ForEachPrediction(brdf, obs, [&](int i, std::array<double, 3>& p) {
     if (corrected) {
       const auto& f = correction.factor[obs.bin[i]];
       for (int c = 0; c < 3; ++c) p[c] *= f[c];
     }
     (*errors)[i] = static_cast<float>(RelativeError(obs.color[i], p, error_floor));
-  }
+  });
 }
 
 std::vector<uint8_t> InlierMask(const std::vector<float>& own_errors, const ObservationMatchOptions& options) {
@@ -201,19 +272,7 @@ double MeanError(const std::vector<float>& errors, const std::vector<uint8_t>& i
 }
 
 Coverage CoverageOf(const RegionObservations& observations, const ObservationMatchOptions& options) {
-  std::vector<uint8_t> seen(kHemisphereCells, 0);
-  Coverage out;
-  for (const Observation& o : observations.observations()) {
-    V3 u, v;
-    if (Classify(o, options, &u, &v) != Use::kUsable) continue;
-    seen[HemisphereCell(u, v)] = 1;
-    const V3 h = HalfVector(u, v);
-    out.min_half_angle_deg =
-        std::min(out.min_half_angle_deg, std::acos(std::clamp(h.z, -1.0, 1.0)) * 180 / kPi);
-  }
-  out.observed_cells = static_cast<int>(std::count(seen.begin(), seen.end(), 1));
-  out.fraction = static_cast<double>(out.observed_cells) / kHemisphereCells;
-  return out;
+  return PrepareObservations(observations, options).coverage;
 }
 
 CoveragePicture DrawCoverage(const RegionObservations& observations, const ObservationMatchOptions& options,
@@ -263,11 +322,8 @@ CoveragePicture DrawCoverage(const RegionObservations& observations, const Obser
     const double a = k * kPi / 360;
     set(static_cast<int>(centre + radius * std::cos(a)), static_cast<int>(centre - radius * std::sin(a)), 60, 60, 60);
   }
-  for (const V3& h : halves) {
-    const int x = static_cast<int>(centre + radius * h.x), y = static_cast<int>(centre - radius * h.y);
-    for (int dy = -1; dy <= 1; ++dy) {
-      for (int dx = -1; dx <= 1; ++dx) set(x + dx, y + dy, 200, 60, 20);
-    }
+  for (const V3& h : halves) {  // one pixel each: where they crowd, the picture says so
+    set(static_cast<int>(centre + radius * h.x), static_cast<int>(centre - radius * h.y), 200, 60, 20);
   }
   return pic;
 }
@@ -278,17 +334,15 @@ ObservationSummary SummariseObservations(const RegionObservations& observations,
   ObservationMatchOptions all = options;
   all.max_observations = std::max(options.max_observations, observations.observations_size());
   const PreparedObservations obs = PrepareObservations(observations, all);
-  const BrdfParams brdf = ToBrdf(fitted, model);
   std::vector<std::array<double, 3>> observed(kObservationBins, {0, 0, 0}), predicted(kObservationBins, {0, 0, 0});
   std::vector<uint32_t> count(kObservationBins, 0);
-  for (size_t i = 0; i < obs.size(); ++i) {
-    const std::array<double, 3> p = Predict(brdf, obs.a[i], obs.b[i], obs.uz[i], obs.irradiance[i]);
+  ForEachPrediction(ToBrdf(fitted, model), obs, [&](int i, const std::array<double, 3>& p) {
     for (int c = 0; c < 3; ++c) {
       observed[obs.bin[i]][c] += obs.color[i][c];
       predicted[obs.bin[i]][c] += p[c];
     }
     ++count[obs.bin[i]];
-  }
+  });
   ObservationSummary out;
   out.set_layout(1);
   out.set_observations(obs.size());

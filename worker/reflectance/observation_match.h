@@ -57,15 +57,26 @@ struct ObservationMatchOptions {
   std::string Check() const;
 };
 
+// How much of the hemisphere of half-vector directions a region's usable
+// observations cover (HemisphereCell).
+struct Coverage {
+  // Cells with at least one usable observation, of kHemisphereCells.
+  int observed_cells = 0;
+  double fraction = 0;
+  // The smallest half-vector angle observed (0 = the mirror direction seen).
+  double min_half_angle_deg = 90;
+};
+
 // The usable observations of a region, reduced to what predictions need.
 struct PreparedObservations {
-  // Per observation: a = ux vx + uy vy, b = uz vz, the light's z, the
-  // irradiance, the observed colour, the direction bin (ObservationBin).
-  std::vector<double> a, b, uz, irradiance;
+  // Per observation: a = ux vx + uy vy, b = uz vz and its log, the light's
+  // z, the irradiance, the observed colour, the direction bin
+  // (ObservationBin).
+  std::vector<double> a, b, log_b, uz, irradiance;
   std::vector<std::array<float, 3>> color;
   std::vector<uint16_t> bin;
-  // The half-vector cell (HemisphereCell) of each observation.
-  std::vector<uint8_t> cell;
+  // Of every usable observation (before any subsample).
+  Coverage coverage;
   size_t total = 0;               // observations in the region
   size_t saturated = 0, grazing = 0, invalid = 0;  // left out
   size_t size() const { return a.size(); }
@@ -109,13 +120,6 @@ int ObservationBin(V3 light, V3 view);
 inline constexpr int kHemisphereCells = 128;
 int HemisphereCell(V3 light, V3 view);
 
-struct Coverage {
-  // Cells with at least one usable observation, of kHemisphereCells.
-  int observed_cells = 0;
-  double fraction = 0;
-  // The smallest half-vector angle observed (0 = the mirror direction seen).
-  double min_half_angle_deg = 90;
-};
 Coverage CoverageOf(const RegionObservations& observations, const ObservationMatchOptions& options);
 
 // A picture of the observed half-vector directions (`size` pixels square):
