@@ -2,7 +2,8 @@
 // material of the default training set from a simulated capture, store the
 // fitted training set in the database, then classify held-out captures of
 // every material (other seed, other swatch tilt and curvature, other turntable
-// angles, same noise) and print the table and the accuracy.
+// angles, same noise) by the observations metric and print the table and the
+// accuracy.
 
 #include <chrono>
 #include <cstdio>
@@ -92,6 +93,7 @@ int RunDemo(const std::vector<std::string>& argv) {
                        std::to_string(capture.seed) + ", noise " + std::to_string(noise));
     sample->set_observations(fit.report.observations_used());
     sample->set_rmse(fit.report.rmse());
+    *sample->mutable_observed() = SummariseObservations(observations, fit.signature, RADIOMETRIC, {});
   }
   const auto db = storage::OpenDatabase(db_path);
   db->ImportTrainingSet(fitted, storage::ImportMode::kReplace);
@@ -111,15 +113,11 @@ int RunDemo(const std::vector<std::string>& argv) {
     capture.angle_offset_deg = 22.5;
     const RegionObservations observations =
         SimulateSwatchCapture(truth.samples(0).signature(), RADIOMETRIC, capture);
-    const auto f0 = std::chrono::steady_clock::now();
-    const FitResult fit = FitRegion(observations, fit_options);
+    const RegionAnswer answer = ClassifyRegion(index, observations, fit_options, classify_options);
     Row row;
-    row.fit_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - f0).count();
+    row.fit_ms = answer.fit.report.seconds() * 1000;
     row.material = truth.name();
-    RegionEvidence evidence;
-    evidence.observations = static_cast<long long>(fit.report.observations_used());
-    const Classification c = index.Classify(fit.ok() ? fit.signature : Signature(), RADIOMETRIC,
-                                            evidence, classify_options);
+    const Classification& c = answer.classification;
     row.match = c.material();
     row.status = c.status();
     row.distance = c.distance();

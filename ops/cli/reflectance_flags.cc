@@ -56,7 +56,8 @@ ClassifyOptions ClassifyOptionsFlags(Args& args, bool have_observations) {
   o.unknown_distance = args.Double("--unknown-distance", o.unknown_distance);
   o.ambiguity_margin = args.Double("--ambiguity-margin", o.ambiguity_margin);
   o.unknown_error = args.Double("--unknown-error", o.unknown_error);
-  o.unknown_excess = args.Double("--unknown-excess", o.unknown_excess);
+  o.unknown_excess_ratio = args.Double("--unknown-excess", o.unknown_excess_ratio);
+  o.unknown_excess_min = args.Double("--unknown-excess-min", o.unknown_excess_min);
   o.ambiguity_error_margin = args.Double("--ambiguity-error-margin", o.ambiguity_error_margin);
   o.min_observations = static_cast<int>(args.Int("--min-observations", o.min_observations));
   o.min_points = static_cast<int>(args.Int("--min-points", o.min_points));

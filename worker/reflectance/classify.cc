@@ -28,7 +28,8 @@ std::string ClassifyOptions::Check() const {
   if (!(ambiguity_margin >= 0)) return "ambiguity_margin must be >= 0";
   if (!(confidence_scale > 0)) return "confidence_scale must be > 0";
   if (!(unknown_error > 0 && unknown_error <= 1)) return "unknown_error must be in (0, 1]";
-  if (!(unknown_excess > 0)) return "unknown_excess must be > 0";
+  if (!(unknown_excess_ratio >= 0)) return "unknown_excess_ratio must be >= 0";
+  if (!(unknown_excess_min > 0)) return "unknown_excess_min must be > 0";
   if (!(ambiguity_error_margin >= 0)) return "ambiguity_error_margin must be >= 0";
   if (!(confidence_error_scale > 0)) return "confidence_error_scale must be > 0";
   if (std::string e = match.Check(); !e.empty()) return "match." + e;
@@ -236,21 +237,22 @@ Classification TrainingIndex::ClassifyObservations(const RegionObservations& obs
   }
   const double d1 = ranked[0].distance();
   const double excess = d1 - own_error;
+  const double excess_limit = std::max(options.unknown_excess_ratio * own_error, options.unknown_excess_min);
   if (d1 > options.unknown_error) {
     SetUnknown("nearest material '" + ranked[0].material() + "' predicts the observations with error " + Fixed(d1) +
                    ", beyond " + Fixed(options.unknown_error),
                1.0 - options.unknown_error / d1, &out);
     return out;
   }
-  if (excess > options.unknown_excess) {
+  if (excess > excess_limit) {
     SetUnknown("nearest material '" + ranked[0].material() + "' predicts the observations with error " + Fixed(d1) +
                    ", " + Fixed(excess) + " above the region's own fit (" + Fixed(own_error) + "), beyond " +
-                   Fixed(options.unknown_excess),
-               1.0 - options.unknown_excess / excess, &out);
+                   Fixed(excess_limit),
+               1.0 - excess_limit / excess, &out);
     return out;
   }
   const double closeness =
-      std::min(1.0 - d1 / options.unknown_error, 1.0 - std::max(0.0, excess) / options.unknown_excess);
+      std::min(1.0 - d1 / options.unknown_error, 1.0 - std::max(0.0, excess) / excess_limit);
   Decide(ranked, own_error, options.ambiguity_error_margin, options.confidence_error_scale, closeness, &out);
   return out;
 }

@@ -34,15 +34,19 @@ struct ClassifyOptions {
   Metric metric = Metric::kObservations;
 
   // --- the observations metric (distances are mean relative errors r) ---
-  // The nearest material's error above this: unknown. A material of the
-  // set, on rendered captures, comes within ~0.03 of its region; a stranger
-  // stays above ~0.1 from every material.
-  double unknown_error = 0.07;
-  // The nearest material's error above the region's own fit's error (the
-  // floor: noise, the model's limits) by more than this: unknown. A region
-  // whose own fit explains it well but no material does is a stranger, also
-  // when its own fit is poor (a metal, a mixed region).
-  double unknown_excess = 0.04;
+  // The nearest material's error above this: unknown, however poorly the
+  // region's own fit does (a sanity bound; the rule below decides).
+  double unknown_error = 0.25;
+  // The nearest material predicts the observations worse than the region's
+  // own fit by more than max(unknown_excess_ratio x the own fit's error,
+  // unknown_excess_min): unknown - nothing in the set explains what was
+  // seen as well as the region explains itself. Relative, because the own
+  // fit's error is the noise floor of that region (thin parts and metals
+  // have high floors). Measured on rendered captures: materials of the set
+  // come within 11% of their own fit's error, strangers stay 55% or more
+  // above it (white rubber against ceramic: 0.068 against 0.044).
+  double unknown_excess_ratio = 0.3;
+  double unknown_excess_min = 0.01;
   // Runner-up within this of the nearest: ambiguous.
   double ambiguity_error_margin = 0.005;
   // Width of the confidence kernel over the errors above the own fit's.
@@ -94,7 +98,7 @@ class TrainingIndex {
   // observations metric, whatever options.metric says. `own_fit` is the
   // region's fitted signature: it decides which observations are outliers
   // (nullptr when the fit failed: then none are) and its error is the floor
-  // the unknown_excess rule measures from. The answer also carries the
+  // the unknown_excess rules measure from. The answer also carries the
   // coverage of the hemisphere. Throws std::invalid_argument when the options
   // fail Check() or `own_fit` is invalid.
   Classification ClassifyObservations(const RegionObservations& observations, const Signature* own_fit,
