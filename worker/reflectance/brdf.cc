@@ -122,14 +122,16 @@ Color PredictColor(const BrdfParams& p, V3 u, V3 v, double irradiance) {
   if (u.z <= 0 || v.z <= 0) return out;
   const double a = u.x * v.x + u.y * v.y;
   const double b = u.z * v.z;
-  const double fs = SpecularTerm(p, a, b);
-  const double fd = DiffuseTerm(p, b);
+  return CombineTerms(p, SpecularTerm(p, a, b), DiffuseTerm(p, b), irradiance * u.z);
+}
+
+Color CombineTerms(const BrdfParams& p, double fs, double fd, double scale) {
+  Color out{0, 0, 0};
   if (p.model == BLEND) {
     const double total = fs + fd;
     if (!(total > 0)) return out;
     for (int c = 0; c < 3; ++c) out[c] = (fs * p.specular[c] + fd * p.diffuse[c]) / total;
   } else {
-    const double scale = irradiance * u.z;
     for (int c = 0; c < 3; ++c) out[c] = scale * (fs * p.specular[c] + fd * p.diffuse[c]);
   }
   return out;

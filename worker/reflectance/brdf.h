@@ -57,6 +57,10 @@ double DiffuseTerm(const BrdfParams& brdf, double b);
 // direction v (both unit) and irradiance E (ignored by the blend form).
 // Zero when the light or the camera is below the surface.
 Color PredictColor(const BrdfParams& brdf, V3 u, V3 v, double irradiance);
+// The colour from the two terms: the blend form (fs c_spec + fd c_diff) /
+// (fs + fd), or the radiometric scale (fs c_spec + fd c_diff) with scale =
+// E u_z.
+Color CombineTerms(const BrdfParams& brdf, double fs, double fd, double scale);
 
 // Appends one observation (directions local and unit, colour, irradiance).
 void AddObservation(V3 light, V3 view, const Color& color, double irradiance, RegionObservations* out);

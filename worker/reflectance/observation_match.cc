@@ -39,16 +39,6 @@ Use Classify(const Observation& o, const ObservationMatchOptions& options, V3* u
   return Use::kUsable;
 }
 
-double RelativeError(const std::array<float, 3>& o, const std::array<double, 3>& p, double floor) {
-  double d2 = 0, o2 = 0, p2 = 0;
-  for (int c = 0; c < 3; ++c) {
-    const double d = o[c] - p[c];
-    d2 += d * d;
-    o2 += static_cast<double>(o[c]) * o[c];
-    p2 += p[c] * p[c];
-  }
-  return std::sqrt(d2) / (std::sqrt(o2) + std::sqrt(p2) + floor);
-}
 
 }  // namespace
 
@@ -152,19 +142,18 @@ PreparedObservations PrepareObservations(const RegionObservations& observations,
   const size_t limit = static_cast<size_t>(options.max_observations);
   const size_t stride = usable.size() > limit ? (usable.size() + limit - 1) / limit : 1;
   const size_t kept = (usable.size() + stride - 1) / stride;
-  for (auto* column : {&out.a, &out.b, &out.log_b, &out.uz, &out.irradiance}) column->reserve(kept);
-  out.color.reserve(kept);
+  for (auto* column : {&out.a, &out.b, &out.log_b, &out.scale, &out.r, &out.g, &out.bl}) column->reserve(kept);
   out.bin.reserve(kept);
   for (size_t k = 0; k < usable.size(); k += stride) {
     const Observation& o = observations.observations(usable[k].index);
     const V3 u = usable[k].u, v = usable[k].v;
-    out.a.push_back(u.x * v.x + u.y * v.y);
-    out.b.push_back(u.z * v.z);
-    out.log_b.push_back(std::log(u.z * v.z));
-    out.uz.push_back(u.z);
-    out.irradiance.push_back(o.irradiance());
-    out.color.push_back({static_cast<float>(o.color().r()), static_cast<float>(o.color().g()),
-                         static_cast<float>(o.color().b())});
+    out.a.push_back(static_cast<float>(u.x * v.x + u.y * v.y));
+    out.b.push_back(static_cast<float>(u.z * v.z));
+    out.log_b.push_back(static_cast<float>(std::log(u.z * v.z)));
+    out.scale.push_back(static_cast<float>(o.irradiance() * u.z));
+    out.r.push_back(static_cast<float>(o.color().r()));
+    out.g.push_back(static_cast<float>(o.color().g()));
+    out.bl.push_back(static_cast<float>(o.color().b()));
     out.bin.push_back(static_cast<uint16_t>(ObservationBin(u, v)));
   }
   return out;
@@ -196,56 +185,75 @@ BinCorrection CorrectionOf(const ObservationSummary& summary) {
 
 namespace {
 
-// Calls visit(i, p) with the prediction p (RGB) of every prepared
-// observation i. The transcendental terms are computed column by column in
-// the vectorised kernels (the time of a classification is in them): f_s as
-// the sum of the live lobes, f_d = cd b^nd; the columns are per-thread
-// buffers reused from call to call (no allocation, no page faults per
-// material).
-template <typename Visit>
-void ForEachPrediction(const BrdfParams& brdf, const PreparedObservations& obs, Visit visit) {
-  const int m = static_cast<int>(obs.size());
-  thread_local std::vector<double> fs, fd, lobe, scratch;
-  fs.assign(obs.size(), 0.0);
-  fd.assign(obs.size(), brdf.cd);
-  lobe.resize(obs.size());
-  scratch.resize(obs.size());
+// The prediction of prepared observation i, in double precision: the
+// summaries' and the blend form's path (the radiometric errors of
+// classification take the single-precision kernel).
+Color PredictPrepared(const BrdfParams& brdf, const PreparedObservations& obs, size_t i) {
+  return CombineTerms(brdf, SpecularTerm(brdf, obs.a[i], obs.b[i]), DiffuseTerm(brdf, obs.b[i]), obs.scale[i]);
+}
+
+// The radiometric model for the kernel; false when it has more lobes than
+// the kernel takes.
+bool KernelModel(const BrdfParams& brdf, kernel::RadiometricLobes* out) {
+  if (brdf.model == BLEND) return false;
   for (const LobeParams& l : brdf.lobes) {
     if (l.cxy == 0 && l.cz == 0) continue;  // a dead lobe
-    kernel::Lobe(obs.a.data(), obs.b.data(), m, l.cxy, l.cz, l.n, lobe.data(), scratch.data(), nullptr);
-    for (int i = 0; i < m; ++i) fs[i] += lobe[i];
+    if (out->count == 3) return false;
+    out->cxy[out->count] = static_cast<float>(l.cxy);
+    out->cz[out->count] = static_cast<float>(l.cz);
+    out->n[out->count] = static_cast<float>(l.n);
+    ++out->count;
   }
-  if (brdf.nd != 0) {
-    kernel::Power(obs.log_b.data(), m, brdf.nd, fd.data());
-    for (int i = 0; i < m; ++i) fd[i] *= brdf.cd;
+  out->cd = static_cast<float>(brdf.cd);
+  out->nd = static_cast<float>(brdf.nd);
+  for (int c = 0; c < 3; ++c) {
+    out->spec[c] = static_cast<float>(brdf.specular[c]);
+    out->diff[c] = static_cast<float>(brdf.diffuse[c]);
   }
-  const bool blend = brdf.model == BLEND;
-  for (int i = 0; i < m; ++i) {
-    std::array<double, 3> p;
-    if (blend) {
-      const double total = fs[i] + fd[i];
-      for (int c = 0; c < 3; ++c) p[c] = total > 0 ? (fs[i] * brdf.specular[c] + fd[i] * brdf.diffuse[c]) / total : 0;
-    } else {
-      const double scale = obs.irradiance[i] * obs.uz[i];
-      for (int c = 0; c < 3; ++c) p[c] = scale * (fs[i] * brdf.specular[c] + fd[i] * brdf.diffuse[c]);
-    }
-    visit(i, p);
-  }
+  return true;
 }
 
 }  // namespace
 
 void ObservationErrors(const BrdfParams& brdf, const PreparedObservations& obs, const BinCorrection& correction,
                        double error_floor, std::vector<float>* errors) {
-  errors->resize(obs.size());
+  const size_t m = obs.size();
+  errors->resize(m);
   const bool corrected = !correction.factor.empty();
-  ForEachPrediction(brdf, obs, [&](int i, std::array<double, 3>& p) {
+  kernel::RadiometricLobes model;
+  if (KernelModel(brdf, &model)) {
+    // The factors per observation (1 without a correction).
+    thread_local std::vector<float> fr, fg, fb;
+    fr.assign(m, 1.0f);
+    fg.assign(m, 1.0f);
+    fb.assign(m, 1.0f);
     if (corrected) {
-      const auto& f = correction.factor[obs.bin[i]];
-      for (int c = 0; c < 3; ++c) p[c] *= f[c];
+      for (size_t i = 0; i < m; ++i) {
+        const auto& f = correction.factor[obs.bin[i]];
+        fr[i] = f[0];
+        fg[i] = f[1];
+        fb[i] = f[2];
+      }
     }
-    (*errors)[i] = static_cast<float>(RelativeError(obs.color[i], p, error_floor));
-  });
+    kernel::RadiometricErrors(obs.a.data(), obs.b.data(), obs.log_b.data(), obs.scale.data(), obs.r.data(),
+                              obs.g.data(), obs.bl.data(), fr.data(), fg.data(), fb.data(), static_cast<int>(m), model,
+                              static_cast<float>(error_floor), errors->data());
+    return;
+  }
+  for (size_t i = 0; i < m; ++i) {
+    Color p = PredictPrepared(brdf, obs, i);
+    if (corrected) {
+      for (int c = 0; c < 3; ++c) p[c] *= correction.factor[obs.bin[i]][c];
+    }
+    const double o[3] = {obs.r[i], obs.g[i], obs.bl[i]};
+    double d2 = 0, o2 = 0, p2 = 0;
+    for (int c = 0; c < 3; ++c) {
+      d2 += (o[c] - p[c]) * (o[c] - p[c]);
+      o2 += o[c] * o[c];
+      p2 += p[c] * p[c];
+    }
+    (*errors)[i] = static_cast<float>(std::sqrt(d2) / (std::sqrt(o2) + std::sqrt(p2) + error_floor));
+  }
 }
 
 std::vector<uint8_t> InlierMask(const std::vector<float>& own_errors, const ObservationMatchOptions& options) {
@@ -336,13 +344,16 @@ ObservationSummary SummariseObservations(const RegionObservations& observations,
   const PreparedObservations obs = PrepareObservations(observations, all);
   std::vector<std::array<double, 3>> observed(kObservationBins, {0, 0, 0}), predicted(kObservationBins, {0, 0, 0});
   std::vector<uint32_t> count(kObservationBins, 0);
-  ForEachPrediction(ToBrdf(fitted, model), obs, [&](int i, const std::array<double, 3>& p) {
+  const BrdfParams brdf = ToBrdf(fitted, model);
+  for (size_t i = 0; i < obs.size(); ++i) {
+    const Color p = PredictPrepared(brdf, obs, i);
+    const double o[3] = {obs.r[i], obs.g[i], obs.bl[i]};
     for (int c = 0; c < 3; ++c) {
-      observed[obs.bin[i]][c] += obs.color[i][c];
+      observed[obs.bin[i]][c] += o[c];
       predicted[obs.bin[i]][c] += p[c];
     }
     ++count[obs.bin[i]];
-  });
+  }
   ObservationSummary out;
   out.set_layout(1);
   out.set_observations(obs.size());

@@ -69,11 +69,10 @@ struct Coverage {
 
 // The usable observations of a region, reduced to what predictions need.
 struct PreparedObservations {
-  // Per observation: a = ux vx + uy vy, b = uz vz and its log, the light's
-  // z, the irradiance, the observed colour, the direction bin
-  // (ObservationBin).
-  std::vector<double> a, b, log_b, uz, irradiance;
-  std::vector<std::array<float, 3>> color;
+  // Per observation, in columns: a = ux vx + uy vy, b = uz vz and its log,
+  // the radiometric scale E u_z, the observed colour (r, g, b), the direction
+  // bin (ObservationBin).
+  std::vector<float> a, b, log_b, scale, r, g, bl;
   std::vector<uint16_t> bin;
   // Of every usable observation (before any subsample).
   Coverage coverage;
