@@ -101,14 +101,45 @@ class AgentSim : public ::testing::Test {
     ReadMessage(Path("spool/thing/capture.txtpb"), &m);
     return m;
   }
-  // Waits (up to 20 s) for the agent to have spooled `n` frames.
+  // Waits for the agent to have spooled `n` frames (60 s: a hang guard).
   void WaitSpooled(int n) {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
     while (std::chrono::steady_clock::now() < deadline) {
       if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= n) return;
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
     }
     ADD_FAILURE() << "the agent did not reach " << n << " frames";
+  }
+  // Waits until the simulator's console reports `what` (its state, read
+  // without a Modbus request, so the watchdog is not fed; 60 s: a hang guard).
+  void WaitConsole(SimProcess& sim, const std::string& what) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    std::string status;
+    while (std::chrono::steady_clock::now() < deadline) {
+      status = sim.Console("status");
+      if (status.find(what) != std::string::npos) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    ADD_FAILURE() << "the simulator never showed '" << what << "': " << status;
+  }
+  // Waits until the table is moving (a state; 60 s: a hang guard).
+  void WaitMoving(const SimProcess& sim) {
+    testing::RigClient rig(sim.modbus_host(), sim.modbus_port());
+    EXPECT_TRUE(rig.WaitStatus(4, 4, 60)) << "the table never moved";
+  }
+  // SPEED (tenths of a degree per second, physical) and ACCEL, read by the
+  // agent when it starts. SPEED 1 makes every move of the plan take
+  // minutes: an agent cannot get past its first move however the test and
+  // the agent are scheduled, so the test can stop it exactly there.
+  void SetMotion(const SimProcess& sim, uint16_t speed, uint16_t accel = 60) {
+    testing::RigClient rig(sim.modbus_host(), sim.modbus_port());
+    ASSERT_EQ(rig.WriteMany(3, {speed, accel}), 2);
+  }
+  // Stops the table (COMMAND 3, always taken) and waits for it to rest.
+  void StopTable(const SimProcess& sim) {
+    testing::RigClient rig(sim.modbus_host(), sim.modbus_port());
+    ASSERT_EQ(rig.Write(0, 3), 1);
+    ASSERT_TRUE(rig.WaitStatus(4, 0));
   }
   // Every light coil and the projector are off (read back over Modbus).
   void ExpectEverythingOff(const SimProcess& sim) {
@@ -212,23 +243,30 @@ TEST_F(AgentSim, RecoversFromBusyDroppedAndDelayedReplies) {
 
 // Faults that end the capture: stall and emergency stop. Lights off, the
 // spool says ABORTED with the device's reason, nothing is written to --out.
+// Every move stalls; the emergency stop comes (from the console) while the
+// agent is stopped in the middle of its first, slow move, so it cannot have
+// finished first.
 TEST_F(AgentSim, StallAndEmergencyStopAbortSafely) {
-  struct Case {
-    std::vector<std::string> sim_flags;
-    std::string reason;
-  };
-  for (const Case& c : std::vector<Case>{{{"--stall-probability", "1"}, "stall"},
-                                         {{"--estop-after", "0.4"}, "emergency stop"}}) {
-    SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", c.sim_flags));
+  for (const std::string reason : {"stall", "emergency stop"}) {
+    const bool stall = reason == "stall";
+    SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72",
+                           stall ? std::vector<std::string>{"--stall-probability", "1"}
+                                 : std::vector<std::string>{"--initial-angle", "0"}));
+    if (!stall) SetMotion(sim, 1);
     const std::string plan = WritePlan(LightsOnlyPlan(8));
     Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
-    EXPECT_EQ(agent.Wait(), 1) << c.reason;
+    if (!stall) {
+      WaitMoving(sim);
+      EXPECT_EQ(sim.Console("estop on"), "ok estop on");
+    }
+    EXPECT_EQ(agent.Wait(), 1) << reason;
     const std::string err = agent.err();
-    EXPECT_NE(err.find(c.reason), std::string::npos) << err;
+    EXPECT_NE(err.find(reason), std::string::npos) << err;
     EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
     const CaptureManifest m = Spooled();
     EXPECT_EQ(m.state(), CaptureManifest::ABORTED);
-    EXPECT_NE(m.abort_reason().find(c.reason), std::string::npos) << m.abort_reason();
+    EXPECT_NE(m.abort_reason().find(reason), std::string::npos) << m.abort_reason();
+    if (!stall) EXPECT_EQ(m.frames_size(), 3);  // the first angle's, before the move
     for (const CapturedFrame& f : m.frames()) {
       EXPECT_EQ(Sha256Hex(ReadFileToString(Path("spool/thing/" + f.file()))), f.sha256());
     }
@@ -240,14 +278,17 @@ TEST_F(AgentSim, StallAndEmergencyStopAbortSafely) {
 
 // An agent that stops talking (here: stopped by SIGSTOP) trips the
 // controller's watchdog: the rig switches the lights off by itself and the
-// agent, when it wakes, aborts with the watchdog's reason.
+// agent, when it wakes, aborts with the watchdog's reason. The agent is
+// stopped in its first angle or its slow first move (SPEED 1), never after
+// the capture's end; the test waits for the watchdog's fault, not a time.
 TEST_F(AgentSim, WatchdogSwitchesTheRigOffWhenTheAgentHangs) {
-  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--initial-angle", "0"}));
+  SetMotion(sim, 1);
   const std::string plan = WritePlan(LightsOnlyPlan(8));
   Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
   WaitSpooled(2);
   agent.Signal(SIGSTOP);
-  std::this_thread::sleep_for(std::chrono::milliseconds(1200));
+  WaitConsole(sim, "fault 0x40");
   ExpectEverythingOff(sim);  // the watchdog did it
   agent.Signal(SIGCONT);
   EXPECT_EQ(agent.Wait(), 1);
@@ -261,18 +302,20 @@ TEST_F(AgentSim, WatchdogSwitchesTheRigOffWhenTheAgentHangs) {
 // 0.02, some 50 polls), and the agent waits for it instead of taking the
 // FAULT still shown for a new one - then resumes and completes the capture.
 TEST_F(AgentSim, WaitsForASlowControllerToClearAFault) {
-  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--fault-clear-ms", "5000"}));
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--fault-clear-ms", "5000", "--initial-angle", "0"}));
   const std::string plan = WritePlan(LightsOnlyPlan(2));
   {
+    SetMotion(sim, 1);  // the first agent cannot get past its first move
     Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
     WaitSpooled(2);
     agent.Signal(SIGSTOP);
-    std::this_thread::sleep_for(std::chrono::milliseconds(800));
+    WaitConsole(sim, "fault 0x40");
     agent.Signal(SIGCONT);
     EXPECT_EQ(agent.Wait(), 1);
   }
   const std::string status = sim.Console("status");
   EXPECT_EQ(status.find("fault 0x00"), std::string::npos) << "the watchdog did not fire: " << status;
+  SetMotion(sim, 300);  // the contract's default: the next agent completes
   Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
   ASSERT_EQ(agent.Wait(), 0) << agent.err();
   CaptureManifest m;
@@ -283,21 +326,26 @@ TEST_F(AgentSim, WaitsForASlowControllerToClearAFault) {
 }
 
 // An agent killed mid-capture resumes where it stopped; an interrupted one
-// (SIGINT) switches everything off and leaves the capture to resume.
+// (SIGINT) switches everything off and leaves the capture to resume. With
+// SPEED 1 neither can get past the first move before it is killed or
+// interrupted, however they are scheduled; the table is stopped after each
+// (an agent that dies mid-move leaves the table moving).
 TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
-  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--initial-angle", "0"}));
+  SetMotion(sim, 1);
   const std::string plan = WritePlan(LightsOnlyPlan(8));
   {
     Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
-    WaitSpooled(4);
+    WaitSpooled(2);
     agent.Signal(SIGKILL);
     agent.Wait();
   }
   EXPECT_EQ(Spooled().state(), CaptureManifest::IN_PROGRESS);
   EXPECT_FALSE(fs::exists(Path("capture")));
+  StopTable(sim);
   {
     Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
-    WaitSpooled(10);
+    WaitMoving(sim);  // it commanded a move: its signal handler is in place
     agent.Signal(SIGINT);
     EXPECT_EQ(agent.Wait(), 1);
     EXPECT_NE(agent.err().find("interrupted"), std::string::npos) << agent.err();
@@ -305,6 +353,9 @@ TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
   }
   const int kept = Spooled().frames_size();
   EXPECT_EQ(Spooled().state(), CaptureManifest::IN_PROGRESS);
+  EXPECT_GE(kept, 2);
+  StopTable(sim);
+  SetMotion(sim, 300);
   Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
   ASSERT_EQ(agent.Wait(), 0) << agent.err();
   EXPECT_NE(agent.out().find(std::to_string(kept) + " resumed"), std::string::npos) << agent.out();

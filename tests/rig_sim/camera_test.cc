@@ -116,50 +116,78 @@ Frame Local(double angle, std::vector<double> levels, std::vector<ProjectorShowi
   return renderer.Render(v);
 }
 
+// Waits (30 s, a hang guard) until `reached` holds for what `read` returns;
+// the last value read.
+template <typename Read, typename Pred>
+auto WaitFor(Read read, Pred reached) {
+  const auto guard = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  auto v = read();
+  while (!reached(v) && std::chrono::steady_clock::now() < guard) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    v = read();
+  }
+  EXPECT_TRUE(reached(v)) << "never reached; last " << v;
+  return v;
+}
+
+// The move is slow (SPEED 100: 10 deg/s, 9 s for 90 degrees at time scale 1)
+// and the trigger comes once POSITION is past 15 degrees: the rendered angle
+// is bracketed by POSITION read before and after the trigger, whenever it
+// ran, and it is far from both ends unless this test stalled for 7 s.
 TEST(CameraTest, ATriggerMidMoveRendersTheIntermediateAngle) {
   const std::string log = TheWorld().dir + "/mid_move.jsonl";
-  SimProcess sim({"--scene", TheWorld().scene, "--time-scale", "0.5", "--initial-angle", "0", "--frame-log", log,
+  SimProcess sim({"--scene", TheWorld().scene, "--time-scale", "1", "--initial-angle", "0", "--frame-log", log,
                   "--threads", "2"});
   RigClient rig(sim.modbus_host(), sim.modbus_port());
   Camera camera(sim.camera());
-  ASSERT_TRUE(rig.Home(5));
+  ASSERT_TRUE(rig.Home());
   ASSERT_EQ(rig.Write(24, 0), 1);  // LIGHT_RAMP_MS 0
   ASSERT_EQ(rig.Write(16, 1000), 1);
   ASSERT_EQ(rig.Coil(0, true), 1);
-  ASSERT_TRUE(rig.WaitStatus(kLightsSettled, kLightsSettled, 1));
+  ASSERT_TRUE(rig.WaitStatus(kLightsSettled, kLightsSettled));
   const CaptureReply still = camera.Capture(1);
   ASSERT_EQ(still.error(), "");
-  ASSERT_EQ(rig.Move(9000, 1), 1);  // 3.5 s physical, 1.75 s here
-  ASSERT_TRUE(rig.WaitStatus(kMoving, kMoving, 1));
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
-  const int32_t before = rig.Position();
+  ASSERT_EQ(rig.Write(3, 100), 1);
+  ASSERT_EQ(rig.Move(9000, 1), 1);
+  const int32_t before = WaitFor([&] { return rig.Position(); }, [](int32_t p) { return p >= 1500; });
   const CaptureReply moving = camera.Capture(2);
   const int32_t after = rig.Position();
   ASSERT_EQ(moving.error(), "");
   EXPECT_GT(moving.timestamp_us(), still.timestamp_us());
   const double angle = LoggedNumber(log, "angle_deg");
-  EXPECT_NE(LoggedNumber(log, "velocity_deg_s"), 0);
   // The rendered angle is the one the table was at, between our two readings.
   EXPECT_GT(angle * 100, before - 1);
   EXPECT_LT(angle * 100, after + 1);
-  EXPECT_GT(angle, 5);
-  EXPECT_LT(angle, 85);
-  const image::Image image = image::DecodePng(moving.png(), "PNG");
-  EXPECT_EQ(image.width, 96);
-  // It shows that angle: within noise of a local render there, far from the ends.
-  const double here = Rms(image, Local(angle, {1.0}));
-  const double at_start = Rms(image, Local(0, {1.0}));
-  const double at_end = Rms(image, Local(90, {1.0}));
-  EXPECT_LT(here, 2.5);
-  EXPECT_GT(at_start, 3 * here);
-  EXPECT_GT(at_end, 3 * here);
-  // Once in position, the frame is the target's.
-  ASSERT_TRUE(rig.WaitStatus(kInPosition, kInPosition, 5));
+  // Short of the goal after the trigger: the table was moving when it came.
+  if (after < 8500) {
+    EXPECT_NE(LoggedNumber(log, "velocity_deg_s"), 0);
+    const image::Image image = image::DecodePng(moving.png(), "PNG");
+    EXPECT_EQ(image.width, 96);
+    // It shows that angle: within noise of a local render there, far from the ends.
+    const double here = Rms(image, Local(angle, {1.0}));
+    const double at_start = Rms(image, Local(0, {1.0}));
+    const double at_end = Rms(image, Local(90, {1.0}));
+    EXPECT_LT(here, 2.5);
+    EXPECT_GT(at_start, 3 * here);
+    EXPECT_GT(at_end, 3 * here);
+  } else {
+    ADD_FAILURE() << "hang guard: the trigger came 7 s late, at the move's end";
+  }
+  // Once in position (full speed again for the rest), the frame is the target's.
+  ASSERT_EQ(rig.Write(0, 3), 1);
+  ASSERT_TRUE(rig.WaitStatus(kMoving, 0));
+  ASSERT_EQ(rig.WriteMany(3, {3600, 720}), 2);  // SPEED and ACCEL at their maximum
+  ASSERT_EQ(rig.Move(9000, 2), 1);
+  ASSERT_TRUE(rig.WaitStatus(kInPosition, kInPosition));
   const CaptureReply done = camera.Capture(3);
   EXPECT_LT(Rms(image::DecodePng(done.png(), "PNG"), Local(90, {1.0})), 2.5);
   EXPECT_NEAR(LoggedNumber(log, "angle_deg"), 90, 1e-9);
 }
 
+// A light ramping over 10 s, triggered once LIGHT_ACTUAL is past 200: the
+// level the frame shows is bracketed by LIGHT_ACTUAL read before and after
+// the trigger, whenever it ran, and is far from full unless this test
+// stalled for 7 s.
 TEST(CameraTest, LightsAtTheirRampedLevelsAndTheProjectorsPattern) {
   const std::string log = TheWorld().dir + "/levels.jsonl";
   SimProcess sim({"--scene", TheWorld().scene, "--time-scale", "1", "--frame-log", log, "--threads", "2"});
@@ -170,27 +198,32 @@ TEST(CameraTest, LightsAtTheirRampedLevelsAndTheProjectorsPattern) {
   ASSERT_EQ(r.error(), "");
   EXPECT_LT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {})), 1.5);  // at its power-up angle
   // Mid-ramp: the frame shows the light at the level it has reached.
-  ASSERT_EQ(rig.Write(24, 3000), 1);
+  ASSERT_EQ(rig.Write(24, 10000), 1);
   ASSERT_EQ(rig.Write(16, 1000), 1);
   ASSERT_EQ(rig.Coil(0, true), 1);
-  std::this_thread::sleep_for(std::chrono::milliseconds(1000));
+  const uint16_t before = WaitFor([&] { return rig.Input(16); }, [](uint16_t l) { return l >= 200; });
   r = camera.Capture(11);
+  const uint16_t after = rig.Input(16);
   std::ifstream in(log);
   std::string line, last;
   while (std::getline(in, line)) last = line;
   const size_t at = last.find("\"light_levels\": [");
   ASSERT_NE(at, std::string::npos);
   const double actual = std::stod(last.substr(at + 17));
-  EXPECT_GT(actual, 0.1);
-  EXPECT_LT(actual, 0.9);
+  EXPECT_GE(actual * 1000, before - 0.5);  // LIGHT_ACTUAL is the level rounded
+  EXPECT_LE(actual * 1000, after + 0.5);
   EXPECT_LT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {actual})), 2.0);
-  EXPECT_GT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {1.0})), 4.0);
+  if (actual < 0.9) {
+    EXPECT_GT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {1.0})), 4.0);
+  } else {
+    ADD_FAILURE() << "hang guard: the trigger came 7 s late, at the ramp's end";
+  }
   // The projector's pattern, once settled.
   ASSERT_EQ(rig.Write(24, 0), 1);
   ASSERT_EQ(rig.Coil(0, false), 1);
   ASSERT_EQ(rig.Write(32, 9), 1);
   ASSERT_EQ(rig.Coil(8, true), 1);
-  ASSERT_TRUE(rig.WaitStatus(kProjectorSettled | kLightsSettled, kProjectorSettled | kLightsSettled, 2));
+  ASSERT_TRUE(rig.WaitStatus(kProjectorSettled | kLightsSettled, kProjectorSettled | kLightsSettled));
   r = camera.Capture(12);
   EXPECT_LT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {}, {{9, 1.0}})), 2.0);
   EXPECT_GT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {}, {{10, 1.0}})), 3.0);

@@ -7,18 +7,27 @@
 #include <netinet/in.h>
 #include <sys/socket.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
+#include <functional>
 #include <thread>
 
 #include "tests/rig_sim/sim_fixtures.h"
 #include "tests/rig_sim/sim_process.h"
+#include "tests/rig_sim/timeline.h"
 
 namespace matscan {
 namespace {
 
+using testing::Admits;
+using testing::Difference;
+using testing::Interval;
+using testing::Now;
 using testing::RigClient;
 using testing::SimProcess;
+using testing::Timeline;
 using Clock = std::chrono::steady_clock;
 
 constexpr uint16_t kReady = 1, kHomed = 2, kMoving = 4, kInPosition = 8, kFault = 16, kLightsSettled = 32,
@@ -46,7 +55,77 @@ std::vector<std::string> Args(std::vector<std::string> extra) {
   return args;
 }
 
-double Seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+// Slack for the simulator's arithmetic on its clock (doubles of seconds):
+// far below any duration the contract states.
+constexpr double kClockSlackS = 0.0005;
+
+// A move traced poll by poll. Each poll reads STATUS..LAST_DONE_SEQ in one
+// request (one instant) and is put in a stage: 0 before MOVING rose, 1
+// moving, 2 stopped with LAST_DONE_SEQ = seq, 3 IN_POSITION; any other
+// combination (IN_POSITION before the move is done, MOVING with it done...)
+// is a state the contract does not allow.
+struct MoveTrace {
+  Interval command;  // the COMMAND write was carried out in here
+  Timeline timeline;
+  int32_t position = -1;  // POSITION at the last poll
+};
+
+int MoveStage(uint16_t status, uint16_t last_done_seq, uint16_t seq) {
+  const bool done = last_done_seq == seq, moving = status & kMoving, in_position = status & kInPosition;
+  if (!done && !in_position) return moving ? 1 : 0;
+  if (done && !moving) return in_position ? 3 : 2;
+  return -1;
+}
+
+// Writes TARGET and MOVE_SEQ, then COMMAND 1, and polls until IN_POSITION
+// with LAST_DONE_SEQ = seq (30 s: a hang guard, reported as a state).
+MoveTrace TraceMove(RigClient& c, int32_t target, uint16_t seq) {
+  MoveTrace t;
+  const uint32_t u = static_cast<uint32_t>(target);
+  EXPECT_EQ(c.WriteMany(1, {static_cast<uint16_t>(u >> 16), static_cast<uint16_t>(u & 0xffff)}), 2);
+  EXPECT_EQ(c.Write(5, seq), 1);
+  t.command.lo = Now();
+  EXPECT_EQ(c.Write(0, 1), 1);
+  t.command.hi = Now();
+  const double guard = t.command.hi + RigClient::kHangGuardS;
+  for (;;) {
+    uint16_t r[5];
+    const double sent = Now();
+    if (c.ReadInput(0, 5, r) != 5) {
+      ADD_FAILURE() << "read STATUS: " << modbus_strerror(errno);
+      return t;
+    }
+    const double answered = Now();
+    t.position = static_cast<int32_t>((static_cast<uint32_t>(r[1]) << 16) | r[2]);
+    const int stage = MoveStage(r[0], r[4], seq);
+    t.timeline.Add(sent, answered, stage,
+                   "STATUS " + std::to_string(r[0]) + " LAST_DONE_SEQ " + std::to_string(r[4]));
+    if (stage == 3 || stage < 0) return t;
+    if (sent > guard) {
+      ADD_FAILURE() << "the move to " << target << " never came IN_POSITION (stage " << stage << ")";
+      return t;
+    }
+    std::this_thread::sleep_for(std::chrono::microseconds(500));
+  }
+}
+
+// The contract's timing for one traced move at `scale`: MOVING 20-50 ms
+// after the command, motion lasting the trapezoid's `duration_s` (physical),
+// IN_POSITION 150 ms after motion stops - each checked on the intervals the
+// polls bracket, so the check holds however late a poll ran, and is as tight
+// as the polls were prompt.
+void ExpectMoveTiming(const MoveTrace& t, double scale, double duration_s, int32_t target) {
+  ASSERT_TRUE(t.timeline.Monotone());
+  ASSERT_EQ(t.timeline.last_stage(), 3);
+  EXPECT_EQ(t.position, target);
+  const Interval rose = t.timeline.Entered(1, t.command.lo), stopped = t.timeline.Entered(2, t.command.lo),
+                 in_position = t.timeline.Entered(3, t.command.lo);
+  EXPECT_TRUE(Admits(Difference(rose, t.command), 0.020 * scale, 0.050 * scale)) << "MOVING's delay";
+  EXPECT_TRUE(Admits(Difference(stopped, rose), duration_s * scale - kClockSlackS, duration_s * scale + kClockSlackS))
+      << "the motion's duration";
+  EXPECT_TRUE(Admits(Difference(in_position, stopped), 0.150 * scale - kClockSlackS, 0.150 * scale + kClockSlackS))
+      << "IN_POSITION's delay";
+}
 
 TEST(ConformanceTest, IdentityAndPowerUpState) {
   SimProcess sim(Args({"--time-scale", "0.01"}));
@@ -180,7 +259,7 @@ TEST(ConformanceTest, HomingThenMovesReportPositionAndLastDoneSeq) {
   for (auto [target, seq] : {std::pair{4500, 1}, {35950, 2}, {18000, 3}, {17999, 4}}) {
     ASSERT_EQ(c.Move(target, static_cast<uint16_t>(seq)), 1);
     // The agent's rule: LAST_DONE_SEQ = MOVE_SEQ with IN_POSITION.
-    const auto deadline = Clock::now() + std::chrono::seconds(10);
+    const auto deadline = Clock::now() + std::chrono::seconds(30);  // a hang guard
     while (Clock::now() < deadline && !(c.Input(4) == seq && (c.Status() & kInPosition))) {
       std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
@@ -190,142 +269,164 @@ TEST(ConformanceTest, HomingThenMovesReportPositionAndLastDoneSeq) {
   }
 }
 
-// Timing bounds at time scale 1: MOVING 20-50 ms late, IN_POSITION 150 ms
-// after motion stops, the trapezoid's duration. Lower bounds hold for every
-// move, measured so that a late poll cannot break them (from the last poll
-// that still saw the table moving); upper bounds for the best move of at
-// least four, more (up to twelve) while a loaded machine keeps them out of
-// reach.
+// Timing at time scale 1: MOVING 20-50 ms after the command, IN_POSITION
+// 150 ms after motion stops, the trapezoid's duration - for every move, on
+// the intervals its polls bracket (see timeline.h), so no interleaving of
+// this test and the simulator can break a bound a right controller keeps.
 TEST(ConformanceTest, TimingBoundsAtRealSpeed) {
   SimProcess sim(Args({"--time-scale", "1", "--initial-angle", "0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
-  ASSERT_TRUE(c.Home(5));
-  constexpr double kMaxRise = 0.050 + 0.010, kMaxSettle = 0.150 + 0.010, kMaxDurationError = 0.010;
-  double best_rise = 1e9, best_settle = 1e9, best_duration_error = 1e9;
-  int seq = 10;
-  for (int move = 0; move < 12; ++move) {
-    const int target = move % 2 == 0 ? 1000 : 0;  // 10 degrees: a triangular 0.816 s move
-    ASSERT_EQ(c.WriteMany(1, {0, static_cast<uint16_t>(target)}), 2);
-    ASSERT_EQ(c.Write(5, static_cast<uint16_t>(++seq)), 1);
-    const auto sent = Clock::now();
-    ASSERT_EQ(c.Write(0, 1), 1);
-    const auto answered = Clock::now();
-    EXPECT_FALSE(c.Status() & kInPosition);  // cleared with the command
-    ASSERT_TRUE(c.WaitStatus(kMoving, kMoving, 1.0));
-    const auto rose = Clock::now();
-    Clock::time_point still_moving;
-    ASSERT_TRUE(c.WaitStatus(kMoving, 0, 3.0, &still_moving));
-    const auto fell = Clock::now();
-    EXPECT_EQ(c.Input(4), seq);  // LAST_DONE_SEQ as motion stops
-    ASSERT_TRUE(c.WaitStatus(kInPosition, kInPosition, 1.0));
-    const auto in_position = Clock::now();
-    EXPECT_GE(Seconds(sent, rose), 0.020);
-    EXPECT_GE(Seconds(still_moving, in_position), 0.150);
-    best_rise = std::min(best_rise, Seconds(answered, rose));
-    best_settle = std::min(best_settle, Seconds(fell, in_position));
-    best_duration_error = std::min(best_duration_error, std::abs(Seconds(rose, fell) - 2 * std::sqrt(10.0 / 60)));
-    if (move >= 3 && best_rise <= kMaxRise && best_settle <= kMaxSettle && best_duration_error <= kMaxDurationError) {
-      break;
-    }
+  ASSERT_TRUE(c.Home());
+  const double triangle_s = 2 * std::sqrt(10.0 / 60);  // 10 degrees at 60 deg/s^2, never reaching 30 deg/s
+  for (int move = 0; move < 4; ++move) {
+    SCOPED_TRACE("move " + std::to_string(move));
+    const int32_t target = move % 2 == 0 ? 1000 : 0;
+    ExpectMoveTiming(TraceMove(c, target, static_cast<uint16_t>(10 + move)), 1.0, triangle_s, target);
   }
-  EXPECT_LE(best_rise, kMaxRise);
-  EXPECT_LE(best_settle, kMaxSettle);
-  EXPECT_LE(best_duration_error, kMaxDurationError);
 }
 
 TEST(ConformanceTest, SpeedAndAccelShapeTheMove) {
   SimProcess sim(Args({"--time-scale", "0.25", "--initial-angle", "0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
-  ASSERT_TRUE(c.Home(5));
+  ASSERT_TRUE(c.Home());
   ASSERT_EQ(c.Write(3, 600), 1);  // SPEED 60 deg/s
   ASSERT_EQ(c.Write(4, 120), 1);  // ACCEL 120 deg/s^2
-  // 90 degrees: 0.5 s up to speed (15 deg), 1 s cruising, 0.5 s braking = 2 s, 0.5 s here.
-  double best = 1e9;
-  for (int target : {9000, 0, 9000}) {
-    ASSERT_EQ(c.Move(target, static_cast<uint16_t>(target + 1)), 1);
-    ASSERT_TRUE(c.WaitStatus(kMoving, kMoving, 1.0));
-    const auto rose = Clock::now();
-    ASSERT_TRUE(c.WaitStatus(kMoving, 0, 3.0));
-    best = std::min(best, std::abs(Seconds(rose, Clock::now()) - 0.5));
-    EXPECT_EQ(c.Position(), target);
+  // 90 degrees: 0.5 s up to speed (15 deg), 1 s cruising, 0.5 s braking = 2 s physical.
+  uint16_t seq = 1;
+  for (int32_t target : {9000, 0, 9000}) {
+    SCOPED_TRACE("to " + std::to_string(target));
+    ExpectMoveTiming(TraceMove(c, target, seq++), 0.25, 2.0, target);
   }
-  EXPECT_LE(best, 0.010);
 }
 
+// SPEED 1 (0.1 deg/s) makes the move half an hour long: every request below
+// reaches the controller while it is under way, however late it is sent.
 TEST(ConformanceTest, CommandMoveWhileMovingIsBusy) {
-  SimProcess sim(Args({"--time-scale", "0.2"}));
+  SimProcess sim(Args({"--time-scale", "1", "--initial-angle", "0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_TRUE(c.Home());
-  ASSERT_EQ(c.Move(18000, 1), 1);  // 6.5 s physical, 1.3 s here
-  ASSERT_TRUE(c.WaitStatus(kMoving, kMoving, 1.0));
+  ASSERT_EQ(c.Write(3, 1), 1);
+  ASSERT_EQ(c.Move(18000, 1), 1);
+  ASSERT_TRUE(c.WaitStatus(kMoving, kMoving));
   EXPECT_EQ(c.Write(0, 1), -1);
   EXPECT_EQ(errno, EMBXSBUSY);
   EXPECT_EQ(c.Write(0, 2), -1);
   EXPECT_EQ(errno, EMBXSBUSY);
-  // Stop is always taken, and the stopped move never completes.
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  // Stop is always taken, and the stopped move never completes: once the
+  // table has moved (a state, waited for), stop it.
+  const auto guard = Clock::now() + std::chrono::seconds(30);
+  while (c.Position() == 0 && Clock::now() < guard) std::this_thread::sleep_for(std::chrono::milliseconds(1));
   EXPECT_EQ(c.Write(0, 3), 1);
-  ASSERT_TRUE(c.WaitStatus(kMoving, 0, 2.0));
-  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  ASSERT_TRUE(c.WaitStatus(kMoving, 0));
+  const int32_t stopped = c.Position();
+  // IN_POSITION would rise 150 ms after motion stopped if the stop counted as
+  // the move's end; a sleep never returns early.
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
   EXPECT_NE(c.Input(4), 1);
   EXPECT_FALSE(c.Status() & kInPosition);
-  EXPECT_GT(c.Position(), 0);
-  EXPECT_LT(c.Position(), 18000);
+  EXPECT_EQ(c.Position(), stopped);  // at rest
+  EXPECT_GT(stopped, 0);
+  EXPECT_LT(stopped, 18000);
+}
+
+// A light ramp traced poll by poll: every LIGHT_ACTUAL read lies between the
+// levels the linear ramp had at the earliest and the latest instant the read
+// can have been carried out at, and LIGHTS_SETTLED rises LIGHT_RAMP_MS after
+// the change (on the intervals the polls bracket, see timeline.h).
+void ExpectRamp(RigClient& c, int light, double from, double to, double ramp_s, const std::function<void()>& change) {
+  Interval command;
+  command.lo = Now();
+  change();
+  command.hi = Now();
+  Timeline settled;  // stage 0 ramping, 1 settled
+  auto level_at = [&](double since) {  // the ramp's level `since` seconds after the change
+    return from + (to - from) * std::clamp(since / ramp_s, 0.0, 1.0);
+  };
+  const double guard = command.hi + RigClient::kHangGuardS;
+  int reads_after_settled = 0;
+  while (reads_after_settled < 2) {
+    double sent = Now();
+    const uint16_t status = c.Status();
+    settled.Add(sent, Now(), (status & kLightsSettled) ? 1 : 0, "STATUS " + std::to_string(status));
+    sent = Now();
+    const uint16_t level = c.Input(16 + light);
+    const double answered = Now();
+    const double a = level_at(sent - command.hi), b = level_at(answered - command.lo);
+    EXPECT_GE(level, std::min(a, b) - 1) << "LIGHT_ACTUAL " << light << " read in " << sent - command.hi << ".."
+                                         << answered - command.lo << " s after the change";
+    EXPECT_LE(level, std::max(a, b) + 1) << "LIGHT_ACTUAL " << light << " read in " << sent - command.hi << ".."
+                                         << answered - command.lo << " s after the change";
+    if (settled.last_stage() == 1) {
+      ++reads_after_settled;
+      EXPECT_EQ(level, to);
+    }
+    if (sent > guard) {
+      ADD_FAILURE() << "the lights never settled";
+      return;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  EXPECT_TRUE(settled.Monotone());
+  EXPECT_TRUE(Admits(Difference(settled.Entered(1, command.lo), command), ramp_s - kClockSlackS,
+                     ramp_s + kClockSlackS))
+      << "LIGHTS_SETTLED's delay";
 }
 
 TEST(ConformanceTest, LightsRampAndSettle) {
-  // Time scale 5: LIGHT_RAMP_MS 200 takes a real second, so the checks below
-  // are not at the mercy of a loaded machine's scheduling.
-  SimProcess sim(Args({"--time-scale", "5"}));
+  SimProcess sim(Args({"--time-scale", "5"}));  // LIGHT_RAMP_MS 200 takes a real second
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_EQ(c.Write(24, 200), 1);  // LIGHT_RAMP_MS
   ASSERT_EQ(c.Write(16 + 4, 1000), 1);
-  const auto before_on = Clock::now();
-  ASSERT_EQ(c.Coil(4, true), 1);
-  const auto after_on = Clock::now();
-  EXPECT_FALSE(c.Status() & kLightsSettled);
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  const auto read_start = Clock::now();
-  const uint16_t mid = c.Input(16 + 4);
-  const auto read_end = Clock::now();
-  // Linear over one real second: the level lies between what the ramp
-  // reached by the earliest and the latest instant the read can have seen.
-  EXPECT_GE(mid, 1000 * Seconds(after_on, read_start) - 1);
-  EXPECT_LE(mid, 1000 * Seconds(before_on, read_end) + 1);
-  EXPECT_GT(mid, 0);
-  EXPECT_LT(mid, 1000);
-  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 3.0));
-  EXPECT_GE(Seconds(before_on, Clock::now()), 1.0);
-  EXPECT_EQ(c.Input(16 + 4), 1000);
-  // A level change while on ramps too, and so does switching off.
-  ASSERT_EQ(c.Write(16 + 4, 500), 1);
-  EXPECT_FALSE(c.Status() & kLightsSettled);
-  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 3.0));
-  EXPECT_EQ(c.Input(16 + 4), 500);
-  ASSERT_EQ(c.Coil(4, false), 1);
-  EXPECT_FALSE(c.Status() & kLightsSettled);
-  ASSERT_TRUE(c.WaitStatus(kLightsSettled, kLightsSettled, 3.0));
-  EXPECT_EQ(c.Input(16 + 4), 0);
+  // On, a level change while on, and off: each ramps.
+  ExpectRamp(c, 4, 0, 1000, 1.0, [&] { ASSERT_EQ(c.Coil(4, true), 1); });
+  ExpectRamp(c, 4, 1000, 500, 1.0, [&] { ASSERT_EQ(c.Write(16 + 4, 500), 1); });
+  ExpectRamp(c, 4, 500, 0, 1.0, [&] { ASSERT_EQ(c.Coil(4, false), 1); });
+}
+
+// PROJECTOR_SETTLED falls with the change and rises the scene's settle time
+// (40 ms, 0.4 s at time scale 10) later, on the intervals the polls bracket.
+void ExpectProjectorSettle(RigClient& c, double settle_s, const std::function<void()>& change) {
+  Interval command;
+  command.lo = Now();
+  change();
+  command.hi = Now();
+  Timeline settled;
+  for (;;) {
+    const double sent = Now();
+    const uint16_t status = c.Status();
+    settled.Add(sent, Now(), (status & kProjectorSettled) ? 1 : 0, "STATUS " + std::to_string(status));
+    if (settled.last_stage() == 1) break;
+    if (sent > command.hi + RigClient::kHangGuardS) {
+      ADD_FAILURE() << "the projector never settled";
+      return;
+    }
+    std::this_thread::sleep_for(std::chrono::microseconds(500));
+  }
+  EXPECT_TRUE(settled.Monotone());
+  EXPECT_TRUE(Admits(Difference(settled.Entered(1, command.lo), command), settle_s - kClockSlackS,
+                     settle_s + kClockSlackS))
+      << "PROJECTOR_SETTLED's delay";
 }
 
 TEST(ConformanceTest, ProjectorSettlesAfterAPatternChange) {
-  SimProcess sim(Args({"--time-scale", "10"}));  // the 40 ms settle takes 0.4 s
+  SimProcess sim(Args({"--time-scale", "10"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_EQ(c.Write(32, 3), 1);
   EXPECT_TRUE(c.Status() & kProjectorSettled);  // off: nothing changed
-  const auto on = Clock::now();
-  ASSERT_EQ(c.Coil(8, true), 1);
-  EXPECT_FALSE(c.Status() & kProjectorSettled);
-  ASSERT_TRUE(c.WaitStatus(kProjectorSettled, kProjectorSettled, 3.0));
-  EXPECT_GE(Seconds(on, Clock::now()), 0.400);  // the scene's default settle time
-  ASSERT_EQ(c.Write(32, 4), 1);
-  EXPECT_FALSE(c.Status() & kProjectorSettled);
+  ExpectProjectorSettle(c, 0.400, [&] { ASSERT_EQ(c.Coil(8, true), 1); });
+  ExpectProjectorSettle(c, 0.400, [&] { ASSERT_EQ(c.Write(32, 4), 1); });
   // Past the gray-code sequence: 2 + 2 * (8 + 7) patterns for a 256x128 projector.
   EXPECT_EQ(c.Write(32, 32), -1);
   EXPECT_EQ(errno, EMBXILVAL);
   EXPECT_EQ(c.Write(32, 31), 1);
 }
 
+// The watchdog fires when no request came for WATCHDOG_MS. While it is fed,
+// each read checks "no fault" only if it is provably less than a second
+// after the request before it (sent of that one to answered of this one);
+// a longer gap - a loaded machine - may rightly have fired it, and then
+// the rest of the feeding proves nothing. After a silence (a sleep, which
+// never returns early) longer than a second it must have fired.
 TEST(ConformanceTest, WatchdogInRealMillisecondsAtAnyTimeScale) {
   SimProcess sim(Args({"--time-scale", "0.01"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
@@ -333,11 +434,19 @@ TEST(ConformanceTest, WatchdogInRealMillisecondsAtAnyTimeScale) {
   ASSERT_EQ(c.Write(16, 700), 1);
   ASSERT_EQ(c.Coil(0, true), 1);
   ASSERT_EQ(c.Coil(8, true), 1);
+  double previous_sent = Now();
   ASSERT_EQ(c.Write(6, 1000), 1);  // WATCHDOG_MS: a second, real, at a hundred times the speed
-  for (int i = 0; i < 10; ++i) {   // fed every 100 ms
+  int fed = 0;
+  for (int i = 0; i < 10; ++i) {  // fed every 100 ms
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    EXPECT_EQ(c.Input(3), 0);
+    const double sent = Now();
+    const uint16_t fault = c.Input(3);
+    if (Now() - previous_sent >= 1.0) break;
+    EXPECT_EQ(fault, 0) << "feed " << i;
+    previous_sent = sent;
+    ++fed;
   }
+  RecordProperty("feeds_checked", fed);
   std::this_thread::sleep_for(std::chrono::milliseconds(1300));
   EXPECT_EQ(c.Input(3), 0x40);
   EXPECT_TRUE(c.Status() & kFault);
@@ -350,13 +459,16 @@ TEST(ConformanceTest, WatchdogInRealMillisecondsAtAnyTimeScale) {
   EXPECT_EQ(c.Input(3), 0);
 }
 
+// SPEED 10 (1 deg/s): the move takes three minutes, so the emergency stop
+// comes while it is under way however late it is sent.
 TEST(ConformanceTest, EmergencyStopFromTheConsole) {
-  SimProcess sim(Args({"--time-scale", "0.1"}));
+  SimProcess sim(Args({"--time-scale", "1", "--initial-angle", "0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_TRUE(c.Home());
+  ASSERT_EQ(c.Write(3, 10), 1);
   ASSERT_EQ(c.Coil(2, true), 1);
   ASSERT_EQ(c.Move(18000, 1), 1);
-  ASSERT_TRUE(c.WaitStatus(kMoving, kMoving, 1.0));
+  ASSERT_TRUE(c.WaitStatus(kMoving, kMoving));
   EXPECT_EQ(sim.Console("estop on"), "ok estop on");
   uint8_t pressed = 0;
   ASSERT_EQ(modbus_read_input_bits(c.ctx(), 0, 1, &pressed), 1);
@@ -364,6 +476,8 @@ TEST(ConformanceTest, EmergencyStopFromTheConsole) {
   EXPECT_EQ(c.Input(3), 0x50);
   EXPECT_FALSE(c.Status() & (kMoving | kReady));
   const int32_t stopped = c.Position();
+  EXPECT_LT(stopped, 18000);
+  // Still moving, it would have gone 10 hundredths in 100 ms (a sleep never returns early).
   std::this_thread::sleep_for(std::chrono::milliseconds(100));
   EXPECT_EQ(c.Position(), stopped);
   uint8_t coil = 1;
@@ -394,7 +508,7 @@ TEST(ConformanceTest, SeveralClientsAtOnce) {
   }
   for (int target : {9000, 27000, 100}) {
     ASSERT_EQ(mover.Move(target, static_cast<uint16_t>(target)), 1);
-    ASSERT_TRUE(mover.WaitStatus(kInPosition, kInPosition, 10));
+    ASSERT_TRUE(mover.WaitStatus(kInPosition, kInPosition));
     EXPECT_EQ(mover.Position(), target);
   }
   for (auto& t : pollers) t.join();
@@ -404,12 +518,13 @@ TEST(ConformanceTest, SeveralClientsAtOnce) {
 
 TEST(ConformanceTest, RequestsForOtherUnitsAreIgnored) {
   SimProcess sim(Args({"--time-scale", "0.01"}));
-  RigClient c(sim.modbus_host(), sim.modbus_port(), 0.3);
+  RigClient c(sim.modbus_host(), sim.modbus_port(), 0.3);  // never answered: the timeout is the test
   modbus_set_slave(c.ctx(), 2);
   uint16_t v;
   EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
   EXPECT_EQ(errno, ETIMEDOUT);
   EXPECT_EQ(c.Write(3, 123), -1);  // not executed either
+  c.SetTimeout(RigClient::kHangGuardS);  // answered from here on, however late
   modbus_set_slave(c.ctx(), 1);
   EXPECT_EQ(c.Input(6), 1);  // same connection, still in step
   ASSERT_EQ(c.ReadHolding(3, 1, &v), 1);
@@ -418,9 +533,9 @@ TEST(ConformanceTest, RequestsForOtherUnitsAreIgnored) {
 
 TEST(ConformanceTest, ConsoleDropClosesConnectionsAndClientsReconnect) {
   SimProcess sim(Args({"--time-scale", "0.01"}));
-  RigClient c(sim.modbus_host(), sim.modbus_port(), 0.5);
+  RigClient c(sim.modbus_host(), sim.modbus_port());
   EXPECT_EQ(c.Input(6), 1);
-  EXPECT_EQ(sim.Console("drop"), "ok drop");
+  EXPECT_EQ(sim.Console("drop"), "ok drop");  // the server has shut the connection down when it answers
   uint16_t v;
   EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
   modbus_close(c.ctx());
@@ -440,16 +555,25 @@ class RawConnection {
     a.sin_port = htons(static_cast<uint16_t>(port));
     a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
     if (::connect(fd_, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) throw std::runtime_error("connect");
-    timeval tv{1, 0};
+    timeval tv{static_cast<time_t>(RigClient::kHangGuardS), 0};  // a hang guard
     ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
   }
   ~RawConnection() { ::close(fd_); }
   void Send(const std::vector<uint8_t>& bytes) { ASSERT_EQ(::send(fd_, bytes.data(), bytes.size(), MSG_NOSIGNAL), (ssize_t)bytes.size()); }
-  // The reply, or empty when the server closed the connection (or said nothing for 1 s).
+  // One whole reply (MBAP header, then the length it announces, however the
+  // bytes arrive), or what came before the server closed the connection or
+  // the hang guard ran out.
   std::vector<uint8_t> Receive() {
-    uint8_t buf[300];
-    const ssize_t n = ::recv(fd_, buf, sizeof(buf), 0);
-    return n > 0 ? std::vector<uint8_t>(buf, buf + n) : std::vector<uint8_t>{};
+    std::vector<uint8_t> reply;
+    size_t want = 6;
+    while (reply.size() < want) {
+      uint8_t buf[300];
+      const ssize_t n = ::recv(fd_, buf, std::min(sizeof(buf), want - reply.size()), 0);
+      if (n <= 0) break;
+      reply.insert(reply.end(), buf, buf + n);
+      if (reply.size() == 6) want = 6 + ((reply[4] << 8) | reply[5]);
+    }
+    return reply;
   }
   bool Closed() {
     uint8_t b;

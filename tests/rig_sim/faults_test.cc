@@ -12,15 +12,18 @@
 #include <random>
 #include <thread>
 
+#include <poll.h>
+
 #include "tests/rig_sim/sim_fixtures.h"
 #include "tests/rig_sim/sim_process.h"
+#include "tests/rig_sim/timeline.h"
 
 namespace matscan {
 namespace {
 
+using testing::Now;
 using testing::RigClient;
 using testing::SimProcess;
-using Clock = std::chrono::steady_clock;
 
 std::string ScenePath() {
   static const std::string path = [] {
@@ -93,46 +96,63 @@ TEST(FaultsTest, SpuriousBusyIsRareAndRetriesGetThrough) {
 
 TEST(FaultsTest, DroppedConnectionsFailTheRequestAndTheNextConnectionWorks) {
   SimProcess sim(Args({"--drop-probability", "1"}));
-  RigClient c(sim.modbus_host(), sim.modbus_port(), 0.5);
+  RigClient c(sim.modbus_host(), sim.modbus_port());
   uint16_t v;
   EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
-  EXPECT_NE(errno, ETIMEDOUT);  // closed, not silent
+  EXPECT_NE(errno, ETIMEDOUT);  // closed, not silent (the timeout is only a hang guard)
   modbus_close(c.ctx());
   ASSERT_EQ(modbus_connect(c.ctx()), 0);  // the server still accepts
   EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
 }
 
+// Every reply comes --delay-ms late: a client with a shorter timeout gives up
+// (unless it was itself descheduled until the reply was there: then the reply
+// it got must be the late one), the reply still arrives and must be flushed.
 TEST(FaultsTest, DelayedRepliesArriveAfterTheClientsTimeout) {
   SimProcess sim(Args({"--delay-probability", "1", "--delay-ms", "700"}));
   RigClient c(sim.modbus_host(), sim.modbus_port(), 0.3);
   uint16_t v;
-  EXPECT_EQ(c.ReadInput(6, 1, &v), -1);
-  EXPECT_EQ(errno, ETIMEDOUT);
-  // The late reply still comes; a client must flush it before going on.
-  std::this_thread::sleep_for(std::chrono::milliseconds(600));
-  modbus_flush(c.ctx());
-  c.SetTimeout(2.0);
-  const auto start = Clock::now();
+  double sent = Now();
+  if (c.ReadInput(6, 1, &v) == -1) {
+    EXPECT_EQ(errno, ETIMEDOUT);
+    // The late reply still comes (waited for, not slept for); a client must
+    // flush it before going on.
+    pollfd p{modbus_get_socket(c.ctx()), POLLIN, 0};
+    ASSERT_EQ(::poll(&p, 1, static_cast<int>(1000 * RigClient::kHangGuardS)), 1) << "the late reply never came";
+    EXPECT_GE(Now() - sent, 0.7);
+    modbus_flush(c.ctx());
+  } else {
+    EXPECT_EQ(v, 1);
+    EXPECT_GE(Now() - sent, 0.7);
+  }
+  c.SetTimeout(RigClient::kHangGuardS);
+  sent = Now();
   ASSERT_EQ(c.ReadInput(6, 1, &v), 1);
   EXPECT_EQ(v, 1);
-  EXPECT_GE(std::chrono::duration<double>(Clock::now() - start).count(), 0.7);
+  EXPECT_GE(Now() - sent, 0.7);  // the server sleeps at least that long: a lower bound holds under any load
 }
 
 TEST(FaultsTest, StallProbabilityOneStallsEveryMove) {
   SimProcess sim(Args({"--stall-probability", "1"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   ASSERT_EQ(c.Write(0, 2), 1);  // homing stalls too
-  ASSERT_TRUE(c.WaitStatus(16, 16, 2.0));
+  ASSERT_TRUE(c.WaitStatus(16, 16));
   EXPECT_EQ(c.Input(3), 0x10);
   EXPECT_FALSE(c.Status() & 2);  // HOMED
   EXPECT_FALSE(c.Status() & 4);  // stopped
 }
 
+// --estop-after S presses the emergency stop S seconds after the simulator
+// started - which is after we started it: no fault can show before
+// spawn + S, and it shows eventually (waited for).
 TEST(FaultsTest, EmergencyStopAfterAGivenTime) {
-  SimProcess sim(Args({"--estop-after", "1.0"}));
+  const double spawned = Now();
+  SimProcess sim(Args({"--estop-after", "2.0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
-  EXPECT_EQ(c.Input(3), 0);
-  ASSERT_TRUE(c.WaitStatus(16, 16, 3.0));
+  const uint16_t early = c.Input(3);
+  if (Now() < spawned + 2.0) EXPECT_EQ(early, 0) << "the emergency stop came early";
+  ASSERT_TRUE(c.WaitStatus(16, 16));
+  EXPECT_GE(Now() - spawned, 2.0);
   EXPECT_EQ(c.Input(3), 0x50);
   uint8_t pressed = 0;
   ASSERT_EQ(modbus_read_input_bits(c.ctx(), 0, 1, &pressed), 1);
@@ -184,20 +204,31 @@ TEST(FaultsTest, FuzzedFramesDoNotBringTheServerDown) {
       for (uint8_t b : pdu) f.push_back(b);
     }
     if (rng() % 10 == 0 && f.size() > 2) f.resize(rng() % f.size());  // truncated
-    if (fd < 0 || ::send(fd, f.data(), f.size(), MSG_NOSIGNAL) < 0 || rng() % 25 == 0) {
+    // Drawn every round, so the frames and hang-ups are the same whenever
+    // the server closes a connection.
+    const bool hang_up = rng() % 25 == 0;
+    if (hang_up) {
       // Hang up (mid-frame, sometimes) and come back.
-      if (fd >= 0) ::close(fd);
+      ::close(fd);
       fd = Connect(sim.modbus_port());
       ++reconnects;
       ASSERT_GE(fd, 0) << "the server stopped accepting at round " << round;
       continue;
+    }
+    // A connection the server closed (as it may after any bad frame, sooner
+    // or later) fails the send: this frame goes on a new one.
+    for (int tries = 0; ::send(fd, f.data(), f.size(), MSG_NOSIGNAL) < 0; ++tries) {
+      ASSERT_LT(tries, 100) << "no connection takes a frame at round " << round;
+      ::close(fd);
+      fd = Connect(sim.modbus_port());
+      ASSERT_GE(fd, 0) << "the server stopped accepting at round " << round;
     }
     ++frames;
     uint8_t reply[512];
     while (::recv(fd, reply, sizeof(reply), MSG_DONTWAIT) > 0) {
     }
     if (round % 500 == 499) {
-      RigClient c(sim.modbus_host(), sim.modbus_port(), 2.0);
+      RigClient c(sim.modbus_host(), sim.modbus_port());
       ASSERT_EQ(c.Input(6), 1) << "round " << round << ": " << sim.Console("status");
     }
   }
@@ -205,7 +236,7 @@ TEST(FaultsTest, FuzzedFramesDoNotBringTheServerDown) {
   EXPECT_GT(frames, 2000);
   EXPECT_GT(reconnects, 50);
   ASSERT_TRUE(sim.Alive());
-  RigClient c(sim.modbus_host(), sim.modbus_port(), 2.0);
+  RigClient c(sim.modbus_host(), sim.modbus_port());
   EXPECT_EQ(c.Input(6), 1);
   EXPECT_EQ(c.Input(5), 1);  // LIGHT_COUNT of this scene
   const std::string status = sim.Console("status");

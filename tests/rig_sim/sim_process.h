@@ -9,6 +9,7 @@
 #include <poll.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cstring>
 #include <memory>
@@ -63,10 +64,10 @@ class SimProcess {
   }
   ~SimProcess() { Stop(); }
 
-  // SIGTERM to our own child (SIGKILL after 10 s), then its exit code (128 +
-  // the signal if one ended it).
+  // SIGTERM to our own child (SIGKILL after 30 s, a hang guard), then its
+  // exit code (128 + the signal if one ended it).
   int Stop() {
-    const int status = child_->Terminate(std::chrono::seconds(10));
+    const int status = child_->Terminate(std::chrono::seconds(30));
     if (stdin_ >= 0) ::close(stdin_);
     if (stdout_ >= 0) ::close(stdout_);
     stdin_ = stdout_ = -1;
@@ -75,11 +76,12 @@ class SimProcess {
 
   bool Alive() { return child_->Alive(); }
 
-  // Sends a console line and returns the answer line.
+  // Sends a console line and returns the answer line ("" if none came
+  // within 30 s, a hang guard).
   std::string Console(const std::string& line) {
     const std::string text = line + "\n";
     if (::write(stdin_, text.data(), text.size()) != static_cast<ssize_t>(text.size())) return "";
-    return ReadLine(std::chrono::steady_clock::now() + std::chrono::seconds(5));
+    return ReadLine(std::chrono::steady_clock::now() + std::chrono::seconds(30));
   }
 
   const std::string& modbus_host() const { return modbus_host_; }
@@ -98,7 +100,9 @@ class SimProcess {
       const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
       if (left.count() <= 0) return "";
       pollfd p{stdout_, POLLIN, 0};
-      if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) return "";
+      const int ready = ::poll(&p, 1, static_cast<int>(left.count()));
+      if (ready < 0 && errno == EINTR) continue;
+      if (ready <= 0) return "";
       char buf[512];
       const ssize_t n = ::read(stdout_, buf, sizeof(buf));
       if (n <= 0) return "";
@@ -115,9 +119,13 @@ class SimProcess {
 };
 
 // A libmodbus TCP client of the contract: unit 1, 32-bit values high word first.
+// The response timeout is a hang guard (a loaded machine may answer late,
+// and a late answer is still a right one); tests that time out on purpose
+// set a short one around the request that is never answered.
 class RigClient {
  public:
-  RigClient(const std::string& host, int port, double timeout_s = 1.0) {
+  static constexpr double kHangGuardS = 30;
+  RigClient(const std::string& host, int port, double timeout_s = kHangGuardS) {
     ctx_ = modbus_new_tcp(host.c_str(), port);
     if (!ctx_) throw std::runtime_error("modbus_new_tcp failed");
     modbus_set_slave(ctx_, 1);
@@ -163,26 +171,27 @@ class RigClient {
     if (Write(5, seq) != 1) return -1;
     return Write(0, 1);
   }
-  // Polls STATUS until (status & mask) == value; false on timeout (seconds).
-  // With `before`: when the last poll that did not match was sent, so that
-  // the change happened in [*before, return time] however late this thread
-  // was scheduled.
-  bool WaitStatus(uint16_t mask, uint16_t value, double timeout_s,
+  // Polls STATUS until (status & mask) == value. False only when a poll sent
+  // after `hang_guard_s` still did not see it: a guard against a hang, not a
+  // timing assertion. With `before`: when the last poll that did not match
+  // was sent, so that the change happened in [*before, return time] however
+  // late this thread was scheduled.
+  bool WaitStatus(uint16_t mask, uint16_t value, double hang_guard_s = kHangGuardS,
                   std::chrono::steady_clock::time_point* before = nullptr) {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(hang_guard_s);
     if (before) *before = std::chrono::steady_clock::now();
-    while (std::chrono::steady_clock::now() < deadline) {
+    for (;;) {
       const auto sent = std::chrono::steady_clock::now();
       uint16_t s = 0;
       if (ReadInput(0, 1, &s) == 1 && (s & mask) == value) return true;
+      if (sent > deadline) return false;
       if (before) *before = sent;
       std::this_thread::sleep_for(std::chrono::microseconds(500));
     }
-    return false;
   }
-  bool Home(double timeout_s = 30) {
+  bool Home(double hang_guard_s = kHangGuardS) {
     if (Write(0, 2) != 1) return false;
-    return WaitStatus(0x0a, 0x0a, timeout_s);  // HOMED and IN_POSITION
+    return WaitStatus(0x0a, 0x0a, hang_guard_s);  // HOMED and IN_POSITION
   }
 
  private:
