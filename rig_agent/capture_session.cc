@@ -87,6 +87,13 @@ class Session {
     if (o_.watchdog_ms > 0) rig_.SetWatchdog(o_.watchdog_ms);
     if (!rig_.SafeOff()) throw RigConnectionError("rig: could not switch lights and projector off");
     rig_.ReadMotion(&speed_, &accel_);
+    // A move an earlier run left behind (killed mid-move, or its command
+    // still before MOVING rises, which STATUS cannot show) would answer our
+    // first command "busy" for as long as it lasts: the session takes the
+    // table over by stopping it. STOP is always taken and leaves a table at
+    // rest as it is; braking takes at most SPEED / ACCEL.
+    rig_.Command(reg::kStop);
+    s = WaitFor([](const RigStatus& st) { return !st.moving; }, MotionTimeout(0), "the table to stop");
     if (!s.homed) {
       const auto t = Clock::now();
       rig_.Command(reg::kHome);
@@ -94,6 +101,14 @@ class Session {
       report_.motion_seconds += Seconds(Clock::now() - t);
     }
     seq_ = s.last_done_seq;
+  }
+
+  // How long a motion of `degrees` (and braking to rest) may take: its
+  // trapezoid's time at the rig's SPEED and ACCEL, generously.
+  std::chrono::milliseconds MotionTimeout(double degrees) const {
+    const double v = std::max(1, static_cast<int>(speed_)) / 10.0, a = std::max(1, static_cast<int>(accel_));
+    const double t_move = degrees / v + v / a;
+    return std::chrono::milliseconds(static_cast<int64_t>(1000 * (o_.move_timeout_factor * t_move + 5)));
   }
 
   void MoveTo(double angle) {
@@ -110,11 +125,7 @@ class Session {
       if (s.fault) Fault(s, "the move to " + std::to_string(angle) + " deg");
       throw CaptureAborted(std::string("rig refused the move to ") + std::to_string(angle) + " deg: " + e.what());
     }
-    // Trapezoid time of the longest way round, generously.
-    const double v = std::max(1, static_cast<int>(speed_)) / 10.0, a = std::max(1, static_cast<int>(accel_));
-    const double d = 360.0;
-    const double t_move = d / v + v / a;
-    const auto timeout = std::chrono::milliseconds(static_cast<int64_t>(1000 * (o_.move_timeout_factor * t_move + 5)));
+    const auto timeout = MotionTimeout(360.0);  // the longest way round
     const uint16_t seq = seq_;
     WaitFor([seq](const RigStatus& st) { return st.last_done_seq == seq && st.in_position; },
             timeout, "the move to " + std::to_string(angle) + " deg");

@@ -1,7 +1,8 @@
 #pragma once
 // One capture, end to end, against a rig that implements the controller
-// contract and a camera endpoint: check the controller, clear faults, home,
-// arm the watchdog; then for every planned frame move (waiting for
+// contract and a camera endpoint: check the controller, clear faults, arm
+// the watchdog, stop a move an earlier run left under way, home; then for
+// every planned frame move (waiting for
 // LAST_DONE_SEQ = MOVE_SEQ with IN_POSITION - never for a MOVING bit that may
 // not have risen yet), set exactly the planned illumination and wait for it
 // to settle, trigger the camera only when IN_POSITION, LIGHTS_SETTLED and

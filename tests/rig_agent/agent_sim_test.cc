@@ -368,6 +368,31 @@ TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
   }
 }
 
+// An agent killed in the middle of a move leaves the table moving; one run
+// again at once takes it over (stops it: a move command would be answered
+// busy for as long as the old move lasts, here half a minute at SPEED 1)
+// and completes the capture at the rig's normal speed.
+TEST_F(AgentSim, AnAgentRestartedMidMoveTakesTheTableOver) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--initial-angle", "0"}));
+  SetMotion(sim, 1);
+  const std::string plan = WritePlan(LightsOnlyPlan(2));
+  {
+    Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+    WaitMoving(sim);  // its move to 180 degrees: 36 s
+    agent.Signal(SIGKILL);
+    agent.Wait();
+  }
+  SetMotion(sim, 300);  // for the next moves; the one under way keeps its speed
+  Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  EXPECT_NE(agent.out().find("3 resumed"), std::string::npos) << agent.out();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.state(), CaptureManifest::COMPLETE);
+  EXPECT_EQ(m.frames_size(), 6);
+  ExpectEverythingOff(sim);
+}
+
 // Light-spin (thesis §4.2): the object stays, the lights on the table's rim
 // turn around it; every frame is one light at one table position, and the
 // capture directory is the image stack matscan segment reads.
