@@ -1,5 +1,8 @@
 #include "rig_agent/camera_client.h"
 
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
 #include <zmq.hpp>
 
 #include "camera.pb.h"
@@ -27,7 +30,8 @@ CameraClient::~CameraClient() {
   impl_->context.close();
 }
 
-CapturedImage CameraClient::Capture(double exposure_ms) {
+CapturedImage CameraClient::Capture(double exposure_ms, const std::function<void()>& waiting,
+                                    std::chrono::milliseconds waiting_every) {
   std::string last = "no reply";
   for (int attempt = 0; attempt < options_.attempts; ++attempt) {
     if (!impl_->socket) {
@@ -45,16 +49,50 @@ CapturedImage CameraClient::Capture(double exposure_ms) {
     request.set_request_id(next_id_++);
     request.set_exposure_ms(exposure_ms);
     const std::string bytes = request.SerializeAsString();
-    impl_->socket->send(zmq::buffer(bytes), zmq::send_flags::none);
-    zmq::pollitem_t item{static_cast<void*>(*impl_->socket), 0, ZMQ_POLLIN, 0};
-    zmq::poll(&item, 1, options_.reply_timeout);
-    if (!(item.revents & ZMQ_POLLIN)) {
+    // A signal (the operator's SIGINT) interrupts a ZeroMQ call, not the
+    // capture: the call is made again, and `waiting` decides.
+    bool ready = false;
+    try {
+      for (;;) {
+        try {
+          impl_->socket->send(zmq::buffer(bytes), zmq::send_flags::none);
+          break;
+        } catch (const zmq::error_t& e) {
+          if (e.num() != EINTR) throw;
+        }
+      }
+      const auto deadline = std::chrono::steady_clock::now() + options_.reply_timeout;
+      for (;;) {
+        auto slice = std::max(std::chrono::milliseconds(0), std::chrono::duration_cast<std::chrono::milliseconds>(
+                                                                deadline - std::chrono::steady_clock::now()));
+        if (waiting) slice = std::min(slice, waiting_every);
+        zmq::pollitem_t item{static_cast<void*>(*impl_->socket), 0, ZMQ_POLLIN, 0};
+        try {
+          zmq::poll(&item, 1, slice);
+        } catch (const zmq::error_t& e) {
+          if (e.num() != EINTR) throw;
+        }
+        if (item.revents & ZMQ_POLLIN) {
+          ready = true;
+          break;
+        }
+        if (std::chrono::steady_clock::now() >= deadline) break;
+        if (waiting) waiting();
+      }
+    } catch (const zmq::error_t& e) {
+      impl_->socket.reset();
+      throw CameraError("camera " + options_.endpoint + ": " + e.what());
+    } catch (...) {
+      impl_->socket.reset();  // the request is abandoned: a REQ socket cannot send again before it receives
+      throw;
+    }
+    if (!ready) {
       last = "no reply within " + std::to_string(options_.reply_timeout.count()) + " ms";
       impl_->socket.reset();  // a REQ socket that waits forever: start a new one
       continue;
     }
     zmq::message_t message;
-    if (!impl_->socket->recv(message, zmq::recv_flags::none)) {
+    if (!impl_->socket->recv(message, zmq::recv_flags::dontwait)) {  // it is there: POLLIN
       last = "receive failed";
       impl_->socket.reset();
       continue;

@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -40,8 +41,13 @@ class CameraClient {
 
   // Triggers the camera. Throws CameraError when every attempt times out, or
   // the camera reports an error, or the reply is not a CaptureReply for this
-  // request.
-  CapturedImage Capture(double exposure_ms);
+  // request. While it waits for the reply it calls `waiting` every
+  // `waiting_every` (and after a signal interrupted the wait, which is not an
+  // error): the caller keeps its other duties there (feeding the rig's
+  // watchdog, honouring a stop). An exception from `waiting` abandons the
+  // request with its socket and propagates.
+  CapturedImage Capture(double exposure_ms, const std::function<void()>& waiting = {},
+                        std::chrono::milliseconds waiting_every = std::chrono::milliseconds(50));
 
  private:
   struct Impl;

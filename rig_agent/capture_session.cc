@@ -200,7 +200,18 @@ class Session {
         continue;
       }
       const auto t = Clock::now();
-      const CapturedImage image = camera_.Capture(exposure_ms);
+      // An exposure (or a slow camera) may outlast the watchdog: while the
+      // camera works the controller is polled - fed - and a fault or the
+      // operator's stop ends the wait at once.
+      const auto every = std::chrono::milliseconds(
+          o_.watchdog_ms > 0 ? std::clamp(o_.watchdog_ms / 4, 1, 50) : 50);
+      const CapturedImage image = camera_.Capture(
+          exposure_ms,
+          [&] {
+            CheckStop();
+            if (const RigStatus during = rig_.ReadStatus(); during.fault) Fault(during, "frame " + f.file());
+          },
+          every);
       report_.camera_seconds += Seconds(Clock::now() - t);
       const RigStatus after = rig_.ReadStatus();
       if (after.fault) Fault(after, "frame " + f.file());

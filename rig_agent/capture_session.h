@@ -6,8 +6,10 @@
 // LAST_DONE_SEQ = MOVE_SEQ with IN_POSITION - never for a MOVING bit that may
 // not have risen yet), set exactly the planned illumination and wait for it
 // to settle, trigger the camera only when IN_POSITION, LIGHTS_SETTLED and
-// PROJECTOR_SETTLED are set and FAULT is clear, and spool the frame. Lights
-// and projector are off at the end and on every exit path.
+// PROJECTOR_SETTLED are set and FAULT is clear (polling the controller while
+// the camera works, so a long exposure keeps the watchdog fed and a fault or
+// a stop ends it), and spool the frame. Lights and projector are off at the
+// end and on every exit path.
 
 #include <atomic>
 #include <chrono>

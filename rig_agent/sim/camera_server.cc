@@ -64,6 +64,7 @@ std::string CameraServerOptions::Check() const {
   if (max_request_bytes < 16 || max_request_bytes > (1 << 20)) return "max_request_bytes must be in 16..1048576";
   if (png_compression < 0 || png_compression > 9) return "png_compression must be in 0..9";
   if (!(max_exposure_ms > 0)) return "max_exposure_ms must be > 0";
+  if (!(reply_delay_ms >= 0 && reply_delay_ms <= 600000)) return "reply_delay_ms must be in 0..600000";
   return "";
 }
 
@@ -127,6 +128,7 @@ void CameraServer::Loop() {
       continue;
     }
     const RigSnapshot snapshot = model_->Snapshot();  // the trigger
+    const auto triggered = std::chrono::steady_clock::now();
     const int64_t timestamp = NowMicros();
     CaptureRequest request;
     CaptureReply reply;
@@ -162,6 +164,10 @@ void CameraServer::Loop() {
       std::fflush(impl_->log);
     }
     const std::string bytes = reply.SerializeAsString();
+    const auto due = triggered + std::chrono::duration<double, std::milli>(options_.reply_delay_ms);
+    while (!stopping_ && std::chrono::steady_clock::now() < due) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
     try {
       socket.send(zmq::buffer(bytes), zmq::send_flags::none);
     } catch (const zmq::error_t&) {

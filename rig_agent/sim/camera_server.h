@@ -34,6 +34,9 @@ struct CameraServerOptions {
   uint64_t seed = 0;
   // Longest exposure a request may ask for.
   double max_exposure_ms = 60000;
+  // Fault injection, a slow camera: each reply is sent this long (real ms)
+  // after its trigger. The frame still shows the trigger's instant.
+  double reply_delay_ms = 0;
 
   std::string Check() const;
 };
@@ -49,6 +52,7 @@ class CameraServer {
 
   // The bound endpoint, e.g. "tcp://127.0.0.1:40124".
   const std::string& endpoint() const { return endpoint_; }
+  // Frames rendered (counted before a delayed reply is sent).
   uint64_t captures() const { return captures_; }
   void Stop();
 

@@ -53,6 +53,7 @@ const char kHelp[] =
     "  --busy-probability P   each request: exception 0x06 (busy) without executing it\n"
     "  --estop-after S        press the emergency stop S real seconds after start\n"
     "  --fault-clear-ms MS    a slow controller: CLEAR_FAULT takes effect MS physical ms later\n"
+    "  --camera-delay-ms MS   a slow camera: each reply comes MS real ms after its trigger\n"
     "console (stdin): estop on | estop off | stall | drop | status | quit\n\n"
     "examples:\n"
     "  matscan-rig-sim --scene rig_agent/sim/scenes/shoe.txtpb\n"
@@ -109,6 +110,10 @@ int RunRigSim(const std::vector<std::string>& argv) {
   const double estop_after = args.Double("--estop-after", -1);
   const double fault_clear_ms = args.Double("--fault-clear-ms", 0);
   if (!(fault_clear_ms >= 0 && fault_clear_ms <= 60000)) throw UsageError("--fault-clear-ms must be in 0..60000");
+  const double camera_delay_ms = args.Double("--camera-delay-ms", 0);
+  if (!(camera_delay_ms >= 0 && camera_delay_ms <= 600000)) {
+    throw UsageError("--camera-delay-ms must be in 0..600000");
+  }
   args.Finish();
 
   const cli::HostPort modbus_at = cli::ParseHostPort("--modbus", modbus_address, /*allow_zero=*/true);
@@ -153,6 +158,7 @@ int RunRigSim(const std::vector<std::string>& argv) {
   camera_options.endpoint = camera_endpoint;
   camera_options.frame_log = frame_log;
   camera_options.seed = seed;
+  camera_options.reply_delay_ms = camera_delay_ms;
   CameraServer camera(&rig, &renderer, camera_options);
 
   ::signal(SIGPIPE, SIG_IGN);

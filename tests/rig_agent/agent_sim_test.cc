@@ -393,6 +393,39 @@ TEST_F(AgentSim, AnAgentRestartedMidMoveTakesTheTableOver) {
   ExpectEverythingOff(sim);
 }
 
+// A slow camera (each reply 4 s after its trigger) outlasts the agent's
+// watchdog (3 s, the default every capture test relies on): the agent keeps
+// the controller fed while it waits, so the watchdog never fires.
+TEST_F(AgentSim, ASlowCameraDoesNotStarveTheWatchdog) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--camera-delay-ms", "4000"}));
+  const std::string plan = WritePlan("skip_structured_light: true\nangles_deg: [0]\nlights { light: 0 level: 1000 }\n");
+  Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.frames_size(), 1);
+  const std::string status = sim.Console("status");
+  EXPECT_NE(status.find("fault 0x00"), std::string::npos) << status;
+  ExpectEverythingOff(sim);
+}
+
+// SIGINT while the camera is exposing (its reply a minute away): the agent
+// abandons the frame and stops cleanly at once - "interrupted", lights off,
+// the capture left to resume - not with the signal's EINTR as an error.
+TEST_F(AgentSim, AnInterruptDuringAnExposureStopsCleanly) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--camera-delay-ms", "60000"}));
+  Agent agent(AgentArgs(sim, WritePlan(LightsOnlyPlan(1)), Path("capture")), dir_);
+  WaitConsole(sim, "captures 1");  // the first frame is rendered, its reply held back
+  agent.Signal(SIGINT);
+  EXPECT_EQ(agent.Wait(), 1);
+  const std::string err = agent.err();
+  EXPECT_NE(err.find("interrupted"), std::string::npos) << err;
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  EXPECT_EQ(Spooled().state(), CaptureManifest::IN_PROGRESS);
+  EXPECT_EQ(Spooled().frames_size(), 0);  // abandoned, not waited for
+  ExpectEverythingOff(sim);
+}
+
 // Light-spin (thesis §4.2): the object stays, the lights on the table's rim
 // turn around it; every frame is one light at one table position, and the
 // capture directory is the image stack matscan segment reads.

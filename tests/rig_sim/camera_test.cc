@@ -247,6 +247,21 @@ TEST(CameraTest, ExposureScalesTheFrame) {
   EXPECT_NEAR(b / a, 2.0, 0.05);
 }
 
+// --camera-delay-ms: the reply comes that long after the trigger (a lower
+// bound, which load cannot break), and shows the trigger's instant.
+TEST(CameraTest, ASlowCameraRepliesLate) {
+  const std::string log = TheWorld().dir + "/slow.jsonl";
+  SimProcess sim({"--scene", TheWorld().scene, "--camera-delay-ms", "500", "--frame-log", log, "--threads", "1"});
+  Camera camera(sim.camera());
+  const auto sent = std::chrono::steady_clock::now();
+  const CaptureReply r = camera.Capture(4);
+  EXPECT_GE(std::chrono::duration<double>(std::chrono::steady_clock::now() - sent).count(), 0.5);
+  EXPECT_EQ(r.error(), "");
+  EXPECT_EQ(r.request_id(), 4u);
+  EXPECT_LT(Rms(image::DecodePng(r.png(), "PNG"), Local(30, {})), 1.5);
+  EXPECT_EQ(LoggedNumber(log, "request_id"), 4);
+}
+
 TEST(CameraTest, BadRequestsGetAnErrorReplyAndServingGoesOn) {
   SimProcess sim({"--scene", TheWorld().scene, "--time-scale", "1", "--threads", "1"});
   Camera camera(sim.camera());
