@@ -78,13 +78,17 @@ class Session {
       throw CaptureAborted("rig has " + std::to_string(s.light_count) + " lights, the plan uses " + std::to_string(needed));
     }
     if (rig_.EmergencyStop()) throw CaptureAborted("rig: emergency stop is engaged");
+    // Our watchdog before the fault is cleared: one an earlier run left armed
+    // (perhaps much shorter) would go on counting while a slow controller
+    // clears, and a pause of ours past it would fault the rig again and void
+    // the clear.
+    if (o_.watchdog_ms > 0) rig_.SetWatchdog(o_.watchdog_ms);
     if (s.fault) {
       rig_.Command(reg::kClearFault);
       // A controller may take a few polls to clear it.
       s = WaitFor([](const RigStatus& st) { return !st.fault; }, o_.settle_timeout, "the fault to clear",
                   /*fault_aborts=*/false);
     }
-    if (o_.watchdog_ms > 0) rig_.SetWatchdog(o_.watchdog_ms);
     if (!rig_.SafeOff()) throw RigConnectionError("rig: could not switch lights and projector off");
     rig_.ReadMotion(&speed_, &accel_);
     // A move an earlier run left behind (killed mid-move, or its command

@@ -1,7 +1,7 @@
 #pragma once
 // One capture, end to end, against a rig that implements the controller
-// contract and a camera endpoint: check the controller, clear faults, arm
-// the watchdog, stop a move an earlier run left under way, home; then for
+// contract and a camera endpoint: check the controller, arm the watchdog,
+// clear faults, stop a move an earlier run left under way, home; then for
 // every planned frame move (waiting for
 // LAST_DONE_SEQ = MOVE_SEQ with IN_POSITION - never for a MOVING bit that may
 // not have risen yet), set exactly the planned illumination and wait for it

@@ -325,6 +325,48 @@ TEST_F(AgentSim, WaitsForASlowControllerToClearAFault) {
   ExpectEverythingOff(sim);
 }
 
+// The first agent leaves the rig faulted by its 300 ms watchdog, still
+// armed. The next one clears the fault on a slow controller (1.2 s real) and
+// is paused (SIGSTOP, 600 ms) while the clear is pending: its own watchdog
+// (60 s) is armed before the clear, so the old one cannot fire again, void
+// the clear and leave it waiting for a fault that never clears.
+TEST_F(AgentSim, ALeftoverShortWatchdogCannotVoidAPendingClear) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--fault-clear-ms", "60000", "--initial-angle", "0"}));
+  const std::string plan = WritePlan(LightsOnlyPlan(2));
+  {
+    SetMotion(sim, 1);  // it cannot get past its first move
+    Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
+    WaitSpooled(2);
+    agent.Signal(SIGSTOP);
+    WaitConsole(sim, "fault 0x40");
+    agent.Signal(SIGCONT);
+    EXPECT_EQ(agent.Wait(), 1);
+  }
+  SetMotion(sim, 300);
+  auto requests = [&] {
+    const std::string status = sim.Console("status");
+    const size_t at = status.find("requests ");
+    return at == std::string::npos ? 0ull : std::strtoull(status.c_str() + at + 9, nullptr, 10);
+  };
+  const unsigned long long before = requests();
+  Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "60000"}), dir_);
+  // Five requests in (STATUS, EMERGENCY_STOP, WATCHDOG_MS or not, CLEAR_FAULT,
+  // polls) the clear is pending, for 1.2 s, the agent polling it.
+  const auto guard = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (requests() < before + 5 && std::chrono::steady_clock::now() < guard) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  agent.Signal(SIGSTOP);
+  std::this_thread::sleep_for(std::chrono::milliseconds(600));  // past the old 300 ms (a sleep never returns early)
+  agent.Signal(SIGCONT);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.state(), CaptureManifest::COMPLETE);
+  EXPECT_EQ(m.frames_size(), 6);
+  ExpectEverythingOff(sim);
+}
+
 // An agent killed mid-capture resumes where it stopped; an interrupted one
 // (SIGINT) switches everything off and leaves the capture to resume. With
 // SPEED 1 neither can get past the first move before it is killed or
