@@ -266,7 +266,9 @@ TEST_F(AgentSim, StallAndEmergencyStopAbortSafely) {
     const CaptureManifest m = Spooled();
     EXPECT_EQ(m.state(), CaptureManifest::ABORTED);
     EXPECT_NE(m.abort_reason().find(reason), std::string::npos) << m.abort_reason();
-    if (!stall) EXPECT_EQ(m.frames_size(), 3);  // the first angle's, before the move
+    if (!stall) {
+      EXPECT_EQ(m.frames_size(), 3);  // the first angle's, before the move
+    }
     for (const CapturedFrame& f : m.frames()) {
       EXPECT_EQ(Sha256Hex(ReadFileToString(Path("spool/thing/" + f.file()))), f.sha256());
     }

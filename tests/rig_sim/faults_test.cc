@@ -6,13 +6,12 @@
 
 #include <cstdlib>
 #include <netinet/in.h>
+#include <poll.h>
 #include <sys/socket.h>
 
 #include <chrono>
 #include <random>
 #include <thread>
-
-#include <poll.h>
 
 #include "tests/rig_sim/sim_fixtures.h"
 #include "tests/rig_sim/sim_process.h"
@@ -150,7 +149,9 @@ TEST(FaultsTest, EmergencyStopAfterAGivenTime) {
   SimProcess sim(Args({"--estop-after", "2.0"}));
   RigClient c(sim.modbus_host(), sim.modbus_port());
   const uint16_t early = c.Input(3);
-  if (Now() < spawned + 2.0) EXPECT_EQ(early, 0) << "the emergency stop came early";
+  if (Now() < spawned + 2.0) {
+    EXPECT_EQ(early, 0) << "the emergency stop came early";
+  }
   ASSERT_TRUE(c.WaitStatus(16, 16));
   EXPECT_GE(Now() - spawned, 2.0);
   EXPECT_EQ(c.Input(3), 0x50);
