@@ -101,14 +101,45 @@ class AgentSim : public ::testing::Test {
     ReadMessage(Path("spool/thing/capture.txtpb"), &m);
     return m;
   }
-  // Waits (up to 20 s) for the agent to have spooled `n` frames.
+  // Waits for the agent to have spooled `n` frames (60 s: a hang guard).
   void WaitSpooled(int n) {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
     while (std::chrono::steady_clock::now() < deadline) {
       if (fs::exists(Path("spool/thing/capture.txtpb")) && Spooled().frames_size() >= n) return;
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
     }
     ADD_FAILURE() << "the agent did not reach " << n << " frames";
+  }
+  // Waits until the simulator's console reports `what` (its state, read
+  // without a Modbus request, so the watchdog is not fed; 60 s: a hang guard).
+  void WaitConsole(SimProcess& sim, const std::string& what) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    std::string status;
+    while (std::chrono::steady_clock::now() < deadline) {
+      status = sim.Console("status");
+      if (status.find(what) != std::string::npos) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    ADD_FAILURE() << "the simulator never showed '" << what << "': " << status;
+  }
+  // Waits until the table is moving (a state; 60 s: a hang guard).
+  void WaitMoving(const SimProcess& sim) {
+    testing::RigClient rig(sim.modbus_host(), sim.modbus_port());
+    EXPECT_TRUE(rig.WaitStatus(4, 4, 60)) << "the table never moved";
+  }
+  // SPEED (tenths of a degree per second, physical) and ACCEL, read by the
+  // agent when it starts. SPEED 1 makes every move of the plan take
+  // minutes: an agent cannot get past its first move however the test and
+  // the agent are scheduled, so the test can stop it exactly there.
+  void SetMotion(const SimProcess& sim, uint16_t speed, uint16_t accel = 60) {
+    testing::RigClient rig(sim.modbus_host(), sim.modbus_port());
+    ASSERT_EQ(rig.WriteMany(3, {speed, accel}), 2);
+  }
+  // Stops the table (COMMAND 3, always taken) and waits for it to rest.
+  void StopTable(const SimProcess& sim) {
+    testing::RigClient rig(sim.modbus_host(), sim.modbus_port());
+    ASSERT_EQ(rig.Write(0, 3), 1);
+    ASSERT_TRUE(rig.WaitStatus(4, 0));
   }
   // Every light coil and the projector are off (read back over Modbus).
   void ExpectEverythingOff(const SimProcess& sim) {
@@ -212,23 +243,32 @@ TEST_F(AgentSim, RecoversFromBusyDroppedAndDelayedReplies) {
 
 // Faults that end the capture: stall and emergency stop. Lights off, the
 // spool says ABORTED with the device's reason, nothing is written to --out.
+// Every move stalls; the emergency stop comes (from the console) while the
+// agent is stopped in the middle of its first, slow move, so it cannot have
+// finished first.
 TEST_F(AgentSim, StallAndEmergencyStopAbortSafely) {
-  struct Case {
-    std::vector<std::string> sim_flags;
-    std::string reason;
-  };
-  for (const Case& c : std::vector<Case>{{{"--stall-probability", "1"}, "stall"},
-                                         {{"--estop-after", "0.4"}, "emergency stop"}}) {
-    SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", c.sim_flags));
+  for (const std::string reason : {"stall", "emergency stop"}) {
+    const bool stall = reason == "stall";
+    SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72",
+                           stall ? std::vector<std::string>{"--stall-probability", "1"}
+                                 : std::vector<std::string>{"--initial-angle", "0"}));
+    if (!stall) SetMotion(sim, 1);
     const std::string plan = WritePlan(LightsOnlyPlan(8));
     Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
-    EXPECT_EQ(agent.Wait(), 1) << c.reason;
+    if (!stall) {
+      WaitMoving(sim);
+      EXPECT_EQ(sim.Console("estop on"), "ok estop on");
+    }
+    EXPECT_EQ(agent.Wait(), 1) << reason;
     const std::string err = agent.err();
-    EXPECT_NE(err.find(c.reason), std::string::npos) << err;
+    EXPECT_NE(err.find(reason), std::string::npos) << err;
     EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
     const CaptureManifest m = Spooled();
     EXPECT_EQ(m.state(), CaptureManifest::ABORTED);
-    EXPECT_NE(m.abort_reason().find(c.reason), std::string::npos) << m.abort_reason();
+    EXPECT_NE(m.abort_reason().find(reason), std::string::npos) << m.abort_reason();
+    if (!stall) {
+      EXPECT_EQ(m.frames_size(), 3);  // the first angle's, before the move
+    }
     for (const CapturedFrame& f : m.frames()) {
       EXPECT_EQ(Sha256Hex(ReadFileToString(Path("spool/thing/" + f.file()))), f.sha256());
     }
@@ -240,14 +280,17 @@ TEST_F(AgentSim, StallAndEmergencyStopAbortSafely) {
 
 // An agent that stops talking (here: stopped by SIGSTOP) trips the
 // controller's watchdog: the rig switches the lights off by itself and the
-// agent, when it wakes, aborts with the watchdog's reason.
+// agent, when it wakes, aborts with the watchdog's reason. The agent is
+// stopped in its first angle or its slow first move (SPEED 1), never after
+// the capture's end; the test waits for the watchdog's fault, not a time.
 TEST_F(AgentSim, WatchdogSwitchesTheRigOffWhenTheAgentHangs) {
-  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--initial-angle", "0"}));
+  SetMotion(sim, 1);
   const std::string plan = WritePlan(LightsOnlyPlan(8));
   Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
   WaitSpooled(2);
   agent.Signal(SIGSTOP);
-  std::this_thread::sleep_for(std::chrono::milliseconds(1200));
+  WaitConsole(sim, "fault 0x40");
   ExpectEverythingOff(sim);  // the watchdog did it
   agent.Signal(SIGCONT);
   EXPECT_EQ(agent.Wait(), 1);
@@ -261,18 +304,20 @@ TEST_F(AgentSim, WatchdogSwitchesTheRigOffWhenTheAgentHangs) {
 // 0.02, some 50 polls), and the agent waits for it instead of taking the
 // FAULT still shown for a new one - then resumes and completes the capture.
 TEST_F(AgentSim, WaitsForASlowControllerToClearAFault) {
-  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--fault-clear-ms", "5000"}));
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--fault-clear-ms", "5000", "--initial-angle", "0"}));
   const std::string plan = WritePlan(LightsOnlyPlan(2));
   {
+    SetMotion(sim, 1);  // the first agent cannot get past its first move
     Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
     WaitSpooled(2);
     agent.Signal(SIGSTOP);
-    std::this_thread::sleep_for(std::chrono::milliseconds(800));
+    WaitConsole(sim, "fault 0x40");
     agent.Signal(SIGCONT);
     EXPECT_EQ(agent.Wait(), 1);
   }
   const std::string status = sim.Console("status");
   EXPECT_EQ(status.find("fault 0x00"), std::string::npos) << "the watchdog did not fire: " << status;
+  SetMotion(sim, 300);  // the contract's default: the next agent completes
   Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
   ASSERT_EQ(agent.Wait(), 0) << agent.err();
   CaptureManifest m;
@@ -282,22 +327,69 @@ TEST_F(AgentSim, WaitsForASlowControllerToClearAFault) {
   ExpectEverythingOff(sim);
 }
 
+// The first agent leaves the rig faulted by its 300 ms watchdog, still
+// armed. The next one clears the fault on a slow controller (1.2 s real) and
+// is paused (SIGSTOP, 600 ms) while the clear is pending: its own watchdog
+// (60 s) is armed before the clear, so the old one cannot fire again, void
+// the clear and leave it waiting for a fault that never clears.
+TEST_F(AgentSim, ALeftoverShortWatchdogCannotVoidAPendingClear) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--fault-clear-ms", "60000", "--initial-angle", "0"}));
+  const std::string plan = WritePlan(LightsOnlyPlan(2));
+  {
+    SetMotion(sim, 1);  // it cannot get past its first move
+    Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "300"}), dir_);
+    WaitSpooled(2);
+    agent.Signal(SIGSTOP);
+    WaitConsole(sim, "fault 0x40");
+    agent.Signal(SIGCONT);
+    EXPECT_EQ(agent.Wait(), 1);
+  }
+  SetMotion(sim, 300);
+  auto requests = [&] {
+    const std::string status = sim.Console("status");
+    const size_t at = status.find("requests ");
+    return at == std::string::npos ? 0ull : std::strtoull(status.c_str() + at + 9, nullptr, 10);
+  };
+  const unsigned long long before = requests();
+  Agent agent(AgentArgs(sim, plan, Path("capture"), {"--watchdog-ms", "60000"}), dir_);
+  // Five requests in (STATUS, EMERGENCY_STOP, WATCHDOG_MS or not, CLEAR_FAULT,
+  // polls) the clear is pending, for 1.2 s, the agent polling it.
+  const auto guard = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (requests() < before + 5 && std::chrono::steady_clock::now() < guard) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  agent.Signal(SIGSTOP);
+  std::this_thread::sleep_for(std::chrono::milliseconds(600));  // past the old 300 ms (a sleep never returns early)
+  agent.Signal(SIGCONT);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.state(), CaptureManifest::COMPLETE);
+  EXPECT_EQ(m.frames_size(), 6);
+  ExpectEverythingOff(sim);
+}
+
 // An agent killed mid-capture resumes where it stopped; an interrupted one
-// (SIGINT) switches everything off and leaves the capture to resume.
+// (SIGINT) switches everything off and leaves the capture to resume. With
+// SPEED 1 neither can get past the first move before it is killed or
+// interrupted, however they are scheduled; the table is stopped after each
+// (an agent that dies mid-move leaves the table moving).
 TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
-  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72"));
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--initial-angle", "0"}));
+  SetMotion(sim, 1);
   const std::string plan = WritePlan(LightsOnlyPlan(8));
   {
     Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
-    WaitSpooled(4);
+    WaitSpooled(2);
     agent.Signal(SIGKILL);
     agent.Wait();
   }
   EXPECT_EQ(Spooled().state(), CaptureManifest::IN_PROGRESS);
   EXPECT_FALSE(fs::exists(Path("capture")));
+  StopTable(sim);
   {
     Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
-    WaitSpooled(10);
+    WaitMoving(sim);  // it commanded a move: its signal handler is in place
     agent.Signal(SIGINT);
     EXPECT_EQ(agent.Wait(), 1);
     EXPECT_NE(agent.err().find("interrupted"), std::string::npos) << agent.err();
@@ -305,6 +397,9 @@ TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
   }
   const int kept = Spooled().frames_size();
   EXPECT_EQ(Spooled().state(), CaptureManifest::IN_PROGRESS);
+  EXPECT_GE(kept, 2);
+  StopTable(sim);
+  SetMotion(sim, 300);
   Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
   ASSERT_EQ(agent.Wait(), 0) << agent.err();
   EXPECT_NE(agent.out().find(std::to_string(kept) + " resumed"), std::string::npos) << agent.out();
@@ -315,6 +410,64 @@ TEST_F(AgentSim, KilledOrInterruptedCapturesResume) {
   for (const CapturedFrame& f : m.frames()) {
     EXPECT_EQ(Sha256Hex(ReadFileToString(Path("capture/" + f.file()))), f.sha256());
   }
+}
+
+// An agent killed in the middle of a move leaves the table moving; one run
+// again at once takes it over (stops it: a move command would be answered
+// busy for as long as the old move lasts, here half a minute at SPEED 1)
+// and completes the capture at the rig's normal speed.
+TEST_F(AgentSim, AnAgentRestartedMidMoveTakesTheTableOver) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--initial-angle", "0"}));
+  SetMotion(sim, 1);
+  const std::string plan = WritePlan(LightsOnlyPlan(2));
+  {
+    Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+    WaitMoving(sim);  // its move to 180 degrees: 36 s
+    agent.Signal(SIGKILL);
+    agent.Wait();
+  }
+  SetMotion(sim, 300);  // for the next moves; the one under way keeps its speed
+  Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  EXPECT_NE(agent.out().find("3 resumed"), std::string::npos) << agent.out();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.state(), CaptureManifest::COMPLETE);
+  EXPECT_EQ(m.frames_size(), 6);
+  ExpectEverythingOff(sim);
+}
+
+// A slow camera (each reply 4 s after its trigger) outlasts the agent's
+// watchdog (3 s, the default every capture test relies on): the agent keeps
+// the controller fed while it waits, so the watchdog never fires.
+TEST_F(AgentSim, ASlowCameraDoesNotStarveTheWatchdog) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--camera-delay-ms", "4000"}));
+  const std::string plan = WritePlan("skip_structured_light: true\nangles_deg: [0]\nlights { light: 0 level: 1000 }\n");
+  Agent agent(AgentArgs(sim, plan, Path("capture")), dir_);
+  ASSERT_EQ(agent.Wait(), 0) << agent.err();
+  CaptureManifest m;
+  ReadMessage(Path("capture/capture.txtpb"), &m);
+  EXPECT_EQ(m.frames_size(), 1);
+  const std::string status = sim.Console("status");
+  EXPECT_NE(status.find("fault 0x00"), std::string::npos) << status;
+  ExpectEverythingOff(sim);
+}
+
+// SIGINT while the camera is exposing (its reply a minute away): the agent
+// abandons the frame and stops cleanly at once - "interrupted", lights off,
+// the capture left to resume - not with the signal's EINTR as an error.
+TEST_F(AgentSim, AnInterruptDuringAnExposureStopsCleanly) {
+  SimProcess sim(SimArgs("swatch_cotton.txtpb", "96x72", {"--camera-delay-ms", "60000"}));
+  Agent agent(AgentArgs(sim, WritePlan(LightsOnlyPlan(1)), Path("capture")), dir_);
+  WaitConsole(sim, "captures 1");  // the first frame is rendered, its reply held back
+  agent.Signal(SIGINT);
+  EXPECT_EQ(agent.Wait(), 1);
+  const std::string err = agent.err();
+  EXPECT_NE(err.find("interrupted"), std::string::npos) << err;
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  EXPECT_EQ(Spooled().state(), CaptureManifest::IN_PROGRESS);
+  EXPECT_EQ(Spooled().frames_size(), 0);  // abandoned, not waited for
+  ExpectEverythingOff(sim);
 }
 
 // Light-spin (thesis §4.2): the object stays, the lights on the table's rim
