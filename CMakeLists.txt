@@ -42,6 +42,17 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 
+# A test or benchmark that starts the rig's programs and the CLI: their paths
+# and the source tree compiled in, and built before it.
+function(matscan_uses_rig_programs target)
+  target_compile_definitions(${target} PRIVATE
+    MATSCAN_RIG_SIM_PATH="$<TARGET_FILE:matscan-rig-sim>"
+    MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
+    MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>"
+    MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(${target} matscan-rig-sim matscan-rig-agent matscan)
+endfunction()
+
 add_subdirectory(proto)
 add_subdirectory(storage)
 add_subdirectory(worker)

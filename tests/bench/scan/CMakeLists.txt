@@ -7,10 +7,5 @@ matscan_add_benchmark(matscan_scan_benchmark SOURCES scan_benchmark.cc
 matscan_add_benchmark(matscan_scan_diagnose SOURCES scan_diagnose.cc
   LIBS matscan_proto matscan_geometry matscan_render matscan_scene PkgConfig::MODBUS)
 foreach(target matscan_scan_benchmark matscan_scan_diagnose)
-  target_compile_definitions(${target} PRIVATE
-    MATSCAN_RIG_SIM_PATH="$<TARGET_FILE:matscan-rig-sim>"
-    MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
-    MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>"
-    MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  add_dependencies(${target} matscan-rig-sim matscan-rig-agent matscan)
+  matscan_uses_rig_programs(${target})
 endforeach()
