@@ -28,7 +28,9 @@ add_subdirectory(image)
 add_subdirectory(geometry)
 # Image-stack segmentation and HAC region merging (thesis ch. 2.1.2, 4, 5).
 add_subdirectory(segmentation)
+# The object analysis: from a Dataset to its material map (thesis ch. 8, 9).
+add_subdirectory(analysis)
 
 # The worker library: everything a worker process runs.
 add_library(matscan_worker INTERFACE)
-target_link_libraries(matscan_worker INTERFACE matscan_reflectance matscan_geometry matscan_segmentation)
+target_link_libraries(matscan_worker INTERFACE matscan_reflectance matscan_geometry matscan_segmentation matscan_analysis)

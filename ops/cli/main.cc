@@ -23,6 +23,7 @@ const std::vector<Command>& Commands() {
       {"segment", "segment an image stack into likely-same-material regions", RunSegment},
       {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
       {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
+      {"analyze", "the material map of one scanned object (segment, fit, classify)", RunAnalyze},
   };
   return commands;
 }

@@ -67,7 +67,9 @@ inline std::string Capture(const std::string& scene_name, int width, int height,
   const std::string size = std::to_string(width) + "x" + std::to_string(height);
   SimProcess sim({"--scene", scene_path, "--size", size, "--time-scale", "0.02", "--write-calibration",
                            dir + "/cal.txtpb"});
-  std::ofstream(dir + "/plan.txtpb") << (one_light ? "lights { light: 2 level: 1000 }\n" : "");
+  // A plan of comments only is the default plan (every light); an empty
+  // file is refused as empty.
+  std::ofstream(dir + "/plan.txtpb") << (one_light ? "lights { light: 2 level: 1000 }\n" : "# the default plan\n");
   const std::string log = dir + "/log.txt";
   const std::string rig = sim.modbus_host() + ":" + std::to_string(sim.modbus_port());
   if (RunToExit({MATSCAN_RIG_AGENT_PATH, "--rig", rig, "--camera", sim.camera(), "--plan", dir + "/plan.txtpb",

@@ -43,13 +43,20 @@ void CheckDataset(const Dataset& d) {
 }
 
 RegionObservations ObservationsOfPoints(const Dataset& d, const std::vector<uint32_t>& points) {
-  CheckDataset(d);
   const uint32_t n = static_cast<uint32_t>(d.points_size() / 3);
-  std::vector<char> wanted(n, points.empty() ? 1 : 0);
+  std::vector<uint32_t> region(n, points.empty() ? 0 : 1);
   for (uint32_t p : points) {
     if (p >= n) throw std::invalid_argument("point " + std::to_string(p) + " is out of range (" + std::to_string(n) + " points)");
-    wanted[p] = 1;
+    region[p] = 0;
   }
+  return std::move(ObservationsOfRegions(d, region, 1)[0]);
+}
+
+std::vector<RegionObservations> ObservationsOfRegions(const Dataset& d, const std::vector<uint32_t>& region,
+                                                      uint32_t num_regions) {
+  CheckDataset(d);
+  const uint32_t n = static_cast<uint32_t>(d.points_size() / 3);
+  if (region.size() != n) throw std::invalid_argument("one region per point expected (" + std::to_string(n) + " points)");
   // An adjacent mesh edge per point (eq. 6.7); the first triangle using it.
   std::vector<int64_t> neighbour(n, -1);
   for (int t = 0; t + 2 < d.triangles_size(); t += 3) {
@@ -61,14 +68,14 @@ RegionObservations ObservationsOfPoints(const Dataset& d, const std::vector<uint
   std::vector<LocalFrame> frames(n);
   std::vector<char> framed(n, 0);
   for (uint32_t i = 0; i < n; ++i) {
-    if (!wanted[i]) continue;
+    if (region[i] >= num_regions) continue;
     const V3 normal = NormalOf(d, i);
     V3 edge = neighbour[i] >= 0 ? PointOf(d, static_cast<uint32_t>(neighbour[i])) - PointOf(d, i) : V3{1, 0, 0};
     // The model is isotropic: without a mesh edge any tangent serves.
     if (!MakeLocalFrame(normal, edge, &frames[i]) && !MakeLocalFrame(normal, {0, 1, 0}, &frames[i])) continue;
     framed[i] = 1;
   }
-  RegionObservations out;
+  std::vector<RegionObservations> out(num_regions);
   for (const CameraView& view : d.views()) {
     const V3 eye = FromVec3(view.camera_position());
     for (int j = 0; j < view.point_index_size(); ++j) {
@@ -82,7 +89,7 @@ RegionObservations ObservationsOfPoints(const Dataset& d, const std::vector<uint
         if (!(d2 > 0)) continue;
         const V3 u = ToLocal(frames[i], Normalized(to_light));
         const float* rgb = view.color_observations(l).rgb().data() + 3 * j;
-        AddObservation(u, v, {rgb[0], rgb[1], rgb[2]}, view.light_intensities(l) / d2, &out);
+        AddObservation(u, v, {rgb[0], rgb[1], rgb[2]}, view.light_intensities(l) / d2, &out[region[i]]);
       }
     }
   }

@@ -19,6 +19,14 @@ namespace matscan::geometry {
 // arrays are inconsistent (naming the field) or a point id is out of range.
 RegionObservations ObservationsOfPoints(const Dataset& dataset, const std::vector<uint32_t>& points);
 
+// The same for many regions at once, in one pass: `region_of_point[i]` is
+// point i's region, 0..num_regions-1, or >= num_regions for none; returns
+// the observations of every region. Throws std::invalid_argument as
+// ObservationsOfPoints, or when region_of_point is not one per point.
+std::vector<RegionObservations> ObservationsOfRegions(const Dataset& dataset,
+                                                      const std::vector<uint32_t>& region_of_point,
+                                                      uint32_t num_regions);
+
 // The Dataset's points with normals, faces, and each point's mean observed
 // colour (8-bit); region and material 0.
 PlyCloud CloudOfDataset(const Dataset& dataset);

@@ -1,0 +1,347 @@
+// matscan analyze: the whole per-object analysis in one process - geometry,
+// per-view stack segmentation, point-cloud segmentation and HAC, per-region
+// fit and classification - and the material map with its pictures.
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <mutex>
+
+#include "ops/cli/cli.h"
+#include "proto/message_io.h"
+#include "storage/database.h"
+#include "worker/analysis/cloud_segmentation.h"
+#include "worker/analysis/map_output.h"
+#include "worker/analysis/region_analysis.h"
+#include "worker/analysis/view_segmentation.h"
+#include "worker/geometry/dataset_builder.h"
+#include "worker/geometry/dataset_views.h"
+#include "worker/geometry/parallel.h"
+#include "worker/segmentation/image_io.h"
+
+namespace matscan::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+const char kHelp[] =
+    "usage: matscan analyze --capture DIR --db TRAINING.db --out OUTDIR [--dataset F] [--method 1|2]\n"
+    "                       [--min-region-points N] [--figures] [--threads N] [--json]\n\n"
+    "The whole analysis of one scanned object (thesis ch. 8, 9): the geometry (the\n"
+    "capture Dataset, unless --dataset gives it), every view's light frames segmented\n"
+    "as an image stack on the object's pixels, the point cloud segmented (Method 1:\n"
+    "image segments that share points and look alike joined; Method 2: graph\n"
+    "segmentation of the mesh), HAC over the segments, and every region fitted to\n"
+    "the reflectance model and classified against the training set. Prints one line\n"
+    "per region and the object's material shares; progress on stderr.\n\n"
+    "  --capture DIR   the capture directory (matscan-rig-agent --out) (required)\n"
+    "  --db D          the training set's database [$MATSCAN_DB or ./matscan.db]\n"
+    "  --out OUTDIR    where to write (created) (required):\n"
+    "                    dataset.pb, material_map.pb, materials.ply (x y z nx ny nz red\n"
+    "                    green blue region material; colours by material),\n"
+    "                    view_K.png (regions in their material's colour, a legend)\n"
+    "  --dataset F     use this Dataset of the capture instead of building it\n"
+    "  --method M      1 (default) or 2\n"
+    "  --min-region-points N  the size rule: smaller regions are unknown, not fitted [100]\n"
+    "  --figures       also segmentation_view_K.png: original, single-image, mean,\n"
+    "                  median and max stack segmentations (thesis Figs. 8-4 - 8-6)\n"
+    "  --threads N     threads (default: one per core)\n"
+    "  --json          print the regions, shares and timings as JSON\n\n"
+    "examples:\n"
+    "  matscan train import --default --db training.db\n"
+    "  matscan analyze --capture scans/shoe-0001 --db training.db --out shoe_analysis\n"
+    "  matscan analyze --capture scans/shoe-0001 --dataset shoe.pb --db training.db --out a2 --method 2 --json\n\n"
+    "exit status: 0 analysed, 1 bad input (capture, Dataset, training set) or unwritable output, 2 bad usage\n";
+
+std::string JsonString(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += '\\';
+    if (static_cast<unsigned char>(c) < 0x20) {
+      char buffer[8];
+      std::snprintf(buffer, sizeof buffer, "\\u%04x", c);
+      out += buffer;
+    } else {
+      out += c;
+    }
+  }
+  return out + "\"";
+}
+
+// Stage progress on stderr: a bar redrawn in place on a terminal, plain
+// lines otherwise (logs, pipes).
+class Progress {
+ public:
+  Progress() : tty_(isatty(2) != 0) {}
+  void Start(const std::string& stage, size_t total) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stage_ = stage, total_ = total, done_ = 0, t0_ = Clock::now();
+    if (tty_) Draw();
+    else std::fprintf(stderr, "analyze: %s...\n", stage.c_str());
+  }
+  void Step() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++done_;
+    if (tty_) Draw();
+  }
+  double Finish(const std::string& detail) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    const double s = Since(t0_);
+    if (tty_) std::fprintf(stderr, "\r\033[K");
+    std::fprintf(stderr, "analyze: %s: %s (%.2f s)\n", stage_.c_str(), detail.c_str(), s);
+    return s;
+  }
+
+ private:
+  void Draw() {
+    const int width = 30;
+    const int filled = total_ ? static_cast<int>(width * done_ / total_) : 0;
+    std::fprintf(stderr, "\r\033[K%-24s [%s%s] %zu/%zu", stage_.c_str(), std::string(filled, '#').c_str(),
+                 std::string(width - filled, ' ').c_str(), done_, total_);
+    std::fflush(stderr);
+  }
+  bool tty_;
+  std::mutex mutex_;
+  std::string stage_;
+  size_t total_ = 0, done_ = 0;
+  Clock::time_point t0_;
+};
+
+}  // namespace
+
+int RunAnalyze(const std::vector<std::string>& argv) {
+  if (PrintHelpIfAsked(argv, kHelp)) return 0;
+  Args args(argv);
+  const std::string capture = args.Require("--capture");
+  const std::string db_path = DatabasePath(args);
+  const std::string out_dir = args.Require("--out");
+  const std::optional<std::string> dataset_path = args.Value("--dataset");
+  const long long method = args.Int("--method", 1);
+  const long long min_points = args.Int("--min-region-points", 100);
+  const bool figures = args.Flag("--figures");
+  const long long threads = args.Int("--threads", 0);
+  const bool json = args.Flag("--json");
+  args.Finish();
+  if (method != 1 && method != 2) throw UsageError("--method must be 1 or 2");
+  if (min_points < 1) throw UsageError("--min-region-points must be >= 1");
+  if (threads < 0) throw UsageError("--threads must be >= 0");
+  analysis::RegionAnalysisOptions region_options;
+  region_options.min_region_points = static_cast<int>(min_points);
+  region_options.threads = static_cast<int>(threads);
+  const analysis::ViewSegmentationOptions view_options;
+  const analysis::Method1Options method1;
+  const analysis::Method2Options method2;
+  const analysis::SegmentHacOptions hac_options;
+
+  const auto t_all = Clock::now();
+  std::map<std::string, double> seconds;
+  Progress progress;
+
+  // Inputs first, so a bad one fails before the work.
+  if (!fs::exists(db_path)) throw Failure(db_path + ": no such training database (matscan train import --default --db " + db_path + ")");
+  TrainingSet training;
+  try {
+    training = storage::OpenDatabase(db_path)->LoadTrainingSet();
+  } catch (const std::exception& e) {
+    throw Failure(db_path + ": " + e.what());
+  }
+  if (training.materials_size() == 0) {
+    throw Failure(db_path + ": the training set has no materials (matscan train import --default --db " + db_path + ")");
+  }
+  CaptureManifest manifest;
+  try {
+    manifest = geometry::ReadCaptureManifest(capture);
+  } catch (const std::runtime_error& e) {
+    throw Failure(e.what());
+  }
+  if (manifest.state() != CaptureManifest::COMPLETE) {
+    throw Failure(capture + "/capture.txtpb: state is " + CaptureManifest::State_Name(manifest.state()) +
+                  (manifest.abort_reason().empty() ? "" : " (" + manifest.abort_reason() + ")") +
+                  ", not COMPLETE");
+  }
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) throw Failure(out_dir + ": cannot create the output directory: " + ec.message());
+
+  // 1. Geometry.
+  Dataset dataset;
+  if (dataset_path) {
+    progress.Start("reading the dataset", 1);
+    try {
+      ReadMessage(*dataset_path, &dataset);
+      geometry::CheckDataset(dataset);
+      analysis::CheckDatasetMatchesCapture(dataset, manifest);
+    } catch (const MessageIoError& e) {
+      throw Failure(e.what());
+    } catch (const std::invalid_argument& e) {
+      throw Failure(*dataset_path + ": " + e.what() + " (not a Dataset of " + capture + ")");
+    }
+    seconds["geometry"] = progress.Finish(std::to_string(dataset.points_size() / 3) + " points");
+  } else {
+    progress.Start("geometry", 1);
+    try {
+      dataset = geometry::BuildDataset(capture, geometry::DatasetOptions());
+    } catch (const std::runtime_error& e) {
+      throw Failure(e.what());
+    }
+    seconds["geometry"] = progress.Finish(std::to_string(dataset.points_size() / 3) + " points, " +
+                                          std::to_string(dataset.triangles_size() / 3) + " triangles");
+  }
+  if (dataset.points_size() == 0) {
+    throw Failure((dataset_path ? *dataset_path : capture) + ": the point cloud is empty (no 3D points to analyse)");
+  }
+  WriteMessage(out_dir + "/dataset.pb", dataset);
+
+  // 2. Per-view stack segmentation (the views in parallel).
+  const int views = dataset.views_size();
+  std::vector<ViewSegmentation> view_segs(views);
+  std::vector<analysis::ViewSegmentationImages> view_images(views);
+  progress.Start("view segmentation", views);
+  geometry::ParallelFor(
+      views,
+      [&](size_t v) {
+        std::vector<segmentation::RgbImage> frames;
+        try {
+          frames = analysis::ReadViewLightFrames(capture, manifest, static_cast<int>(v));
+          view_segs[v] = analysis::SegmentView(dataset, static_cast<int>(v), frames, view_options, &view_images[v]);
+        } catch (const std::exception& e) {
+          throw Failure(e.what());
+        }
+        if (figures) {
+          const segmentation::Mask mask = analysis::ObjectMask(
+              dataset.views(static_cast<int>(v)), view_images[v].mean.width, view_images[v].mean.height,
+              view_options.mask_dilation);
+          segmentation::WriteRgbImage(out_dir + "/segmentation_view_" + std::to_string(v) + ".png",
+                                      analysis::SegmentationFigure(frames, mask));
+        }
+        progress.Step();
+      },
+      static_cast<int>(threads));
+  size_t image_segments = 0;
+  for (const ViewSegmentation& v : view_segs) image_segments += v.num_segments();
+  seconds["view segmentation"] = progress.Finish(std::to_string(image_segments) + " image segments in " +
+                                                 std::to_string(views) + " views");
+
+  // 3. Point-cloud segmentation.
+  progress.Start(method == 1 ? "cloud segmentation (method 1)" : "cloud segmentation (method 2)", 1);
+  const PointSegmentation segments = method == 1 ? analysis::SegmentCloudMethod1(dataset, view_segs, method1)
+                                                 : analysis::SegmentCloudMethod2(dataset, method2);
+  seconds["cloud segmentation"] = progress.Finish(
+      std::to_string(segments.num_segments()) + " segments; points seen in no segmentation: " +
+      std::to_string(segments.unseen_points_filled()) + " took a neighbour's segment, " +
+      std::to_string(segments.unseen_points_alone()) + " alone");
+
+  // 4. HAC on the segments.
+  progress.Start("HAC", 1);
+  PointSegmentation merged;
+  try {
+    merged = analysis::ClusterSegments(dataset, segments, hac_options);
+  } catch (const std::runtime_error& e) {
+    throw Failure(e.what());
+  }
+  seconds["hac"] = progress.Finish(std::to_string(segments.num_segments()) + " segments -> " +
+                                   std::to_string(merged.num_segments()));
+
+  // 5. Per-region fit and classification.
+  progress.Start("fit and classify", 1);
+  MaterialMap map;
+  try {
+    map = analysis::BuildMaterialMap(dataset, merged, training, region_options);
+  } catch (const std::invalid_argument& e) {
+    throw Failure(db_path + ": " + e.what());
+  }
+  map.set_method(method == 1 ? "image-segments" : "mesh-graph");
+  map.set_segments_before_hac(segments.num_segments());
+  map.set_segments_after_hac(merged.num_segments());
+  size_t fitted = 0;
+  for (const MapRegion& r : map.regions()) fitted += r.fitted();
+  seconds["fit and classify"] =
+      progress.Finish(std::to_string(map.regions_size()) + " regions, " + std::to_string(fitted) + " fitted");
+
+  // 6. Outputs.
+  progress.Start("writing", views);
+  WriteMessage(out_dir + "/material_map.pb", map);
+  try {
+    geometry::WritePly(out_dir + "/materials.ply", analysis::CloudOfMap(dataset, map));
+    for (int v = 0; v < views; ++v) {
+      segmentation::WriteRgbImage(out_dir + "/view_" + std::to_string(v) + ".png",
+                                  analysis::ViewPicture(dataset, map, v, view_images[v].mean, view_images[v].labels));
+      progress.Step();
+    }
+  } catch (const std::runtime_error& e) {
+    throw Failure(e.what());
+  }
+  seconds["writing"] = progress.Finish(out_dir);
+  const double total = Since(t_all);
+
+  // Shares of the object's points by material.
+  const size_t n = static_cast<size_t>(dataset.points_size() / 3);
+  std::map<uint32_t, size_t> share;
+  for (uint32_t m : analysis::PointMaterials(map)) ++share[m];
+  auto name_of = [&](uint32_t id) {
+    for (const MapMaterial& m : map.materials()) {
+      if (m.id() == id) return m.name();
+    }
+    return std::string("?");
+  };
+  if (json) {
+    std::printf("{\"object\": %s, \"method\": %s, \"points\": %zu, \"image_segments\": %zu, "
+                "\"segments_before_hac\": %u, \"segments_after_hac\": %u, \"min_region_points\": %lld,\n \"regions\": [\n",
+                JsonString(map.object()).c_str(), JsonString(map.method()).c_str(), n, image_segments,
+                map.segments_before_hac(), map.segments_after_hac(), min_points);
+    for (int i = 0; i < map.regions_size(); ++i) {
+      const MapRegion& r = map.regions(i);
+      const Classification& c = r.classification();
+      std::printf("  {\"id\": %u, \"points\": %u, \"observations\": %llu, \"fitted\": %s, \"material\": %s, "
+                  "\"material_id\": %u, \"status\": %s, \"confidence\": %.3f, \"distance\": %.4f, \"fit_ms\": %.1f}%s\n",
+                  r.id(), r.points(), static_cast<unsigned long long>(r.observations()), r.fitted() ? "true" : "false",
+                  JsonString(c.material()).c_str(), r.material_id(), JsonString(c.status()).c_str(), c.confidence(),
+                  c.distance(), r.fit_ms(), i + 1 < map.regions_size() ? "," : "");
+    }
+    std::printf(" ],\n \"shares\": {");
+    bool first = true;
+    for (const auto& [id, count] : share) {
+      std::printf("%s%s: %.4f", first ? "" : ", ", JsonString(name_of(id)).c_str(), static_cast<double>(count) / n);
+      first = false;
+    }
+    std::printf("},\n \"seconds\": {");
+    first = true;
+    for (const auto& [stage, s] : seconds) {
+      std::printf("%s%s: %.3f", first ? "" : ", ", JsonString(stage).c_str(), s);
+      first = false;
+    }
+    std::printf(", \"total\": %.3f}}\n", total);
+  } else {
+    std::printf("%s: %zu points, %zu image segments, %u point-cloud segments (%s), %u after HAC, %d regions\n\n",
+                map.object().c_str(), n, image_segments, map.segments_before_hac(), map.method().c_str(),
+                map.segments_after_hac(), map.regions_size());
+    std::printf("%6s %8s  %-14s %-9s %10s %8s %8s\n", "region", "points", "material", "status", "confidence",
+                "distance", "fit ms");
+    for (const MapRegion& r : map.regions()) {
+      const Classification& c = r.classification();
+      const std::string material = c.status() == "unknown" ? (c.material().empty() ? "-" : "(" + c.material() + ")")
+                                                           : c.material();
+      std::printf("%6u %8u  %-14s %-9s %10.2f %8.3f %8.1f\n", r.id(), r.points(), material.c_str(),
+                  c.status().c_str(), c.confidence(), c.distance(), r.fit_ms());
+    }
+    std::printf("\nmaterials of %s:\n", map.object().c_str());
+    std::vector<std::pair<size_t, uint32_t>> order;
+    for (const auto& [id, count] : share) order.emplace_back(count, id);
+    std::sort(order.rbegin(), order.rend());
+    for (const auto& [count, id] : order) {
+      std::printf("  %-14s %5.1f%%  (%zu points)\n", name_of(id).c_str(), 100.0 * count / n, count);
+    }
+    std::printf("\ntime: ");
+    for (const auto& [stage, s] : seconds) std::printf("%s %.2f s, ", stage.c_str(), s);
+    std::printf("total %.2f s\nwrote %s/{dataset.pb, material_map.pb, materials.ply, view_*.png}\n", total,
+                out_dir.c_str());
+  }
+  return 0;
+}
+
+}  // namespace matscan::cli

@@ -1,0 +1,58 @@
+#pragma once
+// Stages 4 and 5 of the object analysis (thesis ch. 9): every region's
+// observations fitted to the reflectance model (worker/reflectance/fit.h),
+// the signature classified against the training set
+// (worker/reflectance/classify.h), and the material map of the object.
+// AnalyzeRegion is one region's task: its input (RegionObservations) and
+// output (MapRegion) travel.
+
+#include <string>
+#include <vector>
+
+#include "analysis.pb.h"
+#include "dataset.pb.h"
+#include "observations.pb.h"
+#include "signature.pb.h"
+#include "worker/reflectance/classify.h"
+#include "worker/reflectance/fit.h"
+
+namespace matscan::analysis {
+
+struct RegionAnalysisOptions {
+  // The size rule (thesis 9.2.1): a region of fewer points is `unknown` and
+  // not fitted. 100 points at the default 1 mm voxels is a square
+  // centimetre, some 2,000 observations over 8 views and 6 lights; fewer is
+  // mostly the seams between parts, where a fit would mix two materials.
+  int min_region_points = 100;
+  FitOptions fit;
+  ClassifyOptions classify;
+  // Regions fitted at once (0 = one per core); each fit is single-threaded.
+  int threads = 0;
+  std::string Check() const;
+};
+
+// The one place the classifier is called: the fitted region's signature (or
+// none when the fit gave none) against the training set, with the region's
+// evidence (usable observations and points) for the size rules.
+Classification ClassifyFittedRegion(const TrainingIndex& index, const FitResult& fit, const RegionEvidence& evidence,
+                                    const ClassifyOptions& options);
+
+// One region: below the size rule `unknown` without a fit; else fit and
+// classify. `materials` maps a material name to its map id (0 = unknown).
+// The returned MapRegion has id 0 (the map numbers it).
+MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points, const TrainingIndex& index,
+                        const std::vector<MapMaterial>& materials, const RegionAnalysisOptions& options);
+
+// The map's material table: 0 "unknown", then the training set's materials
+// in its order, 1..M.
+std::vector<MapMaterial> MaterialTable(const TrainingSet& training);
+
+// The whole map: regions are the segments of `segments`, numbered 1..R by
+// decreasing point count (ties: lowest point first); every region analysed
+// (in parallel). Throws std::invalid_argument when `segments` does not fit
+// the Dataset or the options fail Check(); std::invalid_argument from
+// TrainingIndex when the training set is invalid.
+MaterialMap BuildMaterialMap(const Dataset& dataset, const PointSegmentation& segments, const TrainingSet& training,
+                             const RegionAnalysisOptions& options);
+
+}  // namespace matscan::analysis
