@@ -32,5 +32,6 @@ int RunSegment(const std::vector<std::string>& args);
 int RunCluster(const std::vector<std::string>& args);
 int RunRender(const std::vector<std::string>& args);
 int RunAnalyze(const std::vector<std::string>& args);
+int RunEvaluate(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

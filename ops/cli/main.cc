@@ -24,6 +24,7 @@ const std::vector<Command>& Commands() {
       {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
       {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
       {"analyze", "the material map of one scanned object (segment, fit, classify)", RunAnalyze},
+      {"evaluate", "judge a material map against a simulated scene's truth", RunEvaluate},
   };
   return commands;
 }

@@ -17,6 +17,7 @@
 
 #include "proto/message_io.h"
 #include "worker/analysis/cloud_segmentation.h"
+#include "worker/analysis/evaluation.h"
 #include "worker/analysis/map_output.h"
 #include "worker/analysis/region_analysis.h"
 #include "worker/analysis/view_segmentation.h"
@@ -410,6 +411,40 @@ TEST(ViewSegmentation, SegmentsTheObjectPixelsAndAViewWithNoPoints) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("view 0"), std::string::npos) << e.what();
   }
+}
+
+// Evaluation: correct = the true material, or unknown for a material the
+// training set lacks; a region of two true materials above 5% is
+// over-merged.
+TEST(Evaluation, CountsCorrectPointsAndOverMergedRegions) {
+  MaterialMap map;
+  for (const auto& [id, name] : std::vector<std::pair<uint32_t, std::string>>{{0, "unknown"}, {1, "wool"}, {2, "glass"}}) {
+    MapMaterial* m = map.add_materials();
+    m->set_id(id);
+    m->set_name(name);
+  }
+  for (uint32_t material : {1u, 0u, 2u}) map.add_regions()->set_material_id(material);
+  // Region 1 (wool): 18 wool points and 2 glass ones (10%: over-merged);
+  // region 2 (unknown): 10 rubber points (right: rubber is not in the set);
+  // region 3 (glass): 9 glass, 1 wool (10%: over-merged too), 1 without truth.
+  std::vector<std::string> truth;
+  for (int i = 0; i < 20; ++i) map.add_point_region(1), truth.push_back(i < 18 ? "wool" : "glass");
+  for (int i = 0; i < 10; ++i) map.add_point_region(2), truth.push_back("rubber");
+  for (int i = 0; i < 11; ++i) map.add_point_region(3), truth.push_back(i < 9 ? "glass" : i == 9 ? "wool" : "");
+  const MapEvaluation e = EvaluateMap(map, truth);
+  EXPECT_EQ(e.points, 40u);
+  EXPECT_EQ(e.correct, 18u + 10u + 9u);
+  EXPECT_EQ(e.over_merged.size(), 2u);
+  EXPECT_TRUE(e.outside_all_unknown);
+  EXPECT_EQ(e.outside_training, std::set<std::string>{"rubber"});
+  EXPECT_NEAR(e.per_material.at("wool").precision, 18.0 / 20, 1e-12);
+  EXPECT_NEAR(e.per_material.at("wool").recall, 18.0 / 19, 1e-12);
+  EXPECT_EQ(e.confusion.at("glass").at("wool"), 2u);
+  // Rubber answered as glass: wrong, and not all outside answered unknown.
+  map.mutable_regions(1)->set_material_id(2);
+  const MapEvaluation wrong = EvaluateMap(map, truth);
+  EXPECT_EQ(wrong.correct, 18u + 9u);
+  EXPECT_FALSE(wrong.outside_all_unknown);
 }
 
 }  // namespace
