@@ -48,6 +48,12 @@ const char kHelp[] =
     "  --dataset F     use this Dataset of the capture instead of building it\n"
     "  --method M      1 (default) or 2\n"
     "  --min-region-points N  the size rule: smaller regions are unknown, not fitted [100]\n"
+    "  --t T           Method 1: image segments join below this chromaticity distance [0.02]\n"
+    "  --brightness-ratio R  Method 1: ...and within this brightness ratio [1.6]\n"
+    "  --dark-brightness B  Method 1: segments both darker (r+g+b) compare brightness only [0.03]\n"
+    "  --k K           the per-view stack segmentation's k [10]\n"
+    "  --hac-threshold S  HAC similarity (SSD/n of log-encoded strips) [0.99]\n"
+    "  --max-fit-observations N  fit a region on at most N observations, evenly taken [50000]\n"
     "  --figures       also segmentation_view_K.png: original, single-image, mean,\n"
     "                  median and max stack segmentations (thesis Figs. 8-4 - 8-6)\n"
     "  --threads N     threads (default: one per core)\n"
@@ -125,18 +131,29 @@ int RunAnalyze(const std::vector<std::string>& argv) {
   const long long min_points = args.Int("--min-region-points", 100);
   const bool figures = args.Flag("--figures");
   const long long threads = args.Int("--threads", 0);
+  analysis::Method1Options method1;
+  method1.max_chroma_distance = args.Double("--t", method1.max_chroma_distance);
+  method1.max_brightness_ratio = args.Double("--brightness-ratio", method1.max_brightness_ratio);
+  method1.dark_brightness = args.Double("--dark-brightness", method1.dark_brightness);
+  analysis::ViewSegmentationOptions view_options;
+  view_options.stack.k = args.Double("--k", view_options.stack.k);
+  analysis::SegmentHacOptions hac_options;
+  hac_options.hac.threshold = args.Double("--hac-threshold", hac_options.hac.threshold);
+  const long long max_fit = args.Int("--max-fit-observations", 50000);
   const bool json = args.Flag("--json");
   args.Finish();
   if (method != 1 && method != 2) throw UsageError("--method must be 1 or 2");
   if (min_points < 1) throw UsageError("--min-region-points must be >= 1");
   if (threads < 0) throw UsageError("--threads must be >= 0");
+  if (max_fit < 0) throw UsageError("--max-fit-observations must be >= 0");
   analysis::RegionAnalysisOptions region_options;
   region_options.min_region_points = static_cast<int>(min_points);
   region_options.threads = static_cast<int>(threads);
-  const analysis::ViewSegmentationOptions view_options;
-  const analysis::Method1Options method1;
+  region_options.max_fit_observations = static_cast<int>(max_fit);
   const analysis::Method2Options method2;
-  const analysis::SegmentHacOptions hac_options;
+  for (const std::string& e : {view_options.Check(), method1.Check(), hac_options.Check(), region_options.Check()}) {
+    if (!e.empty()) throw UsageError(e);
+  }
 
   const auto t_all = Clock::now();
   std::map<std::string, double> seconds;

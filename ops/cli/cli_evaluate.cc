@@ -125,7 +125,8 @@ int RunEvaluate(const std::vector<std::string>& argv) {
   }
   std::printf("\nover-merged regions (a second true material above 5%%): %zu\n", e.over_merged.size());
   for (const auto& o : e.over_merged) {
-    std::printf("  region %u: %s with %.1f%% %s\n", o.region, o.first.c_str(), 100 * o.second_share, o.second.c_str());
+    std::printf("  region %u (%zu points): %s with %.1f%% %s\n", o.region, o.points, o.first.c_str(), 100 * o.second_share,
+                o.second.c_str());
   }
   std::printf("materials outside the training set all answered unknown: %s\n", e.outside_all_unknown ? "yes" : "no");
   return 0;

@@ -244,8 +244,8 @@ TEST(Method2, TwoMaterialsOfOneColourAreOneSegment) {
 
 // Four bands of points: A and B (one material) seen in views 0 and 1; C of
 // the same colour seen in views 1 and 2 (one view in common with A and B);
-// D seen in views 0 and 1 but darker. A and B merge; C does not (half its
-// pairs are one-sided); D does not (brightness).
+// D seen in views 0 and 1 but darker. A and B merge; C does not (it observed
+// other views: half its pairs are one-sided); D does not (brightness).
 TEST(SegmentHac, MergesOverSharedObservationsOnly) {
   auto band = [](int x) { return x / 5; };  // 0 A, 1 B, 2 C, 3 D
   const Grid g = MakeGrid(

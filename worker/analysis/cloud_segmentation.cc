@@ -6,6 +6,7 @@
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
+#include <map>
 #include <unordered_map>
 
 #include "worker/geometry/dataset_views.h"
@@ -347,7 +348,7 @@ PointSegmentation SegmentCloudMethod2(const Dataset& d, const Method2Options& op
 }
 
 segmentation::HacInput SegmentStrips(const Dataset& d, const PointSegmentation& segments,
-                                     const SegmentHacOptions& options) {
+                                     const SegmentHacOptions& options, std::vector<std::string>* observed_views) {
   const uint32_t n = NumPoints(d);
   if (segments.point_segment_size() != static_cast<int>(n)) {
     throw std::invalid_argument("point segmentation: point_segment is not parallel to the points");
@@ -370,9 +371,17 @@ segmentation::HacInput SegmentStrips(const Dataset& d, const PointSegmentation& 
   std::vector<double> sum;
   std::vector<uint32_t> seen;
   int column = 0;
-  for (const CameraView& view : d.views()) {
+  if (observed_views) observed_views->assign(k, std::string(d.views_size(), '0'));
+  for (int vi = 0; vi < d.views_size(); ++vi) {
+    const CameraView& view = d.views(vi);
     seen.assign(k, 0);
     for (int j = 0; j < view.point_index_size(); ++j) ++seen[segments.point_segment(static_cast<int>(view.point_index(j)))];
+    auto observed = [&](uint32_t s) {
+      return seen[s] >= static_cast<uint32_t>(options.min_view_points) && seen[s] >= options.min_view_share * in.sizes[s];
+    };
+    if (observed_views) {
+      for (uint32_t s = 0; s < k; ++s) (*observed_views)[s][vi] = observed(s) ? '1' : '0';
+    }
     for (const ColorObservations& c : view.color_observations()) {
       sum.assign(3 * static_cast<size_t>(k), 0.0);
       for (int j = 0; j < view.point_index_size(); ++j) {
@@ -380,9 +389,7 @@ segmentation::HacInput SegmentStrips(const Dataset& d, const PointSegmentation& 
         for (int ch = 0; ch < 3; ++ch) sum[3 * s + ch] += c.rgb(3 * j + ch);
       }
       for (uint32_t s = 0; s < k; ++s) {
-        if (seen[s] < static_cast<uint32_t>(options.min_view_points) || seen[s] < options.min_view_share * in.sizes[s]) {
-          continue;  // not observed in this view: 0, see the header
-        }
+        if (!observed(s)) continue;  // not observed in this view: 0, see the header
         for (int ch = 0; ch < 3; ++ch) {
           const double x = sum[3 * s + ch] / seen[s];
           in.strips[static_cast<size_t>(s) * in.dims + 3 * column + ch] =
@@ -400,25 +407,50 @@ PointSegmentation ClusterSegments(const Dataset& d, const PointSegmentation& seg
                                   segmentation::HacResult* hac) {
   const auto t0 = Clock::now();
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("segment HAC options: " + e);
-  const segmentation::HacInput all = SegmentStrips(d, segments, options);
-  // Segments observed in no view (an all-zero strip) would all be alike:
-  // they stay as they are.
-  std::vector<uint32_t> row_of(all.num_regions, kNoSegment);
-  segmentation::HacInput in;
-  in.dims = all.dims;
-  in.channels = all.channels;
+  std::vector<std::string> observed;
+  const segmentation::HacInput all = SegmentStrips(d, segments, options, &observed);
+  // One HAC per set of observed views, on the columns of those views only:
+  // within a group every pair of segments observed exactly the same (view,
+  // light) pairs. Segments observed nowhere stay as they are.
+  std::map<std::string, std::vector<uint32_t>> groups;
   for (int s = 0; s < all.num_regions; ++s) {
-    const double* strip = &all.strips[static_cast<size_t>(s) * all.dims];
-    if (std::all_of(strip, strip + all.dims, [](double v) { return v == 0; })) continue;
-    row_of[s] = static_cast<uint32_t>(in.num_regions++);
-    in.strips.insert(in.strips.end(), strip, strip + all.dims);
-    in.sizes.push_back(all.sizes[s]);
+    if (observed[s].find('1') != std::string::npos) groups[observed[s]].push_back(static_cast<uint32_t>(s));
   }
-  segmentation::HacResult result = segmentation::ClusterRegions(in, options.hac);
-  if (!result.ok()) throw std::runtime_error("HAC of the point-cloud segments: " + result.message);
-  std::vector<uint32_t> cluster(all.num_regions);
-  uint32_t next = result.num_clusters;
-  for (int s = 0; s < all.num_regions; ++s) cluster[s] = row_of[s] == kNoSegment ? next++ : result.cluster_of_region[row_of[s]];
+  std::vector<uint32_t> cluster(all.num_regions, kNoSegment);
+  uint32_t next = 0;
+  segmentation::HacResult result;
+  result.status = segmentation::HacStatus::kOk;
+  std::vector<int> columns;
+  for (const auto& [views, members] : groups) {
+    columns.clear();
+    int column = 0;
+    for (int vi = 0; vi < d.views_size(); ++vi) {
+      for (int l = 0; l < d.views(vi).light_positions_size(); ++l, ++column) {
+        if (views[vi] == '1') {
+          for (int ch = 0; ch < 3; ++ch) columns.push_back(3 * column + ch);
+        }
+      }
+    }
+    segmentation::HacInput in;
+    in.num_regions = static_cast<int>(members.size());
+    in.dims = static_cast<int>(columns.size());
+    in.channels = 3;
+    for (uint32_t s : members) {
+      for (int c : columns) in.strips.push_back(all.strips[static_cast<size_t>(s) * all.dims + c]);
+      in.sizes.push_back(all.sizes[s]);
+    }
+    segmentation::HacResult group = segmentation::ClusterRegions(in, options.hac);
+    if (!group.ok()) throw std::runtime_error("HAC of the point-cloud segments: " + group.message);
+    for (size_t m = 0; m < members.size(); ++m) cluster[members[m]] = next + group.cluster_of_region[m];
+    next += group.num_clusters;
+    result.seconds += group.seconds;
+    for (const segmentation::HacMerge& merge : group.merges) result.merges.push_back(merge);  // ids local to the group
+  }
+  for (int s = 0; s < all.num_regions; ++s) {
+    if (cluster[s] == kNoSegment) cluster[s] = next++;
+  }
+  result.cluster_of_region = cluster;
+  result.num_clusters = next;
   std::vector<uint32_t> segment(segments.point_segment_size());
   for (int i = 0; i < segments.point_segment_size(); ++i) segment[i] = cluster[segments.point_segment(i)];
   PointSegmentation out = FinishSegmentation(d, std::move(segment), "hac");

@@ -84,16 +84,21 @@ PointSegmentation FinishSegmentation(const Dataset& dataset, std::vector<uint32_
 // everything dark, cosine to brightness (black and white rubber of one hue
 // lit alike have one strip direction).
 //
-// Pairs both observed are compared; a (view, light) pair that only one of
-// two segments observed counts against them: the strip holds 0 there (the
-// encoded sensor floor), so the entry adds the other's full value to the
-// distance. A view the segment was not seen in says nothing about its
-// likeness to anything, and over-merging is the failure that matters, so
-// missing evidence is never counted as agreement; segments seen from
-// different views are joined by Method 1's overlaps, not here. A segment
-// observes a view when at least `min_view_share` of its points (and
-// `min_view_points`) are mapped in it: a view that grazes a few of its
-// points samples it too unevenly to stand for it.
+// Segments are compared over the (view, light) pairs both observed, and
+// only segments that observed the same views are compared at all: HAC runs
+// once per set of observed views, on those views' columns, so every pair of
+// segments it compares observed exactly the same pairs. A pair observed by
+// one segment only makes the two incomparable (never merged): a view a
+// segment was not seen in says nothing about its likeness to anything,
+// counting it as agreement would merge on no evidence, and filling it
+// (with 0, or the segment's own mean) dilutes or invents the distance
+// (measured on the rendered shoe: zero-filled strips over all pairs merged
+// polyester with faux suede at 0.99). Over-merging is the failure that
+// matters; segments seen from different views are joined by Method 1's
+// overlaps, not here. A segment observes a view when at least
+// `min_view_share` of its points (and `min_view_points`) are mapped in it: a
+// view that grazes a few of its points samples it too unevenly to stand
+// for it; its columns of the views it does not observe are 0 in the strips.
 struct SegmentHacOptions {
   segmentation::HacOptions hac{segmentation::Linkage::kComplete, segmentation::StripDistance::kSsd,
                                /*threshold=*/0.99};
@@ -102,12 +107,18 @@ struct SegmentHacOptions {
   std::string Check() const;
 };
 
-// The strips HAC compares (exposed for the tests and the pictures).
+// The strips HAC compares, over every (view, light) pair, 0 where the
+// segment did not observe the view (exposed for the tests and the
+// pictures); `observed_views`, if given, gets per segment a '0'/'1' string
+// of the views it observed.
 segmentation::HacInput SegmentStrips(const Dataset& dataset, const PointSegmentation& segments,
-                                     const SegmentHacOptions& options);
+                                     const SegmentHacOptions& options,
+                                     std::vector<std::string>* observed_views = nullptr);
 
 // Merges the segments; returns the merged segmentation (method "hac",
-// segments numbered in order of their lowest point). Throws
+// segments numbered in order of their lowest point). `hac` gets the
+// clusters of the segments and the merges (cluster ids in a merge are
+// local to its view-set group). Throws
 // std::runtime_error with HAC's message when it refuses (too many segments).
 PointSegmentation ClusterSegments(const Dataset& dataset, const PointSegmentation& segments,
                                   const SegmentHacOptions& options, segmentation::HacResult* hac = nullptr);

@@ -47,7 +47,7 @@ MapEvaluation EvaluateMap(const MaterialMap& map, const std::vector<std::string>
     for (const auto& [m, c] : shares) order.emplace_back(c, m), total += c;
     std::sort(order.rbegin(), order.rend());
     const double second = static_cast<double>(order[1].first) / total;
-    if (second > over_merge_share) e.over_merged.push_back({region, order[0].second, order[1].second, second});
+    if (second > over_merge_share) e.over_merged.push_back({region, total, order[0].second, order[1].second, second});
   }
   return e;
 }

@@ -28,6 +28,7 @@ struct MapEvaluation {
   // `over_merge_share` (the second-largest true material's share).
   struct OverMerged {
     uint32_t region = 0;
+    size_t points = 0;  // with a truth
     std::string first, second;
     double second_share = 0;
   };

@@ -13,6 +13,7 @@ namespace matscan::analysis {
 std::string RegionAnalysisOptions::Check() const {
   if (min_region_points < 1) return "min_region_points must be >= 1";
   if (threads < 0) return "threads must be >= 0";
+  if (max_fit_observations < 0) return "max_fit_observations must be >= 0";
   if (std::string e = fit.Check(); !e.empty()) return "fit: " + e;
   if (std::string e = classify.Check(); !e.empty()) return "classify: " + e;
   return "";
@@ -60,7 +61,19 @@ MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points,
     return r;
   }
   const auto t0 = std::chrono::steady_clock::now();
-  const FitResult fit = FitRegion(observations, options.fit);
+  FitResult fit;
+  const int total = observations.observations_size();
+  if (options.max_fit_observations > 0 && total > options.max_fit_observations) {
+    RegionObservations subsample;
+    subsample.mutable_observations()->Reserve(options.max_fit_observations);
+    for (int i = 0; i < options.max_fit_observations; ++i) {
+      *subsample.add_observations() =
+          observations.observations(static_cast<int>(static_cast<int64_t>(i) * total / options.max_fit_observations));
+    }
+    fit = FitRegion(subsample, options.fit);
+  } else {
+    fit = FitRegion(observations, options.fit);
+  }
   r.set_fit_ms(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   r.set_fitted(true);
   if (fit.ok()) *r.mutable_signature() = fit.signature;

@@ -24,6 +24,12 @@ struct RegionAnalysisOptions {
   // centimetre, some 2,000 observations over 8 views and 6 lights; fewer is
   // mostly the seams between parts, where a fit would mix two materials.
   int min_region_points = 100;
+  // A region with more observations is fitted on this many, taken evenly
+  // (every k-th: the observations are ordered by view, point and light, so
+  // every view and part of the region keeps its share); 0 = all. The fit's
+  // cost is linear in them and 50,000 observations pin the thirteen
+  // parameters down as well as 300,000 do.
+  int max_fit_observations = 50000;
   FitOptions fit;
   ClassifyOptions classify;
   // Regions fitted at once (0 = one per core); each fit is single-threaded.
