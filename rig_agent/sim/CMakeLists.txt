@@ -6,7 +6,7 @@ add_library(matscan_scene scene.cc mesh.cc)
 target_include_directories(matscan_scene PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_scene PUBLIC matscan_proto PRIVATE matscan_reflectance)
 
-add_library(matscan_render geometry.cc render.cc gray_code.cc image_io.cc)
+add_library(matscan_render geometry.cc render.cc gray_code.cc image_io.cc dataset_truth.cc)
 target_link_libraries(matscan_render
   PUBLIC matscan_scene matscan_image
   PRIVATE matscan_reflectance Threads::Threads opencv_core opencv_imgcodecs opencv_structured_light)

@@ -447,5 +447,15 @@ TEST(Evaluation, CountsCorrectPointsAndOverMergedRegions) {
   EXPECT_FALSE(wrong.outside_all_unknown);
 }
 
+TEST(Evaluation, AdjustedRandIndex) {
+  const std::vector<std::string> truth{"a", "a", "a", "b", "b", "b", ""};
+  EXPECT_DOUBLE_EQ(AdjustedRandIndex({7, 7, 7, 2, 2, 2, 9}, truth), 1.0);  // relabelled, the untrue item ignored
+  // One item moved: table (1,a) 2, (2,a) 1, (2,b) 3; sum of pairs 4, rows 7,
+  // columns 6, 15 pairs: (4 - 42/15) / (13/2 - 42/15) = 1.2 / 3.7.
+  EXPECT_NEAR(AdjustedRandIndex({1, 1, 2, 2, 2, 2}, {"a", "a", "a", "b", "b", "b"}), 1.2 / 3.7, 1e-12);
+  EXPECT_LT(AdjustedRandIndex({1, 2, 1, 2, 1, 2, 1}, {"a", "a", "a", "b", "b", "b", "b"}), 0.1);
+  EXPECT_LT(AdjustedRandIndex({1, 1, 1, 1, 1, 1, 1}, {"a", "a", "a", "b", "b", "b", "b"}), 1e-12);
+}
+
 }  // namespace
 }  // namespace matscan::analysis

@@ -50,18 +50,19 @@ using MappingHook = std::function<void(size_t view, const GroundTruthMaps& truth
 inline ScanQuality Evaluate(const Dataset& d, const std::string& scene_path, int width, int height,
                             const MappingHook& hook = nullptr);
 
-// Captures `scene` (a copy, noise-free) at `size` into dir/capture with the
+// Captures `scene` (a copy, noise-free unless `noise_free` is false: then
+// with the scene's sensor noise) at `size` into dir/capture with the
 // real simulator and agent; returns the path of the scene copy (dir/scene.txtpb)
 // the ground truth comes from. Throws std::runtime_error (with the programs'
 // output) when a program fails.
 inline std::string Capture(const std::string& scene_name, int width, int height, const std::string& dir,
-                           bool one_light) {
+                           bool one_light, bool noise_free = true) {
   const std::string source = std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/";
   // The scene, noise-free, its calibration file found from the copy.
   std::string text = ReadFileToString(source + scene_name);
   const size_t cal = text.find("calibration_file: \"");
   if (cal != std::string::npos) text.insert(cal + 19, source);
-  text += "\nsensor { noise_free: true }\n";
+  if (noise_free) text += "\nsensor { noise_free: true }\n";
   const std::string scene_path = dir + "/scene.txtpb";
   std::ofstream(scene_path) << text;
   const std::string size = std::to_string(width) + "x" + std::to_string(height);

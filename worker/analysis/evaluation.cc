@@ -52,4 +52,26 @@ MapEvaluation EvaluateMap(const MaterialMap& map, const std::vector<std::string>
   return e;
 }
 
+double AdjustedRandIndex(const std::vector<uint32_t>& labels, const std::vector<std::string>& truth) {
+  if (labels.size() != truth.size()) throw std::invalid_argument("adjusted Rand index: labels and truth differ in length");
+  std::map<std::pair<uint32_t, std::string>, double> cell;
+  std::map<uint32_t, double> row;
+  std::map<std::string, double> column;
+  double n = 0;
+  for (size_t i = 0; i < labels.size(); ++i) {
+    if (truth[i].empty()) continue;
+    ++cell[{labels[i], truth[i]}];
+    ++row[labels[i]];
+    ++column[truth[i]];
+    ++n;
+  }
+  auto pairs = [](double x) { return x * (x - 1) / 2; };
+  double index = 0, a = 0, b = 0;
+  for (const auto& [k, c] : cell) index += pairs(c);
+  for (const auto& [k, c] : row) a += pairs(c);
+  for (const auto& [k, c] : column) b += pairs(c);
+  const double expected = n > 1 ? a * b / pairs(n) : 0, max = (a + b) / 2;
+  return max == expected ? 1.0 : (index - expected) / (max - expected);
+}
+
 }  // namespace matscan::analysis

@@ -45,4 +45,9 @@ struct MapEvaluation {
 MapEvaluation EvaluateMap(const MaterialMap& map, const std::vector<std::string>& truth,
                           double over_merge_share = 0.05);
 
+// The adjusted Rand index (Hubert and Arabie) of two labellings of the same
+// items, over the items whose truth is not empty: 1 = the same partition,
+// about 0 = no better than chance. Each distinct label is a group.
+double AdjustedRandIndex(const std::vector<uint32_t>& labels, const std::vector<std::string>& truth);
+
 }  // namespace matscan::analysis
