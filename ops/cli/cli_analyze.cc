@@ -51,6 +51,7 @@ const char kHelp[] =
     "  --t T           Method 1: image segments join below this chromaticity distance [0.02]\n"
     "  --brightness-ratio R  Method 1: ...and within this brightness ratio [1.6]\n"
     "  --dark-brightness B  Method 1: segments both darker (r+g+b) compare brightness only [0.03]\n"
+    "  --min-segment-points N  Method 1: image segments of fewer mapped points take no part [8]\n"
     "  --k K           the per-view stack segmentation's k [10]\n"
     "  --hac-threshold S  HAC similarity (SSD/n of log-encoded strips) [0.99]\n"
     "  --max-fit-observations N  fit a region on at most N observations, evenly taken [50000]\n"
@@ -135,6 +136,7 @@ int RunAnalyze(const std::vector<std::string>& argv) {
   method1.max_chroma_distance = args.Double("--t", method1.max_chroma_distance);
   method1.max_brightness_ratio = args.Double("--brightness-ratio", method1.max_brightness_ratio);
   method1.dark_brightness = args.Double("--dark-brightness", method1.dark_brightness);
+  method1.min_segment_points = static_cast<int>(args.Int("--min-segment-points", method1.min_segment_points));
   analysis::ViewSegmentationOptions view_options;
   view_options.stack.k = args.Double("--k", view_options.stack.k);
   analysis::SegmentHacOptions hac_options;

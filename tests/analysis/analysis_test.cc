@@ -211,6 +211,28 @@ TEST(Method1, BrightnessRatioKeepsOneHueApart) {
   EXPECT_NE(*SegmentsOf(s, g, 0, 10).begin(), *SegmentsOf(s, g, 12, 20).begin());
 }
 
+// A sliver (an image segment of a few points along an edge, the pixels
+// the smoothing mixed) takes no part: its points, which only this view
+// sees, take their mesh neighbours' segment instead of making a region of
+// their own.
+TEST(Method1, SliversTakeNoPart) {
+  auto sliver = [](int x, int y) { return x == 12 && y < 4; };
+  const Grid g = MakeGrid(
+      20, 10, 2, 2, [](int, int, int x, int) { return x < 10 ? kRed : kBlue; },
+      [&](int v, int x, int y) { return v == 1 || !sliver(x, y); });
+  std::vector<ViewSegmentation> views{
+      MakeViewSegmentation(g, 0, [](int x, int) { return x < 10 ? 1u : 2u; }),
+      MakeViewSegmentation(g, 1, [&](int x, int y) { return sliver(x, y) ? 3u : x < 10 ? 1u : 2u; })};
+  const PointSegmentation s = SegmentCloudMethod1(g.d, views, {});
+  EXPECT_EQ(s.num_segments(), 2u);
+  EXPECT_EQ(s.unseen_points_filled(), 4u);
+  EXPECT_EQ(s.point_segment(static_cast<int>(g.Id(12, 2))), s.point_segment(static_cast<int>(g.Id(14, 2))));
+  Method1Options keep;
+  keep.min_segment_points = 1;
+  // Kept, the sliver shares no points with anything: a third segment.
+  EXPECT_EQ(SegmentCloudMethod1(g.d, views, keep).num_segments(), 3u);
+}
+
 TEST(Method1, RefusesAViewSegmentationThatDoesNotFit) {
   const Grid g = MakeGrid(20, 10, 1, 1, [](int, int, int, int) { return kRed; }, [](int, int, int) { return true; });
   ViewSegmentation s = MakeViewSegmentation(g, 0, [](int, int) { return 1u; });

@@ -61,6 +61,7 @@ std::string Method1Options::Check() const {
   if (!(max_chroma_distance >= 0)) return "max_chroma_distance must be >= 0";
   if (!(max_brightness_ratio >= 1)) return "max_brightness_ratio must be >= 1";
   if (min_shared_points < 1) return "min_shared_points must be >= 1";
+  if (min_segment_points < 1) return "min_segment_points must be >= 1";
   if (!(min_shared_fraction >= 0 && min_shared_fraction <= 1)) return "min_shared_fraction must be in [0, 1]";
   if (!(dark_brightness >= 0)) return "dark_brightness must be >= 0";
   return "";
@@ -181,12 +182,22 @@ PointSegmentation SegmentCloudMethod1(const Dataset& d, const std::vector<ViewSe
     base[k + 1] = base[k] + v.num_segments();
   }
   const uint32_t nodes = base.back();
+  // Mapped points per image segment; the slivers take no part.
+  std::vector<uint32_t> mapped(nodes, 0);
+  for (size_t k = 0; k < views.size(); ++k) {
+    for (uint32_t s : views[k].point_segment()) {
+      if (s > 0) ++mapped[base[k] + s - 1];
+    }
+  }
+  auto takes_part = [&](size_t k, uint32_t s) {
+    return s > 0 && mapped[base[k] + s - 1] >= static_cast<uint32_t>(options.min_segment_points);
+  };
   // Each point's image segments, CSR by point.
   std::vector<uint32_t> count_of(n + 1, 0);
   for (size_t k = 0; k < views.size(); ++k) {
     const CameraView& cv = d.views(static_cast<int>(views[k].view()));
     for (int j = 0; j < cv.point_index_size(); ++j) {
-      if (views[k].point_segment(j) > 0) ++count_of[cv.point_index(j) + 1];
+      if (takes_part(k, views[k].point_segment(j))) ++count_of[cv.point_index(j) + 1];
     }
   }
   std::partial_sum(count_of.begin(), count_of.end(), count_of.begin());
@@ -198,7 +209,7 @@ PointSegmentation SegmentCloudMethod1(const Dataset& d, const std::vector<ViewSe
       const CameraView& cv = d.views(static_cast<int>(views[k].view()));
       for (int j = 0; j < cv.point_index_size(); ++j) {
         const uint32_t s = views[k].point_segment(j);
-        if (s == 0) continue;
+        if (!takes_part(k, s)) continue;
         const uint32_t node = base[k] + s - 1;
         of_point[fill[cv.point_index(j)]++] = node;
         ++node_points[node];

@@ -41,6 +41,11 @@ struct Method1Options {
   // their common edge.
   int min_shared_points = 5;
   double min_shared_fraction = 0.25;
+  // Image segments with fewer mapped points than this take no part: they
+  // are the slivers the smoothing leaves along edges, where the pixels mix
+  // the two sides, and their points count as unsegmented in that view (they
+  // go with their other views' segments, or their mesh neighbours').
+  int min_segment_points = 8;
   // Dark image segments have no reliable chromaticity (a few sensor levels
   // of noise move it anywhere): when both are below this brightness
   // (r + g + b, linear) only their brightness ratio is compared.

@@ -11,7 +11,8 @@
 //
 // Usage: matscan_analysis_benchmark [--size WxH] [--scenes a,b,...] [--keep DIR]
 // (default 640x480, the eight scenes below; Google Benchmark flags are
-// accepted and ignored). Renders take most of the time: minutes per scene
+// accepted and ignored). --keep DIR keeps the captures and outputs there and
+// uses the captures already there again (same size assumed). Renders take most of the time: minutes per scene
 // at 1280x960.
 
 #include <pcl/point_cloud.h>
@@ -144,8 +145,13 @@ int main(int argc, char** argv) {
     for (const std::string& scene : scenes) {
       const std::string dir = root + "/" + scene;
       fs::create_directories(dir);
-      std::fprintf(stderr, "%s: capturing at %dx%d...\n", scene.c_str(), width, height);
-      const std::string scene_path = matscan::testing::Capture(scene + ".txtpb", width, height, dir, false, /*noise_free=*/false);
+      // With --keep, a capture already in DIR is used again (the renders
+      // are most of the time).
+      std::string scene_path = dir + "/scene.txtpb";
+      if (keep.empty() || !fs::exists(dir + "/capture/capture.txtpb") || !fs::exists(scene_path)) {
+        std::fprintf(stderr, "%s: capturing at %dx%d...\n", scene.c_str(), width, height);
+        scene_path = matscan::testing::Capture(scene + ".txtpb", width, height, dir, false, /*noise_free=*/false);
+      }
       SceneResult r;
       r.scene = scene;
       auto t0 = Clock::now();
