@@ -10,7 +10,9 @@
 
 namespace matscan {
 
-std::vector<std::string> MaterialTruthOfPoints(const Dataset& d, const std::string& scene_path) {
+namespace {
+
+std::vector<std::string> TruthOfPoints(const Dataset& d, const std::string& scene_path, bool parts) {
   const uint32_t w = d.calibration().camera().width(), h = d.calibration().camera().height();
   Scene scene;
   try {
@@ -19,6 +21,7 @@ std::vector<std::string> MaterialTruthOfPoints(const Dataset& d, const std::stri
     throw std::runtime_error(scene_path + ": " + e.what());
   }
   Renderer renderer(scene);
+  const std::vector<std::string> part_names = renderer.PartNames();
   const size_t n = static_cast<size_t>(d.points_size() / 3);
   std::vector<std::map<uint16_t, int>> votes(n);
   for (const CameraView& view : d.views()) {
@@ -29,7 +32,8 @@ std::vector<std::string> MaterialTruthOfPoints(const Dataset& d, const std::stri
     for (int j = 0; j < view.point_index_size(); ++j) {
       const long x = std::lround(view.pixel(2 * j)), y = std::lround(view.pixel(2 * j + 1));
       if (x < 0 || y < 0 || x >= static_cast<long>(w) || y >= static_cast<long>(h)) continue;
-      const uint16_t m = frame.truth.material_id[static_cast<size_t>(y) * w + x];
+      const size_t k = static_cast<size_t>(y) * w + x;
+      const uint16_t m = parts ? frame.truth.part_id[k] : frame.truth.material_id[k];
       if (m && view.point_index(j) < n) ++votes[view.point_index(j)][m];
     }
   }
@@ -38,9 +42,19 @@ std::vector<std::string> MaterialTruthOfPoints(const Dataset& d, const std::stri
     if (votes[i].empty()) continue;
     const auto best = std::max_element(votes[i].begin(), votes[i].end(),
                                        [](const auto& a, const auto& b) { return a.second < b.second; });
-    truth[i] = scene.materials(best->first - 1).name();
+    truth[i] = parts ? part_names[best->first - 1] : scene.materials(best->first - 1).name();
   }
   return truth;
+}
+
+}  // namespace
+
+std::vector<std::string> MaterialTruthOfPoints(const Dataset& d, const std::string& scene_path) {
+  return TruthOfPoints(d, scene_path, false);
+}
+
+std::vector<std::string> PartTruthOfPoints(const Dataset& d, const std::string& scene_path) {
+  return TruthOfPoints(d, scene_path, true);
 }
 
 }  // namespace matscan

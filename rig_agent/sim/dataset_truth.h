@@ -17,4 +17,7 @@ namespace matscan {
 // scene when it cannot be loaded.
 std::vector<std::string> MaterialTruthOfPoints(const Dataset& dataset, const std::string& scene_path);
 
+// The same for the parts: "object/part" (Renderer::PartNames) per point.
+std::vector<std::string> PartTruthOfPoints(const Dataset& dataset, const std::string& scene_path);
+
 }  // namespace matscan

@@ -59,7 +59,9 @@ inline std::string Capture(const std::string& scene_name, int width, int height,
                            bool one_light, bool noise_free = true) {
   const std::string source = std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/";
   // The scene, noise-free, its calibration file found from the copy.
-  std::string text = ReadFileToString(source + scene_name);
+  // A library scene by name, or any scene by absolute path (its
+  // calibration_file still found in the library).
+  std::string text = ReadFileToString(scene_name[0] == '/' ? scene_name : source + scene_name);
   const size_t cal = text.find("calibration_file: \"");
   if (cal != std::string::npos) text.insert(cal + 19, source);
   if (noise_free) text += "\nsensor { noise_free: true }\n";
