@@ -90,15 +90,25 @@ segmentation::RgbImage ToRgb8(const image::Image& frame) {
 
 ViewSegmentation SegmentView(const Dataset& dataset, int view_index, const std::vector<segmentation::RgbImage>& frames,
                              const ViewSegmentationOptions& options, ViewSegmentationImages* images) {
+  if (view_index < 0 || view_index >= dataset.views_size()) {
+    throw std::invalid_argument("view " + std::to_string(view_index) + ": the dataset has " +
+                                std::to_string(dataset.views_size()) + " views");
+  }
+  return SegmentView(dataset.views(view_index), static_cast<uint32_t>(view_index),
+                     static_cast<int>(dataset.calibration().camera().width()),
+                     static_cast<int>(dataset.calibration().camera().height()), frames, options, images);
+}
+
+ViewSegmentation SegmentView(const CameraView& view, uint32_t view_index, int width, int height,
+                             const std::vector<segmentation::RgbImage>& frames, const ViewSegmentationOptions& options,
+                             ViewSegmentationImages* images) {
   const auto t0 = std::chrono::steady_clock::now();
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("view segmentation options: " + e);
   const std::string name = "view " + std::to_string(view_index);
-  if (view_index < 0 || view_index >= dataset.views_size()) {
-    throw std::invalid_argument(name + ": the dataset has " + std::to_string(dataset.views_size()) + " views");
-  }
   if (frames.empty()) throw std::invalid_argument(name + ": no light frames");
-  const int width = static_cast<int>(dataset.calibration().camera().width());
-  const int height = static_cast<int>(dataset.calibration().camera().height());
+  if (view.pixel_size() != 2 * view.point_index_size()) {
+    throw std::invalid_argument(name + ": pixel is not parallel to point_index");
+  }
   for (const segmentation::RgbImage& f : frames) {
     if (f.width != width || f.height != height) {
       throw std::invalid_argument(name + ": a light frame is " + std::to_string(f.width) + "x" +
@@ -106,13 +116,12 @@ ViewSegmentation SegmentView(const Dataset& dataset, int view_index, const std::
                                   "x" + std::to_string(height));
     }
   }
-  const CameraView& view = dataset.views(view_index);
   const segmentation::Mask mask = ObjectMask(view, width, height, options.mask_dilation);
   segmentation::StackSegmentation seg = segmentation::SegmentImageStack(frames, &mask, options.stack);
   if (!seg.ok()) throw std::invalid_argument(name + ": " + seg.message);
 
   ViewSegmentation out;
-  out.set_view(static_cast<uint32_t>(view_index));
+  out.set_view(view_index);
   out.set_width(static_cast<uint32_t>(width));
   out.set_height(static_cast<uint32_t>(height));
   out.set_num_segments(seg.num_regions());

@@ -51,6 +51,13 @@ struct ViewSegmentationImages {
 ViewSegmentation SegmentView(const Dataset& dataset, int view_index, const std::vector<segmentation::RgbImage>& frames,
                              const ViewSegmentationOptions& options, ViewSegmentationImages* images = nullptr);
 
+// The same from what one view's task carries: its CameraView (the mapped
+// points and their pixels, not the whole Dataset), its number and the
+// camera's size.
+ViewSegmentation SegmentView(const CameraView& view, uint32_t view_index, int width, int height,
+                             const std::vector<segmentation::RgbImage>& frames, const ViewSegmentationOptions& options,
+                             ViewSegmentationImages* images = nullptr);
+
 // The light frames of every view of a capture directory, in the Dataset's
 // view order (ascending view number) and the view's light order, verified
 // against their checksums and decoded. `view` selects one view (-1 = all).
