@@ -21,6 +21,7 @@
 #include "worker/analysis/map_output.h"
 #include "worker/analysis/region_analysis.h"
 #include "worker/analysis/view_segmentation.h"
+#include "worker/geometry/dataset_views.h"
 #include "worker/reflectance/synthetic.h"
 #include "worker/training/training_set.h"
 
@@ -296,6 +297,38 @@ TEST(SegmentHac, MergesOverSharedObservationsOnly) {
   EXPECT_NE(merged.point_segment(0), merged.point_segment(10));  // not C
   EXPECT_NE(merged.point_segment(0), merged.point_segment(15));  // not D
   EXPECT_EQ(merged.method(), "hac");
+}
+
+// The observations of many regions in one pass: with no cap the same as
+// one region at a time; with a cap at most that many, evenly taken, and the
+// totals before it.
+TEST(Regions, ObservationsOfRegionsCapsEvenly) {
+  const Grid g = MakeGrid(20, 10, 2, 6, [](int, int, int, int) { return kRed; }, [](int, int, int) { return true; });
+  std::vector<uint32_t> region(200), left;
+  for (uint32_t i = 0; i < 200; ++i) {
+    region[i] = i % 20 < 10 ? 0 : 1;
+    if (region[i] == 0) left.push_back(i);
+  }
+  const std::vector<RegionObservations> all = geometry::ObservationsOfRegions(g.d, region, 2);
+  ASSERT_EQ(all.size(), 2u);
+  EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equals(all[0], geometry::ObservationsOfPoints(g.d, left)));
+  EXPECT_EQ(all[0].observations_size(), 100 * 2 * 6);
+  std::vector<uint64_t> totals;
+  const std::vector<RegionObservations> capped = geometry::ObservationsOfRegions(g.d, region, 2, 250, &totals);
+  EXPECT_EQ(capped[0].observations_size(), 250);
+  EXPECT_EQ(totals, (std::vector<uint64_t>{1200, 1200}));
+  // Evenly: the first kept is within the first 1200/250 + 1, the last near the end.
+  auto same = [](const Observation& a, const Observation& b) {
+    return google::protobuf::util::MessageDifferencer::Equals(a, b);
+  };
+  int first = -1, last = -1;
+  for (int i = 0; i < all[0].observations_size(); ++i) {
+    if (first < 0 && same(all[0].observations(i), capped[0].observations(0))) first = i;
+    if (same(all[0].observations(i), capped[0].observations(249))) last = i;
+  }
+  EXPECT_GE(first, 0);
+  EXPECT_LE(first, 5);
+  EXPECT_GE(last, 1200 - 5);
 }
 
 const TrainingSet& Training() { return DefaultTrainingSet(); }

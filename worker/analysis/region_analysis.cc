@@ -119,7 +119,9 @@ MaterialMap BuildMaterialMap(const Dataset& d, const PointSegmentation& segments
   for (uint32_t i = 0; i < n; ++i) {
     fitted_region[i] = size[order[region[i]]] >= static_cast<uint32_t>(options.min_region_points) ? region[i] : k;
   }
-  std::vector<RegionObservations> observations = geometry::ObservationsOfRegions(d, fitted_region, k);
+  std::vector<uint64_t> totals;
+  std::vector<RegionObservations> observations = geometry::ObservationsOfRegions(
+      d, fitted_region, k, static_cast<size_t>(options.max_fit_observations), &totals);
 
   const TrainingIndex index(training);
   const std::vector<MapMaterial> materials = MaterialTable(training);
@@ -130,6 +132,7 @@ MaterialMap BuildMaterialMap(const Dataset& d, const PointSegmentation& segments
       [&](size_t r) {
         regions[r] = AnalyzeRegion(observations[r], size[order[r]], index, materials, options);
         regions[r].set_id(static_cast<uint32_t>(r + 1));
+        regions[r].set_observations(totals[r]);  // before the fit's cap
         RegionObservations().Swap(&observations[r]);  // free as we go
       },
       options.threads);

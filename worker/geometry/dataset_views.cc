@@ -53,7 +53,8 @@ RegionObservations ObservationsOfPoints(const Dataset& d, const std::vector<uint
 }
 
 std::vector<RegionObservations> ObservationsOfRegions(const Dataset& d, const std::vector<uint32_t>& region,
-                                                      uint32_t num_regions) {
+                                                      uint32_t num_regions, size_t max_per_region,
+                                                      std::vector<uint64_t>* totals) {
   CheckDataset(d);
   const uint32_t n = static_cast<uint32_t>(d.points_size() / 3);
   if (region.size() != n) throw std::invalid_argument("one region per point expected (" + std::to_string(n) + " points)");
@@ -75,25 +76,43 @@ std::vector<RegionObservations> ObservationsOfRegions(const Dataset& d, const st
     if (!MakeLocalFrame(normal, edge, &frames[i]) && !MakeLocalFrame(normal, {0, 1, 0}, &frames[i])) continue;
     framed[i] = 1;
   }
-  std::vector<RegionObservations> out(num_regions);
-  for (const CameraView& view : d.views()) {
-    const V3 eye = FromVec3(view.camera_position());
-    for (int j = 0; j < view.point_index_size(); ++j) {
-      const uint32_t i = view.point_index(j);
-      if (!framed[i]) continue;
-      const V3 p = PointOf(d, i);
-      const V3 v = ToLocal(frames[i], Normalized(eye - p));
-      for (int l = 0; l < view.light_positions_size(); ++l) {
-        const V3 to_light = FromVec3(view.light_positions(l)) - p;
-        const double d2 = Dot(to_light, to_light);
-        if (!(d2 > 0)) continue;
-        const V3 u = ToLocal(frames[i], Normalized(to_light));
-        const float* rgb = view.color_observations(l).rgb().data() + 3 * j;
-        AddObservation(u, v, {rgb[0], rgb[1], rgb[2]}, view.light_intensities(l) / d2, &out[region[i]]);
+  // With a cap, a first pass counts each region's observations; the second
+  // keeps observation k of a region of `total` when floor((k + 1) cap /
+  // total) passes an integer: `cap` of them, evenly spread.
+  std::vector<uint64_t> total(num_regions, 0), seen(num_regions, 0);
+  auto visit = [&](bool count) {
+    std::vector<RegionObservations> out(count ? 0 : num_regions);
+    for (const CameraView& view : d.views()) {
+      const V3 eye = FromVec3(view.camera_position());
+      for (int j = 0; j < view.point_index_size(); ++j) {
+        const uint32_t i = view.point_index(j);
+        if (!framed[i]) continue;
+        const V3 p = PointOf(d, i);
+        const uint32_t r = region[i];
+        for (int l = 0; l < view.light_positions_size(); ++l) {
+          const V3 to_light = FromVec3(view.light_positions(l)) - p;
+          const double d2 = Dot(to_light, to_light);
+          if (!(d2 > 0)) continue;
+          if (count) {
+            ++total[r];
+            continue;
+          }
+          if (max_per_region > 0 && total[r] > max_per_region) {
+            const uint64_t k = seen[r]++;
+            if ((k + 1) * max_per_region / total[r] == k * max_per_region / total[r]) continue;
+          }
+          const V3 v = ToLocal(frames[i], Normalized(eye - p));
+          const V3 u = ToLocal(frames[i], Normalized(to_light));
+          const float* rgb = view.color_observations(l).rgb().data() + 3 * j;
+          AddObservation(u, v, {rgb[0], rgb[1], rgb[2]}, view.light_intensities(l) / d2, &out[r]);
+        }
       }
     }
-  }
-  return out;
+    return out;
+  };
+  if (max_per_region > 0 || totals) visit(true);
+  if (totals) *totals = total;
+  return visit(false);
 }
 
 PlyCloud CloudOfDataset(const Dataset& d) {

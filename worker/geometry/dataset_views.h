@@ -23,9 +23,14 @@ RegionObservations ObservationsOfPoints(const Dataset& dataset, const std::vecto
 // point i's region, 0..num_regions-1, or >= num_regions for none; returns
 // the observations of every region. Throws std::invalid_argument as
 // ObservationsOfPoints, or when region_of_point is not one per point.
+// `max_per_region` > 0 keeps at most that many of a region's observations,
+// evenly spread over them in their order (view, point, light), without
+// materialising the rest (a large region has millions); `totals`, if
+// given, gets every region's number of observations before the cap.
 std::vector<RegionObservations> ObservationsOfRegions(const Dataset& dataset,
                                                       const std::vector<uint32_t>& region_of_point,
-                                                      uint32_t num_regions);
+                                                      uint32_t num_regions, size_t max_per_region = 0,
+                                                      std::vector<uint64_t>* totals = nullptr);
 
 // The Dataset's points with normals, faces, and each point's mean observed
 // colour (8-bit); region and material 0.
