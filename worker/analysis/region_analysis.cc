@@ -19,7 +19,8 @@ std::string RegionAnalysisOptions::Check() const {
   return "";
 }
 
-Classification ClassifyFittedRegion(const TrainingIndex& index, const FitResult& fit, const RegionEvidence& evidence,
+Classification ClassifyFittedRegion(const TrainingIndex& index, const RegionObservations& /*observations*/,
+                                    const FitResult& fit, const RegionEvidence& evidence,
                                     const ClassifyOptions& options) {
   if (!fit.ok()) {
     // No signature to compare (too few usable observations, or the solver
@@ -61,19 +62,18 @@ MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points,
     return r;
   }
   const auto t0 = std::chrono::steady_clock::now();
-  FitResult fit;
   const int total = observations.observations_size();
-  if (options.max_fit_observations > 0 && total > options.max_fit_observations) {
-    RegionObservations subsample;
+  RegionObservations subsample;
+  const bool capped = options.max_fit_observations > 0 && total > options.max_fit_observations;
+  if (capped) {
     subsample.mutable_observations()->Reserve(options.max_fit_observations);
     for (int i = 0; i < options.max_fit_observations; ++i) {
       *subsample.add_observations() =
           observations.observations(static_cast<int>(static_cast<int64_t>(i) * total / options.max_fit_observations));
     }
-    fit = FitRegion(subsample, options.fit);
-  } else {
-    fit = FitRegion(observations, options.fit);
   }
+  const RegionObservations& used = capped ? subsample : observations;
+  const FitResult fit = FitRegion(used, options.fit);
   r.set_fit_ms(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   r.set_fitted(true);
   if (fit.ok()) *r.mutable_signature() = fit.signature;
@@ -81,7 +81,7 @@ MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points,
   RegionEvidence evidence;
   evidence.observations = static_cast<long long>(fit.report.observations_used());
   evidence.points = points;
-  *r.mutable_classification() = ClassifyFittedRegion(index, fit, evidence, options.classify);
+  *r.mutable_classification() = ClassifyFittedRegion(index, used, fit, evidence, options.classify);
   const Classification& c = r.classification();
   if (c.status() != "unknown") {
     for (const MapMaterial& m : materials) {

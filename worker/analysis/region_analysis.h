@@ -40,7 +40,10 @@ struct RegionAnalysisOptions {
 // The one place the classifier is called: the fitted region's signature (or
 // none when the fit gave none) against the training set, with the region's
 // evidence (usable observations and points) for the size rules.
-Classification ClassifyFittedRegion(const TrainingIndex& index, const FitResult& fit, const RegionEvidence& evidence,
+// `observations` are those the fit saw: today's classifier compares the
+// signature only, the observation-space one (issue 15) takes them too.
+Classification ClassifyFittedRegion(const TrainingIndex& index, const RegionObservations& observations,
+                                    const FitResult& fit, const RegionEvidence& evidence,
                                     const ClassifyOptions& options);
 
 // One region: below the size rule `unknown` without a fit; else fit and
