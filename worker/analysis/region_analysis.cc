@@ -19,7 +19,7 @@ std::string RegionAnalysisOptions::Check() const {
   return "";
 }
 
-Classification ClassifyFittedRegion(const TrainingIndex& index, const RegionObservations& /*observations*/,
+Classification ClassifyFittedRegion(const TrainingIndex& index, const RegionObservations& observations,
                                     const FitResult& fit, const RegionEvidence& evidence,
                                     const ClassifyOptions& options) {
   if (!fit.ok()) {
@@ -30,6 +30,9 @@ Classification ClassifyFittedRegion(const TrainingIndex& index, const RegionObse
     c.set_reason("the fit gave no signature (" + fit.report.status() + ": " + fit.report.message() + ")");
     c.set_confidence(1);
     return c;
+  }
+  if (options.metric == ClassifyOptions::Metric::kObservations) {
+    return index.ClassifyObservations(observations, &fit.signature, fit.report.model(), evidence, options);
   }
   return index.Classify(fit.signature, fit.report.model(), evidence, options);
 }

@@ -40,8 +40,9 @@ struct RegionAnalysisOptions {
 // The one place the classifier is called: the fitted region's signature (or
 // none when the fit gave none) against the training set, with the region's
 // evidence (usable observations and points) for the size rules.
-// `observations` are those the fit saw: today's classifier compares the
-// signature only, the observation-space one (issue 15) takes them too.
+// `observations` are those the fit saw: the observations metric (the
+// default) predicts them with each material; the signature metrics compare
+// the fitted signature.
 Classification ClassifyFittedRegion(const TrainingIndex& index, const RegionObservations& observations,
                                     const FitResult& fit, const RegionEvidence& evidence,
                                     const ClassifyOptions& options);
