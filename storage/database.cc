@@ -1,6 +1,6 @@
 #include "storage/database.h"
 
-#include <sqlite3.h>
+#include "storage/sqlite_db.h"
 
 #include <functional>
 #include <set>
@@ -9,157 +9,15 @@
 namespace matscan::storage {
 namespace {
 
-// The schema, one migration per version. Never edit a released migration:
-// append a new one. Each runs in its own transaction with the version bump.
-struct Migration {
-  int version;
-  const char* description;
-  const char* sql;
-};
-
-const Migration kMigrations[] = {
-    {1, "training set: materials and their samples",
-     R"sql(
-CREATE TABLE schema_migrations (
-  version     INTEGER PRIMARY KEY,
-  description TEXT NOT NULL,
-  applied_at  TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
-);
-CREATE TABLE materials (
-  id         INTEGER PRIMARY KEY,
-  name       TEXT NOT NULL UNIQUE CHECK (length(name) > 0),
-  family     TEXT NOT NULL DEFAULT '',
-  source     TEXT NOT NULL DEFAULT '',
-  created_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
-);
-CREATE TABLE material_samples (
-  id           INTEGER PRIMARY KEY,
-  material_id  INTEGER NOT NULL REFERENCES materials(id) ON DELETE CASCADE,
-  model        TEXT NOT NULL CHECK (model IN ('radiometric', 'blend')),
-  signature    BLOB NOT NULL,
-  source       TEXT NOT NULL DEFAULT '',
-  observations INTEGER NOT NULL DEFAULT 0 CHECK (observations >= 0),
-  rmse         REAL NOT NULL DEFAULT 0,
-  created_at   TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
-);
-CREATE INDEX material_samples_by_material ON material_samples(material_id);
-CREATE VIEW training_set AS
-  SELECT m.name, m.family, count(s.id) AS samples, m.source
-  FROM materials m LEFT JOIN material_samples s ON s.material_id = m.id
-  GROUP BY m.id;
-)sql"},
-};
-
-constexpr int kLatestVersion = 1;
+using internal::Statement;
 
 std::string ModelName(ReflectanceModel m) { return m == BLEND ? "blend" : "radiometric"; }
 
-class Statement {
- public:
-  Statement(sqlite3* db, const std::string& sql) : db_(db), sql_(sql) {
-    if (sqlite3_prepare_v2(db, sql.c_str(), -1, &stmt_, nullptr) != SQLITE_OK) Fail("prepare");
-  }
-  ~Statement() { sqlite3_finalize(stmt_); }
-  Statement(const Statement&) = delete;
-  Statement& operator=(const Statement&) = delete;
-
-  Statement& Bind(int i, const std::string& v) {
-    Check(sqlite3_bind_text(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT), "bind");
-    return *this;
-  }
-  Statement& BindBlob(int i, const std::string& v) {
-    Check(sqlite3_bind_blob(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT), "bind");
-    return *this;
-  }
-  Statement& Bind(int i, int64_t v) {
-    Check(sqlite3_bind_int64(stmt_, i, v), "bind");
-    return *this;
-  }
-  Statement& Bind(int i, double v) {
-    Check(sqlite3_bind_double(stmt_, i, v), "bind");
-    return *this;
-  }
-
-  // True while there is a row; false when done.
-  bool Step() {
-    const int rc = sqlite3_step(stmt_);
-    if (rc == SQLITE_ROW) return true;
-    if (rc == SQLITE_DONE) return false;
-    Fail("step");
-  }
-  void Run() {
-    while (Step()) {
-    }
-  }
-  // Ready to run again with new bindings.
-  void Reset() {
-    sqlite3_reset(stmt_);
-    sqlite3_clear_bindings(stmt_);
-  }
-
-  int64_t Int(int col) const { return sqlite3_column_int64(stmt_, col); }
-  double Real(int col) const { return sqlite3_column_double(stmt_, col); }
-  std::string Text(int col) const {
-    const unsigned char* t = sqlite3_column_text(stmt_, col);
-    return t ? std::string(reinterpret_cast<const char*>(t), sqlite3_column_bytes(stmt_, col)) : "";
-  }
-  std::string Blob(int col) const {
-    const void* b = sqlite3_column_blob(stmt_, col);
-    return b ? std::string(static_cast<const char*>(b), sqlite3_column_bytes(stmt_, col)) : "";
-  }
-
- private:
-  void Check(int rc, const char* what) {
-    if (rc != SQLITE_OK) Fail(what);
-  }
-  [[noreturn]] void Fail(const char* what) {
-    throw StorageError(std::string("sqlite ") + what + " failed: " + sqlite3_errmsg(db_) +
-                       " (in: " + OneLine(sql_) + ")");
-  }
-  static std::string OneLine(std::string s) {
-    for (char& c : s) {
-      if (c == '\n' || c == '\r') c = ' ';
-    }
-    const size_t b = s.find_first_not_of(' ');
-    return b == std::string::npos ? "" : s.substr(b, 200);
-  }
-
-  sqlite3* db_;
-  std::string sql_;
-  sqlite3_stmt* stmt_ = nullptr;
-};
-
 class SqliteDatabase final : public Database {
  public:
-  explicit SqliteDatabase(const std::string& path) : path_(path) {
-    const int flags = SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX;
-    if (sqlite3_open_v2(path.c_str(), &db_, flags, nullptr) != SQLITE_OK) {
-      const std::string message = db_ ? sqlite3_errmsg(db_) : "out of memory";
-      sqlite3_close(db_);
-      db_ = nullptr;
-      throw StorageError(path + ": cannot open database (" + message + ")");
-    }
-    try {
-      sqlite3_extended_result_codes(db_, 1);
-      sqlite3_busy_timeout(db_, 5000);
-      Exec("PRAGMA foreign_keys = ON");
-      // WAL: readers never block the writer; FULL: a commit survives power loss.
-      Exec("PRAGMA journal_mode = WAL");
-      Exec("PRAGMA synchronous = FULL");
-      Migrate();
-    } catch (const StorageError& e) {
-      sqlite3_close(db_);
-      db_ = nullptr;
-      throw StorageError(path + ": " + e.what());
-    }
-  }
-  ~SqliteDatabase() override { sqlite3_close(db_); }
+  explicit SqliteDatabase(const std::string& path) : conn_(path), path_(path), db_(conn_.get()) {}
 
-  int SchemaVersion() override {
-    Statement s(db_, "PRAGMA user_version");
-    s.Step();
-    return static_cast<int>(s.Int(0));
-  }
+  int SchemaVersion() override { return conn_.SchemaVersion(); }
 
   int64_t AddMaterial(const std::string& name, const std::string& family,
                       const std::string& source) override {
@@ -296,50 +154,11 @@ class SqliteDatabase final : public Database {
     return sqlite3_last_insert_rowid(db_);
   }
 
-  void Exec(const std::string& sql) {
-    char* error = nullptr;
-    if (sqlite3_exec(db_, sql.c_str(), nullptr, nullptr, &error) != SQLITE_OK) {
-      const std::string message = error ? error : sqlite3_errmsg(db_);
-      sqlite3_free(error);
-      throw StorageError("sqlite exec failed: " + message + " (in: " + sql.substr(0, 200) + ")");
-    }
-  }
+  void InTransaction(const std::function<void()>& body) { conn_.InTransaction(body); }
 
-  // BEGIN IMMEDIATE: a write transaction that takes the lock up front, so
-  // busy_timeout is honoured (a deferred one upgrading to write is not).
-  void InTransaction(const std::function<void()>& body) {
-    Exec("BEGIN IMMEDIATE");
-    try {
-      body();
-      Exec("COMMIT");
-    } catch (...) {
-      char* ignored = nullptr;
-      sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, &ignored);
-      sqlite3_free(ignored);
-      throw;
-    }
-  }
-
-  void Migrate() {
-    const int current = SchemaVersion();
-    if (current > kLatestVersion) {
-      throw StorageError("schema version " + std::to_string(current) +
-                         " is newer than this matscan knows (" + std::to_string(kLatestVersion) +
-                         "); upgrade matscan");
-    }
-    for (const Migration& m : kMigrations) {
-      if (m.version <= current) continue;
-      InTransaction([&] {
-        Exec(m.sql);
-        Statement s(db_, "INSERT INTO schema_migrations (version, description) VALUES (?1, ?2)");
-        s.Bind(1, static_cast<int64_t>(m.version)).Bind(2, std::string(m.description)).Run();
-        Exec("PRAGMA user_version = " + std::to_string(m.version));
-      });
-    }
-  }
-
+  internal::Connection conn_;
   std::string path_;
-  sqlite3* db_ = nullptr;
+  sqlite3* db_;
 };
 
 }  // namespace
@@ -348,6 +167,6 @@ std::unique_ptr<Database> OpenDatabase(const std::string& path) {
   return std::make_unique<SqliteDatabase>(path);
 }
 
-int LatestSchemaVersion() { return kLatestVersion; }
+int LatestSchemaVersion() { return internal::LatestVersion(); }
 
 }  // namespace matscan::storage

@@ -1,1 +1,2 @@
 matscan_add_test(matscan_storage_test SOURCES database_test.cc LIBS matscan_storage matscan_reflectance)
+matscan_add_test(matscan_job_store_test SOURCES job_store_test.cc LIBS matscan_storage SQLite::SQLite3)

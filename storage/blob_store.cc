@@ -1,0 +1,185 @@
+#include "storage/blob_store.h"
+
+#include <fcntl.h>
+#include <openssl/evp.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+
+#include "storage/checksum.h"
+
+namespace matscan::storage {
+namespace {
+
+std::string Errno() { return std::strerror(errno); }
+
+void MakeDir(const std::string& path) {
+  if (::mkdir(path.c_str(), 0755) != 0 && errno != EEXIST) {
+    throw BlobError(path + ": cannot create directory (" + Errno() + ")");
+  }
+}
+
+void FsyncDir(const std::string& dir) {
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) throw BlobError(dir + ": cannot open directory (" + Errno() + ")");
+  const int rc = ::fsync(fd);
+  ::close(fd);
+  if (rc != 0) throw BlobError(dir + ": fsync failed (" + Errno() + ")");
+}
+
+void WriteAll(int fd, const char* data, size_t size, const std::string& path) {
+  size_t done = 0;
+  while (done < size) {
+    const ssize_t n = ::write(fd, data + done, size - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) throw BlobError(path + ": write failed (" + Errno() + ")");
+    done += static_cast<size_t>(n);
+  }
+}
+
+std::optional<uint64_t> FileSize(const std::string& path) {
+  struct stat st;
+  if (::stat(path.c_str(), &st) != 0) return std::nullopt;
+  return static_cast<uint64_t>(st.st_size);
+}
+
+struct Fd {
+  int fd;
+  ~Fd() {
+    if (fd >= 0) ::close(fd);
+  }
+};
+
+}  // namespace
+
+bool IsSha256Hex(const std::string& s) {
+  if (s.size() != 64) return false;
+  for (char c : s) {
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  }
+  return true;
+}
+
+std::string Sha256OfFile(const std::string& path) {
+  Fd f{::open(path.c_str(), O_RDONLY | O_CLOEXEC)};
+  if (f.fd < 0) throw BlobError(path + ": cannot open (" + Errno() + ")");
+  std::unique_ptr<EVP_MD_CTX, void (*)(EVP_MD_CTX*)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
+  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1) throw BlobError("SHA-256 failed");
+  std::string buffer(1 << 20, '\0');
+  for (;;) {
+    const ssize_t n = ::read(f.fd, buffer.data(), buffer.size());
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw BlobError(path + ": read failed (" + Errno() + ")");
+    if (n == 0) break;
+    EVP_DigestUpdate(ctx.get(), buffer.data(), static_cast<size_t>(n));
+  }
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int length = 0;
+  EVP_DigestFinal_ex(ctx.get(), digest, &length);
+  static const char kHex[] = "0123456789abcdef";
+  std::string out;
+  for (unsigned int i = 0; i < length; ++i) {
+    out += kHex[digest[i] >> 4];
+    out += kHex[digest[i] & 15];
+  }
+  return out;
+}
+
+BlobStore::BlobStore(const std::string& root) : root_(root) {
+  MakeDir(root_);
+  MakeDir(root_ + "/blobs");
+  MakeDir(root_ + "/incoming");
+}
+
+std::string BlobStore::PathOf(const std::string& sha256) const {
+  if (!IsSha256Hex(sha256)) throw BlobError("'" + sha256 + "' is not a SHA-256 (64 lowercase hex digits)");
+  return root_ + "/blobs/" + sha256.substr(0, 2) + "/" + sha256;
+}
+
+std::string BlobStore::PartPath(const std::string& sha256) const {
+  if (!IsSha256Hex(sha256)) throw BlobError("'" + sha256 + "' is not a SHA-256 (64 lowercase hex digits)");
+  return root_ + "/incoming/" + sha256 + ".part";
+}
+
+std::optional<uint64_t> BlobStore::StoredSize(const std::string& sha256) const { return FileSize(PathOf(sha256)); }
+
+std::string BlobStore::Put(const std::string& bytes) {
+  const std::string sha = Sha256Hex(bytes);
+  const std::string path = PathOf(sha);
+  if (FileSize(path)) return sha;
+  const std::string dir = root_ + "/blobs/" + sha.substr(0, 2);
+  MakeDir(dir);
+  const std::string tmp = root_ + "/incoming/" + sha + ".put." + std::to_string(::getpid());
+  {
+    Fd f{::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644)};
+    if (f.fd < 0) throw BlobError(tmp + ": cannot create (" + Errno() + ")");
+    WriteAll(f.fd, bytes.data(), bytes.size(), tmp);
+    if (::fsync(f.fd) != 0) throw BlobError(tmp + ": fsync failed (" + Errno() + ")");
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string reason = Errno();
+    ::unlink(tmp.c_str());
+    throw BlobError(path + ": cannot rename into place (" + reason + ")");
+  }
+  FsyncDir(dir);
+  return sha;
+}
+
+std::string BlobStore::Read(const std::string& sha256) const {
+  const std::optional<uint64_t> size = StoredSize(sha256);
+  if (!size) throw BlobError(PathOf(sha256) + ": no such blob");
+  return ReadRange(sha256, 0, *size);
+}
+
+std::string BlobStore::ReadRange(const std::string& sha256, uint64_t offset, uint64_t length) const {
+  const std::string path = PathOf(sha256);
+  Fd f{::open(path.c_str(), O_RDONLY | O_CLOEXEC)};
+  if (f.fd < 0) throw BlobError(path + ": cannot open (" + Errno() + ")");
+  std::string out(length, '\0');
+  size_t done = 0;
+  while (done < length) {
+    const ssize_t n = ::pread(f.fd, out.data() + done, length - done, static_cast<off_t>(offset + done));
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw BlobError(path + ": read failed (" + Errno() + ")");
+    if (n == 0) break;
+    done += static_cast<size_t>(n);
+  }
+  out.resize(done);
+  return out;
+}
+
+uint64_t BlobStore::Received(const std::string& sha256) const { return FileSize(PartPath(sha256)).value_or(0); }
+
+bool BlobStore::Append(const std::string& sha256, uint64_t size, uint64_t offset, const std::string& data) {
+  const std::string part = PartPath(sha256);
+  if (offset != Received(sha256) || offset + data.size() > size) return false;
+  Fd f{::open(part.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644)};
+  if (f.fd < 0) throw BlobError(part + ": cannot open (" + Errno() + ")");
+  WriteAll(f.fd, data.data(), data.size(), part);
+  return true;
+}
+
+bool BlobStore::Finish(const std::string& sha256, uint64_t size) {
+  const std::string part = PartPath(sha256);
+  const std::string path = PathOf(sha256);
+  if (FileSize(part).value_or(0) != size || Sha256OfFile(part) != sha256) {
+    ::unlink(part.c_str());
+    return false;
+  }
+  {
+    Fd f{::open(part.c_str(), O_RDONLY | O_CLOEXEC)};
+    if (f.fd < 0 || ::fsync(f.fd) != 0) throw BlobError(part + ": fsync failed (" + Errno() + ")");
+  }
+  const std::string dir = root_ + "/blobs/" + sha256.substr(0, 2);
+  MakeDir(dir);
+  if (std::rename(part.c_str(), path.c_str()) != 0) throw BlobError(path + ": cannot rename into place (" + Errno() + ")");
+  FsyncDir(dir);
+  FsyncDir(root_ + "/incoming");
+  return true;
+}
+
+}  // namespace matscan::storage

@@ -1,0 +1,66 @@
+#pragma once
+// Content-addressed blob store under a data directory: a blob's name is the
+// SHA-256 of its bytes (64 lowercase hex digits), so a file uploaded twice is
+// stored once.
+//
+//   ROOT/blobs/ab/abcdef...   a stored blob (verified, fsynced, renamed in, directory fsynced)
+//   ROOT/incoming/<sha>.part  a blob still arriving, appended chunk by chunk
+//
+// An upload resumes at the size of its .part file, whichever side was
+// restarted. The bytes are verified against the name before the blob becomes
+// visible; a .part whose bytes do not hash to its name (e.g. torn by a power
+// loss) is discarded and the upload starts again. Knows nothing of SQLite:
+// the caller records stored blobs (JobStore::RecordBlob) after Finish().
+// Every failure throws BlobError naming the path.
+
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+
+namespace matscan::storage {
+
+class BlobError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// True for 64 lowercase hex digits.
+bool IsSha256Hex(const std::string& s);
+
+class BlobStore {
+ public:
+  // Creates ROOT, ROOT/blobs and ROOT/incoming as needed.
+  explicit BlobStore(const std::string& root);
+
+  const std::string& root() const { return root_; }
+  std::string PathOf(const std::string& sha256) const;
+  // The stored blob's size, or nothing if it is not stored.
+  std::optional<uint64_t> StoredSize(const std::string& sha256) const;
+
+  // Stores `bytes` durably (temporary file, fsync, rename, fsync of the
+  // directory); returns its SHA-256. Storing an existing blob changes nothing.
+  std::string Put(const std::string& bytes);
+  // The whole blob, or `length` bytes from `offset` (fewer at its end).
+  std::string Read(const std::string& sha256) const;
+  std::string ReadRange(const std::string& sha256, uint64_t offset, uint64_t length) const;
+
+  // Bytes of an upload received so far (0 when none is in progress).
+  uint64_t Received(const std::string& sha256) const;
+  // Appends `data` at `offset`, which must equal Received() (else nothing is
+  // written and false is returned). Never beyond `size`.
+  bool Append(const std::string& sha256, uint64_t size, uint64_t offset, const std::string& data);
+  // With every byte received: verifies the SHA-256, fsyncs, renames the blob
+  // into place and fsyncs its directory. False (and the .part discarded) when
+  // the bytes do not hash to `sha256` or their count is not `size`.
+  bool Finish(const std::string& sha256, uint64_t size);
+
+ private:
+  std::string PartPath(const std::string& sha256) const;
+  std::string root_;
+};
+
+// SHA-256 of a file's bytes, streamed (hex); throws BlobError naming it.
+std::string Sha256OfFile(const std::string& path);
+
+}  // namespace matscan::storage

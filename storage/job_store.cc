@@ -1,0 +1,341 @@
+#include "storage/job_store.h"
+
+#include <algorithm>
+#include <map>
+
+#include "storage/sqlite_db.h"
+
+namespace matscan::storage {
+namespace {
+
+using internal::Statement;
+
+// A cached statement, reset (bindings cleared) when the use ends, so no
+// statement is left active between calls.
+class Use {
+ public:
+  explicit Use(Statement& s) : s_(s) {}
+  ~Use() { s_.Reset(); }
+  Statement* operator->() { return &s_; }
+  Statement& operator*() { return s_; }
+
+ private:
+  Statement& s_;
+};
+
+class SqliteJobStore final : public JobStore {
+ public:
+  explicit SqliteJobStore(const std::string& path) : conn_(path), db_(conn_.get()) {}
+
+  void Begin() override {
+    if (conn_.InOpenTransaction()) throw StorageError("Begin: a transaction is already open");
+    conn_.Exec("BEGIN IMMEDIATE");
+  }
+  void Commit() override { conn_.Exec("COMMIT"); }
+  void Rollback() override {
+    if (conn_.InOpenTransaction()) conn_.Exec("ROLLBACK");
+  }
+  bool InTransaction() const override { return conn_.InOpenTransaction(); }
+
+  bool RecordBlob(const std::string& sha256, uint64_t size) override {
+    bool added = false;
+    conn_.InTransaction([&] {
+      Use s(Prep("INSERT INTO blobs (sha256, size) VALUES (?1, ?2) ON CONFLICT(sha256) DO NOTHING"));
+      s->Bind(1, sha256).Bind(2, static_cast<int64_t>(size)).Run();
+      added = sqlite3_changes(db_) > 0;
+    });
+    return added;
+  }
+
+  std::optional<uint64_t> BlobSize(const std::string& sha256) override {
+    Use s(Prep("SELECT size FROM blobs WHERE sha256 = ?1"));
+    s->Bind(1, sha256);
+    if (!s->Step()) return std::nullopt;
+    return static_cast<uint64_t>(s->Int(0));
+  }
+
+  CaptureIds AddCapture(const NewCapture& c) override {
+    if (c.batch.empty()) throw StorageError("a capture needs a batch name");
+    if (c.object.empty()) throw StorageError("a capture needs an object name");
+    CaptureIds ids;
+    conn_.InTransaction([&] {
+      {
+        Use s(Prep("SELECT id, object_id FROM captures WHERE manifest_sha256 = ?1"));
+        s->Bind(1, c.manifest_sha256);
+        if (s->Step()) {
+          ids.capture_id = s->Int(0);
+          ids.object_id = s->Int(1);
+          ids.duplicate = true;
+          return;
+        }
+      }
+      if (!BlobSize(c.manifest_sha256)) throw StorageError("manifest blob " + c.manifest_sha256 + " is not stored");
+      for (const NamedBlob& f : c.files) {
+        if (f.name.empty()) throw StorageError("a capture file needs a name");
+        if (!BlobSize(f.sha256)) throw StorageError("file " + f.name + ": blob " + f.sha256 + " is not stored");
+      }
+      {
+        Use s(Prep("INSERT INTO batches (name) VALUES (?1) ON CONFLICT(name) DO NOTHING"));
+        s->Bind(1, c.batch).Run();
+      }
+      int64_t batch_id;
+      {
+        Use s(Prep("SELECT id FROM batches WHERE name = ?1"));
+        s->Bind(1, c.batch);
+        s->Step();
+        batch_id = s->Int(0);
+      }
+      {
+        Use s(Prep("INSERT INTO objects (batch_id, name, priority) VALUES (?1, ?2, ?3)"));
+        s->Bind(1, batch_id).Bind(2, c.object).Bind(3, static_cast<int64_t>(c.priority)).Run();
+        ids.object_id = sqlite3_last_insert_rowid(db_);
+      }
+      {
+        Use s(Prep("INSERT INTO captures (object_id, manifest_sha256) VALUES (?1, ?2)"));
+        s->Bind(1, ids.object_id).Bind(2, c.manifest_sha256).Run();
+        ids.capture_id = sqlite3_last_insert_rowid(db_);
+      }
+      Use s(Prep("INSERT INTO capture_files (capture_id, name, sha256) VALUES (?1, ?2, ?3)"));
+      for (const NamedBlob& f : c.files) {
+        s->Bind(1, ids.capture_id).Bind(2, f.name).Bind(3, f.sha256).Run();
+        s->Reset();
+      }
+    });
+    return ids;
+  }
+
+  std::optional<std::string> ObjectState(int64_t object_id) override {
+    Use s(Prep("SELECT state FROM objects WHERE id = ?1"));
+    s->Bind(1, object_id);
+    if (!s->Step()) return std::nullopt;
+    return s->Text(0);
+  }
+
+  int64_t AddTask(int64_t object_id, const std::string& kind, const std::string& input, int priority) override {
+    if (kind.empty()) throw StorageError("a task needs a kind");
+    int64_t id = 0;
+    conn_.InTransaction([&] {
+      Use s(Prep("INSERT INTO tasks (object_id, kind, input, priority) VALUES (?1, ?2, ?3, ?4)"));
+      if (object_id > 0) s->Bind(1, object_id);
+      s->Bind(2, kind).BindBlob(3, input).Bind(4, static_cast<int64_t>(priority)).Run();
+      id = sqlite3_last_insert_rowid(db_);
+    });
+    return id;
+  }
+
+  std::optional<ClaimedTask> ClaimTask(const std::string& owner, int64_t now_ms, int64_t lease_ms,
+                                       const std::vector<std::string>& kinds) override {
+    std::optional<ClaimedTask> claimed;
+    conn_.InTransaction([&] {
+      // One statement: the choice and the lease cannot be split by another writer.
+      std::string kind_filter;
+      if (!kinds.empty()) {
+        kind_filter = " AND kind IN (";
+        for (size_t i = 0; i < kinds.size(); ++i) kind_filter += (i ? ", ?" : "?") + std::to_string(i + 4);
+        kind_filter += ")";
+      }
+      const std::string sql =
+          "UPDATE tasks SET state = 'LEASED', attempt = attempt + 1, lease_owner = ?1, lease_expires_ms = ?2 "
+          "WHERE id = (SELECT id FROM tasks WHERE state = 'PENDING' AND not_before_ms <= ?3" +
+          kind_filter +
+          " ORDER BY priority DESC, id LIMIT 1) "
+          "RETURNING id, coalesce(object_id, 0), kind, attempt, input";
+      Use s(Prep(sql));
+      s->Bind(1, owner).Bind(2, now_ms + lease_ms).Bind(3, now_ms);
+      for (size_t i = 0; i < kinds.size(); ++i) s->Bind(static_cast<int>(i + 4), kinds[i]);
+      if (!s->Step()) return;
+      ClaimedTask t;
+      t.id = s->Int(0);
+      t.object_id = s->Int(1);
+      t.kind = s->Text(2);
+      t.attempt = static_cast<int>(s->Int(3));
+      t.input = s->Blob(4);
+      s->Run();
+      claimed = std::move(t);
+    });
+    return claimed;
+  }
+
+  bool RenewLease(int64_t task_id, int attempt, const std::string& owner, int64_t expires_ms) override {
+    bool renewed = false;
+    conn_.InTransaction([&] {
+      Use s(Prep("UPDATE tasks SET lease_owner = ?3, lease_expires_ms = ?4 "
+                 "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED'"));
+      s->Bind(1, task_id).Bind(2, static_cast<int64_t>(attempt)).Bind(3, owner).Bind(4, expires_ms).Run();
+      renewed = sqlite3_changes(db_) > 0;
+    });
+    return renewed;
+  }
+
+  bool CompleteTask(int64_t task_id, int attempt, const std::string& output) override {
+    bool done = false;
+    conn_.InTransaction([&] {
+      int64_t object_id = 0;
+      {
+        Use s(Prep("UPDATE tasks SET state = 'DONE', output = ?3, lease_owner = NULL, lease_expires_ms = NULL, "
+                   "last_error = '', finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+                   "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING coalesce(object_id, 0)"));
+        s->Bind(1, task_id).Bind(2, static_cast<int64_t>(attempt)).BindBlob(3, output);
+        if (!s->Step()) return;
+        object_id = s->Int(0);
+        s->Run();
+      }
+      done = true;
+      if (object_id > 0) UpdateObjectState(object_id);
+    });
+    return done;
+  }
+
+  AfterFailure FailTask(int64_t task_id, int attempt, const std::string& error, bool retryable, int64_t now_ms,
+                        const RetryPolicy& policy) override {
+    AfterFailure after = AfterFailure::kStale;
+    conn_.InTransaction([&] {
+      const bool dead = !retryable || attempt >= policy.max_attempts;
+      int64_t backoff = policy.backoff_ms;
+      for (int i = 1; i < attempt && backoff < policy.max_backoff_ms; ++i) backoff *= 2;
+      backoff = std::min(backoff, policy.max_backoff_ms);
+      int64_t object_id = 0;
+      {
+        Use s(Prep("UPDATE tasks SET state = ?3, not_before_ms = ?4, last_error = ?5, lease_owner = NULL, "
+                   "lease_expires_ms = NULL, finished_at = CASE WHEN ?3 = 'DEAD' "
+                   "THEN strftime('%Y-%m-%dT%H:%M:%fZ', 'now') END "
+                   "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING coalesce(object_id, 0)"));
+        s->Bind(1, task_id)
+            .Bind(2, static_cast<int64_t>(attempt))
+            .Bind(3, std::string(dead ? "DEAD" : "PENDING"))
+            .Bind(4, now_ms + backoff)
+            .Bind(5, error);
+        if (!s->Step()) return;
+        object_id = s->Int(0);
+        s->Run();
+      }
+      after = dead ? AfterFailure::kDead : AfterFailure::kRetry;
+      if (object_id > 0 && dead) UpdateObjectState(object_id);
+    });
+    return after;
+  }
+
+  std::vector<LeasedTask> LeasedTasks() override {
+    Use s(Prep("SELECT id, attempt, lease_owner, lease_expires_ms FROM tasks WHERE state = 'LEASED' "
+               "ORDER BY lease_expires_ms"));
+    std::vector<LeasedTask> out;
+    while (s->Step()) out.push_back({s->Int(0), static_cast<int>(s->Int(1)), s->Text(2), s->Int(3)});
+    return out;
+  }
+
+  std::optional<TaskInfo> Task(int64_t task_id) override {
+    Use s(Prep(std::string(kTaskSelect) + " WHERE id = ?1"));
+    s->Bind(1, task_id);
+    if (!s->Step()) return std::nullopt;
+    return ReadTask(*s);
+  }
+
+  std::vector<TaskInfo> ObjectTasks(int64_t object_id) override {
+    Use s(Prep(std::string(kTaskSelect) + " WHERE object_id = ?1 ORDER BY id"));
+    s->Bind(1, object_id);
+    std::vector<TaskInfo> out;
+    while (s->Step()) out.push_back(ReadTask(*s));
+    return out;
+  }
+
+  std::vector<std::pair<std::string, int64_t>> CountTasksByState() override {
+    Use s(Prep("SELECT state, count(*) FROM tasks GROUP BY state ORDER BY state"));
+    std::vector<std::pair<std::string, int64_t>> out;
+    while (s->Step()) out.emplace_back(s->Text(0), s->Int(1));
+    return out;
+  }
+
+  std::optional<int> CancelObject(int64_t object_id) override {
+    std::optional<int> changed;
+    conn_.InTransaction([&] {
+      if (!ObjectState(object_id)) return;
+      {
+        Use s(Prep("UPDATE tasks SET state = 'CANCELLED', lease_owner = NULL, lease_expires_ms = NULL, "
+                   "finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+                   "WHERE object_id = ?1 AND state IN ('WAITING', 'PENDING', 'LEASED')"));
+        s->Bind(1, object_id).Run();
+        changed = sqlite3_changes(db_);
+      }
+      Use s(Prep("UPDATE objects SET state = 'CANCELLED', updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+                 "WHERE id = ?1"));
+      s->Bind(1, object_id).Run();
+    });
+    return changed;
+  }
+
+  std::optional<int> RetryObject(int64_t object_id) override {
+    std::optional<int> changed;
+    conn_.InTransaction([&] {
+      if (!ObjectState(object_id)) return;
+      {
+        Use s(Prep("UPDATE tasks SET state = 'PENDING', attempt = 0, not_before_ms = 0, finished_at = NULL "
+                   "WHERE object_id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
+        s->Bind(1, object_id).Run();
+        changed = sqlite3_changes(db_);
+      }
+      UpdateObjectState(object_id);
+    });
+    return changed;
+  }
+
+  void WorkerSeen(const std::string& worker_id, uint64_t incarnation, const std::string& host, int slots) override {
+    conn_.InTransaction([&] {
+      Use s(Prep("INSERT INTO workers (worker_id, incarnation, host, slots) VALUES (?1, ?2, ?3, ?4) "
+                 "ON CONFLICT(worker_id) DO UPDATE SET incarnation = ?2, host = ?3, slots = ?4, "
+                 "state = 'CONNECTED', last_seen = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')"));
+      s->Bind(1, worker_id).Bind(2, static_cast<int64_t>(incarnation)).Bind(3, host).Bind(4, static_cast<int64_t>(slots));
+      s->Run();
+    });
+  }
+
+  void WorkerGone(const std::string& worker_id) override {
+    conn_.InTransaction([&] {
+      Use s(Prep("UPDATE workers SET state = 'GONE', last_seen = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+                 "WHERE worker_id = ?1"));
+      s->Bind(1, worker_id).Run();
+    });
+  }
+
+ private:
+  static constexpr const char* kTaskSelect =
+      "SELECT id, coalesce(object_id, 0), kind, state, attempt, last_error, coalesce(output, x'') FROM tasks";
+
+  static TaskInfo ReadTask(const Statement& s) {
+    TaskInfo t;
+    t.id = s.Int(0);
+    t.object_id = s.Int(1);
+    t.kind = s.Text(2);
+    t.state = s.Text(3);
+    t.attempt = static_cast<int>(s.Int(4));
+    t.last_error = s.Text(5);
+    t.output = s.Blob(6);
+    return t;
+  }
+
+  // ACTIVE while any task can still run, FAILED once one is DEAD and none
+  // can run, DONE when every task is DONE. A CANCELLED object stays so.
+  void UpdateObjectState(int64_t object_id) {
+    Use s(Prep("UPDATE objects SET updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), state = "
+               "(SELECT CASE WHEN sum(state IN ('WAITING', 'PENDING', 'LEASED')) > 0 THEN 'ACTIVE' "
+               "WHEN sum(state = 'DEAD') > 0 THEN 'FAILED' ELSE 'DONE' END FROM tasks WHERE object_id = ?1) "
+               "WHERE id = ?1 AND (state != 'CANCELLED' OR "
+               "(SELECT count(*) FROM tasks WHERE object_id = ?1 AND state = 'CANCELLED') = 0)"));
+    s->Bind(1, object_id).Run();
+  }
+
+  Statement& Prep(const std::string& sql) {
+    auto it = cache_.find(sql);
+    if (it == cache_.end()) it = cache_.emplace(sql, std::make_unique<Statement>(db_, sql)).first;
+    return *it->second;
+  }
+
+  internal::Connection conn_;
+  sqlite3* db_;
+  std::map<std::string, std::unique_ptr<Statement>> cache_;
+};
+
+}  // namespace
+
+std::unique_ptr<JobStore> OpenJobStore(const std::string& path) { return std::make_unique<SqliteJobStore>(path); }
+
+}  // namespace matscan::storage

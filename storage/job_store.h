@@ -1,0 +1,144 @@
+#pragma once
+// The job system's durable state (storage/SCHEMA.md, version 2): blobs,
+// batches, objects, captures, tasks and workers in the same SQLite file as
+// the training set. It knows nothing of the wire protocol: the coordinator
+// calls it with plain values.
+//
+// Group commit: Begin() opens one BEGIN IMMEDIATE transaction that every
+// write joins until Commit(); without Begin() each write is its own
+// transaction. synchronous=FULL, so a returned Commit() is on disk. Every
+// failure throws StorageError (one line, the statement in it).
+//
+// Task states: WAITING (reserved for dependencies of the task graph),
+// PENDING (runnable once now >= not_before_ms), LEASED (owner, attempt,
+// expiry), DONE (output stored), DEAD (attempts exhausted or not retryable,
+// last_error kept), CANCELLED (its object was cancelled). A failed attempt
+// with attempts left goes back to PENDING with last_error and a backoff.
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace matscan::storage {
+
+struct NamedBlob {
+  std::string name;    // a file name inside a capture
+  std::string sha256;  // 64 lowercase hex digits
+};
+
+struct NewCapture {
+  std::string batch;            // created on first use
+  std::string object;           // the object's name
+  std::string manifest_sha256;  // the capture's identity (a stored blob)
+  std::vector<NamedBlob> files; // every one a stored blob
+  int priority = 0;
+};
+
+struct CaptureIds {
+  int64_t capture_id = 0;
+  int64_t object_id = 0;
+  bool duplicate = false;  // the capture was stored before; nothing was added
+};
+
+struct ClaimedTask {
+  int64_t id = 0;
+  int64_t object_id = 0;  // 0 when the task belongs to no object
+  std::string kind;
+  int attempt = 0;        // this attempt's number, 1 for the first
+  std::string input;
+};
+
+struct LeasedTask {
+  int64_t id = 0;
+  int attempt = 0;
+  std::string owner;
+  int64_t expires_ms = 0;
+};
+
+struct TaskInfo {
+  int64_t id = 0;
+  int64_t object_id = 0;
+  std::string kind;
+  std::string state;
+  int attempt = 0;
+  std::string last_error;
+  std::string output;
+};
+
+// What a failed attempt leads to.
+enum class AfterFailure { kRetry, kDead, kStale };
+
+struct RetryPolicy {
+  int max_attempts = 3;           // DEAD after this many failed attempts
+  int64_t backoff_ms = 1000;      // before attempt 2; doubled per attempt
+  int64_t max_backoff_ms = 60000;
+};
+
+class JobStore {
+ public:
+  virtual ~JobStore() = default;
+
+  // --- Group commit -------------------------------------------------------
+  virtual void Begin() = 0;
+  virtual void Commit() = 0;
+  virtual void Rollback() = 0;
+  virtual bool InTransaction() const = 0;
+
+  // --- Blobs (the bytes live in BlobStore; these are the records) ---------
+  // Records a stored blob; false if it was recorded already.
+  virtual bool RecordBlob(const std::string& sha256, uint64_t size) = 0;
+  // Its recorded size, or nothing.
+  virtual std::optional<uint64_t> BlobSize(const std::string& sha256) = 0;
+
+  // --- Captures, batches, objects ----------------------------------------
+  // Adds the capture (batch, object, files) unless a capture with the same
+  // manifest exists, which is returned with duplicate = true. Throws
+  // StorageError when a blob is not recorded or a name is empty.
+  virtual CaptureIds AddCapture(const NewCapture& capture) = 0;
+  // The object's state (ACTIVE, DONE, FAILED, CANCELLED), or nothing.
+  virtual std::optional<std::string> ObjectState(int64_t object_id) = 0;
+
+  // --- Tasks ---------------------------------------------------------------
+  // A new PENDING task (object_id 0 = none).
+  virtual int64_t AddTask(int64_t object_id, const std::string& kind, const std::string& input,
+                          int priority) = 0;
+  // Atomically leases the runnable task of highest priority (then oldest) to
+  // `owner` until now_ms + lease_ms, attempt + 1. `kinds` empty = any kind.
+  virtual std::optional<ClaimedTask> ClaimTask(const std::string& owner, int64_t now_ms, int64_t lease_ms,
+                                               const std::vector<std::string>& kinds) = 0;
+  // Re-leases a LEASED task to `owner` (same attempt) until `expires_ms`;
+  // false when the task is not LEASED at that attempt.
+  virtual bool RenewLease(int64_t task_id, int attempt, const std::string& owner, int64_t expires_ms) = 0;
+  // DONE with `output` when LEASED at `attempt`; false (nothing changed) when
+  // the result is stale (another attempt, or no longer leased).
+  virtual bool CompleteTask(int64_t task_id, int attempt, const std::string& output) = 0;
+  // A failed attempt: PENDING again after a backoff, DEAD when attempts are
+  // exhausted or `retryable` is false; kStale when not LEASED at `attempt`.
+  virtual AfterFailure FailTask(int64_t task_id, int attempt, const std::string& error, bool retryable,
+                                int64_t now_ms, const RetryPolicy& policy) = 0;
+  // Every LEASED task (for lease expiry and a restart's recovery).
+  virtual std::vector<LeasedTask> LeasedTasks() = 0;
+  virtual std::optional<TaskInfo> Task(int64_t task_id) = 0;
+  virtual std::vector<TaskInfo> ObjectTasks(int64_t object_id) = 0;
+  // (state, count) for every state that has tasks.
+  virtual std::vector<std::pair<std::string, int64_t>> CountTasksByState() = 0;
+  // Cancels the object and its not-yet-DONE tasks; the number of tasks
+  // changed, or nothing when there is no such object.
+  virtual std::optional<int> CancelObject(int64_t object_id) = 0;
+  // Every DEAD or CANCELLED task of the object back to PENDING with a fresh
+  // attempt count; the object ACTIVE again. Nothing when there is no such object.
+  virtual std::optional<int> RetryObject(int64_t object_id) = 0;
+
+  // --- Workers -------------------------------------------------------------
+  virtual void WorkerSeen(const std::string& worker_id, uint64_t incarnation, const std::string& host,
+                          int slots) = 0;
+  virtual void WorkerGone(const std::string& worker_id) = 0;
+};
+
+// Opens (creating and migrating) the database at `path` (":memory:" too).
+std::unique_ptr<JobStore> OpenJobStore(const std::string& path);
+
+}  // namespace matscan::storage

@@ -1,0 +1,195 @@
+#include "storage/sqlite_db.h"
+
+namespace matscan::storage::internal {
+namespace {
+
+// The schema, one migration per version. Never edit a released migration:
+// append a new one. Each runs in its own transaction with the version bump.
+struct Migration {
+  int version;
+  const char* description;
+  const char* sql;
+};
+
+const Migration kMigrations[] = {
+    {1, "training set: materials and their samples",
+     R"sql(
+CREATE TABLE schema_migrations (
+  version     INTEGER PRIMARY KEY,
+  description TEXT NOT NULL,
+  applied_at  TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
+CREATE TABLE materials (
+  id         INTEGER PRIMARY KEY,
+  name       TEXT NOT NULL UNIQUE CHECK (length(name) > 0),
+  family     TEXT NOT NULL DEFAULT '',
+  source     TEXT NOT NULL DEFAULT '',
+  created_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
+CREATE TABLE material_samples (
+  id           INTEGER PRIMARY KEY,
+  material_id  INTEGER NOT NULL REFERENCES materials(id) ON DELETE CASCADE,
+  model        TEXT NOT NULL CHECK (model IN ('radiometric', 'blend')),
+  signature    BLOB NOT NULL,
+  source       TEXT NOT NULL DEFAULT '',
+  observations INTEGER NOT NULL DEFAULT 0 CHECK (observations >= 0),
+  rmse         REAL NOT NULL DEFAULT 0,
+  created_at   TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
+CREATE INDEX material_samples_by_material ON material_samples(material_id);
+CREATE VIEW training_set AS
+  SELECT m.name, m.family, count(s.id) AS samples, m.source
+  FROM materials m LEFT JOIN material_samples s ON s.material_id = m.id
+  GROUP BY m.id;
+)sql"},
+    {2, "job system: blobs, batches, objects, captures, tasks, workers",
+     R"sql(
+CREATE TABLE blobs (
+  sha256     TEXT PRIMARY KEY CHECK (length(sha256) = 64),
+  size       INTEGER NOT NULL CHECK (size >= 0),
+  created_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+) WITHOUT ROWID;
+CREATE TABLE batches (
+  id         INTEGER PRIMARY KEY,
+  name       TEXT NOT NULL UNIQUE CHECK (length(name) > 0),
+  created_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
+CREATE TABLE objects (
+  id         INTEGER PRIMARY KEY,
+  batch_id   INTEGER NOT NULL REFERENCES batches(id),
+  name       TEXT NOT NULL CHECK (length(name) > 0),
+  state      TEXT NOT NULL DEFAULT 'ACTIVE' CHECK (state IN ('ACTIVE', 'DONE', 'FAILED', 'CANCELLED')),
+  priority   INTEGER NOT NULL DEFAULT 0,
+  created_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+  updated_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
+CREATE INDEX objects_by_batch ON objects(batch_id);
+CREATE TABLE captures (
+  id              INTEGER PRIMARY KEY,
+  object_id       INTEGER NOT NULL UNIQUE REFERENCES objects(id),
+  manifest_sha256 TEXT NOT NULL UNIQUE REFERENCES blobs(sha256),
+  created_at      TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
+CREATE TABLE capture_files (
+  capture_id INTEGER NOT NULL REFERENCES captures(id),
+  name       TEXT NOT NULL CHECK (length(name) > 0),
+  sha256     TEXT NOT NULL REFERENCES blobs(sha256),
+  PRIMARY KEY (capture_id, name)
+) WITHOUT ROWID;
+CREATE TABLE tasks (
+  id            INTEGER PRIMARY KEY,
+  object_id     INTEGER REFERENCES objects(id),
+  kind          TEXT NOT NULL CHECK (length(kind) > 0),
+  state         TEXT NOT NULL DEFAULT 'PENDING'
+                CHECK (state IN ('WAITING', 'PENDING', 'LEASED', 'DONE', 'DEAD', 'CANCELLED')),
+  priority      INTEGER NOT NULL DEFAULT 0,
+  attempt       INTEGER NOT NULL DEFAULT 0 CHECK (attempt >= 0),
+  not_before_ms INTEGER NOT NULL DEFAULT 0,
+  lease_owner   TEXT,
+  lease_expires_ms INTEGER,
+  input         BLOB NOT NULL,
+  output        BLOB,
+  last_error    TEXT NOT NULL DEFAULT '',
+  created_at    TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+  finished_at   TEXT,
+  CHECK ((state = 'LEASED') = (lease_owner IS NOT NULL AND lease_expires_ms IS NOT NULL))
+);
+CREATE INDEX tasks_ready ON tasks(priority DESC, id) WHERE state = 'PENDING';
+CREATE INDEX tasks_leased ON tasks(lease_expires_ms) WHERE state = 'LEASED';
+CREATE INDEX tasks_by_object ON tasks(object_id);
+CREATE TABLE workers (
+  worker_id   TEXT PRIMARY KEY,
+  incarnation INTEGER NOT NULL,
+  host        TEXT NOT NULL DEFAULT '',
+  slots       INTEGER NOT NULL CHECK (slots > 0),
+  first_seen  TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+  last_seen   TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+  state       TEXT NOT NULL DEFAULT 'CONNECTED' CHECK (state IN ('CONNECTED', 'GONE'))
+) WITHOUT ROWID;
+)sql"},
+};
+
+constexpr int kLatestVersion = sizeof(kMigrations) / sizeof(kMigrations[0]);
+
+}  // namespace
+
+Connection::Connection(const std::string& path) : path_(path) {
+  const int flags = SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX;
+  if (sqlite3_open_v2(path.c_str(), &db_, flags, nullptr) != SQLITE_OK) {
+    const std::string message = db_ ? sqlite3_errmsg(db_) : "out of memory";
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw StorageError(path + ": cannot open database (" + message + ")");
+  }
+  try {
+    sqlite3_extended_result_codes(db_, 1);
+    sqlite3_busy_timeout(db_, 5000);
+    Exec("PRAGMA foreign_keys = ON");
+    // WAL: readers never block the writer; FULL: a commit survives power loss.
+    Exec("PRAGMA journal_mode = WAL");
+    Exec("PRAGMA synchronous = FULL");
+    Migrate();
+  } catch (const StorageError& e) {
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw StorageError(path + ": " + e.what());
+  }
+}
+
+Connection::~Connection() { sqlite3_close(db_); }
+
+int Connection::SchemaVersion() {
+  Statement s(db_, "PRAGMA user_version");
+  s.Step();
+  return static_cast<int>(s.Int(0));
+}
+
+void Connection::Exec(const std::string& sql) {
+  char* error = nullptr;
+  if (sqlite3_exec(db_, sql.c_str(), nullptr, nullptr, &error) != SQLITE_OK) {
+    const std::string message = error ? error : sqlite3_errmsg(db_);
+    sqlite3_free(error);
+    throw StorageError("sqlite exec failed: " + message + " (in: " + sql.substr(0, 200) + ")");
+  }
+}
+
+// BEGIN IMMEDIATE: a write transaction that takes the lock up front, so
+// busy_timeout is honoured (a deferred one upgrading to write is not).
+void Connection::InTransaction(const std::function<void()>& body) {
+  if (InOpenTransaction()) {
+    body();
+    return;
+  }
+  Exec("BEGIN IMMEDIATE");
+  try {
+    body();
+    Exec("COMMIT");
+  } catch (...) {
+    char* ignored = nullptr;
+    sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, &ignored);
+    sqlite3_free(ignored);
+    throw;
+  }
+}
+
+void Connection::Migrate() {
+  const int current = SchemaVersion();
+  if (current > kLatestVersion) {
+    throw StorageError("schema version " + std::to_string(current) +
+                       " is newer than this matscan knows (" + std::to_string(kLatestVersion) +
+                       "); upgrade matscan");
+  }
+  for (const Migration& m : kMigrations) {
+    if (m.version <= current) continue;
+    InTransaction([&] {
+      Exec(m.sql);
+      Statement s(db_, "INSERT INTO schema_migrations (version, description) VALUES (?1, ?2)");
+      s.Bind(1, static_cast<int64_t>(m.version)).Bind(2, std::string(m.description)).Run();
+      Exec("PRAGMA user_version = " + std::to_string(m.version));
+    });
+  }
+}
+
+int LatestVersion() { return kLatestVersion; }
+
+}  // namespace matscan::storage::internal

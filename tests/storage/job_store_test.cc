@@ -1,0 +1,245 @@
+#include "storage/job_store.h"
+
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <stdlib.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <string>
+
+#include "storage/blob_store.h"
+#include "storage/checksum.h"
+#include "storage/database.h"
+
+namespace matscan::storage {
+namespace {
+
+class TempDir {
+ public:
+  TempDir() {
+    char name[] = "/tmp/matscan_jobs_test_XXXXXX";
+    path_ = ::mkdtemp(name);
+  }
+  ~TempDir() { std::filesystem::remove_all(path_); }
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+NewCapture Capture(JobStore& store, const std::string& object, const std::string& manifest_sha) {
+  store.RecordBlob(manifest_sha, 10);
+  store.RecordBlob(std::string(64, 'b'), 20);
+  NewCapture c;
+  c.batch = "evening";
+  c.object = object;
+  c.manifest_sha256 = manifest_sha;
+  c.files = {{"v00_light0.png", std::string(64, 'b')}};
+  return c;
+}
+
+TEST(JobStore, MigratesBesideTheTrainingSet) {
+  TempDir dir;
+  const std::string path = dir.path() + "/m.db";
+  EXPECT_EQ(OpenDatabase(path)->SchemaVersion(), LatestSchemaVersion());
+  EXPECT_GE(LatestSchemaVersion(), 2);
+  auto store = OpenJobStore(path);
+  EXPECT_TRUE(store->CountTasksByState().empty());
+}
+
+TEST(JobStore, ClaimsByPriorityThenAgeAndCountsAttempts) {
+  auto store = OpenJobStore(":memory:");
+  const int64_t a = store->AddTask(0, "noop", "a", 0);
+  const int64_t b = store->AddTask(0, "noop", "b", 5);
+  const int64_t c = store->AddTask(0, "noop", "c", 0);
+  auto t1 = store->ClaimTask("w/1", 1000, 500, {});
+  auto t2 = store->ClaimTask("w/1", 1000, 500, {});
+  auto t3 = store->ClaimTask("w/1", 1000, 500, {});
+  ASSERT_TRUE(t1 && t2 && t3);
+  EXPECT_EQ(t1->id, b);
+  EXPECT_EQ(t2->id, a);
+  EXPECT_EQ(t3->id, c);
+  EXPECT_EQ(t1->attempt, 1);
+  EXPECT_EQ(t1->input, "b");
+  EXPECT_FALSE(store->ClaimTask("w/1", 1000, 500, {}));
+  const auto leased = store->LeasedTasks();
+  ASSERT_EQ(leased.size(), 3u);
+  EXPECT_EQ(leased[0].owner, "w/1");
+  EXPECT_EQ(leased[0].expires_ms, 1500);
+}
+
+TEST(JobStore, ClaimHonoursKinds) {
+  auto store = OpenJobStore(":memory:");
+  store->AddTask(0, "geometry", "g", 0);
+  const int64_t n = store->AddTask(0, "noop", "n", 0);
+  auto t = store->ClaimTask("w/1", 0, 10, {"noop"});
+  ASSERT_TRUE(t);
+  EXPECT_EQ(t->id, n);
+  EXPECT_FALSE(store->ClaimTask("w/1", 0, 10, {"fit"}));
+}
+
+TEST(JobStore, OneResultPerTaskAndLateAttemptsIgnored) {
+  auto store = OpenJobStore(":memory:");
+  const RetryPolicy policy{3, 100, 1000};
+  const int64_t id = store->AddTask(0, "noop", "", 0);
+  auto first = store->ClaimTask("w/1", 0, 10, {});
+  ASSERT_TRUE(first);
+  // The lease is lost (worker presumed dead): retried after the backoff.
+  EXPECT_EQ(store->FailTask(id, 1, "lease expired", true, 50, policy), AfterFailure::kRetry);
+  EXPECT_FALSE(store->ClaimTask("w/2", 149, 10, {})) << "claimed before the backoff";
+  auto second = store->ClaimTask("w/2", 150, 10, {});
+  ASSERT_TRUE(second);
+  EXPECT_EQ(second->attempt, 2);
+  EXPECT_FALSE(store->CompleteTask(id, 1, "late")) << "a late result of attempt 1 was accepted";
+  EXPECT_EQ(store->FailTask(id, 1, "late failure", true, 0, policy), AfterFailure::kStale);
+  EXPECT_TRUE(store->CompleteTask(id, 2, "out"));
+  EXPECT_FALSE(store->CompleteTask(id, 2, "again"));
+  const auto info = store->Task(id);
+  ASSERT_TRUE(info);
+  EXPECT_EQ(info->state, "DONE");
+  EXPECT_EQ(info->output, "out");
+}
+
+TEST(JobStore, PoisonTaskEndsDeadAfterMaxAttemptsWithItsError) {
+  auto store = OpenJobStore(":memory:");
+  const RetryPolicy policy{3, 1, 4};
+  const int64_t id = store->AddTask(0, "noop", "", 0);
+  int64_t now = 0;
+  for (int attempt = 1; attempt <= 3; ++attempt) {
+    now += 100;
+    auto t = store->ClaimTask("w/1", now, 10, {});
+    ASSERT_TRUE(t) << "attempt " << attempt;
+    EXPECT_EQ(t->attempt, attempt);
+    const AfterFailure after = store->FailTask(id, attempt, "boom " + std::to_string(attempt), true, now, policy);
+    EXPECT_EQ(after, attempt < 3 ? AfterFailure::kRetry : AfterFailure::kDead);
+  }
+  EXPECT_FALSE(store->ClaimTask("w/1", now + 1000, 10, {}));
+  EXPECT_EQ(store->Task(id)->state, "DEAD");
+  EXPECT_EQ(store->Task(id)->last_error, "boom 3");
+}
+
+TEST(JobStore, NotRetryableFailureIsDeadAtOnce) {
+  auto store = OpenJobStore(":memory:");
+  const int64_t id = store->AddTask(0, "noop", "", 0);
+  ASSERT_TRUE(store->ClaimTask("w/1", 0, 10, {}));
+  EXPECT_EQ(store->FailTask(id, 1, "bad input", false, 0, RetryPolicy{}), AfterFailure::kDead);
+}
+
+TEST(JobStore, CaptureStoredOnceAndObjectStateFollowsTasks) {
+  auto store = OpenJobStore(":memory:");
+  const CaptureIds first = store->AddCapture(Capture(*store, "shoe", std::string(64, 'a')));
+  EXPECT_FALSE(first.duplicate);
+  const CaptureIds again = store->AddCapture(Capture(*store, "shoe", std::string(64, 'a')));
+  EXPECT_TRUE(again.duplicate);
+  EXPECT_EQ(again.capture_id, first.capture_id);
+  EXPECT_EQ(again.object_id, first.object_id);
+
+  const int64_t t = store->AddTask(first.object_id, "geometry", "", 0);
+  EXPECT_EQ(*store->ObjectState(first.object_id), "ACTIVE");
+  ASSERT_TRUE(store->ClaimTask("w/1", 0, 10, {}));
+  EXPECT_EQ(store->FailTask(t, 1, "x", false, 0, RetryPolicy{}), AfterFailure::kDead);
+  EXPECT_EQ(*store->ObjectState(first.object_id), "FAILED");
+  EXPECT_EQ(store->RetryObject(first.object_id), 1);
+  EXPECT_EQ(*store->ObjectState(first.object_id), "ACTIVE");
+  auto claimed = store->ClaimTask("w/1", 0, 10, {});
+  ASSERT_TRUE(claimed);
+  EXPECT_EQ(claimed->attempt, 1) << "a retried object starts its attempts again";
+  EXPECT_TRUE(store->CompleteTask(t, 1, ""));
+  EXPECT_EQ(*store->ObjectState(first.object_id), "DONE");
+  EXPECT_FALSE(store->ObjectState(12345));
+  EXPECT_FALSE(store->CancelObject(12345));
+}
+
+TEST(JobStore, CancelStopsAnObjectsTasks) {
+  auto store = OpenJobStore(":memory:");
+  const CaptureIds ids = store->AddCapture(Capture(*store, "bag", std::string(64, 'c')));
+  const int64_t a = store->AddTask(ids.object_id, "noop", "", 0);
+  store->AddTask(ids.object_id, "noop", "", 0);
+  ASSERT_TRUE(store->ClaimTask("w/1", 0, 10, {}));
+  EXPECT_EQ(store->CancelObject(ids.object_id), 2);
+  EXPECT_EQ(*store->ObjectState(ids.object_id), "CANCELLED");
+  EXPECT_FALSE(store->ClaimTask("w/1", 0, 10, {}));
+  EXPECT_FALSE(store->CompleteTask(a, 1, "")) << "a cancelled task took a result";
+}
+
+TEST(JobStore, CaptureNeedsStoredBlobs) {
+  auto store = OpenJobStore(":memory:");
+  NewCapture c;
+  c.batch = "b";
+  c.object = "o";
+  c.manifest_sha256 = std::string(64, 'd');
+  EXPECT_THROW(store->AddCapture(c), StorageError);
+}
+
+TEST(JobStore, GroupCommitIsAllOrNothingAndDurable) {
+  TempDir dir;
+  const std::string path = dir.path() + "/g.db";
+  {
+    auto store = OpenJobStore(path);
+    store->Begin();
+    for (int i = 0; i < 100; ++i) store->AddTask(0, "noop", std::to_string(i), 0);
+    store->Rollback();
+    store->Begin();
+    for (int i = 0; i < 10; ++i) store->AddTask(0, "noop", std::to_string(i), 0);
+    ASSERT_TRUE(store->ClaimTask("w/1", 0, 1000, {}));
+    store->Commit();
+  }
+  auto store = OpenJobStore(path);
+  const auto counts = store->CountTasksByState();
+  ASSERT_EQ(counts.size(), 2u);
+  EXPECT_EQ(counts[0], (std::pair<std::string, int64_t>{"LEASED", 1}));
+  EXPECT_EQ(counts[1], (std::pair<std::string, int64_t>{"PENDING", 9}));
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db, "PRAGMA integrity_check", -1, &s, nullptr);
+  ASSERT_EQ(sqlite3_step(s), SQLITE_ROW);
+  EXPECT_STREQ(reinterpret_cast<const char*>(sqlite3_column_text(s, 0)), "ok");
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+}
+
+TEST(BlobStore, PutIsContentAddressedAndIdempotent) {
+  TempDir dir;
+  BlobStore blobs(dir.path() + "/data");
+  const std::string sha = blobs.Put("hello");
+  EXPECT_EQ(sha, Sha256Hex("hello"));
+  EXPECT_EQ(blobs.Put("hello"), sha);
+  EXPECT_EQ(blobs.Read(sha), "hello");
+  EXPECT_EQ(blobs.ReadRange(sha, 1, 3), "ell");
+  EXPECT_EQ(blobs.ReadRange(sha, 3, 100), "lo");
+  EXPECT_EQ(*blobs.StoredSize(sha), 5u);
+  EXPECT_FALSE(blobs.StoredSize(Sha256Hex("other")));
+  EXPECT_THROW(blobs.PathOf("../etc/passwd"), BlobError);
+  EXPECT_EQ(Sha256OfFile(blobs.PathOf(sha)), sha);
+}
+
+TEST(BlobStore, ChunkedUploadResumesAndVerifies) {
+  TempDir dir;
+  std::string bytes;
+  for (int i = 0; i < 10000; ++i) bytes += static_cast<char>(i * 7);
+  const std::string sha = Sha256Hex(bytes);
+  {
+    BlobStore blobs(dir.path());
+    EXPECT_EQ(blobs.Received(sha), 0u);
+    EXPECT_TRUE(blobs.Append(sha, bytes.size(), 0, bytes.substr(0, 4000)));
+    EXPECT_FALSE(blobs.Append(sha, bytes.size(), 1000, bytes.substr(1000, 10))) << "an out-of-place chunk";
+    EXPECT_FALSE(blobs.Append(sha, 4005, 4000, bytes.substr(4000, 10))) << "beyond the size";
+  }
+  BlobStore reopened(dir.path());  // a restart: the .part is where it was
+  EXPECT_EQ(reopened.Received(sha), 4000u);
+  EXPECT_TRUE(reopened.Append(sha, bytes.size(), 4000, bytes.substr(4000)));
+  EXPECT_TRUE(reopened.Finish(sha, bytes.size()));
+  EXPECT_EQ(reopened.Read(sha), bytes);
+  EXPECT_EQ(reopened.Received(sha), 0u);
+
+  const std::string wrong = Sha256Hex("not these bytes");
+  EXPECT_TRUE(reopened.Append(wrong, 5, 0, "abcde"));
+  EXPECT_FALSE(reopened.Finish(wrong, 5));
+  EXPECT_FALSE(reopened.StoredSize(wrong));
+  EXPECT_EQ(reopened.Received(wrong), 0u) << "a bad upload must start again";
+}
+
+}  // namespace
+}  // namespace matscan::storage
