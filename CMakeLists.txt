@@ -46,6 +46,7 @@ add_subdirectory(proto)
 add_subdirectory(storage)
 add_subdirectory(worker)
 add_subdirectory(rig_agent)
+add_subdirectory(coordinator)
 add_subdirectory(ops)
 
 if(MATSCAN_BUILD_TESTS)

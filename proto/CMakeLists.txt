@@ -1,6 +1,6 @@
 set(MATSCAN_PROTOS
   common.proto signature.proto observations.proto calibration.proto dataset.proto
-  camera.proto classification.proto capture.proto scene.proto)
+  camera.proto classification.proto capture.proto scene.proto jobs.proto)
 
 add_library(matscan_proto
   ${MATSCAN_PROTOS}

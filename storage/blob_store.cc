@@ -163,6 +163,8 @@ bool BlobStore::Append(const std::string& sha256, uint64_t size, uint64_t offset
   return true;
 }
 
+void BlobStore::Discard(const std::string& sha256) { ::unlink(PartPath(sha256).c_str()); }
+
 bool BlobStore::Finish(const std::string& sha256, uint64_t size) {
   const std::string part = PartPath(sha256);
   const std::string path = PathOf(sha256);

@@ -54,6 +54,8 @@ class BlobStore {
   // into place and fsyncs its directory. False (and the .part discarded) when
   // the bytes do not hash to `sha256` or their count is not `size`.
   bool Finish(const std::string& sha256, uint64_t size);
+  // Forgets an upload in progress (its .part), e.g. one begun for another size.
+  void Discard(const std::string& sha256);
 
  private:
   std::string PartPath(const std::string& sha256) const;

@@ -36,6 +36,9 @@ class SqliteJobStore final : public JobStore {
     if (conn_.InOpenTransaction()) conn_.Exec("ROLLBACK");
   }
   bool InTransaction() const override { return conn_.InOpenTransaction(); }
+  void Savepoint() override { conn_.Exec("SAVEPOINT request"); }
+  void ReleaseSavepoint() override { conn_.Exec("RELEASE request"); }
+  void RollbackToSavepoint() override { conn_.Exec("ROLLBACK TO request; RELEASE request"); }
 
   bool RecordBlob(const std::string& sha256, uint64_t size) override {
     bool added = false;
@@ -218,6 +221,15 @@ class SqliteJobStore final : public JobStore {
   std::vector<LeasedTask> LeasedTasks() override {
     Use s(Prep("SELECT id, attempt, lease_owner, lease_expires_ms FROM tasks WHERE state = 'LEASED' "
                "ORDER BY lease_expires_ms"));
+    std::vector<LeasedTask> out;
+    while (s->Step()) out.push_back({s->Int(0), static_cast<int>(s->Int(1)), s->Text(2), s->Int(3)});
+    return out;
+  }
+
+  std::vector<LeasedTask> ExpiredLeases(int64_t now_ms, int limit) override {
+    Use s(Prep("SELECT id, attempt, lease_owner, lease_expires_ms FROM tasks WHERE state = 'LEASED' "
+               "AND lease_expires_ms < ?1 ORDER BY lease_expires_ms LIMIT ?2"));
+    s->Bind(1, now_ms).Bind(2, static_cast<int64_t>(limit));
     std::vector<LeasedTask> out;
     while (s->Step()) out.push_back({s->Int(0), static_cast<int>(s->Int(1)), s->Text(2), s->Int(3)});
     return out;

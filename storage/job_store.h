@@ -86,6 +86,11 @@ class JobStore {
   virtual void Commit() = 0;
   virtual void Rollback() = 0;
   virtual bool InTransaction() const = 0;
+  // Inside a transaction: a savepoint that one request's writes can be
+  // undone to without losing the rest of the group.
+  virtual void Savepoint() = 0;
+  virtual void ReleaseSavepoint() = 0;
+  virtual void RollbackToSavepoint() = 0;
 
   // --- Blobs (the bytes live in BlobStore; these are the records) ---------
   // Records a stored blob; false if it was recorded already.
@@ -119,8 +124,10 @@ class JobStore {
   // exhausted or `retryable` is false; kStale when not LEASED at `attempt`.
   virtual AfterFailure FailTask(int64_t task_id, int attempt, const std::string& error, bool retryable,
                                 int64_t now_ms, const RetryPolicy& policy) = 0;
-  // Every LEASED task (for lease expiry and a restart's recovery).
+  // Every LEASED task (a restart's recovery), soonest expiry first.
   virtual std::vector<LeasedTask> LeasedTasks() = 0;
+  // LEASED tasks whose lease ended before `now_ms` (at most `limit`).
+  virtual std::vector<LeasedTask> ExpiredLeases(int64_t now_ms, int limit) = 0;
   virtual std::optional<TaskInfo> Task(int64_t task_id) = 0;
   virtual std::vector<TaskInfo> ObjectTasks(int64_t object_id) = 0;
   // (state, count) for every state that has tasks.

@@ -1,0 +1,13 @@
+# The job system: the wire framing every side shares (matscan_wire), the
+# coordinator service (matscan_coordinator) and matscan-coordinator. No
+# OpenCV/PCL/Ceres here: the coordinator does no image maths.
+add_library(matscan_wire wire.cc)
+target_include_directories(matscan_wire PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_wire PUBLIC matscan_proto PkgConfig::ZMQ)
+
+add_library(matscan_coordinator coordinator.cc)
+target_include_directories(matscan_coordinator PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_storage)
+
+add_executable(matscan-coordinator main.cc)
+target_link_libraries(matscan-coordinator PRIVATE matscan_coordinator matscan_args)

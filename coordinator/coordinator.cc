@@ -1,0 +1,731 @@
+#include "coordinator/coordinator.h"
+
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+#include <cstdio>
+#include <set>
+#include <unordered_map>
+#include <vector>
+#include <zmq.hpp>
+
+#include "capture.pb.h"
+#include "coordinator/wire.h"
+#include "jobs.pb.h"
+#include "proto/message_io.h"
+#include "storage/blob_store.h"
+#include "storage/job_store.h"
+
+namespace matscan::coordinator {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using jobs::Refusal;
+
+int64_t WallMs() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+// tcp://HOST:PORT with a loopback HOST, or ipc://.
+bool IsLocalEndpoint(const std::string& endpoint) {
+  if (endpoint.rfind("ipc://", 0) == 0) return true;
+  if (endpoint.rfind("tcp://", 0) != 0) return false;
+  const std::string rest = endpoint.substr(6);
+  const size_t colon = rest.rfind(':');
+  if (colon == std::string::npos) return false;
+  std::string host = rest.substr(0, colon);
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  return host == "localhost" || host == "::1" || host.rfind("127.", 0) == 0;
+}
+
+// A capture file name: one path component, no "..", no separators.
+bool IsPlainFileName(const std::string& name) {
+  return !name.empty() && name != "." && name != ".." && name.find('/') == std::string::npos &&
+         name.find('\\') == std::string::npos && name.find('\0') == std::string::npos && name.size() <= 255;
+}
+
+struct Worker {
+  std::string worker_id;
+  uint64_t incarnation = 0;
+  std::string owner;  // worker_id/incarnation: the lease owner in the database
+  int slots = 0;
+  std::string host;
+  std::vector<std::string> kinds;
+  // Tasks occupying a slot (task id -> attempt): assigned here or reported
+  // running in READY. A slot is freed only by that task's RESULT.
+  std::map<int64_t, int> in_flight;
+  Clock::time_point last_recv, last_send;
+  int Credit() const { return slots - static_cast<int>(in_flight.size()); }
+};
+
+struct Outgoing {
+  std::string peer;
+  Envelope envelope;
+};
+
+}  // namespace
+
+std::string CoordinatorOptions::Check() const {
+  if (data_dir.empty()) return "data_dir is empty";
+  if (bind.empty()) return "bind is empty";
+  if (heartbeat_ms < 10 || heartbeat_ms > 60000) return "heartbeat_ms must be in 10..60000";
+  if (liveness < 1 || liveness > 100) return "liveness must be in 1..100";
+  if (lease_ms < 10) return "lease_ms must be >= 10";
+  if (max_attempts < 1) return "max_attempts must be >= 1";
+  if (backoff_ms < 0 || max_backoff_ms < backoff_ms) return "backoff_ms must be in 0..max_backoff_ms";
+  if (max_blob_bytes < 1) return "max_blob_bytes must be >= 1";
+  if (max_messages_per_turn < 1) return "max_messages_per_turn must be >= 1";
+  return "";
+}
+
+struct Coordinator::Impl {
+  explicit Impl(const CoordinatorOptions& o)
+      : options(o),
+        policy{o.max_attempts, o.backoff_ms, o.max_backoff_ms},
+        socket(context, zmq::socket_type::router) {}
+
+  CoordinatorOptions options;
+  storage::RetryPolicy policy;
+  std::unique_ptr<storage::JobStore> store;
+  std::unique_ptr<storage::BlobStore> blobs;
+  zmq::context_t context{1};
+  zmq::socket_t socket;
+  std::string endpoint;
+
+  std::unordered_map<std::string, Worker> workers;  // by routing id
+  std::vector<Outgoing> outgoing;                   // sent after the turn's commit
+  std::set<std::string> lost;                       // routing ids a send failed to
+  std::map<std::string, uint64_t> counters;
+  // Leases found at start-up: failed unless their worker returns in time.
+  std::map<int64_t, storage::LeasedTask> recovering;
+  Clock::time_point recovery_deadline;
+  bool maybe_runnable = true;
+  Clock::time_point next_runnable_check, next_lease_check;
+
+  void Count(const std::string& name, uint64_t n = 1) { counters[name] += n; }
+
+  std::chrono::milliseconds Liveness() const {
+    return std::chrono::milliseconds(int64_t{options.heartbeat_ms} * options.liveness);
+  }
+
+  void Queue(const std::string& peer, Envelope e) { outgoing.push_back({peer, std::move(e)}); }
+
+  void ReplyError(const std::string& peer, uint64_t request_id, Error::Code code, const std::string& message) {
+    Envelope e;
+    Error* error = e.mutable_error();
+    error->set_request_id(request_id);
+    error->set_code(code);
+    error->set_message(message);
+    Queue(peer, std::move(e));
+  }
+
+  // --- Peers ---------------------------------------------------------------
+
+  // Ends a worker's session: its leases are failed (retried elsewhere).
+  void ForgetWorker(const std::string& peer, const std::string& why) {
+    auto it = workers.find(peer);
+    if (it == workers.end()) return;
+    const int64_t now = WallMs();
+    for (const auto& [task, attempt] : it->second.in_flight) {
+      if (store->FailTask(task, attempt, "worker " + it->second.worker_id + " " + why, true, now, policy) !=
+          storage::AfterFailure::kStale) {
+        Count("leases_lost");
+      }
+    }
+    maybe_runnable = true;
+    store->WorkerGone(it->second.worker_id);
+    workers.erase(it);
+  }
+
+  void Drop(const std::string& peer, const std::string& category, const std::string& reason) {
+    Count("dropped_" + category);
+    Envelope e;
+    e.mutable_disconnect()->set_reason(reason);
+    Queue(peer, std::move(e));
+    ForgetWorker(peer, "dropped (" + reason + ")");
+  }
+
+  // --- Worker messages -------------------------------------------------------
+
+  void OnReady(const std::string& peer, const Ready& r) {
+    if (workers.count(peer)) return Drop(peer, "out_of_order", "READY twice on one connection");
+    if (r.worker_id().empty() || r.worker_id().size() > 256) {
+      return Drop(peer, "malformed", "READY: worker_id must be 1..256 characters");
+    }
+    if (r.incarnation() == 0) return Drop(peer, "malformed", "READY: incarnation must be > 0");
+    if (r.slots() < 1 || r.slots() > 1024) return Drop(peer, "malformed", "READY: slots must be in 1..1024");
+    // The same worker on an older connection (or an earlier incarnation): that session is over.
+    for (auto it = workers.begin(); it != workers.end();) {
+      if (it->second.worker_id == r.worker_id()) {
+        const std::string old = (it++)->first;
+        ForgetWorker(old, "reconnected");
+      } else {
+        ++it;
+      }
+    }
+    Worker w;
+    w.worker_id = r.worker_id();
+    w.incarnation = r.incarnation();
+    w.owner = r.worker_id() + "/" + std::to_string(r.incarnation());
+    w.slots = static_cast<int>(r.slots());
+    w.host = r.host();
+    w.kinds.assign(r.kinds().begin(), r.kinds().end());
+    w.last_recv = w.last_send = Clock::now();
+    const int64_t now = WallMs();
+    for (const TaskRef& ref : r.running()) {
+      const int64_t task = static_cast<int64_t>(ref.task_id());
+      const int attempt = static_cast<int>(ref.attempt());
+      // It occupies a slot whether or not its lease is still ours to keep.
+      w.in_flight[task] = attempt;
+      if (store->RenewLease(task, attempt, w.owner, now + options.lease_ms)) {
+        recovering.erase(task);
+        Count("leases_adopted");
+      }
+    }
+    store->WorkerSeen(w.worker_id, w.incarnation, w.host, w.slots);
+    Count("workers_ready");
+    workers[peer] = std::move(w);
+  }
+
+  void OnProgress(Worker& w, const Progress& p) {
+    auto it = w.in_flight.find(static_cast<int64_t>(p.task_id()));
+    if (it == w.in_flight.end() || it->second != static_cast<int>(p.attempt()) ||
+        !store->RenewLease(it->first, it->second, w.owner, WallMs() + options.lease_ms)) {
+      Count("progress_stale");
+    }
+  }
+
+  void OnResult(Worker& w, const Result& r) {
+    auto it = w.in_flight.find(static_cast<int64_t>(r.task_id()));
+    if (it == w.in_flight.end() || it->second != static_cast<int>(r.attempt())) {
+      Count("results_stale");
+      return;
+    }
+    const int64_t task = it->first;
+    const int attempt = it->second;
+    w.in_flight.erase(it);
+    if (r.ok()) {
+      if (store->CompleteTask(task, attempt, r.output())) {
+        Count("results_accepted");
+      } else {
+        Count("results_stale");
+      }
+      return;
+    }
+    const std::string error = r.error().empty() ? "failed (no message)" : r.error().substr(0, 1000);
+    switch (store->FailTask(task, attempt, error, r.retryable(), WallMs(), policy)) {
+      case storage::AfterFailure::kRetry:
+        Count("results_failed");
+        maybe_runnable = true;
+        break;
+      case storage::AfterFailure::kDead:
+        Count("results_failed");
+        Count("tasks_dead");
+        break;
+      case storage::AfterFailure::kStale:
+        Count("results_stale");
+        break;
+    }
+  }
+
+  // --- Client messages ---------------------------------------------------------
+
+  bool CheckBlobRequest(const std::string& peer, uint64_t request_id, const std::string& sha, uint64_t size) {
+    if (request_id == 0) {
+      ReplyError(peer, request_id, Error::BAD_REQUEST, "request_id must be > 0");
+      return false;
+    }
+    if (!storage::IsSha256Hex(sha)) {
+      ReplyError(peer, request_id, Error::BAD_REQUEST, "sha256 must be 64 lowercase hex digits");
+      return false;
+    }
+    if (size > options.max_blob_bytes) {
+      ReplyError(peer, request_id, Error::BAD_REQUEST,
+                 "size " + std::to_string(size) + " exceeds the limit of " + std::to_string(options.max_blob_bytes));
+      return false;
+    }
+    return true;
+  }
+
+  // Stored = recorded; a blob whose file made it but whose record did not
+  // (a crash between the two) is recorded now.
+  bool Stored(const std::string& sha, uint64_t size) {
+    if (const auto recorded = store->BlobSize(sha)) return *recorded == size;
+    const auto on_disk = blobs->StoredSize(sha);
+    if (on_disk && *on_disk == size) {
+      store->RecordBlob(sha, size);
+      return true;
+    }
+    return false;
+  }
+
+  void ReplyBlobState(const std::string& peer, uint64_t request_id, const std::string& sha, uint64_t size) {
+    Envelope e;
+    BlobState* s = e.mutable_blob_state();
+    s->set_request_id(request_id);
+    s->set_sha256(sha);
+    if (Stored(sha, size)) {
+      s->set_stored(true);
+      s->set_received(size);
+    } else {
+      uint64_t received = blobs->Received(sha);
+      if (received > size) {  // a .part for another size: start again
+        blobs->Discard(sha);
+        received = 0;
+      }
+      s->set_received(received);
+    }
+    Queue(peer, std::move(e));
+  }
+
+  void OnBlobQuery(const std::string& peer, const BlobQuery& q) {
+    if (!CheckBlobRequest(peer, q.request_id(), q.sha256(), q.size())) return;
+    ReplyBlobState(peer, q.request_id(), q.sha256(), q.size());
+  }
+
+  void OnChunk(const std::string& peer, const UploadChunk& c) {
+    if (!CheckBlobRequest(peer, c.request_id(), c.sha256(), c.size())) return;
+    if (c.data().empty() || c.offset() + c.data().size() > c.size()) {
+      return ReplyError(peer, c.request_id(), Error::BAD_REQUEST, "chunk: data must be non-empty and within size");
+    }
+    if (Stored(c.sha256(), c.size())) return ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
+    if (!blobs->Append(c.sha256(), c.size(), c.offset(), c.data())) {
+      Count("chunks_resync");
+      return ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
+    }
+    Count("chunks_received");
+    Count("bytes_received", c.data().size());
+    if (c.offset() + c.data().size() == c.size()) {
+      if (!blobs->Finish(c.sha256(), c.size())) {
+        Count("blobs_bad_checksum");
+        return ReplyError(peer, c.request_id(), Error::BAD_CHECKSUM,
+                          "blob " + c.sha256() + ": the bytes received do not hash to it; send it again");
+      }
+      store->RecordBlob(c.sha256(), c.size());
+      Count("blobs_stored");
+    }
+    ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
+  }
+
+  void OnSubmit(const std::string& peer, const Submit& s) {
+    const uint64_t id = s.request_id();
+    if (id == 0) return ReplyError(peer, id, Error::BAD_REQUEST, "request_id must be > 0");
+    if (s.batch().empty() || s.batch().size() > 256) {
+      return ReplyError(peer, id, Error::BAD_REQUEST, "batch must be 1..256 characters");
+    }
+    if (s.manifest().empty() || s.manifest().size() > (1u << 20)) {
+      return ReplyError(peer, id, Error::BAD_REQUEST, "manifest must be 1 byte .. 1 MiB");
+    }
+    CaptureManifest manifest;
+    try {
+      FromText(s.manifest(), &manifest, "manifest");
+    } catch (const MessageIoError& e) {
+      return ReplyError(peer, id, Error::BAD_REQUEST, e.what());
+    }
+    if (manifest.state() != CaptureManifest::COMPLETE) {
+      return ReplyError(peer, id, Error::BAD_REQUEST, "manifest: the capture is not COMPLETE");
+    }
+    const std::string object = s.object().empty() ? manifest.object() : s.object();
+    if (object.empty()) return ReplyError(peer, id, Error::BAD_REQUEST, "object: empty (and none in the manifest)");
+    std::map<std::string, const CaptureFile*> files;
+    for (const CaptureFile& f : s.files()) {
+      if (!IsPlainFileName(f.name())) {
+        return ReplyError(peer, id, Error::BAD_REQUEST, "files: '" + f.name() + "' is not a plain file name");
+      }
+      if (!storage::IsSha256Hex(f.sha256())) {
+        return ReplyError(peer, id, Error::BAD_REQUEST, "files: " + f.name() + ": sha256 is not 64 hex digits");
+      }
+      if (!files.emplace(f.name(), &f).second) {
+        return ReplyError(peer, id, Error::BAD_REQUEST, "files: " + f.name() + " appears twice");
+      }
+    }
+    for (const CapturedFrame& frame : manifest.frames()) {
+      auto it = files.find(frame.file());
+      if (it == files.end()) {
+        return ReplyError(peer, id, Error::BAD_REQUEST, "files: the manifest's frame " + frame.file() + " is missing");
+      }
+      if (!frame.sha256().empty() && frame.sha256() != it->second->sha256()) {
+        return ReplyError(peer, id, Error::BAD_REQUEST,
+                          "files: " + frame.file() + ": sha256 differs from the manifest's");
+      }
+    }
+    std::string missing;
+    int num_missing = 0;
+    for (const auto& [name, f] : files) {
+      if (!Stored(f->sha256(), f->size())) {
+        if (num_missing++ < 3) missing += (missing.empty() ? "" : ", ") + name;
+      }
+    }
+    if (num_missing > 0) {
+      return ReplyError(peer, id, Error::MISSING_BLOBS,
+                        std::to_string(num_missing) + " file(s) not stored yet: " + missing +
+                            (num_missing > 3 ? ", ..." : ""));
+    }
+    const std::string manifest_sha = blobs->Put(s.manifest());
+    store->RecordBlob(manifest_sha, s.manifest().size());
+    storage::NewCapture capture;
+    capture.batch = s.batch();
+    capture.object = object;
+    capture.manifest_sha256 = manifest_sha;
+    capture.priority = s.priority();
+    for (const auto& [name, f] : files) capture.files.push_back({name, f->sha256()});
+    const storage::CaptureIds ids = store->AddCapture(capture);
+    uint32_t planned = 0;
+    if (!ids.duplicate) {
+      // The task graph of a capture (today its first stage; the rest follows
+      // the analysis stages).
+      GeometryInput input;
+      input.set_capture_id(static_cast<uint64_t>(ids.capture_id));
+      input.set_manifest_sha256(manifest_sha);
+      for (const auto& [name, f] : files) *input.add_files() = *f;
+      store->AddTask(ids.object_id, "geometry", input.SerializeAsString(), s.priority());
+      planned = 1;
+      maybe_runnable = true;
+      Count("captures_acknowledged");
+    } else {
+      Count("captures_duplicate");
+    }
+    Envelope e;
+    SubmitAck* ack = e.mutable_submit_ack();
+    ack->set_request_id(id);
+    ack->set_capture_id(static_cast<uint64_t>(ids.capture_id));
+    ack->set_object_id(static_cast<uint64_t>(ids.object_id));
+    ack->set_capture_sha256(manifest_sha);
+    ack->set_duplicate(ids.duplicate);
+    ack->set_tasks_planned(planned);
+    Queue(peer, std::move(e));
+  }
+
+  void OnSubmitTasks(const std::string& peer, const SubmitTasks& s) {
+    if (s.request_id() == 0) return ReplyError(peer, 0, Error::BAD_REQUEST, "request_id must be > 0");
+    if (s.kind() != "noop") return ReplyError(peer, s.request_id(), Error::BAD_REQUEST, "kind must be noop");
+    for (const std::string& input : s.inputs()) store->AddTask(0, s.kind(), input, s.priority());
+    maybe_runnable = true;
+    Envelope e;
+    e.mutable_done()->set_request_id(s.request_id());
+    e.mutable_done()->set_tasks_changed(static_cast<uint32_t>(s.inputs_size()));
+    Queue(peer, std::move(e));
+  }
+
+  void OnStatus(const std::string& peer, const StatusRequest& s) {
+    Envelope e;
+    StatusReply* r = e.mutable_status_reply();
+    r->set_request_id(s.request_id());
+    for (const auto& [name, value] : counters) {
+      Counter* c = r->add_counters();
+      c->set_name(name);
+      c->set_value(value);
+    }
+    for (const auto& [state, n] : store->CountTasksByState()) {
+      Counter* c = r->add_tasks_by_state();
+      c->set_name(state);
+      c->set_value(static_cast<uint64_t>(n));
+    }
+    r->set_workers(static_cast<uint32_t>(workers.size()));
+    if (s.object_id() != 0) {
+      const auto state = store->ObjectState(static_cast<int64_t>(s.object_id()));
+      if (!state) {
+        return ReplyError(peer, s.request_id(), Error::NOT_FOUND, "no object " + std::to_string(s.object_id()));
+      }
+      r->set_object_id(s.object_id());
+      r->set_object_state(*state);
+      for (const storage::TaskInfo& t : store->ObjectTasks(static_cast<int64_t>(s.object_id()))) {
+        TaskStatus* ts = r->add_tasks();
+        ts->set_task_id(static_cast<uint64_t>(t.id));
+        ts->set_kind(t.kind);
+        ts->set_state(t.state);
+        ts->set_attempt(static_cast<uint32_t>(t.attempt));
+        ts->set_last_error(t.last_error);
+      }
+    }
+    Queue(peer, std::move(e));
+  }
+
+  void OnCancelOrRetry(const std::string& peer, uint64_t request_id, uint64_t object_id, bool cancel) {
+    const std::optional<int> n = cancel ? store->CancelObject(static_cast<int64_t>(object_id))
+                                        : store->RetryObject(static_cast<int64_t>(object_id));
+    if (!n) return ReplyError(peer, request_id, Error::NOT_FOUND, "no object " + std::to_string(object_id));
+    if (!cancel) maybe_runnable = true;
+    Envelope e;
+    e.mutable_done()->set_request_id(request_id);
+    e.mutable_done()->set_tasks_changed(static_cast<uint32_t>(*n));
+    Queue(peer, std::move(e));
+  }
+
+  // --- One message -------------------------------------------------------------
+
+  void Handle(const std::string& peer, const Envelope& e) {
+    auto wit = workers.find(peer);
+    Worker* worker = wit == workers.end() ? nullptr : &wit->second;
+    if (worker) worker->last_recv = Clock::now();  // any message counts
+    switch (e.body_case()) {
+      case Envelope::kReady:
+        return OnReady(peer, e.ready());
+      case Envelope::kHeartbeat:
+        if (!worker) return Drop(peer, "out_of_order", "HEARTBEAT before READY");
+        return;
+      case Envelope::kProgress:
+        if (!worker) return Drop(peer, "out_of_order", "PROGRESS before READY");
+        return OnProgress(*worker, e.progress());
+      case Envelope::kResult:
+        if (!worker) return Drop(peer, "out_of_order", "RESULT before READY");
+        OnResult(*worker, e.result());
+        return;
+      case Envelope::kDisconnect:
+        if (worker) {
+          Count("workers_disconnected");
+          ForgetWorker(peer, "disconnected");
+        }
+        return;
+      case Envelope::kBlobQuery:
+        return OnBlobQuery(peer, e.blob_query());
+      case Envelope::kUploadChunk:
+        return OnChunk(peer, e.upload_chunk());
+      case Envelope::kSubmit:
+        return OnSubmit(peer, e.submit());
+      case Envelope::kSubmitTasks:
+        return OnSubmitTasks(peer, e.submit_tasks());
+      case Envelope::kStatus:
+        return OnStatus(peer, e.status());
+      case Envelope::kCancel:
+        return OnCancelOrRetry(peer, e.cancel().request_id(), e.cancel().object_id(), true);
+      case Envelope::kRetry:
+        return OnCancelOrRetry(peer, e.retry().request_id(), e.retry().object_id(), false);
+      default:
+        // ASSIGN, BLOB_STATE, SUBMIT_ACK, ...: only the coordinator sends them.
+        return Drop(peer, "unknown", "a message the coordinator does not take");
+    }
+  }
+
+  uint64_t RequestIdOf(const Envelope& e) {
+    switch (e.body_case()) {
+      case Envelope::kBlobQuery:
+        return e.blob_query().request_id();
+      case Envelope::kUploadChunk:
+        return e.upload_chunk().request_id();
+      case Envelope::kSubmit:
+        return e.submit().request_id();
+      case Envelope::kSubmitTasks:
+        return e.submit_tasks().request_id();
+      case Envelope::kStatus:
+        return e.status().request_id();
+      case Envelope::kCancel:
+        return e.cancel().request_id();
+      case Envelope::kRetry:
+        return e.retry().request_id();
+      default:
+        return 0;
+    }
+  }
+
+  // One message, its writes inside a savepoint: a failure undoes only them.
+  void HandleSafely(const std::string& peer, const Envelope& e) {
+    const size_t queued = outgoing.size();
+    store->Savepoint();
+    try {
+      Handle(peer, e);
+      store->ReleaseSavepoint();
+    } catch (const std::exception& ex) {
+      store->RollbackToSavepoint();
+      outgoing.resize(queued);
+      Count("internal_errors");
+      std::fprintf(stderr, "matscan-coordinator: %s\n", ex.what());
+      if (const uint64_t id = RequestIdOf(e)) ReplyError(peer, id, Error::INTERNAL, ex.what());
+    }
+  }
+
+  // --- Timers and dispatch ---------------------------------------------------------
+
+  void Timers() {
+    const auto now = Clock::now();
+    for (auto it = workers.begin(); it != workers.end();) {
+      const std::string peer = (it++)->first;
+      Worker& w = workers.at(peer);
+      if (now - w.last_recv > Liveness()) {
+        Count("workers_lost");
+        Envelope e;
+        e.mutable_disconnect()->set_reason("no message for " + std::to_string(Liveness().count()) + " ms");
+        Queue(peer, std::move(e));
+        ForgetWorker(peer, "lost (no message for " + std::to_string(Liveness().count()) + " ms)");
+      } else if (now - w.last_send >= std::chrono::milliseconds(options.heartbeat_ms)) {
+        Envelope e;
+        e.mutable_heartbeat();
+        Queue(peer, std::move(e));
+      }
+    }
+    for (const std::string& peer : lost) {
+      if (workers.count(peer)) {
+        Count("workers_unreachable");
+        ForgetWorker(peer, "unreachable");
+      }
+    }
+    lost.clear();
+    const int64_t wall = WallMs();
+    if (!recovering.empty() && now >= recovery_deadline) {
+      for (const auto& [task, lease] : recovering) {
+        if (store->FailTask(task, lease.attempt, "worker " + lease.owner + " did not return after a coordinator restart",
+                            true, wall, policy) != storage::AfterFailure::kStale) {
+          Count("leases_lost");
+        }
+      }
+      recovering.clear();
+      maybe_runnable = true;
+    }
+    if (now >= next_lease_check) {
+      next_lease_check = now + std::chrono::milliseconds(100);
+      for (const storage::LeasedTask& t : store->ExpiredLeases(wall, 256)) {
+        if (recovering.count(t.id)) continue;
+        store->FailTask(t.id, t.attempt, "lease expired (no result within " + std::to_string(options.lease_ms) + " ms)",
+                        true, wall, policy);
+        Count("leases_expired");
+        maybe_runnable = true;
+      }
+    }
+  }
+
+  void Dispatch() {
+    const auto now = Clock::now();
+    if (!maybe_runnable && now < next_runnable_check) return;
+    next_runnable_check = now + std::chrono::milliseconds(100);  // backoffs end without an event
+    maybe_runnable = false;
+    const int64_t wall = WallMs();
+    bool claimed_any = true;
+    // Round robin, one task per worker with credit per round.
+    while (claimed_any) {
+      claimed_any = false;
+      for (auto& [peer, w] : workers) {
+        if (w.Credit() <= 0) continue;
+        std::optional<storage::ClaimedTask> t = store->ClaimTask(w.owner, wall, options.lease_ms, w.kinds);
+        if (!t) continue;
+        claimed_any = true;
+        w.in_flight[t->id] = t->attempt;
+        Envelope e;
+        Assign* a = e.mutable_assign();
+        a->set_task_id(static_cast<uint64_t>(t->id));
+        a->set_attempt(static_cast<uint32_t>(t->attempt));
+        a->set_lease_ms(static_cast<uint32_t>(options.lease_ms));
+        a->set_kind(t->kind);
+        a->set_input(std::move(t->input));
+        Queue(peer, std::move(e));
+        Count("tasks_assigned");
+      }
+    }
+  }
+
+  void Flush() {
+    for (Outgoing& o : outgoing) {
+      const std::string body = o.envelope.SerializeAsString();
+      bool sent = false;
+      try {
+        const auto flags = zmq::send_flags::dontwait;
+        sent = socket.send(zmq::buffer(o.peer), flags | zmq::send_flags::sndmore).has_value() &&
+               socket.send(zmq::buffer(jobs::kProtocol, std::strlen(jobs::kProtocol)),
+                           flags | zmq::send_flags::sndmore)
+                   .has_value() &&
+               socket.send(zmq::buffer(body), flags).has_value();
+      } catch (const zmq::error_t&) {
+        sent = false;  // EHOSTUNREACH: the peer is gone (ROUTER_MANDATORY)
+      }
+      auto it = workers.find(o.peer);
+      if (!sent) {
+        Count("sends_failed");
+        if (it != workers.end()) lost.insert(o.peer);
+      } else if (it != workers.end()) {
+        it->second.last_send = Clock::now();
+      }
+    }
+    outgoing.clear();
+  }
+
+  void Turn() {
+    store->Begin();
+    try {
+      for (int i = 0; i < options.max_messages_per_turn; ++i) {
+        std::vector<zmq::message_t> frames;
+        zmq::message_t first;
+        if (!socket.recv(first, zmq::recv_flags::dontwait)) break;
+        bool more = first.more();
+        frames.push_back(std::move(first));
+        while (more) {
+          zmq::message_t m;
+          (void)socket.recv(m, zmq::recv_flags::none);
+          more = m.more();
+          frames.push_back(std::move(m));
+        }
+        Count("messages_received");
+        const std::string peer = frames[0].to_string();
+        Envelope e;
+        const Refusal refusal = jobs::Decode(frames, 1, &e);
+        if (refusal != Refusal::kNone) {
+          store->Savepoint();
+          Drop(peer, jobs::RefusalName(refusal), std::string("refused a ") + jobs::RefusalName(refusal) + " message");
+          store->ReleaseSavepoint();
+          continue;
+        }
+        HandleSafely(peer, e);
+      }
+      Timers();
+      Dispatch();
+      store->Commit();
+    } catch (const std::exception& e) {
+      store->Rollback();
+      throw CoordinatorError(std::string("the database failed; stopping with nothing unacknowledged lost: ") +
+                             e.what());
+    }
+    Flush();
+  }
+};
+
+Coordinator::Coordinator(const CoordinatorOptions& options) : impl_(std::make_unique<Impl>(options)) {
+  if (const std::string e = options.Check(); !e.empty()) throw CoordinatorError("coordinator options: " + e);
+  if (!options.allow_remote && !IsLocalEndpoint(options.bind)) {
+    throw CoordinatorError("--bind " + options.bind +
+                           ": only loopback (127.0.0.1, ::1, localhost) or ipc:// without CURVE keys");
+  }
+  Impl& m = *impl_;
+  try {
+    m.blobs = std::make_unique<storage::BlobStore>(options.data_dir);
+    m.store = storage::OpenJobStore(options.data_dir + "/matscan.db");
+  } catch (const std::exception& e) {
+    throw CoordinatorError(e.what());
+  }
+  m.socket.set(zmq::sockopt::linger, 0);
+  m.socket.set(zmq::sockopt::router_mandatory, 1);
+  m.socket.set(zmq::sockopt::maxmsgsize, jobs::kMaxFrameBytes);
+  m.socket.set(zmq::sockopt::sndhwm, 100000);
+  m.socket.set(zmq::sockopt::rcvhwm, 100000);
+  try {
+    m.socket.bind(options.bind);
+  } catch (const zmq::error_t& e) {
+    throw CoordinatorError("--bind " + options.bind + ": " + e.what());
+  }
+  m.endpoint = m.socket.get(zmq::sockopt::last_endpoint);
+  for (const storage::LeasedTask& t : m.store->LeasedTasks()) m.recovering[t.id] = t;
+  m.recovery_deadline = Clock::now() + 2 * m.Liveness();
+  m.counters["leases_recovering"] = m.recovering.size();
+}
+
+Coordinator::~Coordinator() = default;
+
+std::string Coordinator::endpoint() const { return impl_->endpoint; }
+
+std::map<std::string, uint64_t> Coordinator::Counters() const { return impl_->counters; }
+
+void Coordinator::Run(const std::atomic<bool>& stop) {
+  Impl& m = *impl_;
+  while (!stop.load()) {
+    zmq::pollitem_t item{static_cast<void*>(m.socket), 0, ZMQ_POLLIN, 0};
+    try {
+      zmq::poll(&item, 1, std::chrono::milliseconds(std::min(100, m.options.heartbeat_ms / 4 + 1)));
+    } catch (const zmq::error_t& e) {
+      if (e.num() == EINTR) continue;
+      throw CoordinatorError(std::string("poll: ") + e.what());
+    }
+    m.Turn();
+  }
+}
+
+}  // namespace matscan::coordinator

@@ -1,0 +1,64 @@
+// matscan-coordinator: the job system's coordinator (coordinator/coordinator.h).
+
+#include <csignal>
+#include <cstdio>
+
+#include "coordinator/coordinator.h"
+#include "ops/cli/args.h"
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+void OnSignal(int) { g_stop.store(true); }
+
+const char kHelp[] =
+    "usage: matscan-coordinator --data DIR [--bind tcp://HOST:PORT] [--heartbeat-ms N] [--liveness N]\n"
+    "                           [--lease-ms N] [--max-attempts N] [--backoff-ms N]\n\n"
+    "The job system's coordinator: one ZeroMQ ROUTER (proto/PROTOCOL.md), one SQLite\n"
+    "file DIR/matscan.db and a content-addressed blob store under DIR\n"
+    "(storage/SCHEMA.md). Takes uploads and captures from rig agents and `matscan\n"
+    "submit`, plans each capture's tasks, leases them to workers within their\n"
+    "credit and records the results. Prints `coordinator ENDPOINT` once bound.\n"
+    "SIGTERM/SIGINT stop it cleanly; leases in flight stay in the database and a\n"
+    "restart on the same endpoint resumes them.\n\n"
+    "  --data DIR         the data directory (created if missing)\n"
+    "  --bind ENDPOINT    tcp://HOST:PORT, port 0 = ephemeral [tcp://127.0.0.1:0];\n"
+    "                     loopback or ipc:// only (CURVE keys are not supported yet)\n"
+    "  --heartbeat-ms N   heartbeat interval [1000]\n"
+    "  --liveness N       heartbeats a worker may miss before it is dead [3]\n"
+    "  --lease-ms N       a task's lease, renewed by PROGRESS: the per-task time limit [30000]\n"
+    "  --max-attempts N   attempts before a task is DEAD [3]\n"
+    "  --backoff-ms N     wait before attempt 2, doubled per attempt [1000]\n\n"
+    "example:\n"
+    "  matscan-coordinator --data /var/lib/matscan --bind tcp://127.0.0.1:5600\n\n"
+    "exit status: 0 stopped by a signal, 1 failure, 2 bad usage\n";
+
+int Run(const std::vector<std::string>& argv) {
+  using namespace matscan;
+  if (cli::PrintHelpIfAsked(argv, kHelp)) return 0;
+  cli::Args args(argv);
+  coordinator::CoordinatorOptions options;
+  options.data_dir = args.Require("--data");
+  options.bind = args.Value("--bind", options.bind);
+  options.heartbeat_ms = static_cast<int>(args.Int("--heartbeat-ms", options.heartbeat_ms));
+  options.liveness = static_cast<int>(args.Int("--liveness", options.liveness));
+  options.lease_ms = static_cast<int>(args.Int("--lease-ms", options.lease_ms));
+  options.max_attempts = static_cast<int>(args.Int("--max-attempts", options.max_attempts));
+  options.backoff_ms = static_cast<int>(args.Int("--backoff-ms", options.backoff_ms));
+  args.Finish();
+  if (const std::string e = options.Check(); !e.empty()) throw cli::UsageError(e);
+
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  std::signal(SIGPIPE, SIG_IGN);
+  coordinator::Coordinator server(options);
+  std::printf("coordinator %s\n", server.endpoint().c_str());
+  std::fflush(stdout);
+  server.Run(g_stop);
+  std::fprintf(stderr, "matscan-coordinator: stopped\n");
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) { return matscan::cli::RunProgram("matscan-coordinator", Run, argc, argv); }

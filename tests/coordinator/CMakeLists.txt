@@ -1,0 +1,5 @@
+# The job system: the protocol clause by clause, uploads, restarts, against
+# the real matscan-coordinator on loopback.
+matscan_add_test(matscan_protocol_test SOURCES protocol_test.cc LIBS matscan_wire LABELS integration)
+target_compile_definitions(matscan_protocol_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
+add_dependencies(matscan_protocol_test matscan-coordinator)
