@@ -11,3 +11,9 @@ target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_st
 
 add_executable(matscan-coordinator main.cc)
 target_link_libraries(matscan-coordinator PRIVATE matscan_coordinator matscan_args)
+
+# The client side: uploading and submitting capture directories (the rig
+# agent, matscan submit).
+add_library(matscan_upload_client upload_client.cc)
+target_include_directories(matscan_upload_client PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_upload_client PUBLIC matscan_wire PRIVATE matscan_storage)

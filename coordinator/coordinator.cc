@@ -16,6 +16,7 @@
 #include "jobs.pb.h"
 #include "proto/message_io.h"
 #include "storage/blob_store.h"
+#include "storage/checksum.h"
 #include "storage/job_store.h"
 
 namespace matscan::coordinator {
@@ -270,11 +271,28 @@ struct Coordinator::Impl {
     if (Stored(sha, size)) {
       s->set_stored(true);
       s->set_received(size);
+    } else if (size == 0) {  // no chunk can carry it: the empty blob is stored on the query
+      if (sha != Sha256Hex("")) {
+        return ReplyError(peer, request_id, Error::BAD_CHECKSUM, "blob " + sha + ": not the SHA-256 of 0 bytes");
+      }
+      blobs->Put("");
+      store->RecordBlob(sha, 0);
+      s->set_stored(true);
     } else {
       uint64_t received = blobs->Received(sha);
       if (received > size) {  // a .part for another size: start again
         blobs->Discard(sha);
         received = 0;
+      } else if (received == size && size > 0) {
+        // Every byte arrived but the coordinator stopped before storing it.
+        if (blobs->Finish(sha, size)) {
+          store->RecordBlob(sha, size);
+          Count("blobs_stored");
+          s->set_stored(true);
+        } else {
+          Count("blobs_bad_checksum");
+          received = 0;
+        }
       }
       s->set_received(received);
     }

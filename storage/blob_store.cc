@@ -136,7 +136,10 @@ std::string BlobStore::Read(const std::string& sha256) const {
 }
 
 std::string BlobStore::ReadRange(const std::string& sha256, uint64_t offset, uint64_t length) const {
-  const std::string path = PathOf(sha256);
+  return ReadFileRange(PathOf(sha256), offset, length);
+}
+
+std::string BlobStore::ReadFileRange(const std::string& path, uint64_t offset, uint64_t length) {
   Fd f{::open(path.c_str(), O_RDONLY | O_CLOEXEC)};
   if (f.fd < 0) throw BlobError(path + ": cannot open (" + Errno() + ")");
   std::string out(length, '\0');

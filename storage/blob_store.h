@@ -44,6 +44,8 @@ class BlobStore {
   // The whole blob, or `length` bytes from `offset` (fewer at its end).
   std::string Read(const std::string& sha256) const;
   std::string ReadRange(const std::string& sha256, uint64_t offset, uint64_t length) const;
+  // `length` bytes of any file from `offset` (fewer at its end).
+  static std::string ReadFileRange(const std::string& path, uint64_t offset, uint64_t length);
 
   // Bytes of an upload received so far (0 when none is in progress).
   uint64_t Received(const std::string& sha256) const;

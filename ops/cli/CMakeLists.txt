@@ -4,9 +4,10 @@ add_library(matscan_args STATIC args.cc)
 target_include_directories(matscan_args PUBLIC ${PROJECT_SOURCE_DIR})
 
 add_library(matscan_cli STATIC database_path.cc reflectance_flags.cc cli_fit.cc cli_classify.cc cli_train.cc cli_demo.cc
-  cli_dataset.cc cli_segment.cc cli_cluster.cc segmentation_flags.cc cli_render.cc)
+  cli_dataset.cc cli_segment.cc cli_cluster.cc segmentation_flags.cc cli_render.cc
+  cli_submit.cc)
 target_include_directories(matscan_cli PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(matscan_cli PUBLIC matscan_args matscan_worker matscan_storage matscan_render)
+target_link_libraries(matscan_cli PUBLIC matscan_args matscan_worker matscan_storage matscan_render matscan_upload_client)
 
 add_executable(matscan main.cc)
 target_link_libraries(matscan PRIVATE matscan_cli)

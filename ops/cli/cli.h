@@ -31,5 +31,6 @@ int RunObservations(const std::vector<std::string>& args);
 int RunSegment(const std::vector<std::string>& args);
 int RunCluster(const std::vector<std::string>& args);
 int RunRender(const std::vector<std::string>& args);
+int RunSubmit(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

@@ -23,6 +23,7 @@ const std::vector<Command>& Commands() {
       {"segment", "segment an image stack into likely-same-material regions", RunSegment},
       {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
       {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
+      {"submit", "upload capture directories to a coordinator (a batch, one object each)", RunSubmit},
   };
   return commands;
 }

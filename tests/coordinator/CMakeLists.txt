@@ -3,3 +3,10 @@
 matscan_add_test(matscan_protocol_test SOURCES protocol_test.cc LIBS matscan_wire LABELS integration)
 target_compile_definitions(matscan_protocol_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
 add_dependencies(matscan_protocol_test matscan-coordinator)
+
+matscan_add_test(matscan_upload_test SOURCES upload_test.cc LIBS matscan_wire matscan_storage SQLite::SQLite3
+  LABELS integration)
+target_compile_definitions(matscan_upload_test PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_upload_test matscan-coordinator matscan)
