@@ -8,7 +8,7 @@ target_link_libraries(matscan_rig_agent
   PRIVATE matscan_storage PkgConfig::MODBUS PkgConfig::ZMQ)
 
 add_executable(matscan-rig-agent main.cc)
-target_link_libraries(matscan-rig-agent PRIVATE matscan_rig_agent matscan_args)
+target_link_libraries(matscan-rig-agent PRIVATE matscan_rig_agent matscan_args matscan_upload_client)
 
 # The simulated rig the agent is tested against.
 add_subdirectory(sim)

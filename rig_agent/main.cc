@@ -3,7 +3,9 @@
 
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
 
+#include "coordinator/upload_client.h"
 #include "ops/cli/args.h"
 #include "proto/message_io.h"
 #include "rig_agent/capture_session.h"
@@ -14,7 +16,8 @@ std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop.store(true); }
 
 const char kHelp[] =
-    "usage: matscan-rig-agent --rig HOST:PORT --camera ENDPOINT --plan F --object NAME --out DIR\n"
+    "usage: matscan-rig-agent --rig HOST:PORT --camera ENDPOINT --plan F --object NAME\n"
+    "                         (--out DIR | --coordinator ENDPOINT [--batch NAME] [--priority N])\n"
     "                         [--calibration F] [--spool DIR] [--restart] [--watchdog-ms N] [--json]\n\n"
     "Captures one object on a turntable rig: drives the controller over Modbus TCP\n"
     "(ARCHITECTURE.md, the rig controller contract) and triggers the camera endpoint\n"
@@ -24,13 +27,21 @@ const char kHelp[] =
     "with the same object and plan. The finished capture is written to --out (a new\n"
     "directory: capture.txtpb and the PNG frames), never a partial one. On a fault or\n"
     "emergency stop the lights and projector go off and the capture is marked aborted\n"
-    "with the device's reason; lights and projector are off on every exit.\n\n"
+    "with the device's reason; lights and projector are off on every exit.\n"
+    "With --coordinator the finished capture is uploaded from the spool\n"
+    "(proto/PROTOCOL.md section 8: chunked, resumable, verified) and its spool copy\n"
+    "is deleted only once the coordinator has acknowledged it (every byte fsynced and\n"
+    "recorded); a failed upload keeps it, and running the agent again uploads it.\n\n"
     "  --rig HOST:PORT      the controller (Modbus TCP, unit id 1)\n"
     "  --camera ENDPOINT    the camera, e.g. tcp://127.0.0.1:5555\n"
     "  --plan F             a matscan.CapturePlan (.txtpb): angles, lights, exposure, mode\n"
     "  --calibration F      a matscan.RigCalibration; else the plan needs none (no structured light)\n"
     "  --object NAME        the object's name (the spool entry's name)\n"
     "  --out DIR            where the finished capture goes (must not exist)\n"
+    "  --coordinator EP     upload the finished capture to this coordinator, e.g. tcp://127.0.0.1:5600\n"
+    "  --batch NAME         the batch it joins [default]\n"
+    "  --priority N         its priority (higher runs first) [0]\n"
+    "  --upload-timeout-ms N  give the upload up after this long without success [120000]\n"
     "  --spool DIR          the spool [./matscan-spool]\n"
     "  --restart            discard a spooled capture of this object and start again\n"
     "  --watchdog-ms N      the controller's watchdog during the capture [3000]\n"
@@ -51,7 +62,12 @@ int Run(const std::vector<std::string>& argv) {
   const std::string plan_path = args.Require("--plan");
   const std::optional<std::string> calibration_path = args.Value("--calibration");
   const std::string object = args.Require("--object");
-  const std::string out = args.Require("--out");
+  const std::optional<std::string> out = args.Value("--out");
+  const std::optional<std::string> coordinator = args.Value("--coordinator");
+  jobs::UploadOptions upload;
+  upload.batch = args.Value("--batch", upload.batch);
+  upload.priority = static_cast<int>(args.Int("--priority", 0));
+  upload.give_up_after = std::chrono::milliseconds(args.Int("--upload-timeout-ms", upload.give_up_after.count()));
   const std::string spool_root = args.Value("--spool", "matscan-spool");
   const bool restart = args.Flag("--restart");
   SessionOptions session;
@@ -60,6 +76,11 @@ int Run(const std::vector<std::string>& argv) {
   rig_options.response_timeout = std::chrono::milliseconds(args.Int("--timeout-ms", 500));
   const bool json = args.Flag("--json");
   args.Finish();
+  if (!out && !coordinator) throw cli::UsageError("--out or --coordinator is required");
+  if (coordinator) {
+    upload.endpoint = *coordinator;
+    if (const std::string e = upload.Check(); !e.empty()) throw cli::UsageError(e);
+  }
 
   const cli::HostPort rig_at = cli::ParseHostPort("--rig", rig_address, /*allow_zero=*/false);
   rig_options.host = rig_at.host;
@@ -82,7 +103,8 @@ int Run(const std::vector<std::string>& argv) {
 
   Spool spool(spool_root, header, restart);
   if (spool.start() == Spool::Start::kAlreadyComplete) {
-    std::fprintf(stderr, "matscan-rig-agent: %s is already complete in the spool; exporting it\n", object.c_str());
+    std::fprintf(stderr, "matscan-rig-agent: %s is already complete in the spool; %s it\n", object.c_str(),
+                 coordinator ? "uploading" : "exporting");
   } else {
     std::signal(SIGINT, OnSignal);
     std::signal(SIGTERM, OnSignal);
@@ -114,8 +136,26 @@ int Run(const std::vector<std::string>& argv) {
                   report.motion_seconds, report.settle_seconds, report.camera_seconds, 100 * report.overhead());
     }
   }
-  spool.Export(out);
-  std::printf("wrote %s\n", out.c_str());
+  if (out) {
+    spool.Export(*out);
+    std::printf("wrote %s\n", out->c_str());
+  }
+  if (coordinator) {
+    jobs::UploadReport r;
+    try {
+      r = jobs::UploadCapture(spool.dir(), upload);
+    } catch (const jobs::UploadError& e) {
+      throw cli::Failure(std::string("upload failed; the capture stays in ") + spool.dir() + " (run again to retry): " +
+                         e.what());
+    }
+    // Acknowledged: every byte is durable on the coordinator; the spool copy can go.
+    std::error_code ec;
+    std::filesystem::remove_all(spool.dir(), ec);
+    if (ec) throw cli::Failure(spool.dir() + ": uploaded, but cannot remove the spool copy (" + ec.message() + ")");
+    std::printf("uploaded %s: object %llu, capture %llu%s, %.1f MB sent; spool copy removed\n", object.c_str(),
+                static_cast<unsigned long long>(r.object_id), static_cast<unsigned long long>(r.capture_id),
+                r.duplicate ? " (duplicate)" : "", r.bytes_sent / 1e6);
+  }
   return 0;
 }
 

@@ -10,3 +10,13 @@ target_compile_definitions(matscan_upload_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_upload_test matscan-coordinator matscan)
+
+# The rig agent uploading to the coordinator (simulated rig, agent, coordinator).
+matscan_add_test(matscan_agent_upload_test SOURCES agent_upload_test.cc
+  LIBS matscan_wire matscan_proto PkgConfig::MODBUS LABELS integration)
+target_compile_definitions(matscan_agent_upload_test PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_RIG_SIM_PATH="$<TARGET_FILE:matscan-rig-sim>"
+  MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
+  MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(matscan_agent_upload_test matscan-coordinator matscan-rig-sim matscan-rig-agent)
