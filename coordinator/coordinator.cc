@@ -188,6 +188,7 @@ struct Coordinator::Impl {
     }
     store->WorkerSeen(w.worker_id, w.incarnation, w.host, w.slots);
     Count("workers_ready");
+    maybe_runnable = true;  // new credit
     workers[peer] = std::move(w);
   }
 
@@ -326,6 +327,25 @@ struct Coordinator::Impl {
       Count("blobs_stored");
     }
     ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
+  }
+
+  void OnFetch(const std::string& peer, const BlobFetch& f) {
+    if (!CheckBlobRequest(peer, f.request_id(), f.sha256(), 0)) return;
+    if (f.length() < 1 || f.length() > jobs::kMaxChunkBytes) {
+      return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "length must be in 1..1048576");
+    }
+    const std::optional<uint64_t> size = store->BlobSize(f.sha256());
+    if (!size) return ReplyError(peer, f.request_id(), Error::NOT_FOUND, "no blob " + f.sha256());
+    if (f.offset() > *size) return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "offset beyond the blob");
+    Envelope e;
+    BlobData* d = e.mutable_blob_data();
+    d->set_request_id(f.request_id());
+    d->set_sha256(f.sha256());
+    d->set_offset(f.offset());
+    d->set_size(*size);
+    d->set_data(blobs->ReadRange(f.sha256(), f.offset(), f.length()));
+    Count("bytes_served", d->data().size());
+    Queue(peer, std::move(e));
   }
 
   void OnSubmit(const std::string& peer, const Submit& s) {
@@ -502,6 +522,8 @@ struct Coordinator::Impl {
         return OnBlobQuery(peer, e.blob_query());
       case Envelope::kUploadChunk:
         return OnChunk(peer, e.upload_chunk());
+      case Envelope::kBlobFetch:
+        return OnFetch(peer, e.blob_fetch());
       case Envelope::kSubmit:
         return OnSubmit(peer, e.submit());
       case Envelope::kSubmitTasks:
@@ -526,6 +548,8 @@ struct Coordinator::Impl {
         return e.upload_chunk().request_id();
       case Envelope::kSubmit:
         return e.submit().request_id();
+      case Envelope::kBlobFetch:
+        return e.blob_fetch().request_id();
       case Envelope::kSubmitTasks:
         return e.submit_tasks().request_id();
       case Envelope::kStatus:
@@ -608,14 +632,15 @@ struct Coordinator::Impl {
     const auto now = Clock::now();
     if (!maybe_runnable && now < next_runnable_check) return;
     next_runnable_check = now + std::chrono::milliseconds(100);  // backoffs end without an event
-    maybe_runnable = false;
     const int64_t wall = WallMs();
-    bool claimed_any = true;
-    // Round robin, one task per worker with credit per round.
-    while (claimed_any) {
+    // Round robin, one task per worker with credit per round, until the
+    // credit or the runnable tasks run out.
+    for (bool claimed_any = true; claimed_any;) {
       claimed_any = false;
+      bool tried = false;
       for (auto& [peer, w] : workers) {
         if (w.Credit() <= 0) continue;
+        tried = true;
         std::optional<storage::ClaimedTask> t = store->ClaimTask(w.owner, wall, options.lease_ms, w.kinds);
         if (!t) continue;
         claimed_any = true;
@@ -630,6 +655,8 @@ struct Coordinator::Impl {
         Queue(peer, std::move(e));
         Count("tasks_assigned");
       }
+      // Workers with credit found nothing: wait for an event (or the recheck).
+      if (tried && !claimed_any) maybe_runnable = false;
     }
   }
 

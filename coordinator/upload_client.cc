@@ -10,6 +10,7 @@
 #include <zmq.hpp>
 
 #include "capture.pb.h"
+#include "coordinator/client_connection.h"
 #include "coordinator/wire.h"
 #include "proto/message_io.h"
 #include "storage/blob_store.h"
@@ -24,106 +25,19 @@ struct File {
   uint64_t size = 0;
 };
 
-// The connection: a DEALER replaced by a fresh one whenever a reply is late
-// (MDP's rule: never reuse a socket that may replay to a dead peer).
-class Connection {
- public:
-  Connection(const UploadOptions& o, UploadReport* report)
-      : options_(o), report_(report), deadline_(Clock::now() + o.give_up_after) {}
-
-  // Sends `request` until its reply (same request id) arrives.
-  Envelope Call(Envelope request, const std::function<void(Envelope&, uint64_t)>& set_id) {
-    for (int attempt = 0;; ++attempt) {
-      if (Clock::now() > deadline_) {
-        throw UploadError("coordinator " + options_.endpoint + ": no reply within " +
-                          std::to_string(options_.give_up_after.count()) + " ms");
-      }
-      if (!socket_) {
-        socket_ = std::make_unique<zmq::socket_t>(ConnectDealer(context_, options_.endpoint));
-      }
-      const uint64_t id = next_id_++;
-      set_id(request, id);
-      Send(*socket_, request);
-      const auto until = Clock::now() + options_.reply_timeout;
-      while (Clock::now() < until) {
-        Envelope reply;
-        Refusal refusal;
-        const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now());
-        if (!Receive(*socket_, left, &reply, &refusal)) break;
-        if (refusal != Refusal::kNone) continue;
-        if (reply.has_disconnect()) break;  // our session is over: a new socket
-        if (RequestIdOf(reply) == id) return reply;
-      }
-      socket_.reset();
-      ++report_->reconnects;
-      std::this_thread::sleep_for(std::chrono::milliseconds(std::min(1000, 100 << std::min(attempt, 3))));
-    }
-  }
-
- private:
-  static uint64_t RequestIdOf(const Envelope& e) {
-    if (e.has_blob_state()) return e.blob_state().request_id();
-    if (e.has_submit_ack()) return e.submit_ack().request_id();
-    if (e.has_error()) return e.error().request_id();
-    return 0;
-  }
-
-  const UploadOptions& options_;
-  UploadReport* report_;
-  Clock::time_point deadline_;
-  zmq::context_t context_{1};
-  std::unique_ptr<zmq::socket_t> socket_;
-  uint64_t next_id_ = 1;
-};
-
-[[noreturn]] void Refused(const Error& e, const std::string& what) {
-  throw UploadError(what + ": the coordinator refused it (" + Error::Code_Name(e.code()) + ": " + e.message() + ")");
-}
-
-void UploadFile(Connection& c, const File& f, const UploadOptions& o, UploadReport* report) {
-  Envelope query;
-  query.mutable_blob_query()->set_sha256(f.sha256);
-  query.mutable_blob_query()->set_size(f.size);
-  const auto set_query_id = [](Envelope& e, uint64_t id) { e.mutable_blob_query()->set_request_id(id); };
-  Envelope state = c.Call(query, set_query_id);
-  bool first = true;
-  for (int bad_checksums = 0;;) {
-    if (state.has_error()) {
-      if (state.error().code() == Error::BAD_CHECKSUM && ++bad_checksums < 3) {
-        state = c.Call(query, set_query_id);
-        continue;
-      }
-      Refused(state.error(), f.path);
-    }
-    if (!state.has_blob_state()) throw UploadError(f.path + ": unexpected reply " + state.DebugString());
-    const BlobState& s = state.blob_state();
-    if (s.stored()) {
-      if (first) ++report->files_already_stored;
-      return;
-    }
-    if (first) report->bytes_resumed += s.received();
-    first = false;
-    const uint64_t offset = s.received();
-    if (offset >= f.size) {  // everything arrived but it is not stored: ask again
-      state = c.Call(query, set_query_id);
-      continue;
-    }
-    const uint64_t length = std::min<uint64_t>(o.chunk_bytes, f.size - offset);
-    std::string data;
-    try {
-      data = storage::BlobStore::ReadFileRange(f.path, offset, length);
-    } catch (const storage::BlobError& e) {
-      throw UploadError(e.what());
-    }
-    if (data.size() != length) throw UploadError(f.path + ": changed while it was uploaded");
-    Envelope chunk;
-    UploadChunk* u = chunk.mutable_upload_chunk();
-    u->set_sha256(f.sha256);
-    u->set_size(f.size);
-    u->set_offset(offset);
-    u->set_data(std::move(data));
-    report->bytes_sent += length;
-    state = c.Call(chunk, [](Envelope& e, uint64_t id) { e.mutable_upload_chunk()->set_request_id(id); });
+void UploadFile(ClientConnection& c, const File& f, const UploadOptions& o, UploadReport* report) {
+  try {
+    const ClientConnection::BlobUpload u = c.UploadBlob(
+        f.sha256, f.size,
+        [&](uint64_t offset, uint64_t length) { return storage::BlobStore::ReadFileRange(f.path, offset, length); },
+        o.chunk_bytes, f.path);
+    if (u.already_stored) ++report->files_already_stored;
+    report->bytes_resumed += u.resumed;
+    report->bytes_sent += u.sent;
+  } catch (const ClientError& e) {
+    throw UploadError(e.what());
+  } catch (const storage::BlobError& e) {
+    throw UploadError(e.what());
   }
 }
 
@@ -176,7 +90,7 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
     files.push_back(std::move(f));
   }
   report.files = files.size();
-  Connection c(options, &report);
+  ClientConnection c(options.endpoint, options.reply_timeout, options.give_up_after);
   for (const File& f : files) UploadFile(c, f, options, &report);
 
   Envelope submit;
@@ -192,7 +106,12 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
     cf->set_size(f.size);
   }
   for (int missing_rounds = 0;; ++missing_rounds) {
-    Envelope reply = c.Call(submit, [](Envelope& e, uint64_t id) { e.mutable_submit()->set_request_id(id); });
+    Envelope reply;
+    try {
+      reply = c.Call(submit);
+    } catch (const ClientError& e) {
+      throw UploadError(e.what());
+    }
     if (reply.has_error()) {
       // A coordinator restored from before our uploads lost nothing it
       // acknowledged, but may lack what it never acknowledged: send again.
@@ -200,7 +119,8 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
         for (const File& f : files) UploadFile(c, f, options, &report);
         continue;
       }
-      Refused(reply.error(), dir);
+      throw UploadError(dir + ": the coordinator refused it (" + Error::Code_Name(reply.error().code()) + ": " +
+                        reply.error().message() + ")");
     }
     if (!reply.has_submit_ack()) throw UploadError(dir + ": unexpected reply " + reply.DebugString());
     const SubmitAck& ack = reply.submit_ack();
@@ -210,6 +130,7 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
     report.duplicate = ack.duplicate();
     break;
   }
+  report.reconnects = c.reconnects();
   report.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   return report;
 }

@@ -32,3 +32,9 @@ add_subdirectory(segmentation)
 # The worker library: everything a worker process runs.
 add_library(matscan_worker INTERFACE)
 target_link_libraries(matscan_worker INTERFACE matscan_reflectance matscan_geometry matscan_segmentation)
+
+# The task kinds, and the worker process that runs them for a coordinator
+# (service/: the one place under worker/ that speaks ZeroMQ; the algorithm
+# libraries above never do).
+add_subdirectory(tasks)
+add_subdirectory(service)

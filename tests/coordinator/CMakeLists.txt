@@ -20,3 +20,10 @@ target_compile_definitions(matscan_agent_upload_test PRIVATE
   MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
   MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(matscan_agent_upload_test matscan-coordinator matscan-rig-sim matscan-rig-agent)
+
+# matscan-worker against the coordinator.
+matscan_add_test(matscan_worker_test SOURCES worker_test.cc LIBS matscan_wire SQLite::SQLite3 LABELS integration)
+target_compile_definitions(matscan_worker_test PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>")
+add_dependencies(matscan_worker_test matscan-coordinator matscan-worker)

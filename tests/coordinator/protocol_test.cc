@@ -173,16 +173,20 @@ TEST_F(Protocol, ASilentWorkersTaskIsReissuedToAnother) {
   EXPECT_EQ(first->assign().attempt(), 1u);
   Peer other(coordinator_->endpoint());
   other.Send(ReadyMessage("other", 1, 1));
-  // The silent one never answers: it gets DISCONNECT, the other the task.
-  ASSERT_TRUE(silent.ReceiveUntil(IsDisconnect));
+  // The silent one never answers: it gets DISCONNECT, the other (which
+  // heartbeats all along) the task.
+  bool silent_dropped = false;
   std::optional<Envelope> second;
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
-  while (!second && std::chrono::steady_clock::now() < deadline) {
-    std::optional<Envelope> e = other.Receive(milliseconds(200));
+  while ((!silent_dropped || !second) && std::chrono::steady_clock::now() < deadline) {
+    std::optional<Envelope> s = silent.Receive(milliseconds(5));
+    if (s && s->has_disconnect()) silent_dropped = true;
+    std::optional<Envelope> e = other.Receive(milliseconds(5));
     if (e && e->has_assign()) second = e;
     other.Send(HeartbeatMessage());
   }
-  ASSERT_TRUE(second) << "the task was not re-issued";
+  ASSERT_TRUE(silent_dropped);
+  ASSERT_TRUE(second) << "the task was not re-issued: " << Status(client).DebugString();
   EXPECT_EQ(second->assign().task_id(), first->assign().task_id());
   EXPECT_EQ(second->assign().attempt(), 2u);
   // The dead worker's late result is ignored (its session is over).

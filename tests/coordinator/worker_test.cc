@@ -1,0 +1,180 @@
+// matscan-worker against matscan-coordinator (both real processes, loopback):
+// tasks run within credit, a killed or stopped worker's task is re-run
+// elsewhere with exactly one result stored, poison tasks end DEAD, SIGTERM
+// hands tasks back.
+
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sqlite3.h>
+
+#include "tests/child_process.h"
+#include "tests/coordinator/coordinator_process.h"
+
+namespace matscan::testing {
+namespace {
+
+using std::chrono::milliseconds;
+
+const std::vector<std::string> kFast = {"--heartbeat-ms", "100", "--liveness", "3", "--backoff-ms", "10"};
+
+int64_t Query(const std::string& db_path, const std::string& sql) {
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return -1;
+  sqlite3_busy_timeout(db, 5000);
+  sqlite3_stmt* s = nullptr;
+  int64_t n = -1;
+  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK && sqlite3_step(s) == SQLITE_ROW) {
+    n = sqlite3_column_int64(s, 0);
+  }
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+  return n;
+}
+
+class Workers : public ::testing::Test {
+ protected:
+  void SetUp() override { coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast); }
+  void TearDown() override {
+    workers_.clear();
+    if (coordinator_) EXPECT_EQ(coordinator_->Terminate(), 0);
+  }
+  std::string data() const { return dir_.path() + "/data"; }
+  std::string db() const { return data() + "/matscan.db"; }
+
+  Child& StartWorker(const std::string& id, int slots) {
+    ChildIo io;
+    io.stdout_path = io.stderr_path = dir_.path() + "/" + id + ".log";
+    workers_.push_back(std::make_unique<Child>(
+        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", coordinator_->endpoint(), "--id", id,
+                                 "--slots", std::to_string(slots), "--heartbeat-ms", "100", "--cache-dir",
+                                 dir_.path() + "/cache-" + id},
+        io));
+    return *workers_.back();
+  }
+
+  void Submit(int n, uint64_t sleep_ms, bool fail = false) {
+    Peer client(coordinator_->endpoint());
+    Envelope e;
+    SubmitTasks* s = e.mutable_submit_tasks();
+    s->set_request_id(1);
+    s->set_kind("noop");
+    NoopInput input;
+    input.set_sleep_ms(sleep_ms);
+    input.set_fail(fail);
+    for (int i = 0; i < n; ++i) s->add_inputs(input.SerializeAsString());
+    std::optional<Envelope> r = client.Request(e, 1);
+    ASSERT_TRUE(r && r->has_done());
+  }
+
+  StatusReply Status() {
+    Peer client(coordinator_->endpoint());
+    Envelope e;
+    e.mutable_status()->set_request_id(2);
+    std::optional<Envelope> r = client.Request(e, 2);
+    if (!r || !r->has_status_reply()) throw std::runtime_error("no status");
+    return r->status_reply();
+  }
+  static uint64_t Value(const google::protobuf::RepeatedPtrField<Counter>& c, const std::string& name) {
+    for (const Counter& x : c) {
+      if (x.name() == name) return x.value();
+    }
+    return 0;
+  }
+  // Polls STATUS until `done` holds (60 s at most).
+  bool WaitFor(const std::function<bool(const StatusReply&)>& done) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (done(Status())) return true;
+      std::this_thread::sleep_for(milliseconds(20));
+    }
+    return false;
+  }
+
+  TempDir dir_;
+  std::unique_ptr<CoordinatorProcess> coordinator_;
+  std::vector<std::unique_ptr<Child>> workers_;
+};
+
+TEST_F(Workers, TwoWorkersRunEveryTaskOnce) {
+  Submit(300, 0);
+  StartWorker("a", 2);
+  StartWorker("b", 2);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 300; }));
+  const StatusReply s = Status();
+  EXPECT_EQ(Value(s.counters(), "results_accepted"), 300u);
+  EXPECT_EQ(Value(s.counters(), "tasks_assigned"), 300u);
+  EXPECT_EQ(s.workers(), 2u);
+  EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE state = 'DONE' AND attempt = 1"), 300);
+  EXPECT_EQ(Query(db(), "SELECT count(DISTINCT lease_owner) FROM tasks"), 0) << "DONE tasks keep no lease";
+}
+
+// A SIGKILLed worker's task runs again elsewhere; exactly one result is stored.
+TEST_F(Workers, KilledWorkersTaskIsRerunElsewhere) {
+  Submit(1, 1500);
+  Child& a = StartWorker("a", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
+  a.Kill();
+  StartWorker("b", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 1; }));
+  EXPECT_EQ(Value(Status().counters(), "results_accepted"), 1u);
+  EXPECT_EQ(Query(db(), "SELECT attempt FROM tasks"), 2);
+  EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE output IS NOT NULL"), 1);
+}
+
+// A worker stopped past liveness loses its task; its late result after
+// SIGCONT is ignored and the task keeps the other worker's one result.
+TEST_F(Workers, StoppedWorkersLateResultIsIgnored) {
+  Submit(1, 1500);
+  Child& a = StartWorker("a", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
+  a.Signal(SIGSTOP);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.counters(), "workers_lost") == 1; }));
+  StartWorker("b", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 1; }));
+  a.Signal(SIGCONT);
+  // A reconnects (new session) once it has seen the DISCONNECT or its silence.
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return s.workers() == 2; }));
+  const StatusReply s = Status();
+  EXPECT_EQ(Value(s.counters(), "results_accepted"), 1u);
+  EXPECT_EQ(Query(db(), "SELECT attempt FROM tasks"), 2);
+}
+
+// A poison task ends DEAD after --max-attempts (3) with its error.
+TEST_F(Workers, PoisonTaskEndsDead) {
+  Submit(1, 0, /*fail=*/true);
+  Submit(5, 0);
+  StartWorker("a", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) {
+    return Value(s.tasks_by_state(), "DEAD") == 1 && Value(s.tasks_by_state(), "DONE") == 5;
+  }));
+  EXPECT_EQ(Query(db(), "SELECT attempt FROM tasks WHERE state = 'DEAD'"), 3);
+  EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE state = 'DEAD' AND last_error LIKE '%failing as asked%'"), 1);
+}
+
+// SIGTERM hands the running task back: another worker runs it.
+TEST_F(Workers, SigtermHandsTheTaskBack) {
+  Submit(1, 1000);
+  Child& a = StartWorker("a", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
+  EXPECT_EQ(a.Terminate(std::chrono::seconds(10)), 0);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.counters(), "workers_disconnected") == 1; }));
+  StartWorker("b", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 1; }));
+  EXPECT_EQ(Query(db(), "SELECT attempt FROM tasks"), 2);
+}
+
+// Workers ride out a coordinator restart: leases of running tasks are kept
+// (adopted), nothing DONE runs again.
+TEST_F(Workers, CoordinatorRestartKeepsRunningTasks) {
+  Submit(4, 800);
+  StartWorker("a", 2);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 2; }));
+  const std::string endpoint = coordinator_->endpoint();
+  ASSERT_EQ(coordinator_->Terminate(), 0);
+  coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast, endpoint);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 4; }));
+  EXPECT_EQ(Query(db(), "SELECT max(attempt) FROM tasks"), 1) << "a task ran twice";
+}
+
+}  // namespace
+}  // namespace matscan::testing

@@ -1,0 +1,358 @@
+#include "worker/service/worker_service.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <random>
+#include <thread>
+#include <vector>
+#include <zmq.hpp>
+
+#include "coordinator/client_connection.h"
+#include "coordinator/wire.h"
+#include "storage/blob_store.h"
+#include "storage/checksum.h"
+#include "worker/tasks/tasks.h"
+
+namespace matscan::service {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+// Verified blobs by SHA-256, trimmed oldest-first beyond its size. A task
+// hard-links what it uses, so trimming never pulls a file from under it.
+class BlobCache {
+ public:
+  BlobCache(std::string dir, uint64_t max_bytes) : dir_(std::move(dir)), max_bytes_(max_bytes) {
+    fs::create_directories(dir_ + "/blobs");
+    fs::create_directories(dir_ + "/tmp");
+  }
+  const std::string& dir() const { return dir_; }
+
+  std::string Path(const std::string& sha, jobs::ClientConnection& c, std::atomic<uint64_t>* fetched) {
+    if (!storage::IsSha256Hex(sha)) throw std::runtime_error("'" + sha + "' is not a SHA-256");
+    const std::string path = dir_ + "/blobs/" + sha;
+    if (fs::exists(path)) {
+      std::error_code ec;
+      fs::last_write_time(path, fs::file_time_type::clock::now(), ec);  // most recently used
+      return path;
+    }
+    const std::string tmp = dir_ + "/tmp/" + sha + "." + std::to_string(next_tmp_++);
+    {
+      FILE* f = std::fopen(tmp.c_str(), "wb");
+      if (!f) throw std::runtime_error(tmp + ": cannot create");
+      uint64_t size = 0, offset = 0;
+      do {
+        const std::string data = c.Fetch(sha, offset, static_cast<uint32_t>(jobs::kMaxChunkBytes), &size);
+        if (data.empty() && offset < size) {
+          std::fclose(f);
+          throw std::runtime_error("blob " + sha + ": empty reply at offset " + std::to_string(offset));
+        }
+        if (std::fwrite(data.data(), 1, data.size(), f) != data.size()) {
+          std::fclose(f);
+          throw std::runtime_error(tmp + ": write failed");
+        }
+        offset += data.size();
+        *fetched += data.size();
+      } while (offset < size);
+      std::fclose(f);
+    }
+    if (storage::Sha256OfFile(tmp) != sha) {
+      fs::remove(tmp);
+      throw std::runtime_error("blob " + sha + ": the bytes fetched do not hash to it");
+    }
+    fs::rename(tmp, path);
+    Trim();
+    return path;
+  }
+
+ private:
+  void Trim() {
+    std::lock_guard<std::mutex> lock(mu_);
+    std::vector<std::pair<fs::file_time_type, fs::path>> files;
+    uint64_t total = 0;
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(dir_ + "/blobs", ec)) {
+      const uint64_t size = e.file_size(ec);
+      total += size;
+      files.emplace_back(e.last_write_time(ec), e.path());
+    }
+    if (total <= max_bytes_) return;
+    std::sort(files.begin(), files.end());
+    for (const auto& [time, path] : files) {
+      if (total <= max_bytes_) break;
+      const uint64_t size = fs::file_size(path, ec);
+      if (fs::remove(path, ec)) total -= size;
+    }
+  }
+
+  std::string dir_;
+  uint64_t max_bytes_;
+  std::mutex mu_;
+  std::atomic<uint64_t> next_tmp_{0};
+};
+
+class Access final : public tasks::BlobAccess {
+ public:
+  Access(BlobCache& cache, const std::string& endpoint, std::atomic<uint64_t>* fetched)
+      : cache_(cache), endpoint_(endpoint), fetched_(fetched) {}
+  std::string Path(const std::string& sha) override { return cache_.Path(sha, Conn(), fetched_); }
+  std::string Put(const std::string& bytes) override {
+    const std::string sha = Sha256Hex(bytes);
+    Conn().UploadBlob(
+        sha, bytes.size(), [&](uint64_t offset, uint64_t length) { return bytes.substr(offset, length); },
+        jobs::kMaxChunkBytes, "output blob " + sha);
+    return sha;
+  }
+
+ private:
+  // Opened on first use: a task that needs no blob (noop) costs no connection.
+  jobs::ClientConnection& Conn() {
+    if (!conn_) conn_ = std::make_unique<jobs::ClientConnection>(endpoint_, std::chrono::seconds(5), std::chrono::seconds(60));
+    return *conn_;
+  }
+  BlobCache& cache_;
+  std::string endpoint_;
+  std::unique_ptr<jobs::ClientConnection> conn_;
+  std::atomic<uint64_t>* fetched_;
+};
+
+struct Finished {
+  uint64_t task = 0;
+  uint32_t attempt = 0;
+  tasks::TaskOutcome outcome;
+};
+
+struct Running {
+  uint32_t attempt = 0;
+  uint32_t lease_ms = 0;
+  Clock::time_point started, last_renewal;
+  std::thread thread;
+  bool finished = false;
+};
+
+std::string DefaultId() {
+  char host[256] = "";
+  ::gethostname(host, sizeof host - 1);
+  return std::string(host) + ":" + std::to_string(::getpid());
+}
+
+}  // namespace
+
+std::string WorkerOptions::Check() const {
+  if (endpoint.empty()) return "endpoint is empty";
+  if (slots < 1 || slots > 1024) return "slots must be in 1..1024";
+  if (cache_bytes < (1u << 20)) return "cache must be at least 1 MB";
+  if (heartbeat_ms < 10) return "heartbeat_ms must be >= 10";
+  if (liveness < 1) return "liveness must be >= 1";
+  if (reconnect_min_ms < 1 || reconnect_max_ms < reconnect_min_ms) return "reconnect_min_ms must be in 1..reconnect_max_ms";
+  if (time_limit_s < 1) return "time_limit_s must be >= 1";
+  return "";
+}
+
+WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop) {
+  WorkerOptions options = given;
+  if (const std::string e = options.Check(); !e.empty()) throw std::invalid_argument("worker options: " + e);
+  if (options.worker_id.empty()) options.worker_id = DefaultId();
+  if (options.cache_dir.empty()) options.cache_dir = "/tmp/matscan-worker-" + std::to_string(::getpid());
+  // What task threads share with this loop; kept alive by them, so a thread
+  // still running after its task was handed back never touches freed state.
+  struct Shared {
+    Shared(const WorkerOptions& o) : options(o), cache(o.cache_dir, o.cache_bytes) {}
+    WorkerOptions options;
+    BlobCache cache;
+    std::atomic<uint64_t> fetched{0};
+    std::mutex mu;
+    std::deque<Finished> finished;  // guarded by mu
+    int wake[2] = {-1, -1};         // a task thread's byte wakes the loop's poll
+  };
+  const auto shared = std::make_shared<Shared>(options);
+  BlobCache& cache = shared->cache;
+  if (::pipe2(shared->wake, O_CLOEXEC | O_NONBLOCK) != 0) throw std::runtime_error("pipe failed");
+  std::random_device seed;
+  std::mt19937_64 rng((static_cast<uint64_t>(seed()) << 32) ^ seed() ^
+                      static_cast<uint64_t>(Clock::now().time_since_epoch().count()));
+  uint64_t incarnation = 0;
+  while (incarnation == 0) incarnation = rng();
+  char host[256] = "";
+  ::gethostname(host, sizeof host - 1);
+
+  WorkerStats stats;
+  std::map<uint64_t, Running> running;
+  std::vector<Finished> unsent;  // results waiting for a session
+  zmq::context_t context(1);
+  const auto heartbeat = std::chrono::milliseconds(options.heartbeat_ms);
+  const auto liveness = heartbeat * options.liveness;
+  int backoff_ms = options.reconnect_min_ms;
+  uint64_t scratch_seq = 0;
+
+  auto send = [&](zmq::socket_t& s, const Envelope& e, Clock::time_point* last_send) {
+    jobs::Send(s, e);
+    *last_send = Clock::now();
+  };
+
+  while (!stop.load()) {
+    zmq::socket_t socket = jobs::ConnectDealer(context, options.endpoint);
+    ++stats.sessions;
+    Clock::time_point last_recv = Clock::now(), last_send = Clock::now();
+    {
+      Envelope ready;
+      Ready* r = ready.mutable_ready();
+      r->set_worker_id(options.worker_id);
+      r->set_incarnation(incarnation);
+      r->set_slots(static_cast<uint32_t>(options.slots));
+      r->set_host(host);
+      for (const std::string& k : tasks::Kinds()) r->add_kinds(k);
+      for (const auto& [task, run] : running) {
+        TaskRef* ref = r->add_running();
+        ref->set_task_id(task);
+        ref->set_attempt(run.attempt);
+      }
+      send(socket, ready, &last_send);
+    }
+    bool heard = false;
+    bool session = true;
+    while (session) {
+      if (stop.load()) {
+        Envelope bye;
+        bye.mutable_disconnect()->set_reason(running.empty() ? "worker stopping"
+                                                             : "worker stopping: handing its tasks back");
+        send(socket, bye, &last_send);
+        // linger 0 would drop it: give the DISCONNECT a moment to leave.
+        socket.set(zmq::sockopt::linger, 500);
+        for (auto& [task, run] : running) {
+          if (run.thread.joinable()) run.thread.detach();
+        }
+        stats.bytes_fetched = shared->fetched.load();
+        return stats;
+      }
+      zmq::pollitem_t items[2] = {{static_cast<void*>(socket), 0, ZMQ_POLLIN, 0},
+                                  {nullptr, shared->wake[0], ZMQ_POLLIN, 0}};
+      try {
+        zmq::poll(items, 2, std::chrono::milliseconds(50));
+      } catch (const zmq::error_t& e) {
+        if (e.num() != EINTR) throw;
+      }
+      if (items[1].revents & ZMQ_POLLIN) {
+        char drain[256];
+        while (::read(shared->wake[0], drain, sizeof drain) > 0) {
+        }
+      }
+      while (session) {
+        Envelope e;
+        jobs::Refusal refusal;
+        if (!jobs::Receive(socket, std::chrono::milliseconds(0), &e, &refusal)) break;
+        last_recv = Clock::now();
+        heard = true;
+        if (refusal != jobs::Refusal::kNone) continue;
+        if (e.has_disconnect()) {
+          std::fprintf(stderr, "matscan-worker: the coordinator ended the session (%s)\n",
+                       e.disconnect().reason().c_str());
+          session = false;
+        } else if (e.has_assign()) {
+          const Assign& a = e.assign();
+          if (running.count(a.task_id())) continue;  // already ours (adopted after a restart)
+          if (static_cast<int>(running.size()) >= options.slots) {
+            Finished f{a.task_id(), a.attempt(), {}};
+            f.outcome.error = "worker had no free slot (credit violated)";
+            unsent.push_back(std::move(f));
+            continue;
+          }
+          Running& run = running[a.task_id()];
+          run.attempt = a.attempt();
+          run.lease_ms = a.lease_ms();
+          run.started = run.last_renewal = Clock::now();
+          const std::string scratch = cache.dir() + "/scratch-" + std::to_string(scratch_seq++);
+          run.thread = std::thread([shared, task = a.task_id(), attempt = a.attempt(), kind = a.kind(),
+                                    input = a.input(), scratch] {
+            Finished f{task, attempt, {}};
+            std::error_code ec;
+            fs::remove_all(scratch, ec);
+            fs::create_directories(scratch, ec);
+            try {
+              Access access(shared->cache, shared->options.endpoint, &shared->fetched);
+              f.outcome = tasks::RunTask(kind, input, access, scratch);
+            } catch (const std::exception& ex) {
+              f.outcome.ok = false;
+              f.outcome.error = ex.what();
+            }
+            fs::remove_all(scratch, ec);
+            std::lock_guard<std::mutex> lock(shared->mu);
+            shared->finished.push_back(std::move(f));
+            const char byte = 1;
+            (void)!::write(shared->wake[1], &byte, 1);
+          });
+        }
+      }
+      if (heard) backoff_ms = options.reconnect_min_ms;
+      {
+        std::lock_guard<std::mutex> lock(shared->mu);
+        while (!shared->finished.empty()) {
+          unsent.push_back(std::move(shared->finished.front()));
+          shared->finished.pop_front();
+        }
+      }
+      for (Finished& f : unsent) {
+        auto it = running.find(f.task);
+        if (it != running.end() && it->second.attempt == f.attempt) {
+          if (it->second.thread.joinable()) it->second.thread.join();
+          running.erase(it);
+        }
+        Envelope r;
+        Result* result = r.mutable_result();
+        result->set_task_id(f.task);
+        result->set_attempt(f.attempt);
+        result->set_ok(f.outcome.ok);
+        result->set_output(f.outcome.output);
+        result->set_error(f.outcome.error);
+        result->set_retryable(f.outcome.retryable);
+        send(socket, r, &last_send);
+        ++stats.tasks_run;
+        if (!f.outcome.ok) ++stats.tasks_failed;
+      }
+      unsent.clear();
+      const auto now = Clock::now();
+      for (auto& [task, run] : running) {
+        const auto renew_every = std::chrono::milliseconds(std::max<uint32_t>(run.lease_ms / 3, 1));
+        if (now - run.last_renewal >= renew_every && now - run.started < std::chrono::seconds(options.time_limit_s)) {
+          Envelope p;
+          p.mutable_progress()->set_task_id(task);
+          p.mutable_progress()->set_attempt(run.attempt);
+          send(socket, p, &last_send);
+          run.last_renewal = now;
+        }
+      }
+      if (now - last_send >= heartbeat) {
+        Envelope h;
+        h.mutable_heartbeat();
+        send(socket, h, &last_send);
+      }
+      if (session && now - last_recv > liveness) {
+        std::fprintf(stderr, "matscan-worker: no message from %s for %lld ms; reconnecting\n",
+                     options.endpoint.c_str(), static_cast<long long>(liveness.count()));
+        session = false;
+      }
+    }
+    // Backoff with jitter before the next session (MDP: a new socket each time).
+    const int jittered = backoff_ms / 2 + static_cast<int>(rng() % static_cast<uint64_t>(backoff_ms / 2 + 1));
+    const auto until = Clock::now() + std::chrono::milliseconds(jittered);
+    while (!stop.load() && Clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    backoff_ms = std::min(backoff_ms * 2, options.reconnect_max_ms);
+  }
+  for (auto& [task, run] : running) {
+    if (run.thread.joinable()) run.thread.detach();
+  }
+  stats.bytes_fetched = shared->fetched.load();
+  return stats;
+}
+
+}  // namespace matscan::service
