@@ -11,15 +11,18 @@ target_compile_definitions(matscan_upload_test PRIVATE
   MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_upload_test matscan-coordinator matscan)
 
-# The rig agent uploading to the coordinator (simulated rig, agent, coordinator).
+# The rig agent uploading to the coordinator (simulated rig, agent, coordinator),
+# and a capture through the whole job system to its Dataset (plus a worker).
 matscan_add_test(matscan_agent_upload_test SOURCES agent_upload_test.cc
-  LIBS matscan_wire matscan_proto PkgConfig::MODBUS LABELS integration)
+  LIBS matscan_wire matscan_proto PkgConfig::MODBUS SQLite::SQLite3 LABELS integration)
 target_compile_definitions(matscan_agent_upload_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>"
   MATSCAN_RIG_SIM_PATH="$<TARGET_FILE:matscan-rig-sim>"
   MATSCAN_RIG_AGENT_PATH="$<TARGET_FILE:matscan-rig-agent>"
   MATSCAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(matscan_agent_upload_test matscan-coordinator matscan-rig-sim matscan-rig-agent)
+add_dependencies(matscan_agent_upload_test matscan-coordinator matscan-rig-sim matscan-rig-agent matscan-worker matscan)
 
 # matscan-worker against the coordinator.
 matscan_add_test(matscan_worker_test SOURCES worker_test.cc LIBS matscan_wire SQLite::SQLite3 LABELS integration)

@@ -6,7 +6,11 @@
 
 #include <fstream>
 
+#include <sqlite3.h>
+
 #include "capture.pb.h"
+#include "dataset.pb.h"
+#include "tests/child_process.h"
 #include "proto/message_io.h"
 #include "tests/coordinator/coordinator_process.h"
 #include "tests/rig_sim/sim_process.h"
@@ -63,6 +67,80 @@ TEST(AgentUpload, SpoolCopyIsDeletedOnlyAfterTheAcknowledgement) {
   ASSERT_EQ(r->status_reply().tasks_size(), 1);
   EXPECT_EQ(r->status_reply().tasks(0).kind(), "geometry");
   EXPECT_EQ(coordinator.Terminate(), 0);
+}
+
+// The whole path of a capture through the job system: the rig agent captures
+// on the simulated rig and uploads, the coordinator plans the geometry task,
+// a worker fetches the frames into its cache, builds the Dataset and stores
+// it; it is the Dataset `matscan dataset` builds from the same capture.
+TEST(Pipeline, GeometryTaskOnAWorkerMatchesMatscanDataset) {
+  TempDir dir;
+  SimProcess sim({"--scene", std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/orange.txtpb", "--size",
+                  "128x96", "--time-scale", "0.02", "--write-calibration", dir.path() + "/cal.txtpb"});
+  CoordinatorProcess coordinator(dir.path() + "/data", {"--heartbeat-ms", "100"});
+  std::ofstream(dir.path() + "/plan.txtpb") << "lights { light: 2 level: 1000 }\n";
+  const std::string log = dir.path() + "/agent.log";
+  ASSERT_EQ(RunToExit({MATSCAN_RIG_AGENT_PATH, "--rig", sim.modbus_host() + ":" + std::to_string(sim.modbus_port()),
+                       "--camera", sim.camera(), "--plan", dir.path() + "/plan.txtpb", "--calibration",
+                       dir.path() + "/cal.txtpb", "--object", "orange", "--spool", dir.path() + "/spool", "--out",
+                       dir.path() + "/capture", "--coordinator", coordinator.endpoint()},
+                      log),
+            0)
+      << ReadFileToString(log);
+  ChildIo io;
+  io.stdout_path = io.stderr_path = dir.path() + "/worker.log";
+  Child worker({MATSCAN_WORKER_PATH, "--coordinator", coordinator.endpoint(), "--heartbeat-ms", "100", "--cache-dir",
+                dir.path() + "/cache", "--cache-mb", "64"},
+               io);
+  Peer client(coordinator.endpoint());
+  std::optional<StatusReply> status;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  uint64_t request = 1;
+  while (std::chrono::steady_clock::now() < deadline) {
+    Envelope e;
+    e.mutable_status()->set_request_id(request);
+    e.mutable_status()->set_object_id(1);
+    std::optional<Envelope> r = client.Request(e, request++);
+    ASSERT_TRUE(r && r->has_status_reply());
+    if (r->status_reply().object_state() != "ACTIVE") {
+      status = r->status_reply();
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(status) << "the geometry task did not finish: " << ReadFileToString(dir.path() + "/worker.log");
+  ASSERT_EQ(status->object_state(), "DONE") << status->DebugString() << ReadFileToString(dir.path() + "/worker.log");
+  ASSERT_EQ(status->tasks_size(), 1);
+  EXPECT_EQ(status->tasks(0).attempt(), 1u);
+  EXPECT_EQ(worker.Terminate(std::chrono::seconds(10)), 0);
+  EXPECT_EQ(coordinator.Terminate(), 0);
+
+  // The task's output names the Dataset blob; compare it with a local build.
+  const std::string db = dir.path() + "/data/matscan.db";
+  sqlite3* handle = nullptr;
+  ASSERT_EQ(sqlite3_open_v2(db.c_str(), &handle, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
+  sqlite3_stmt* s = nullptr;
+  ASSERT_EQ(sqlite3_prepare_v2(handle, "SELECT output FROM tasks WHERE kind = 'geometry'", -1, &s, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_step(s), SQLITE_ROW);
+  GeometryOutput out;
+  ASSERT_TRUE(out.ParseFromArray(sqlite3_column_blob(s, 0), sqlite3_column_bytes(s, 0)));
+  sqlite3_finalize(s);
+  sqlite3_close(handle);
+  const std::string sha = out.dataset_sha256();
+  Dataset distributed;
+  ASSERT_TRUE(distributed.ParseFromString(ReadFileToString(dir.path() + "/data/blobs/" + sha.substr(0, 2) + "/" + sha)));
+  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "dataset", "--capture", dir.path() + "/capture", "--out",
+                       dir.path() + "/local.pb"},
+                      log),
+            0)
+      << ReadFileToString(log);
+  Dataset local;
+  ReadMessage(dir.path() + "/local.pb", &local);
+  EXPECT_GT(out.points(), 1000u);
+  EXPECT_EQ(out.views(), 8u);
+  EXPECT_EQ(distributed.points_size(), local.points_size());
+  EXPECT_EQ(distributed.views_size(), local.views_size());
+  EXPECT_EQ(distributed.SerializeAsString(), local.SerializeAsString()) << "the distributed Dataset differs";
 }
 
 }  // namespace
