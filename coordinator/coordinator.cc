@@ -686,6 +686,7 @@ struct Coordinator::Impl {
   }
 
   void Turn() {
+    Count("turns");
     store->Begin();
     try {
       for (int i = 0; i < options.max_messages_per_turn; ++i) {

@@ -13,7 +13,7 @@ std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop.store(true); }
 
 const char kHelp[] =
-    "usage: matscan-worker --coordinator ENDPOINT [--slots N] [--cache-mb M] [--cache-dir DIR]\n"
+    "usage: matscan-worker --coordinator ENDPOINT [--slots N] [--prefetch N] [--cache-mb M] [--cache-dir DIR]\n"
     "                      [--id NAME] [--heartbeat-ms N] [--liveness N] [--time-limit-s N]\n\n"
     "Runs tasks for a matscan-coordinator (proto/PROTOCOL.md): up to --slots at once,\n"
     "one thread each. Stateless: inputs are fetched by SHA-256 over the same\n"
@@ -23,7 +23,8 @@ const char kHelp[] =
     "their leases. SIGTERM/SIGINT hand the running tasks back (the coordinator\n"
     "re-issues them) and exit. Task kinds: noop, geometry.\n\n"
     "  --coordinator EP   the coordinator, e.g. tcp://127.0.0.1:5600 (required)\n"
-    "  --slots N          tasks at once [1]\n"
+    "  --slots N          tasks run at once [1]\n"
+    "  --prefetch N       tasks held queued beyond those (credit = slots + prefetch) [0]\n"
     "  --cache-mb M       the blob cache's size [1024]\n"
     "  --cache-dir DIR    the blob cache [/tmp/matscan-worker-PID]\n"
     "  --id NAME          the worker's name [host:pid]\n"
@@ -40,6 +41,7 @@ int Run(const std::vector<std::string>& argv) {
   service::WorkerOptions o;
   o.endpoint = args.Require("--coordinator");
   o.slots = static_cast<int>(args.Int("--slots", o.slots));
+  o.prefetch = static_cast<int>(args.Int("--prefetch", o.prefetch));
   o.cache_bytes = static_cast<uint64_t>(args.Int("--cache-mb", 1024)) << 20;
   o.cache_dir = args.Value("--cache-dir", "");
   o.worker_id = args.Value("--id", "");

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <condition_variable>
 #include <cstdio>
 #include <deque>
 #include <filesystem>
@@ -38,7 +39,8 @@ class BlobCache {
   }
   const std::string& dir() const { return dir_; }
 
-  std::string Path(const std::string& sha, jobs::ClientConnection& c, std::atomic<uint64_t>* fetched) {
+  std::string Path(const std::string& sha, jobs::ClientConnection& c,
+                   std::atomic<uint64_t>* fetched) {
     if (!storage::IsSha256Hex(sha)) throw std::runtime_error("'" + sha + "' is not a SHA-256");
     const std::string path = dir_ + "/blobs/" + sha;
     if (fs::exists(path)) {
@@ -52,10 +54,12 @@ class BlobCache {
       if (!f) throw std::runtime_error(tmp + ": cannot create");
       uint64_t size = 0, offset = 0;
       do {
-        const std::string data = c.Fetch(sha, offset, static_cast<uint32_t>(jobs::kMaxChunkBytes), &size);
+        const std::string data =
+            c.Fetch(sha, offset, static_cast<uint32_t>(jobs::kMaxChunkBytes), &size);
         if (data.empty() && offset < size) {
           std::fclose(f);
-          throw std::runtime_error("blob " + sha + ": empty reply at offset " + std::to_string(offset));
+          throw std::runtime_error("blob " + sha + ": empty reply at offset " +
+                                   std::to_string(offset));
         }
         if (std::fwrite(data.data(), 1, data.size(), f) != data.size()) {
           std::fclose(f);
@@ -109,7 +113,8 @@ class Access final : public tasks::BlobAccess {
   std::string Put(const std::string& bytes) override {
     const std::string sha = Sha256Hex(bytes);
     Conn().UploadBlob(
-        sha, bytes.size(), [&](uint64_t offset, uint64_t length) { return bytes.substr(offset, length); },
+        sha, bytes.size(),
+        [&](uint64_t offset, uint64_t length) { return bytes.substr(offset, length); },
         jobs::kMaxChunkBytes, "output blob " + sha);
     return sha;
   }
@@ -117,7 +122,9 @@ class Access final : public tasks::BlobAccess {
  private:
   // Opened on first use: a task that needs no blob (noop) costs no connection.
   jobs::ClientConnection& Conn() {
-    if (!conn_) conn_ = std::make_unique<jobs::ClientConnection>(endpoint_, std::chrono::seconds(5), std::chrono::seconds(60));
+    if (!conn_)
+      conn_ = std::make_unique<jobs::ClientConnection>(endpoint_, std::chrono::seconds(5),
+                                                       std::chrono::seconds(60));
     return *conn_;
   }
   BlobCache& cache_;
@@ -132,12 +139,16 @@ struct Finished {
   tasks::TaskOutcome outcome;
 };
 
+struct Work {
+  uint64_t task = 0;
+  uint32_t attempt = 0;
+  std::string kind, input;
+};
+
 struct Running {
   uint32_t attempt = 0;
   uint32_t lease_ms = 0;
   Clock::time_point started, last_renewal;
-  std::thread thread;
-  bool finished = false;
 };
 
 std::string DefaultId() {
@@ -151,19 +162,23 @@ std::string DefaultId() {
 std::string WorkerOptions::Check() const {
   if (endpoint.empty()) return "endpoint is empty";
   if (slots < 1 || slots > 1024) return "slots must be in 1..1024";
+  if (prefetch < 0 || slots + prefetch > 1024) return "prefetch must be in 0..1024 - slots";
   if (cache_bytes < (1u << 20)) return "cache must be at least 1 MB";
   if (heartbeat_ms < 10) return "heartbeat_ms must be >= 10";
   if (liveness < 1) return "liveness must be >= 1";
-  if (reconnect_min_ms < 1 || reconnect_max_ms < reconnect_min_ms) return "reconnect_min_ms must be in 1..reconnect_max_ms";
+  if (reconnect_min_ms < 1 || reconnect_max_ms < reconnect_min_ms)
+    return "reconnect_min_ms must be in 1..reconnect_max_ms";
   if (time_limit_s < 1) return "time_limit_s must be >= 1";
   return "";
 }
 
 WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop) {
   WorkerOptions options = given;
-  if (const std::string e = options.Check(); !e.empty()) throw std::invalid_argument("worker options: " + e);
+  if (const std::string e = options.Check(); !e.empty())
+    throw std::invalid_argument("worker options: " + e);
   if (options.worker_id.empty()) options.worker_id = DefaultId();
-  if (options.cache_dir.empty()) options.cache_dir = "/tmp/matscan-worker-" + std::to_string(::getpid());
+  if (options.cache_dir.empty())
+    options.cache_dir = "/tmp/matscan-worker-" + std::to_string(::getpid());
   // What task threads share with this loop; kept alive by them, so a thread
   // still running after its task was handed back never touches freed state.
   struct Shared {
@@ -173,7 +188,9 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
     std::atomic<uint64_t> fetched{0};
     std::mutex mu;
     std::deque<Finished> finished;  // guarded by mu
-    int wake[2] = {-1, -1};         // a task thread's byte wakes the loop's poll
+    std::deque<Work> work;          // guarded by mu: assigned, not yet on a thread
+    std::condition_variable more_work;
+    int wake[2] = {-1, -1};  // a task thread's byte wakes the loop's poll
   };
   const auto shared = std::make_shared<Shared>(options);
   BlobCache& cache = shared->cache;
@@ -187,18 +204,49 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
   ::gethostname(host, sizeof host - 1);
 
   WorkerStats stats;
-  std::map<uint64_t, Running> running;
-  std::vector<Finished> unsent;  // results waiting for a session
+  std::map<uint64_t, Running> running;  // assigned to us: on a thread or queued
+  std::vector<Finished> unsent;         // results waiting for a session
   zmq::context_t context(1);
   const auto heartbeat = std::chrono::milliseconds(options.heartbeat_ms);
   const auto liveness = heartbeat * options.liveness;
   int backoff_ms = options.reconnect_min_ms;
-  uint64_t scratch_seq = 0;
 
   auto send = [&](zmq::socket_t& s, const Envelope& e, Clock::time_point* last_send) {
     jobs::Send(s, e);
     *last_send = Clock::now();
   };
+
+  // One thread per slot, each with its own connection for blobs; they take
+  // assigned tasks in order (what is beyond the slots waits: the prefetch).
+  for (int t = 0; t < options.slots; ++t) {
+    std::thread([shared, t] {
+      Access access(shared->cache, shared->options.endpoint, &shared->fetched);
+      for (uint64_t n = 0;; ++n) {
+        Work w;
+        {
+          std::unique_lock<std::mutex> lock(shared->mu);
+          shared->more_work.wait(lock, [&] { return !shared->work.empty(); });
+          w = std::move(shared->work.front());
+          shared->work.pop_front();
+        }
+        const std::string scratch =
+            shared->cache.dir() + "/scratch-" + std::to_string(t) + "-" + std::to_string(n);
+        Finished f{w.task, w.attempt, {}};
+        try {
+          f.outcome = tasks::RunTask(w.kind, w.input, access, scratch);
+        } catch (const std::exception& ex) {
+          f.outcome.ok = false;
+          f.outcome.error = ex.what();
+        }
+        std::error_code ec;
+        if (fs::exists(scratch, ec)) fs::remove_all(scratch, ec);
+        std::lock_guard<std::mutex> lock(shared->mu);
+        shared->finished.push_back(std::move(f));
+        const char byte = 1;
+        (void)!::write(shared->wake[1], &byte, 1);
+      }
+    }).detach();
+  }
 
   while (!stop.load()) {
     zmq::socket_t socket = jobs::ConnectDealer(context, options.endpoint);
@@ -209,7 +257,7 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
       Ready* r = ready.mutable_ready();
       r->set_worker_id(options.worker_id);
       r->set_incarnation(incarnation);
-      r->set_slots(static_cast<uint32_t>(options.slots));
+      r->set_slots(static_cast<uint32_t>(options.slots + options.prefetch));
       r->set_host(host);
       for (const std::string& k : tasks::Kinds()) r->add_kinds(k);
       for (const auto& [task, run] : running) {
@@ -224,14 +272,11 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
     while (session) {
       if (stop.load()) {
         Envelope bye;
-        bye.mutable_disconnect()->set_reason(running.empty() ? "worker stopping"
-                                                             : "worker stopping: handing its tasks back");
+        bye.mutable_disconnect()->set_reason(
+            running.empty() ? "worker stopping" : "worker stopping: handing its tasks back");
         send(socket, bye, &last_send);
         // linger 0 would drop it: give the DISCONNECT a moment to leave.
         socket.set(zmq::sockopt::linger, 500);
-        for (auto& [task, run] : running) {
-          if (run.thread.joinable()) run.thread.detach();
-        }
         stats.bytes_fetched = shared->fetched.load();
         return stats;
       }
@@ -261,7 +306,7 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
         } else if (e.has_assign()) {
           const Assign& a = e.assign();
           if (running.count(a.task_id())) continue;  // already ours (adopted after a restart)
-          if (static_cast<int>(running.size()) >= options.slots) {
+          if (static_cast<int>(running.size()) >= options.slots + options.prefetch) {
             Finished f{a.task_id(), a.attempt(), {}};
             f.outcome.error = "worker had no free slot (credit violated)";
             unsent.push_back(std::move(f));
@@ -271,26 +316,11 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
           run.attempt = a.attempt();
           run.lease_ms = a.lease_ms();
           run.started = run.last_renewal = Clock::now();
-          const std::string scratch = cache.dir() + "/scratch-" + std::to_string(scratch_seq++);
-          run.thread = std::thread([shared, task = a.task_id(), attempt = a.attempt(), kind = a.kind(),
-                                    input = a.input(), scratch] {
-            Finished f{task, attempt, {}};
-            std::error_code ec;
-            fs::remove_all(scratch, ec);
-            fs::create_directories(scratch, ec);
-            try {
-              Access access(shared->cache, shared->options.endpoint, &shared->fetched);
-              f.outcome = tasks::RunTask(kind, input, access, scratch);
-            } catch (const std::exception& ex) {
-              f.outcome.ok = false;
-              f.outcome.error = ex.what();
-            }
-            fs::remove_all(scratch, ec);
+          {
             std::lock_guard<std::mutex> lock(shared->mu);
-            shared->finished.push_back(std::move(f));
-            const char byte = 1;
-            (void)!::write(shared->wake[1], &byte, 1);
-          });
+            shared->work.push_back({a.task_id(), a.attempt(), a.kind(), a.input()});
+          }
+          shared->more_work.notify_one();
         }
       }
       if (heard) backoff_ms = options.reconnect_min_ms;
@@ -304,7 +334,6 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
       for (Finished& f : unsent) {
         auto it = running.find(f.task);
         if (it != running.end() && it->second.attempt == f.attempt) {
-          if (it->second.thread.joinable()) it->second.thread.join();
           running.erase(it);
         }
         Envelope r;
@@ -323,7 +352,8 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
       const auto now = Clock::now();
       for (auto& [task, run] : running) {
         const auto renew_every = std::chrono::milliseconds(std::max<uint32_t>(run.lease_ms / 3, 1));
-        if (now - run.last_renewal >= renew_every && now - run.started < std::chrono::seconds(options.time_limit_s)) {
+        if (now - run.last_renewal >= renew_every &&
+            now - run.started < std::chrono::seconds(options.time_limit_s)) {
           Envelope p;
           p.mutable_progress()->set_task_id(task);
           p.mutable_progress()->set_attempt(run.attempt);
@@ -343,13 +373,12 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
       }
     }
     // Backoff with jitter before the next session (MDP: a new socket each time).
-    const int jittered = backoff_ms / 2 + static_cast<int>(rng() % static_cast<uint64_t>(backoff_ms / 2 + 1));
+    const int jittered =
+        backoff_ms / 2 + static_cast<int>(rng() % static_cast<uint64_t>(backoff_ms / 2 + 1));
     const auto until = Clock::now() + std::chrono::milliseconds(jittered);
-    while (!stop.load() && Clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    while (!stop.load() && Clock::now() < until)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
     backoff_ms = std::min(backoff_ms * 2, options.reconnect_max_ms);
-  }
-  for (auto& [task, run] : running) {
-    if (run.thread.joinable()) run.thread.detach();
   }
   stats.bytes_fetched = shared->fetched.load();
   return stats;

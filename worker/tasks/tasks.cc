@@ -43,7 +43,7 @@ TaskOutcome Geometry(const std::string& input, BlobAccess& blobs, const std::str
   GeometryInput in;
   if (!in.ParseFromString(input)) return Fail("geometry: the input is not a GeometryInput", false);
   const std::string dir = scratch + "/capture";
-  if (::mkdir(dir.c_str(), 0755) != 0) return Fail(dir + ": cannot create", true);
+  if (::mkdir(scratch.c_str(), 0755) != 0 || ::mkdir(dir.c_str(), 0755) != 0) return Fail(dir + ": cannot create", true);
   auto place = [&](const std::string& sha, const std::string& name) {
     if (name.empty() || name.find('/') != std::string::npos || name == "." || name == "..") {
       throw std::invalid_argument("geometry: '" + name + "' is not a plain file name");

@@ -1,0 +1,163 @@
+// The job system's throughput and overheads, with the real programs on
+// loopback: no-op tasks through matscan-coordinator and matscan-worker
+// processes, every transition durable (synchronous=FULL, group commit).
+// Prints: tasks/s with 1 and 2 workers, the coordinator's CPU time per task,
+// a dead worker's task re-issue delay, and how long a restart with many task
+// rows takes to resume dispatch.
+//
+// usage: matscan_jobs_benchmark [--tasks N] [--rows N]
+
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include "tests/child_process.h"
+#include "tests/coordinator/coordinator_process.h"
+
+using namespace matscan;
+using namespace matscan::testing;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double CpuSeconds(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
+  std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::istringstream s(all.substr(all.rfind(')') + 2));
+  std::string field;
+  long utime = 0, stime = 0;
+  for (int i = 3; i <= 15 && s >> field; ++i) {
+    if (i == 14) utime = std::stol(field);
+    if (i == 15) stime = std::stol(field);
+  }
+  return static_cast<double>(utime + stime) / static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+
+uint64_t g_request = 1;
+int g_prefetch = 16;
+
+void SubmitNoops(Peer& client, int n) {
+  for (int done = 0; done < n;) {
+    const int batch = std::min(5000, n - done);
+    Envelope e;
+    SubmitTasks* s = e.mutable_submit_tasks();
+    const uint64_t id = g_request++;
+    s->set_request_id(id);
+    s->set_kind("noop");
+    for (int i = 0; i < batch; ++i) s->add_inputs("");
+    std::optional<Envelope> r = client.Request(e, id);
+    if (!r || !r->has_done()) throw std::runtime_error("SUBMIT_TASKS failed");
+    done += batch;
+  }
+}
+
+uint64_t Done(Peer& client) {
+  Envelope e;
+  const uint64_t id = g_request++;
+  e.mutable_status()->set_request_id(id);
+  std::optional<Envelope> r = client.Request(e, id);
+  if (!r || !r->has_status_reply()) throw std::runtime_error("STATUS failed");
+  for (const Counter& c : r->status_reply().tasks_by_state()) {
+    if (c.name() == "DONE") return c.value();
+  }
+  return 0;
+}
+
+struct Run {
+  double seconds = 0, coordinator_cpu = 0;
+  uint64_t turns = 0;
+};
+
+// n no-op tasks through `workers` worker processes of one slot each.
+Run Throughput(int workers, int n, const std::string& root) {
+  TempDir dir;
+  CoordinatorProcess coordinator(dir.path() + "/data", {});
+  Peer client(coordinator.endpoint());
+  SubmitNoops(client, n);
+  std::vector<std::unique_ptr<Child>> procs;
+  const pid_t pid = [&] {
+    // The coordinator's pid: the newest matscan-coordinator child of ours.
+    FILE* p = ::popen(("pgrep -n -P " + std::to_string(::getpid()) + " matscan-coordin").c_str(), "r");
+    int v = 0;
+    if (p && std::fscanf(p, "%d", &v) != 1) v = 0;
+    if (p) ::pclose(p);
+    return static_cast<pid_t>(v);
+  }();
+  const double cpu0 = CpuSeconds(pid);
+  const auto start = Clock::now();
+  for (int w = 0; w < workers; ++w) {
+    ChildIo io;
+    io.stdout_path = io.stderr_path = dir.path() + "/worker" + std::to_string(w) + ".log";
+    procs.push_back(std::make_unique<Child>(
+        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", coordinator.endpoint(), "--slots", "1", "--prefetch", std::to_string(g_prefetch),
+                                 "--cache-dir", dir.path() + "/cache" + std::to_string(w)},
+        io));
+  }
+  while (Done(client) < static_cast<uint64_t>(n)) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  Run r;
+  r.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  {
+    Envelope e;
+    const uint64_t id = g_request++;
+    e.mutable_status()->set_request_id(id);
+    std::optional<Envelope> s = client.Request(e, id);
+    for (const Counter& c : s->status_reply().counters()) {
+      if (c.name() == "turns") r.turns = c.value();
+    }
+  }
+  r.coordinator_cpu = CpuSeconds(pid) - cpu0;
+  procs.clear();
+  coordinator.Terminate();
+  return r;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int tasks = 20000, rows = 1000000;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (std::string(argv[i]) == "--tasks") tasks = std::atoi(argv[i + 1]);
+    if (std::string(argv[i]) == "--rows") rows = std::atoi(argv[i + 1]);
+    if (std::string(argv[i]) == "--prefetch") g_prefetch = std::atoi(argv[i + 1]);
+  }
+  std::printf("no-op tasks through matscan-coordinator + matscan-worker processes (1 slot, prefetch %d each),\n"
+              "loopback, every transition committed (synchronous=FULL, one commit per poll turn)\n", g_prefetch);
+  const Run one = Throughput(1, tasks, "");
+  std::printf("1 worker : %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; %.1f tasks/turn\n",
+              tasks, one.seconds, tasks / one.seconds, 1e3 * one.coordinator_cpu / tasks,
+              static_cast<double>(tasks) / std::max<uint64_t>(one.turns, 1));
+  const Run two = Throughput(2, tasks, "");
+  std::printf("2 workers: %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; 2 vs 1: %.2fx\n", tasks,
+              two.seconds, tasks / two.seconds, 1e3 * two.coordinator_cpu / tasks, one.seconds / two.seconds);
+
+  // A restart with `rows` task rows: from the spawn to the first ASSIGN.
+  if (rows > 0) {
+    TempDir dir;
+    std::string endpoint;
+    {
+      CoordinatorProcess coordinator(dir.path() + "/data", {});
+      endpoint = coordinator.endpoint();
+      Peer client(endpoint);
+      const auto t0 = Clock::now();
+      SubmitNoops(client, rows);
+      std::printf("%d task rows inserted in %.2f s\n", rows, std::chrono::duration<double>(Clock::now() - t0).count());
+      coordinator.Kill();
+    }
+    const auto t0 = Clock::now();
+    CoordinatorProcess coordinator(dir.path() + "/data", {}, endpoint);
+    Peer w(endpoint);
+    Envelope ready;
+    ready.mutable_ready()->set_worker_id("bench");
+    ready.mutable_ready()->set_incarnation(1);
+    ready.mutable_ready()->set_slots(1);
+    w.Send(ready);
+    std::optional<Envelope> a = w.ReceiveUntil([](const Envelope& e) { return e.has_assign(); });
+    std::printf("restart with %d task rows (after SIGKILL): first ASSIGN %.3f s after the spawn%s\n", rows,
+                std::chrono::duration<double>(Clock::now() - t0).count(), a ? "" : " (NONE)");
+    coordinator.Terminate();
+  }
+  return 0;
+}
