@@ -130,8 +130,11 @@ struct Coordinator::Impl {
     auto it = workers.find(peer);
     if (it == workers.end()) return;
     const int64_t now = WallMs();
+    // The worker failed, not the task: no backoff before it runs elsewhere.
+    storage::RetryPolicy at_once = policy;
+    at_once.backoff_ms = 0;
     for (const auto& [task, attempt] : it->second.in_flight) {
-      if (store->FailTask(task, attempt, "worker " + it->second.worker_id + " " + why, true, now, policy) !=
+      if (store->FailTask(task, attempt, "worker " + it->second.worker_id + " " + why, true, now, at_once) !=
           storage::AfterFailure::kStale) {
         Count("leases_lost");
       }
@@ -607,9 +610,11 @@ struct Coordinator::Impl {
     lost.clear();
     const int64_t wall = WallMs();
     if (!recovering.empty() && now >= recovery_deadline) {
+      storage::RetryPolicy at_once = policy;
+      at_once.backoff_ms = 0;
       for (const auto& [task, lease] : recovering) {
         if (store->FailTask(task, lease.attempt, "worker " + lease.owner + " did not return after a coordinator restart",
-                            true, wall, policy) != storage::AfterFailure::kStale) {
+                            true, wall, at_once) != storage::AfterFailure::kStale) {
           Count("leases_lost");
         }
       }

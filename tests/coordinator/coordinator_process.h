@@ -130,6 +130,8 @@ class Peer {
     switch (e.body_case()) {
       case Envelope::kBlobState:
         return e.blob_state().request_id();
+      case Envelope::kBlobData:
+        return e.blob_data().request_id();
       case Envelope::kSubmitAck:
         return e.submit_ack().request_id();
       case Envelope::kStatusReply:

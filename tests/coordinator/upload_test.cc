@@ -224,6 +224,44 @@ TEST_F(Upload, BadChecksumIsRefusedAndStartsAgain) {
   EXPECT_TRUE(Query(p, Sha256Hex(""), 0).stored());
 }
 
+// §8.6 A stored blob is fetched by ranges; an unknown one is NOT_FOUND.
+TEST_F(Upload, FetchReadsStoredBlobsByRange) {
+  CoordinatorProcess coordinator(data(), {});
+  Peer p(coordinator.endpoint());
+  const std::string bytes = RandomBytes(150000, 9);
+  const std::string sha = Sha256Hex(bytes);
+  UploadAll(p, bytes, 40000);
+  std::string fetched;
+  uint64_t size = 0;
+  do {
+    Envelope e;
+    const uint64_t id = g_id++;
+    e.mutable_blob_fetch()->set_request_id(id);
+    e.mutable_blob_fetch()->set_sha256(sha);
+    e.mutable_blob_fetch()->set_offset(fetched.size());
+    e.mutable_blob_fetch()->set_length(64000);
+    std::optional<Envelope> r = p.Request(e, id);
+    ASSERT_TRUE(r && r->has_blob_data()) << (r ? r->DebugString() : "nothing");
+    EXPECT_EQ(r->blob_data().offset(), fetched.size());
+    size = r->blob_data().size();
+    ASSERT_FALSE(r->blob_data().data().empty());
+    fetched += r->blob_data().data();
+  } while (fetched.size() < size);
+  EXPECT_EQ(fetched, bytes);
+  Envelope e;
+  e.mutable_blob_fetch()->set_request_id(5);
+  e.mutable_blob_fetch()->set_sha256(Sha256Hex("never stored"));
+  e.mutable_blob_fetch()->set_length(10);
+  std::optional<Envelope> r = p.Request(e, 5);
+  ASSERT_TRUE(r && r->has_error());
+  EXPECT_EQ(r->error().code(), Error::NOT_FOUND);
+  e.mutable_blob_fetch()->set_sha256(sha);
+  e.mutable_blob_fetch()->set_length(2 << 20);
+  r = p.Request(e, 5);
+  ASSERT_TRUE(r && r->has_error());
+  EXPECT_EQ(r->error().code(), Error::BAD_REQUEST);
+}
+
 // §8.2 Only a COMPLETE capture whose files match its manifest is taken.
 TEST_F(Upload, SubmitRefusesIncompleteOrInconsistentCaptures) {
   CoordinatorProcess coordinator(data(), {});

@@ -133,6 +133,36 @@ int main(int argc, char** argv) {
   std::printf("2 workers: %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; 2 vs 1: %.2fx\n", tasks,
               two.seconds, tasks / two.seconds, 1e3 * two.coordinator_cpu / tasks, one.seconds / two.seconds);
 
+  // A dead worker (silent from one moment: SIGKILL looks the same) with the
+  // default heartbeat (1 s) and liveness (3): its task's re-issue delay.
+  {
+    TempDir dir;
+    CoordinatorProcess coordinator(dir.path() + "/data", {});
+    Peer client(coordinator.endpoint());
+    SubmitNoops(client, 1);
+    Peer dead(coordinator.endpoint()), alive(coordinator.endpoint());
+    Envelope ready;
+    ready.mutable_ready()->set_incarnation(1);
+    ready.mutable_ready()->set_slots(1);
+    ready.mutable_ready()->set_worker_id("dead");
+    dead.Send(ready);
+    dead.ReceiveUntil([](const Envelope& e) { return e.has_assign(); });
+    const auto died = Clock::now();  // its last message was before this
+    ready.mutable_ready()->set_worker_id("alive");
+    alive.Send(ready);
+    Envelope heartbeat;
+    heartbeat.mutable_heartbeat();
+    double reissued = -1;
+    while (reissued < 0 && Clock::now() - died < std::chrono::seconds(30)) {
+      std::optional<Envelope> e = alive.Receive(std::chrono::milliseconds(100));
+      if (e && e->has_assign()) reissued = std::chrono::duration<double>(Clock::now() - died).count();
+      alive.Send(heartbeat);
+    }
+    std::printf("a dead worker's task re-issued %.2f s after its last message (heartbeat 1 s, liveness 3)\n",
+                reissued);
+    coordinator.Terminate();
+  }
+
   // A restart with `rows` task rows: from the spawn to the first ASSIGN.
   if (rows > 0) {
     TempDir dir;
