@@ -5,7 +5,10 @@
 // a dead worker's task re-issue delay, and how long a restart with many task
 // rows takes to resume dispatch.
 //
-// usage: matscan_jobs_benchmark [--tasks N] [--rows N]
+// Then the peers on the same machine in the same run: Celery 5 + Redis
+// (task_acks_late) and Dask distributed, 2 worker processes (peers.py).
+//
+// usage: matscan_jobs_benchmark [--tasks N] [--rows N] [--prefetch N] [--peer-tasks N (0: no peers)]
 
 #include <sys/resource.h>
 #include <unistd.h>
@@ -117,11 +120,12 @@ Run Throughput(int workers, int n, const std::string& root) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int tasks = 20000, rows = 1000000;
+  int tasks = 20000, rows = 1000000, peer_tasks = 5000;
   for (int i = 1; i + 1 < argc; i += 2) {
     if (std::string(argv[i]) == "--tasks") tasks = std::atoi(argv[i + 1]);
     if (std::string(argv[i]) == "--rows") rows = std::atoi(argv[i + 1]);
     if (std::string(argv[i]) == "--prefetch") g_prefetch = std::atoi(argv[i + 1]);
+    if (std::string(argv[i]) == "--peer-tasks") peer_tasks = std::atoi(argv[i + 1]);
   }
   std::printf("no-op tasks through matscan-coordinator + matscan-worker processes (1 slot, prefetch %d each),\n"
               "loopback, every transition committed (synchronous=FULL, one commit per poll turn)\n", g_prefetch);
@@ -132,6 +136,28 @@ int main(int argc, char** argv) {
   const Run two = Throughput(2, tasks, "");
   std::printf("2 workers: %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; 2 vs 1: %.2fx\n", tasks,
               two.seconds, tasks / two.seconds, 1e3 * two.coordinator_cpu / tasks, one.seconds / two.seconds);
+
+  // The peers, in the same run (tests/bench/jobs/peers.py, Debian's packages).
+  if (peer_tasks > 0) {
+    const std::string cmd = std::string("/usr/bin/python3 ") + MATSCAN_PEERS_SCRIPT + " --tasks " +
+                            std::to_string(peer_tasks) + " 2>/dev/null";
+    FILE* p = ::popen(cmd.c_str(), "r");
+    char line[512];
+    const double ours = tasks / two.seconds;
+    while (p && std::fgets(line, sizeof line, p)) {
+      std::string l(line);
+      std::fputs(l.c_str(), stdout);
+      const size_t eq = l.rfind("= ");
+      if (eq != std::string::npos && l.find("tasks/s") != std::string::npos) {
+        const double rate = std::atof(l.c_str() + eq + 2);
+        if (rate > 0) {
+          std::printf("  matscan (2 workers, every transition durable) vs %s: %.1fx\n",
+                      l.substr(0, l.find(' ')).c_str(), ours / rate);
+        }
+      }
+    }
+    if (p) ::pclose(p);
+  }
 
   // A dead worker (silent from one moment: SIGKILL looks the same) with the
   // default heartbeat (1 s) and liveness (3): its task's re-issue delay.
