@@ -31,6 +31,20 @@ int64_t Query(const std::string& db_path, const std::string& sql) {
   return n;
 }
 
+std::string QueryText(const std::string& db_path, const std::string& sql) {
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return "";
+  sqlite3_stmt* s = nullptr;
+  std::string out;
+  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK && sqlite3_step(s) == SQLITE_ROW &&
+      sqlite3_column_text(s, 0)) {
+    out = reinterpret_cast<const char*>(sqlite3_column_text(s, 0));
+  }
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+  return out;
+}
+
 class Workers : public ::testing::Test {
  protected:
   void SetUp() override { coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast); }
@@ -174,6 +188,42 @@ TEST_F(Workers, CoordinatorRestartKeepsRunningTasks) {
   coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast, endpoint);
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 4; }));
   EXPECT_EQ(Query(db(), "SELECT max(attempt) FROM tasks"), 1) << "a task ran twice";
+}
+
+// SIGKILL the coordinator while results are being committed, restart it:
+// the database is intact, nothing that was DONE runs again, every task ends
+// DONE once.
+TEST_F(Workers, CoordinatorKilledDuringResultCommits) {
+  Submit(3000, 1);  // 1 ms each: over a second of work is left after the 500th
+  StartWorker("a", 1);
+  StartWorker("b", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") >= 500; }));
+  const std::string endpoint = coordinator_->endpoint();
+  ASSERT_EQ(coordinator_->Kill(), 128 + SIGKILL);
+  const int64_t done_at_kill = Query(db(), "SELECT count(*) FROM tasks WHERE state = 'DONE'");
+  const std::string done_ids =
+      QueryText(db(), "SELECT group_concat(id) FROM (SELECT id FROM tasks WHERE state = 'DONE' ORDER BY id)");
+  const std::string attempts_sql = "SELECT group_concat(id || ':' || attempt) FROM (SELECT id, attempt FROM tasks "
+                                   "WHERE id IN (" + done_ids + ") ORDER BY id)";
+  const std::string attempts_at_kill = QueryText(db(), attempts_sql);
+  EXPECT_GE(done_at_kill, 500);
+  // Not a timing assertion: if this thread slept through the rest, the kill
+  // was not during the commits and the test has nothing to say.
+  if (done_at_kill == 3000) GTEST_SKIP() << "every task was DONE before the kill";
+  coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast, endpoint);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 3000; }));
+  sqlite3* handle = nullptr;
+  ASSERT_EQ(sqlite3_open_v2(db().c_str(), &handle, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(handle, "PRAGMA integrity_check", -1, &s, nullptr);
+  ASSERT_EQ(sqlite3_step(s), SQLITE_ROW);
+  EXPECT_STREQ(reinterpret_cast<const char*>(sqlite3_column_text(s, 0)), "ok");
+  sqlite3_finalize(s);
+  sqlite3_close(handle);
+  // The tasks DONE before the kill kept their attempt: none ran again.
+  EXPECT_FALSE(attempts_at_kill.empty());
+  EXPECT_EQ(QueryText(db(), attempts_sql), attempts_at_kill);
+  EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE output IS NULL"), 0);
 }
 
 }  // namespace
