@@ -207,10 +207,10 @@ TEST_F(Workers, CoordinatorKilledDuringResultCommits) {
                                    "WHERE id IN (" + done_ids + ") ORDER BY id)";
   const std::string attempts_at_kill = QueryText(db(), attempts_sql);
   EXPECT_GE(done_at_kill, 500);
+  coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast, endpoint);
   // Not a timing assertion: if this thread slept through the rest, the kill
   // was not during the commits and the test has nothing to say.
   if (done_at_kill == 3000) GTEST_SKIP() << "every task was DONE before the kill";
-  coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast, endpoint);
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 3000; }));
   sqlite3* handle = nullptr;
   ASSERT_EQ(sqlite3_open_v2(db().c_str(), &handle, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
