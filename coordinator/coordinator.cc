@@ -161,9 +161,18 @@ struct Coordinator::Impl {
     }
     if (r.incarnation() == 0) return Drop(peer, "malformed", "READY: incarnation must be > 0");
     if (r.slots() < 1 || r.slots() > 1024) return Drop(peer, "malformed", "READY: slots must be in 1..1024");
-    // The same worker on an older connection (or an earlier incarnation): that session is over.
+    // The same worker on an older connection (or an earlier incarnation): that
+    // session is over. The same incarnation keeps what it says it still runs.
     for (auto it = workers.begin(); it != workers.end();) {
       if (it->second.worker_id == r.worker_id()) {
+        if (it->second.incarnation == r.incarnation()) {
+          for (const TaskRef& ref : r.running()) {
+            auto f = it->second.in_flight.find(static_cast<int64_t>(ref.task_id()));
+            if (f != it->second.in_flight.end() && f->second == static_cast<int>(ref.attempt())) {
+              it->second.in_flight.erase(f);
+            }
+          }
+        }
         const std::string old = (it++)->first;
         ForgetWorker(old, "reconnected");
       } else {

@@ -136,6 +136,45 @@ TEST_F(Protocol, ReadyTwiceIsDropped) {
   EXPECT_EQ(Status(client).workers(), 0u);
 }
 
+// §3.3 The same worker on a new connection ends the old session; the same
+// incarnation keeps the tasks it lists as running, another one does not.
+TEST_F(Protocol, ReconnectingWorkerKeepsWhatItStillRuns) {
+  Start();
+  Peer client(coordinator_->endpoint());
+  SubmitNoops(client, 2);
+  Peer first(coordinator_->endpoint());
+  first.Send(ReadyMessage("w1", 7, 1));
+  std::optional<Envelope> a = first.ReceiveUntil(IsAssign);
+  ASSERT_TRUE(a);
+  // A new connection of the same incarnation, still running the task.
+  Peer second(coordinator_->endpoint());
+  Envelope ready = ReadyMessage("w1", 7, 1);
+  TaskRef* ref = ready.mutable_ready()->add_running();
+  ref->set_task_id(a->assign().task_id());
+  ref->set_attempt(a->assign().attempt());
+  second.Send(ready);
+  second.Send(ResultMessage(a->assign(), true));
+  std::optional<Envelope> next = second.ReceiveUntil([&](const Envelope& e) {
+    if (e.has_heartbeat()) second.Send(HeartbeatMessage());
+    return e.has_assign();
+  });
+  ASSERT_TRUE(next);
+  EXPECT_NE(next->assign().task_id(), a->assign().task_id()) << "the kept task was assigned again";
+  EXPECT_EQ(CounterOf(client, "results_accepted"), 1u);
+  EXPECT_EQ(CounterOf(client, "leases_lost"), 0u);
+  // A new incarnation (the process restarted): its old leases are lost.
+  Peer third(coordinator_->endpoint());
+  third.Send(ReadyMessage("w1", 8, 1));
+  std::optional<Envelope> again = third.ReceiveUntil([&](const Envelope& e) {
+    if (e.has_heartbeat()) third.Send(HeartbeatMessage());
+    return e.has_assign();
+  });
+  ASSERT_TRUE(again);
+  EXPECT_EQ(again->assign().task_id(), next->assign().task_id());
+  EXPECT_EQ(again->assign().attempt(), 2u);
+  EXPECT_EQ(CounterOf(client, "leases_lost"), 1u);
+}
+
 // §3 READY with fields out of range is malformed.
 TEST_F(Protocol, ReadyWithoutSlotsIsMalformed) {
   Start();

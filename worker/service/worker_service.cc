@@ -305,7 +305,13 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
           session = false;
         } else if (e.has_assign()) {
           const Assign& a = e.assign();
-          if (running.count(a.task_id())) continue;  // already ours (adopted after a restart)
+          if (auto it = running.find(a.task_id()); it != running.end()) {
+            // Ours already (its lease was lost and it came back to us): the
+            // run in progress answers for the new attempt.
+            it->second.attempt = a.attempt();
+            it->second.lease_ms = a.lease_ms();
+            continue;
+          }
           if (static_cast<int>(running.size()) >= options.slots + options.prefetch) {
             Finished f{a.task_id(), a.attempt(), {}};
             f.outcome.error = "worker had no free slot (credit violated)";
@@ -333,7 +339,8 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
       }
       for (Finished& f : unsent) {
         auto it = running.find(f.task);
-        if (it != running.end() && it->second.attempt == f.attempt) {
+        if (it != running.end()) {
+          f.attempt = it->second.attempt;  // the latest attempt assigned for it
           running.erase(it);
         }
         Envelope r;
