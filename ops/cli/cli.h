@@ -32,5 +32,8 @@ int RunSegment(const std::vector<std::string>& args);
 int RunCluster(const std::vector<std::string>& args);
 int RunRender(const std::vector<std::string>& args);
 int RunSubmit(const std::vector<std::string>& args);
+int RunStatus(const std::vector<std::string>& args);
+int RunCancel(const std::vector<std::string>& args);
+int RunRetry(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

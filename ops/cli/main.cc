@@ -24,6 +24,9 @@ const std::vector<Command>& Commands() {
       {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
       {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
       {"submit", "upload capture directories to a coordinator (a batch, one object each)", RunSubmit},
+      {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
+      {"cancel", "cancel an object's tasks on a coordinator", RunCancel},
+      {"retry", "run an object's DEAD and cancelled tasks again", RunRetry},
   };
   return commands;
 }

@@ -327,6 +327,34 @@ TEST_F(Upload, MatscanSubmitUploadsOnceAndReportsDuplicates) {
   EXPECT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", a}, log), 2) << "no --coordinator";
 }
 
+// matscan status, cancel and retry (§8.4, §8.5) on a submitted capture.
+TEST_F(Upload, MatscanStatusCancelRetry) {
+  CoordinatorProcess coordinator(data(), {});
+  const std::string ep = coordinator.endpoint();
+  const std::string capture = MakeCapture(dir_.path(), "lamp", 2, 5000, 8);
+  const std::string log = dir_.path() + "/jobs.log";
+  auto run = [&](std::vector<std::string> argv) {
+    std::filesystem::remove(log);
+    argv.insert(argv.begin(), MATSCAN_CLI_PATH);
+    return RunToExit(argv, log);
+  };
+  ASSERT_EQ(run({"submit", "--coordinator", ep, capture}), 0) << ReadFileToString(log);
+  ASSERT_EQ(run({"status", "--coordinator", ep, "--object", "1"}), 0) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("object 1: ACTIVE"), std::string::npos) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("geometry   PENDING"), std::string::npos) << ReadFileToString(log);
+  ASSERT_EQ(run({"cancel", "--coordinator", ep, "--object", "1"}), 0) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("1 tasks cancelled"), std::string::npos) << ReadFileToString(log);
+  ASSERT_EQ(run({"status", "--coordinator", ep, "--object", "1", "--json"}), 0);
+  EXPECT_NE(ReadFileToString(log).find("\"object_state\":\"CANCELLED\""), std::string::npos) << ReadFileToString(log);
+  ASSERT_EQ(run({"retry", "--coordinator", ep, "--object", "1"}), 0) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("1 tasks back to PENDING"), std::string::npos) << ReadFileToString(log);
+  EXPECT_EQ(run({"cancel", "--coordinator", ep, "--object", "42"}), 1);
+  EXPECT_NE(ReadFileToString(log).find("NOT_FOUND"), std::string::npos) << ReadFileToString(log);
+  EXPECT_EQ(run({"cancel", "--coordinator", ep}), 2);
+  EXPECT_EQ(coordinator.Terminate(), 0);
+  EXPECT_EQ(Count(db(), "SELECT count(*) FROM tasks WHERE state = 'PENDING' AND attempt = 0"), 1);
+}
+
 // matscan submit survives a SIGKILL and restart of the coordinator in the
 // middle of its upload: the capture is acknowledged exactly once, whole.
 TEST_F(Upload, MatscanSubmitRidesOutACoordinatorRestart) {
