@@ -71,8 +71,8 @@ Envelope ClientConnection::Call(Envelope request) {
   const auto deadline = Clock::now() + give_up_after_;
   for (int attempt = 0;; ++attempt) {
     if (Clock::now() > deadline) {
-      throw ClientError("coordinator " + endpoint_ + ": no reply within " + std::to_string(give_up_after_.count()) +
-                        " ms");
+      throw ClientError("coordinator " + endpoint_ + ": no reply within " +
+                        std::to_string(give_up_after_.count()) + " ms");
     }
     if (!socket_) socket_ = std::make_unique<zmq::socket_t>(ConnectDealer(*context_, endpoint_));
     const uint64_t id = next_id_++;
@@ -90,13 +90,15 @@ Envelope ClientConnection::Call(Envelope request) {
     }
     socket_.reset();
     ++reconnects_;
-    std::this_thread::sleep_for(std::chrono::milliseconds(std::min(1000, 100 << std::min(attempt, 3))));
+    std::this_thread::sleep_for(
+        std::chrono::milliseconds(std::min(1000, 100 << std::min(attempt, 3))));
   }
 }
 
 ClientConnection::BlobUpload ClientConnection::UploadBlob(
-    const std::string& sha256, uint64_t size, const std::function<std::string(uint64_t, uint64_t)>& read,
-    size_t chunk_bytes, const std::string& what) {
+    const std::string& sha256, uint64_t size,
+    const std::function<std::string(uint64_t, uint64_t)>& read, size_t chunk_bytes,
+    const std::string& what) {
   BlobUpload out;
   Envelope query;
   query.mutable_blob_query()->set_sha256(sha256);
@@ -109,10 +111,12 @@ ClientConnection::BlobUpload ClientConnection::UploadBlob(
         state = Call(query);
         continue;
       }
-      throw ClientError(what + ": the coordinator refused it (" + Error::Code_Name(state.error().code()) + ": " +
-                        state.error().message() + ")");
+      throw ClientError(what + ": the coordinator refused it (" +
+                        Error::Code_Name(state.error().code()) + ": " + state.error().message() +
+                        ")");
     }
-    if (!state.has_blob_state()) throw ClientError(what + ": unexpected reply " + state.ShortDebugString());
+    if (!state.has_blob_state())
+      throw ClientError(what + ": unexpected reply " + state.ShortDebugString());
     const BlobState& s = state.blob_state();
     if (s.stored()) {
       out.already_stored = first;
@@ -139,7 +143,8 @@ ClientConnection::BlobUpload ClientConnection::UploadBlob(
   }
 }
 
-std::string ClientConnection::Fetch(const std::string& sha256, uint64_t offset, uint32_t length, uint64_t* size) {
+std::string ClientConnection::Fetch(const std::string& sha256, uint64_t offset, uint32_t length,
+                                    uint64_t* size) {
   Envelope request;
   BlobFetch* f = request.mutable_blob_fetch();
   f->set_sha256(sha256);
@@ -151,7 +156,8 @@ std::string ClientConnection::Fetch(const std::string& sha256, uint64_t offset, 
                       reply.error().message());
   }
   if (!reply.has_blob_data() || reply.blob_data().offset() != offset) {
-    throw ClientError("blob " + sha256 + ": unexpected reply " + reply.ShortDebugString().substr(0, 200));
+    throw ClientError("blob " + sha256 + ": unexpected reply " +
+                      reply.ShortDebugString().substr(0, 200));
   }
   if (size) *size = reply.blob_data().size();
   return std::move(*reply.mutable_blob_data()->mutable_data());

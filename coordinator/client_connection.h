@@ -50,8 +50,8 @@ class ClientConnection {
   // length)` returns, resuming where the coordinator's copy ends. Throws
   // ClientError naming `what` on a refusal or a failed read.
   BlobUpload UploadBlob(const std::string& sha256, uint64_t size,
-                        const std::function<std::string(uint64_t, uint64_t)>& read, size_t chunk_bytes,
-                        const std::string& what);
+                        const std::function<std::string(uint64_t, uint64_t)>& read,
+                        size_t chunk_bytes, const std::string& what);
 
   // Bytes [offset, offset + length) of a stored blob (fewer at its end) and
   // the blob's size. Throws ClientError (NOT_FOUND etc.).

@@ -4,8 +4,8 @@
 
 #include <algorithm>
 #include <cerrno>
-#include <cstring>
 #include <cstdio>
+#include <cstring>
 #include <set>
 #include <unordered_map>
 #include <vector>
@@ -26,7 +26,8 @@ using Clock = std::chrono::steady_clock;
 using jobs::Refusal;
 
 int64_t WallMs() {
-  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
+  return std::chrono::duration_cast<std::chrono::milliseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
       .count();
 }
 
@@ -38,14 +39,16 @@ bool IsLocalEndpoint(const std::string& endpoint) {
   const size_t colon = rest.rfind(':');
   if (colon == std::string::npos) return false;
   std::string host = rest.substr(0, colon);
-  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']')
+    host = host.substr(1, host.size() - 2);
   return host == "localhost" || host == "::1" || host.rfind("127.", 0) == 0;
 }
 
 // A capture file name: one path component, no "..", no separators.
 bool IsPlainFileName(const std::string& name) {
   return !name.empty() && name != "." && name != ".." && name.find('/') == std::string::npos &&
-         name.find('\\') == std::string::npos && name.find('\0') == std::string::npos && name.size() <= 255;
+         name.find('\\') == std::string::npos && name.find('\0') == std::string::npos &&
+         name.size() <= 255;
 }
 
 struct Worker {
@@ -76,7 +79,8 @@ std::string CoordinatorOptions::Check() const {
   if (liveness < 1 || liveness > 100) return "liveness must be in 1..100";
   if (lease_ms < 10) return "lease_ms must be >= 10";
   if (max_attempts < 1) return "max_attempts must be >= 1";
-  if (backoff_ms < 0 || max_backoff_ms < backoff_ms) return "backoff_ms must be in 0..max_backoff_ms";
+  if (backoff_ms < 0 || max_backoff_ms < backoff_ms)
+    return "backoff_ms must be in 0..max_backoff_ms";
   if (max_blob_bytes < 1) return "max_blob_bytes must be >= 1";
   if (max_messages_per_turn < 1) return "max_messages_per_turn must be >= 1";
   return "";
@@ -114,7 +118,8 @@ struct Coordinator::Impl {
 
   void Queue(const std::string& peer, Envelope e) { outgoing.push_back({peer, std::move(e)}); }
 
-  void ReplyError(const std::string& peer, uint64_t request_id, Error::Code code, const std::string& message) {
+  void ReplyError(const std::string& peer, uint64_t request_id, Error::Code code,
+                  const std::string& message) {
     Envelope e;
     Error* error = e.mutable_error();
     error->set_request_id(request_id);
@@ -134,8 +139,8 @@ struct Coordinator::Impl {
     storage::RetryPolicy at_once = policy;
     at_once.backoff_ms = 0;
     for (const auto& [task, attempt] : it->second.in_flight) {
-      if (store->FailTask(task, attempt, "worker " + it->second.worker_id + " " + why, true, now, at_once) !=
-          storage::AfterFailure::kStale) {
+      if (store->FailTask(task, attempt, "worker " + it->second.worker_id + " " + why, true, now,
+                          at_once) != storage::AfterFailure::kStale) {
         Count("leases_lost");
       }
     }
@@ -160,7 +165,8 @@ struct Coordinator::Impl {
       return Drop(peer, "malformed", "READY: worker_id must be 1..256 characters");
     }
     if (r.incarnation() == 0) return Drop(peer, "malformed", "READY: incarnation must be > 0");
-    if (r.slots() < 1 || r.slots() > 1024) return Drop(peer, "malformed", "READY: slots must be in 1..1024");
+    if (r.slots() < 1 || r.slots() > 1024)
+      return Drop(peer, "malformed", "READY: slots must be in 1..1024");
     // The same worker on an older connection (or an earlier incarnation): that
     // session is over. The same incarnation keeps what it says it still runs.
     for (auto it = workers.begin(); it != workers.end();) {
@@ -247,7 +253,8 @@ struct Coordinator::Impl {
 
   // --- Client messages ---------------------------------------------------------
 
-  bool CheckBlobRequest(const std::string& peer, uint64_t request_id, const std::string& sha, uint64_t size) {
+  bool CheckBlobRequest(const std::string& peer, uint64_t request_id, const std::string& sha,
+                        uint64_t size) {
     if (request_id == 0) {
       ReplyError(peer, request_id, Error::BAD_REQUEST, "request_id must be > 0");
       return false;
@@ -258,7 +265,8 @@ struct Coordinator::Impl {
     }
     if (size > options.max_blob_bytes) {
       ReplyError(peer, request_id, Error::BAD_REQUEST,
-                 "size " + std::to_string(size) + " exceeds the limit of " + std::to_string(options.max_blob_bytes));
+                 "size " + std::to_string(size) + " exceeds the limit of " +
+                     std::to_string(options.max_blob_bytes));
       return false;
     }
     return true;
@@ -276,7 +284,8 @@ struct Coordinator::Impl {
     return false;
   }
 
-  void ReplyBlobState(const std::string& peer, uint64_t request_id, const std::string& sha, uint64_t size) {
+  void ReplyBlobState(const std::string& peer, uint64_t request_id, const std::string& sha,
+                      uint64_t size) {
     Envelope e;
     BlobState* s = e.mutable_blob_state();
     s->set_request_id(request_id);
@@ -286,7 +295,8 @@ struct Coordinator::Impl {
       s->set_received(size);
     } else if (size == 0) {  // no chunk can carry it: the empty blob is stored on the query
       if (sha != Sha256Hex("")) {
-        return ReplyError(peer, request_id, Error::BAD_CHECKSUM, "blob " + sha + ": not the SHA-256 of 0 bytes");
+        return ReplyError(peer, request_id, Error::BAD_CHECKSUM,
+                          "blob " + sha + ": not the SHA-256 of 0 bytes");
       }
       blobs->Put("");
       store->RecordBlob(sha, 0);
@@ -320,9 +330,11 @@ struct Coordinator::Impl {
   void OnChunk(const std::string& peer, const UploadChunk& c) {
     if (!CheckBlobRequest(peer, c.request_id(), c.sha256(), c.size())) return;
     if (c.data().empty() || c.offset() + c.data().size() > c.size()) {
-      return ReplyError(peer, c.request_id(), Error::BAD_REQUEST, "chunk: data must be non-empty and within size");
+      return ReplyError(peer, c.request_id(), Error::BAD_REQUEST,
+                        "chunk: data must be non-empty and within size");
     }
-    if (Stored(c.sha256(), c.size())) return ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
+    if (Stored(c.sha256(), c.size()))
+      return ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
     if (!blobs->Append(c.sha256(), c.size(), c.offset(), c.data())) {
       Count("chunks_resync");
       return ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
@@ -332,8 +344,9 @@ struct Coordinator::Impl {
     if (c.offset() + c.data().size() == c.size()) {
       if (!blobs->Finish(c.sha256(), c.size())) {
         Count("blobs_bad_checksum");
-        return ReplyError(peer, c.request_id(), Error::BAD_CHECKSUM,
-                          "blob " + c.sha256() + ": the bytes received do not hash to it; send it again");
+        return ReplyError(
+            peer, c.request_id(), Error::BAD_CHECKSUM,
+            "blob " + c.sha256() + ": the bytes received do not hash to it; send it again");
       }
       store->RecordBlob(c.sha256(), c.size());
       Count("blobs_stored");
@@ -348,7 +361,8 @@ struct Coordinator::Impl {
     }
     const std::optional<uint64_t> size = store->BlobSize(f.sha256());
     if (!size) return ReplyError(peer, f.request_id(), Error::NOT_FOUND, "no blob " + f.sha256());
-    if (f.offset() > *size) return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "offset beyond the blob");
+    if (f.offset() > *size)
+      return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "offset beyond the blob");
     Envelope e;
     BlobData* d = e.mutable_blob_data();
     d->set_request_id(f.request_id());
@@ -379,14 +393,17 @@ struct Coordinator::Impl {
       return ReplyError(peer, id, Error::BAD_REQUEST, "manifest: the capture is not COMPLETE");
     }
     const std::string object = s.object().empty() ? manifest.object() : s.object();
-    if (object.empty()) return ReplyError(peer, id, Error::BAD_REQUEST, "object: empty (and none in the manifest)");
+    if (object.empty())
+      return ReplyError(peer, id, Error::BAD_REQUEST, "object: empty (and none in the manifest)");
     std::map<std::string, const CaptureFile*> files;
     for (const CaptureFile& f : s.files()) {
       if (!IsPlainFileName(f.name())) {
-        return ReplyError(peer, id, Error::BAD_REQUEST, "files: '" + f.name() + "' is not a plain file name");
+        return ReplyError(peer, id, Error::BAD_REQUEST,
+                          "files: '" + f.name() + "' is not a plain file name");
       }
       if (!storage::IsSha256Hex(f.sha256())) {
-        return ReplyError(peer, id, Error::BAD_REQUEST, "files: " + f.name() + ": sha256 is not 64 hex digits");
+        return ReplyError(peer, id, Error::BAD_REQUEST,
+                          "files: " + f.name() + ": sha256 is not 64 hex digits");
       }
       if (!files.emplace(f.name(), &f).second) {
         return ReplyError(peer, id, Error::BAD_REQUEST, "files: " + f.name() + " appears twice");
@@ -395,7 +412,8 @@ struct Coordinator::Impl {
     for (const CapturedFrame& frame : manifest.frames()) {
       auto it = files.find(frame.file());
       if (it == files.end()) {
-        return ReplyError(peer, id, Error::BAD_REQUEST, "files: the manifest's frame " + frame.file() + " is missing");
+        return ReplyError(peer, id, Error::BAD_REQUEST,
+                          "files: the manifest's frame " + frame.file() + " is missing");
       }
       if (!frame.sha256().empty() && frame.sha256() != it->second->sha256()) {
         return ReplyError(peer, id, Error::BAD_REQUEST,
@@ -450,8 +468,10 @@ struct Coordinator::Impl {
   }
 
   void OnSubmitTasks(const std::string& peer, const SubmitTasks& s) {
-    if (s.request_id() == 0) return ReplyError(peer, 0, Error::BAD_REQUEST, "request_id must be > 0");
-    if (s.kind() != "noop") return ReplyError(peer, s.request_id(), Error::BAD_REQUEST, "kind must be noop");
+    if (s.request_id() == 0)
+      return ReplyError(peer, 0, Error::BAD_REQUEST, "request_id must be > 0");
+    if (s.kind() != "noop")
+      return ReplyError(peer, s.request_id(), Error::BAD_REQUEST, "kind must be noop");
     for (const std::string& input : s.inputs()) store->AddTask(0, s.kind(), input, s.priority());
     maybe_runnable = true;
     Envelope e;
@@ -478,7 +498,8 @@ struct Coordinator::Impl {
     if (s.object_id() != 0) {
       const auto state = store->ObjectState(static_cast<int64_t>(s.object_id()));
       if (!state) {
-        return ReplyError(peer, s.request_id(), Error::NOT_FOUND, "no object " + std::to_string(s.object_id()));
+        return ReplyError(peer, s.request_id(), Error::NOT_FOUND,
+                          "no object " + std::to_string(s.object_id()));
       }
       r->set_object_id(s.object_id());
       r->set_object_state(*state);
@@ -494,10 +515,13 @@ struct Coordinator::Impl {
     Queue(peer, std::move(e));
   }
 
-  void OnCancelOrRetry(const std::string& peer, uint64_t request_id, uint64_t object_id, bool cancel) {
+  void OnCancelOrRetry(const std::string& peer, uint64_t request_id, uint64_t object_id,
+                       bool cancel) {
     const std::optional<int> n = cancel ? store->CancelObject(static_cast<int64_t>(object_id))
                                         : store->RetryObject(static_cast<int64_t>(object_id));
-    if (!n) return ReplyError(peer, request_id, Error::NOT_FOUND, "no object " + std::to_string(object_id));
+    if (!n)
+      return ReplyError(peer, request_id, Error::NOT_FOUND,
+                        "no object " + std::to_string(object_id));
     if (!cancel) maybe_runnable = true;
     Envelope e;
     e.mutable_done()->set_request_id(request_id);
@@ -601,7 +625,8 @@ struct Coordinator::Impl {
       if (now - w.last_recv > Liveness()) {
         Count("workers_lost");
         Envelope e;
-        e.mutable_disconnect()->set_reason("no message for " + std::to_string(Liveness().count()) + " ms");
+        e.mutable_disconnect()->set_reason("no message for " + std::to_string(Liveness().count()) +
+                                           " ms");
         Queue(peer, std::move(e));
         ForgetWorker(peer, "lost (no message for " + std::to_string(Liveness().count()) + " ms)");
       } else if (now - w.last_send >= std::chrono::milliseconds(options.heartbeat_ms)) {
@@ -622,7 +647,8 @@ struct Coordinator::Impl {
       storage::RetryPolicy at_once = policy;
       at_once.backoff_ms = 0;
       for (const auto& [task, lease] : recovering) {
-        if (store->FailTask(task, lease.attempt, "worker " + lease.owner + " did not return after a coordinator restart",
+        if (store->FailTask(task, lease.attempt,
+                            "worker " + lease.owner + " did not return after a coordinator restart",
                             true, wall, at_once) != storage::AfterFailure::kStale) {
           Count("leases_lost");
         }
@@ -634,8 +660,10 @@ struct Coordinator::Impl {
       next_lease_check = now + std::chrono::milliseconds(100);
       for (const storage::LeasedTask& t : store->ExpiredLeases(wall, 256)) {
         if (recovering.count(t.id)) continue;
-        store->FailTask(t.id, t.attempt, "lease expired (no result within " + std::to_string(options.lease_ms) + " ms)",
-                        true, wall, policy);
+        store->FailTask(
+            t.id, t.attempt,
+            "lease expired (no result within " + std::to_string(options.lease_ms) + " ms)", true,
+            wall, policy);
         Count("leases_expired");
         maybe_runnable = true;
       }
@@ -655,7 +683,8 @@ struct Coordinator::Impl {
       for (auto& [peer, w] : workers) {
         if (w.Credit() <= 0) continue;
         tried = true;
-        std::optional<storage::ClaimedTask> t = store->ClaimTask(w.owner, wall, options.lease_ms, w.kinds);
+        std::optional<storage::ClaimedTask> t =
+            store->ClaimTask(w.owner, wall, options.lease_ms, w.kinds);
         if (!t) continue;
         claimed_any = true;
         w.in_flight[t->id] = t->attempt;
@@ -681,8 +710,9 @@ struct Coordinator::Impl {
       try {
         const auto flags = zmq::send_flags::dontwait;
         sent = socket.send(zmq::buffer(o.peer), flags | zmq::send_flags::sndmore).has_value() &&
-               socket.send(zmq::buffer(jobs::kProtocol, std::strlen(jobs::kProtocol)),
-                           flags | zmq::send_flags::sndmore)
+               socket
+                   .send(zmq::buffer(jobs::kProtocol, std::strlen(jobs::kProtocol)),
+                         flags | zmq::send_flags::sndmore)
                    .has_value() &&
                socket.send(zmq::buffer(body), flags).has_value();
       } catch (const zmq::error_t&) {
@@ -721,7 +751,8 @@ struct Coordinator::Impl {
         const Refusal refusal = jobs::Decode(frames, 1, &e);
         if (refusal != Refusal::kNone) {
           store->Savepoint();
-          Drop(peer, jobs::RefusalName(refusal), std::string("refused a ") + jobs::RefusalName(refusal) + " message");
+          Drop(peer, jobs::RefusalName(refusal),
+               std::string("refused a ") + jobs::RefusalName(refusal) + " message");
           store->ReleaseSavepoint();
           continue;
         }
@@ -732,18 +763,22 @@ struct Coordinator::Impl {
       store->Commit();
     } catch (const std::exception& e) {
       store->Rollback();
-      throw CoordinatorError(std::string("the database failed; stopping with nothing unacknowledged lost: ") +
-                             e.what());
+      throw CoordinatorError(
+          std::string("the database failed; stopping with nothing unacknowledged lost: ") +
+          e.what());
     }
     Flush();
   }
 };
 
-Coordinator::Coordinator(const CoordinatorOptions& options) : impl_(std::make_unique<Impl>(options)) {
-  if (const std::string e = options.Check(); !e.empty()) throw CoordinatorError("coordinator options: " + e);
+Coordinator::Coordinator(const CoordinatorOptions& options)
+    : impl_(std::make_unique<Impl>(options)) {
+  if (const std::string e = options.Check(); !e.empty())
+    throw CoordinatorError("coordinator options: " + e);
   if (!options.allow_remote && !IsLocalEndpoint(options.bind)) {
-    throw CoordinatorError("--bind " + options.bind +
-                           ": only loopback (127.0.0.1, ::1, localhost) or ipc:// without CURVE keys");
+    throw CoordinatorError(
+        "--bind " + options.bind +
+        ": only loopback (127.0.0.1, ::1, localhost) or ipc:// without CURVE keys");
   }
   Impl& m = *impl_;
   try {

@@ -12,7 +12,8 @@ std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop.store(true); }
 
 const char kHelp[] =
-    "usage: matscan-coordinator --data DIR [--bind tcp://HOST:PORT] [--heartbeat-ms N] [--liveness N]\n"
+    "usage: matscan-coordinator --data DIR [--bind tcp://HOST:PORT] [--heartbeat-ms N] [--liveness "
+    "N]\n"
     "                           [--lease-ms N] [--max-attempts N] [--backoff-ms N]\n\n"
     "The job system's coordinator: one ZeroMQ ROUTER (proto/PROTOCOL.md), one SQLite\n"
     "file DIR/matscan.db and a content-addressed blob store under DIR\n"
@@ -61,4 +62,6 @@ int Run(const std::vector<std::string>& argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) { return matscan::cli::RunProgram("matscan-coordinator", Run, argc, argv); }
+int main(int argc, char** argv) {
+  return matscan::cli::RunProgram("matscan-coordinator", Run, argc, argv);
+}

@@ -29,7 +29,9 @@ void UploadFile(ClientConnection& c, const File& f, const UploadOptions& o, Uplo
   try {
     const ClientConnection::BlobUpload u = c.UploadBlob(
         f.sha256, f.size,
-        [&](uint64_t offset, uint64_t length) { return storage::BlobStore::ReadFileRange(f.path, offset, length); },
+        [&](uint64_t offset, uint64_t length) {
+          return storage::BlobStore::ReadFileRange(f.path, offset, length);
+        },
         o.chunk_bytes, f.path);
     if (u.already_stored) ++report->files_already_stored;
     report->bytes_resumed += u.resumed;
@@ -81,7 +83,8 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
       throw UploadError(e.what());
     }
     if (!frame.sha256().empty() && frame.sha256() != f.sha256) {
-      throw UploadError(f.path + ": its SHA-256 differs from the manifest's (the file changed or is corrupt)");
+      throw UploadError(
+          f.path + ": its SHA-256 differs from the manifest's (the file changed or is corrupt)");
     }
     struct stat st;
     if (::stat(f.path.c_str(), &st) != 0) throw UploadError(f.path + ": cannot stat");
@@ -119,10 +122,12 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
         for (const File& f : files) UploadFile(c, f, options, &report);
         continue;
       }
-      throw UploadError(dir + ": the coordinator refused it (" + Error::Code_Name(reply.error().code()) + ": " +
-                        reply.error().message() + ")");
+      throw UploadError(dir + ": the coordinator refused it (" +
+                        Error::Code_Name(reply.error().code()) + ": " + reply.error().message() +
+                        ")");
     }
-    if (!reply.has_submit_ack()) throw UploadError(dir + ": unexpected reply " + reply.DebugString());
+    if (!reply.has_submit_ack())
+      throw UploadError(dir + ": unexpected reply " + reply.DebugString());
     const SubmitAck& ack = reply.submit_ack();
     report.object_id = ack.object_id();
     report.capture_id = ack.capture_id();

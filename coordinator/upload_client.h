@@ -21,10 +21,10 @@ class UploadError : public std::runtime_error {
 };
 
 struct UploadOptions {
-  std::string endpoint;                      // the coordinator, tcp://HOST:PORT
-  std::string batch = "default";             // the batch the capture joins
-  int priority = 0;                          // higher runs first
-  size_t chunk_bytes = 1 << 20;              // 1 .. kMaxChunkBytes
+  std::string endpoint;           // the coordinator, tcp://HOST:PORT
+  std::string batch = "default";  // the batch the capture joins
+  int priority = 0;               // higher runs first
+  size_t chunk_bytes = 1 << 20;   // 1 .. kMaxChunkBytes
   std::chrono::milliseconds reply_timeout{5000};
   std::chrono::milliseconds give_up_after{120000};
   std::string Check() const;
@@ -35,12 +35,12 @@ struct UploadReport {
   uint64_t object_id = 0;
   uint64_t capture_id = 0;
   std::string capture_sha256;
-  bool duplicate = false;     // the coordinator had this capture already
+  bool duplicate = false;  // the coordinator had this capture already
   size_t files = 0;
   size_t files_already_stored = 0;
   uint64_t bytes_total = 0;
-  uint64_t bytes_sent = 0;    // chunk bytes actually sent
-  uint64_t bytes_resumed = 0; // bytes the coordinator already held of partial files
+  uint64_t bytes_sent = 0;     // chunk bytes actually sent
+  uint64_t bytes_resumed = 0;  // bytes the coordinator already held of partial files
   int reconnects = 0;
   double seconds = 0;
 };

@@ -21,7 +21,8 @@ const char* RefusalName(Refusal r) {
 Refusal Decode(const std::vector<zmq::message_t>& frames, size_t first, Envelope* out) {
   if (frames.size() != first + 2) return Refusal::kMalformed;
   const zmq::message_t& signature = frames[first];
-  if (signature.size() != std::strlen(kProtocol) || std::memcmp(signature.data(), kProtocol, signature.size()) != 0) {
+  if (signature.size() != std::strlen(kProtocol) ||
+      std::memcmp(signature.data(), kProtocol, signature.size()) != 0) {
     return Refusal::kMalformed;
   }
   const zmq::message_t& body = frames[first + 1];
@@ -29,19 +30,22 @@ Refusal Decode(const std::vector<zmq::message_t>& frames, size_t first, Envelope
   out->Clear();
   if (!out->ParseFromArray(body.data(), static_cast<int>(body.size()))) return Refusal::kMalformed;
   if (out->body_case() == Envelope::BODY_NOT_SET) return Refusal::kUnknown;
-  if (out->has_upload_chunk() && out->upload_chunk().data().size() > kMaxChunkBytes) return Refusal::kOversized;
+  if (out->has_upload_chunk() && out->upload_chunk().data().size() > kMaxChunkBytes)
+    return Refusal::kOversized;
   return Refusal::kNone;
 }
 
 bool Send(zmq::socket_t& socket, const Envelope& envelope, bool dontwait) {
   const std::string body = envelope.SerializeAsString();
-  const zmq::send_flags more = dontwait ? zmq::send_flags::sndmore | zmq::send_flags::dontwait : zmq::send_flags::sndmore;
+  const zmq::send_flags more =
+      dontwait ? zmq::send_flags::sndmore | zmq::send_flags::dontwait : zmq::send_flags::sndmore;
   if (!socket.send(zmq::buffer(kProtocol, std::strlen(kProtocol)), more)) return false;
   socket.send(zmq::buffer(body), dontwait ? zmq::send_flags::dontwait : zmq::send_flags::none);
   return true;
 }
 
-bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope* out, Refusal* refusal) {
+bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope* out,
+             Refusal* refusal) {
   zmq::pollitem_t item{static_cast<void*>(socket), 0, ZMQ_POLLIN, 0};
   zmq::poll(&item, 1, timeout);
   if (!(item.revents & ZMQ_POLLIN)) return false;

@@ -17,8 +17,9 @@ namespace matscan::jobs {
 inline constexpr char kProtocol[] = "MATSCAN-JOBS/1";
 
 // Limits every side agrees on.
-inline constexpr size_t kMaxChunkBytes = 1 << 20;                         // UploadChunk.data
-inline constexpr size_t kMaxEnvelopeBytes = kMaxChunkBytes + (64 << 10);  // one Envelope, serialized
+inline constexpr size_t kMaxChunkBytes = 1 << 20;  // UploadChunk.data
+inline constexpr size_t kMaxEnvelopeBytes =
+    kMaxChunkBytes + (64 << 10);  // one Envelope, serialized
 // ZMQ_MAXMSGSIZE: a larger frame makes libzmq drop the connection.
 inline constexpr int64_t kMaxFrameBytes = 4 << 20;
 
@@ -38,7 +39,8 @@ bool Send(zmq::socket_t& socket, const Envelope& envelope, bool dontwait = false
 
 // Receives one message on a DEALER within `timeout` (< 0 = forever); false on
 // timeout. Refusals are returned as such (the caller decides).
-bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope* out, Refusal* refusal);
+bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope* out,
+             Refusal* refusal);
 
 // A DEALER set up the protocol's way: linger 0, MAXMSGSIZE, connected.
 zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint);

@@ -68,7 +68,8 @@ std::string Sha256OfFile(const std::string& path) {
   Fd f{::open(path.c_str(), O_RDONLY | O_CLOEXEC)};
   if (f.fd < 0) throw BlobError(path + ": cannot open (" + Errno() + ")");
   std::unique_ptr<EVP_MD_CTX, void (*)(EVP_MD_CTX*)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
-  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1) throw BlobError("SHA-256 failed");
+  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1)
+    throw BlobError("SHA-256 failed");
   std::string buffer(1 << 20, '\0');
   for (;;) {
     const ssize_t n = ::read(f.fd, buffer.data(), buffer.size());
@@ -96,16 +97,20 @@ BlobStore::BlobStore(const std::string& root) : root_(root) {
 }
 
 std::string BlobStore::PathOf(const std::string& sha256) const {
-  if (!IsSha256Hex(sha256)) throw BlobError("'" + sha256 + "' is not a SHA-256 (64 lowercase hex digits)");
+  if (!IsSha256Hex(sha256))
+    throw BlobError("'" + sha256 + "' is not a SHA-256 (64 lowercase hex digits)");
   return root_ + "/blobs/" + sha256.substr(0, 2) + "/" + sha256;
 }
 
 std::string BlobStore::PartPath(const std::string& sha256) const {
-  if (!IsSha256Hex(sha256)) throw BlobError("'" + sha256 + "' is not a SHA-256 (64 lowercase hex digits)");
+  if (!IsSha256Hex(sha256))
+    throw BlobError("'" + sha256 + "' is not a SHA-256 (64 lowercase hex digits)");
   return root_ + "/incoming/" + sha256 + ".part";
 }
 
-std::optional<uint64_t> BlobStore::StoredSize(const std::string& sha256) const { return FileSize(PathOf(sha256)); }
+std::optional<uint64_t> BlobStore::StoredSize(const std::string& sha256) const {
+  return FileSize(PathOf(sha256));
+}
 
 std::string BlobStore::Put(const std::string& bytes) {
   const std::string sha = Sha256Hex(bytes);
@@ -135,7 +140,8 @@ std::string BlobStore::Read(const std::string& sha256) const {
   return ReadRange(sha256, 0, *size);
 }
 
-std::string BlobStore::ReadRange(const std::string& sha256, uint64_t offset, uint64_t length) const {
+std::string BlobStore::ReadRange(const std::string& sha256, uint64_t offset,
+                                 uint64_t length) const {
   return ReadFileRange(PathOf(sha256), offset, length);
 }
 
@@ -145,7 +151,8 @@ std::string BlobStore::ReadFileRange(const std::string& path, uint64_t offset, u
   std::string out(length, '\0');
   size_t done = 0;
   while (done < length) {
-    const ssize_t n = ::pread(f.fd, out.data() + done, length - done, static_cast<off_t>(offset + done));
+    const ssize_t n =
+        ::pread(f.fd, out.data() + done, length - done, static_cast<off_t>(offset + done));
     if (n < 0 && errno == EINTR) continue;
     if (n < 0) throw BlobError(path + ": read failed (" + Errno() + ")");
     if (n == 0) break;
@@ -155,9 +162,12 @@ std::string BlobStore::ReadFileRange(const std::string& path, uint64_t offset, u
   return out;
 }
 
-uint64_t BlobStore::Received(const std::string& sha256) const { return FileSize(PartPath(sha256)).value_or(0); }
+uint64_t BlobStore::Received(const std::string& sha256) const {
+  return FileSize(PartPath(sha256)).value_or(0);
+}
 
-bool BlobStore::Append(const std::string& sha256, uint64_t size, uint64_t offset, const std::string& data) {
+bool BlobStore::Append(const std::string& sha256, uint64_t size, uint64_t offset,
+                       const std::string& data) {
   const std::string part = PartPath(sha256);
   if (offset != Received(sha256) || offset + data.size() > size) return false;
   Fd f{::open(part.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644)};
@@ -181,7 +191,8 @@ bool BlobStore::Finish(const std::string& sha256, uint64_t size) {
   }
   const std::string dir = root_ + "/blobs/" + sha256.substr(0, 2);
   MakeDir(dir);
-  if (std::rename(part.c_str(), path.c_str()) != 0) throw BlobError(path + ": cannot rename into place (" + Errno() + ")");
+  if (std::rename(part.c_str(), path.c_str()) != 0)
+    throw BlobError(path + ": cannot rename into place (" + Errno() + ")");
   FsyncDir(dir);
   FsyncDir(root_ + "/incoming");
   return true;

@@ -43,7 +43,8 @@ class SqliteJobStore final : public JobStore {
   bool RecordBlob(const std::string& sha256, uint64_t size) override {
     bool added = false;
     conn_.InTransaction([&] {
-      Use s(Prep("INSERT INTO blobs (sha256, size) VALUES (?1, ?2) ON CONFLICT(sha256) DO NOTHING"));
+      Use s(
+          Prep("INSERT INTO blobs (sha256, size) VALUES (?1, ?2) ON CONFLICT(sha256) DO NOTHING"));
       s->Bind(1, sha256).Bind(2, static_cast<int64_t>(size)).Run();
       added = sqlite3_changes(db_) > 0;
     });
@@ -72,10 +73,12 @@ class SqliteJobStore final : public JobStore {
           return;
         }
       }
-      if (!BlobSize(c.manifest_sha256)) throw StorageError("manifest blob " + c.manifest_sha256 + " is not stored");
+      if (!BlobSize(c.manifest_sha256))
+        throw StorageError("manifest blob " + c.manifest_sha256 + " is not stored");
       for (const NamedBlob& f : c.files) {
         if (f.name.empty()) throw StorageError("a capture file needs a name");
-        if (!BlobSize(f.sha256)) throw StorageError("file " + f.name + ": blob " + f.sha256 + " is not stored");
+        if (!BlobSize(f.sha256))
+          throw StorageError("file " + f.name + ": blob " + f.sha256 + " is not stored");
       }
       {
         Use s(Prep("INSERT INTO batches (name) VALUES (?1) ON CONFLICT(name) DO NOTHING"));
@@ -114,7 +117,8 @@ class SqliteJobStore final : public JobStore {
     return s->Text(0);
   }
 
-  int64_t AddTask(int64_t object_id, const std::string& kind, const std::string& input, int priority) override {
+  int64_t AddTask(int64_t object_id, const std::string& kind, const std::string& input,
+                  int priority) override {
     if (kind.empty()) throw StorageError("a task needs a kind");
     int64_t id = 0;
     conn_.InTransaction([&] {
@@ -134,11 +138,13 @@ class SqliteJobStore final : public JobStore {
       std::string kind_filter;
       if (!kinds.empty()) {
         kind_filter = " AND kind IN (";
-        for (size_t i = 0; i < kinds.size(); ++i) kind_filter += (i ? ", ?" : "?") + std::to_string(i + 4);
+        for (size_t i = 0; i < kinds.size(); ++i)
+          kind_filter += (i ? ", ?" : "?") + std::to_string(i + 4);
         kind_filter += ")";
       }
       const std::string sql =
-          "UPDATE tasks SET state = 'LEASED', attempt = attempt + 1, lease_owner = ?1, lease_expires_ms = ?2 "
+          "UPDATE tasks SET state = 'LEASED', attempt = attempt + 1, lease_owner = ?1, "
+          "lease_expires_ms = ?2 "
           "WHERE id = (SELECT id FROM tasks WHERE state = 'PENDING' AND not_before_ms <= ?3" +
           kind_filter +
           " ORDER BY priority DESC, id LIMIT 1) "
@@ -159,12 +165,18 @@ class SqliteJobStore final : public JobStore {
     return claimed;
   }
 
-  bool RenewLease(int64_t task_id, int attempt, const std::string& owner, int64_t expires_ms) override {
+  bool RenewLease(int64_t task_id, int attempt, const std::string& owner,
+                  int64_t expires_ms) override {
     bool renewed = false;
     conn_.InTransaction([&] {
-      Use s(Prep("UPDATE tasks SET lease_owner = ?3, lease_expires_ms = ?4 "
-                 "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED'"));
-      s->Bind(1, task_id).Bind(2, static_cast<int64_t>(attempt)).Bind(3, owner).Bind(4, expires_ms).Run();
+      Use s(
+          Prep("UPDATE tasks SET lease_owner = ?3, lease_expires_ms = ?4 "
+               "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED'"));
+      s->Bind(1, task_id)
+          .Bind(2, static_cast<int64_t>(attempt))
+          .Bind(3, owner)
+          .Bind(4, expires_ms)
+          .Run();
       renewed = sqlite3_changes(db_) > 0;
     });
     return renewed;
@@ -175,9 +187,12 @@ class SqliteJobStore final : public JobStore {
     conn_.InTransaction([&] {
       int64_t object_id = 0;
       {
-        Use s(Prep("UPDATE tasks SET state = 'DONE', output = ?3, lease_owner = NULL, lease_expires_ms = NULL, "
-                   "last_error = '', finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
-                   "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING coalesce(object_id, 0)"));
+        Use s(
+            Prep("UPDATE tasks SET state = 'DONE', output = ?3, lease_owner = NULL, "
+                 "lease_expires_ms = NULL, "
+                 "last_error = '', finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+                 "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING "
+                 "coalesce(object_id, 0)"));
         s->Bind(1, task_id).Bind(2, static_cast<int64_t>(attempt)).BindBlob(3, output);
         if (!s->Step()) return;
         object_id = s->Int(0);
@@ -189,8 +204,8 @@ class SqliteJobStore final : public JobStore {
     return done;
   }
 
-  AfterFailure FailTask(int64_t task_id, int attempt, const std::string& error, bool retryable, int64_t now_ms,
-                        const RetryPolicy& policy) override {
+  AfterFailure FailTask(int64_t task_id, int attempt, const std::string& error, bool retryable,
+                        int64_t now_ms, const RetryPolicy& policy) override {
     AfterFailure after = AfterFailure::kStale;
     conn_.InTransaction([&] {
       const bool dead = !retryable || attempt >= policy.max_attempts;
@@ -199,10 +214,12 @@ class SqliteJobStore final : public JobStore {
       backoff = std::min(backoff, policy.max_backoff_ms);
       int64_t object_id = 0;
       {
-        Use s(Prep("UPDATE tasks SET state = ?3, not_before_ms = ?4, last_error = ?5, lease_owner = NULL, "
-                   "lease_expires_ms = NULL, finished_at = CASE WHEN ?3 = 'DEAD' "
-                   "THEN strftime('%Y-%m-%dT%H:%M:%fZ', 'now') END "
-                   "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING coalesce(object_id, 0)"));
+        Use s(Prep(
+            "UPDATE tasks SET state = ?3, not_before_ms = ?4, last_error = ?5, lease_owner = NULL, "
+            "lease_expires_ms = NULL, finished_at = CASE WHEN ?3 = 'DEAD' "
+            "THEN strftime('%Y-%m-%dT%H:%M:%fZ', 'now') END "
+            "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING coalesce(object_id, "
+            "0)"));
         s->Bind(1, task_id)
             .Bind(2, static_cast<int64_t>(attempt))
             .Bind(3, std::string(dead ? "DEAD" : "PENDING"))
@@ -219,19 +236,23 @@ class SqliteJobStore final : public JobStore {
   }
 
   std::vector<LeasedTask> LeasedTasks() override {
-    Use s(Prep("SELECT id, attempt, lease_owner, lease_expires_ms FROM tasks WHERE state = 'LEASED' "
-               "ORDER BY lease_expires_ms"));
+    Use s(
+        Prep("SELECT id, attempt, lease_owner, lease_expires_ms FROM tasks WHERE state = 'LEASED' "
+             "ORDER BY lease_expires_ms"));
     std::vector<LeasedTask> out;
-    while (s->Step()) out.push_back({s->Int(0), static_cast<int>(s->Int(1)), s->Text(2), s->Int(3)});
+    while (s->Step())
+      out.push_back({s->Int(0), static_cast<int>(s->Int(1)), s->Text(2), s->Int(3)});
     return out;
   }
 
   std::vector<LeasedTask> ExpiredLeases(int64_t now_ms, int limit) override {
-    Use s(Prep("SELECT id, attempt, lease_owner, lease_expires_ms FROM tasks WHERE state = 'LEASED' "
-               "AND lease_expires_ms < ?1 ORDER BY lease_expires_ms LIMIT ?2"));
+    Use s(
+        Prep("SELECT id, attempt, lease_owner, lease_expires_ms FROM tasks WHERE state = 'LEASED' "
+             "AND lease_expires_ms < ?1 ORDER BY lease_expires_ms LIMIT ?2"));
     s->Bind(1, now_ms).Bind(2, static_cast<int64_t>(limit));
     std::vector<LeasedTask> out;
-    while (s->Step()) out.push_back({s->Int(0), static_cast<int>(s->Int(1)), s->Text(2), s->Int(3)});
+    while (s->Step())
+      out.push_back({s->Int(0), static_cast<int>(s->Int(1)), s->Text(2), s->Int(3)});
     return out;
   }
 
@@ -262,14 +283,17 @@ class SqliteJobStore final : public JobStore {
     conn_.InTransaction([&] {
       if (!ObjectState(object_id)) return;
       {
-        Use s(Prep("UPDATE tasks SET state = 'CANCELLED', lease_owner = NULL, lease_expires_ms = NULL, "
-                   "finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
-                   "WHERE object_id = ?1 AND state IN ('WAITING', 'PENDING', 'LEASED')"));
+        Use s(Prep(
+            "UPDATE tasks SET state = 'CANCELLED', lease_owner = NULL, lease_expires_ms = NULL, "
+            "finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+            "WHERE object_id = ?1 AND state IN ('WAITING', 'PENDING', 'LEASED')"));
         s->Bind(1, object_id).Run();
         changed = sqlite3_changes(db_);
       }
-      Use s(Prep("UPDATE objects SET state = 'CANCELLED', updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
-                 "WHERE id = ?1"));
+      Use s(
+          Prep("UPDATE objects SET state = 'CANCELLED', updated_at = "
+               "strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+               "WHERE id = ?1"));
       s->Bind(1, object_id).Run();
     });
     return changed;
@@ -280,8 +304,10 @@ class SqliteJobStore final : public JobStore {
     conn_.InTransaction([&] {
       if (!ObjectState(object_id)) return;
       {
-        Use s(Prep("UPDATE tasks SET state = 'PENDING', attempt = 0, not_before_ms = 0, finished_at = NULL "
-                   "WHERE object_id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
+        Use s(
+            Prep("UPDATE tasks SET state = 'PENDING', attempt = 0, not_before_ms = 0, finished_at "
+                 "= NULL "
+                 "WHERE object_id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
         s->Bind(1, object_id).Run();
         changed = sqlite3_changes(db_);
       }
@@ -290,27 +316,34 @@ class SqliteJobStore final : public JobStore {
     return changed;
   }
 
-  void WorkerSeen(const std::string& worker_id, uint64_t incarnation, const std::string& host, int slots) override {
+  void WorkerSeen(const std::string& worker_id, uint64_t incarnation, const std::string& host,
+                  int slots) override {
     conn_.InTransaction([&] {
-      Use s(Prep("INSERT INTO workers (worker_id, incarnation, host, slots) VALUES (?1, ?2, ?3, ?4) "
-                 "ON CONFLICT(worker_id) DO UPDATE SET incarnation = ?2, host = ?3, slots = ?4, "
-                 "state = 'CONNECTED', last_seen = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')"));
-      s->Bind(1, worker_id).Bind(2, static_cast<int64_t>(incarnation)).Bind(3, host).Bind(4, static_cast<int64_t>(slots));
+      Use s(
+          Prep("INSERT INTO workers (worker_id, incarnation, host, slots) VALUES (?1, ?2, ?3, ?4) "
+               "ON CONFLICT(worker_id) DO UPDATE SET incarnation = ?2, host = ?3, slots = ?4, "
+               "state = 'CONNECTED', last_seen = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')"));
+      s->Bind(1, worker_id)
+          .Bind(2, static_cast<int64_t>(incarnation))
+          .Bind(3, host)
+          .Bind(4, static_cast<int64_t>(slots));
       s->Run();
     });
   }
 
   void WorkerGone(const std::string& worker_id) override {
     conn_.InTransaction([&] {
-      Use s(Prep("UPDATE workers SET state = 'GONE', last_seen = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
-                 "WHERE worker_id = ?1"));
+      Use s(Prep(
+          "UPDATE workers SET state = 'GONE', last_seen = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+          "WHERE worker_id = ?1"));
       s->Bind(1, worker_id).Run();
     });
   }
 
  private:
   static constexpr const char* kTaskSelect =
-      "SELECT id, coalesce(object_id, 0), kind, state, attempt, last_error, coalesce(output, x'') FROM tasks";
+      "SELECT id, coalesce(object_id, 0), kind, state, attempt, last_error, coalesce(output, x'') "
+      "FROM tasks";
 
   static TaskInfo ReadTask(const Statement& s) {
     TaskInfo t;
@@ -327,11 +360,13 @@ class SqliteJobStore final : public JobStore {
   // ACTIVE while any task can still run, FAILED once one is DEAD and none
   // can run, DONE when every task is DONE. A CANCELLED object stays so.
   void UpdateObjectState(int64_t object_id) {
-    Use s(Prep("UPDATE objects SET updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), state = "
-               "(SELECT CASE WHEN sum(state IN ('WAITING', 'PENDING', 'LEASED')) > 0 THEN 'ACTIVE' "
-               "WHEN sum(state = 'DEAD') > 0 THEN 'FAILED' ELSE 'DONE' END FROM tasks WHERE object_id = ?1) "
-               "WHERE id = ?1 AND (state != 'CANCELLED' OR "
-               "(SELECT count(*) FROM tasks WHERE object_id = ?1 AND state = 'CANCELLED') = 0)"));
+    Use s(
+        Prep("UPDATE objects SET updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), state = "
+             "(SELECT CASE WHEN sum(state IN ('WAITING', 'PENDING', 'LEASED')) > 0 THEN 'ACTIVE' "
+             "WHEN sum(state = 'DEAD') > 0 THEN 'FAILED' ELSE 'DONE' END FROM tasks WHERE "
+             "object_id = ?1) "
+             "WHERE id = ?1 AND (state != 'CANCELLED' OR "
+             "(SELECT count(*) FROM tasks WHERE object_id = ?1 AND state = 'CANCELLED') = 0)"));
     s->Bind(1, object_id).Run();
   }
 
@@ -348,6 +383,8 @@ class SqliteJobStore final : public JobStore {
 
 }  // namespace
 
-std::unique_ptr<JobStore> OpenJobStore(const std::string& path) { return std::make_unique<SqliteJobStore>(path); }
+std::unique_ptr<JobStore> OpenJobStore(const std::string& path) {
+  return std::make_unique<SqliteJobStore>(path);
+}
 
 }  // namespace matscan::storage

@@ -30,10 +30,10 @@ struct NamedBlob {
 };
 
 struct NewCapture {
-  std::string batch;            // created on first use
-  std::string object;           // the object's name
-  std::string manifest_sha256;  // the capture's identity (a stored blob)
-  std::vector<NamedBlob> files; // every one a stored blob
+  std::string batch;             // created on first use
+  std::string object;            // the object's name
+  std::string manifest_sha256;   // the capture's identity (a stored blob)
+  std::vector<NamedBlob> files;  // every one a stored blob
   int priority = 0;
 };
 
@@ -47,7 +47,7 @@ struct ClaimedTask {
   int64_t id = 0;
   int64_t object_id = 0;  // 0 when the task belongs to no object
   std::string kind;
-  int attempt = 0;        // this attempt's number, 1 for the first
+  int attempt = 0;  // this attempt's number, 1 for the first
   std::string input;
 };
 
@@ -72,8 +72,8 @@ struct TaskInfo {
 enum class AfterFailure { kRetry, kDead, kStale };
 
 struct RetryPolicy {
-  int max_attempts = 3;           // DEAD after this many failed attempts
-  int64_t backoff_ms = 1000;      // before attempt 2; doubled per attempt
+  int max_attempts = 3;       // DEAD after this many failed attempts
+  int64_t backoff_ms = 1000;  // before attempt 2; doubled per attempt
   int64_t max_backoff_ms = 60000;
 };
 
@@ -112,18 +112,20 @@ class JobStore {
                           int priority) = 0;
   // Atomically leases the runnable task of highest priority (then oldest) to
   // `owner` until now_ms + lease_ms, attempt + 1. `kinds` empty = any kind.
-  virtual std::optional<ClaimedTask> ClaimTask(const std::string& owner, int64_t now_ms, int64_t lease_ms,
+  virtual std::optional<ClaimedTask> ClaimTask(const std::string& owner, int64_t now_ms,
+                                               int64_t lease_ms,
                                                const std::vector<std::string>& kinds) = 0;
   // Re-leases a LEASED task to `owner` (same attempt) until `expires_ms`;
   // false when the task is not LEASED at that attempt.
-  virtual bool RenewLease(int64_t task_id, int attempt, const std::string& owner, int64_t expires_ms) = 0;
+  virtual bool RenewLease(int64_t task_id, int attempt, const std::string& owner,
+                          int64_t expires_ms) = 0;
   // DONE with `output` when LEASED at `attempt`; false (nothing changed) when
   // the result is stale (another attempt, or no longer leased).
   virtual bool CompleteTask(int64_t task_id, int attempt, const std::string& output) = 0;
   // A failed attempt: PENDING again after a backoff, DEAD when attempts are
   // exhausted or `retryable` is false; kStale when not LEASED at `attempt`.
-  virtual AfterFailure FailTask(int64_t task_id, int attempt, const std::string& error, bool retryable,
-                                int64_t now_ms, const RetryPolicy& policy) = 0;
+  virtual AfterFailure FailTask(int64_t task_id, int attempt, const std::string& error,
+                                bool retryable, int64_t now_ms, const RetryPolicy& policy) = 0;
   // Every LEASED task (a restart's recovery), soonest expiry first.
   virtual std::vector<LeasedTask> LeasedTasks() = 0;
   // LEASED tasks whose lease ended before `now_ms` (at most `limit`).
@@ -140,8 +142,8 @@ class JobStore {
   virtual std::optional<int> RetryObject(int64_t object_id) = 0;
 
   // --- Workers -------------------------------------------------------------
-  virtual void WorkerSeen(const std::string& worker_id, uint64_t incarnation, const std::string& host,
-                          int slots) = 0;
+  virtual void WorkerSeen(const std::string& worker_id, uint64_t incarnation,
+                          const std::string& host, int slots) = 0;
   virtual void WorkerGone(const std::string& worker_id) = 0;
 };
 

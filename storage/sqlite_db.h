@@ -24,11 +24,13 @@ class Statement {
   Statement& operator=(const Statement&) = delete;
 
   Statement& Bind(int i, const std::string& v) {
-    Check(sqlite3_bind_text(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT), "bind");
+    Check(sqlite3_bind_text(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT),
+          "bind");
     return *this;
   }
   Statement& BindBlob(int i, const std::string& v) {
-    Check(sqlite3_bind_blob(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT), "bind");
+    Check(sqlite3_bind_blob(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT),
+          "bind");
     return *this;
   }
   Statement& Bind(int i, int64_t v) {

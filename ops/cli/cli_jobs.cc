@@ -62,8 +62,8 @@ int CancelOrRetry(const std::vector<std::string>& argv, bool cancel) {
     e.mutable_retry()->set_object_id(object);
   }
   const Envelope r = Ask(endpoint, e);
-  std::printf("object %llu: %u tasks %s\n", static_cast<unsigned long long>(object), r.done().tasks_changed(),
-              cancel ? "cancelled" : "back to PENDING");
+  std::printf("object %llu: %u tasks %s\n", static_cast<unsigned long long>(object),
+              r.done().tasks_changed(), cancel ? "cancelled" : "back to PENDING");
   return 0;
 }
 
@@ -85,16 +85,20 @@ int RunStatus(const std::vector<std::string>& argv) {
     return 0;
   }
   std::printf("workers: %u\ntasks:", s.workers());
-  for (const Counter& c : s.tasks_by_state()) std::printf(" %s %llu", c.name().c_str(), static_cast<unsigned long long>(c.value()));
+  for (const Counter& c : s.tasks_by_state())
+    std::printf(" %s %llu", c.name().c_str(), static_cast<unsigned long long>(c.value()));
   std::printf("\ncounters:");
-  for (const Counter& c : s.counters()) std::printf(" %s=%llu", c.name().c_str(), static_cast<unsigned long long>(c.value()));
+  for (const Counter& c : s.counters())
+    std::printf(" %s=%llu", c.name().c_str(), static_cast<unsigned long long>(c.value()));
   std::printf("\n");
   if (object != 0) {
-    std::printf("object %llu: %s\n", static_cast<unsigned long long>(object), s.object_state().c_str());
+    std::printf("object %llu: %s\n", static_cast<unsigned long long>(object),
+                s.object_state().c_str());
     for (const TaskStatus& t : s.tasks()) {
-      std::printf("  task %llu %-10s %-9s attempt %u%s%s\n", static_cast<unsigned long long>(t.task_id()),
-                  t.kind().c_str(), t.state().c_str(), t.attempt(), t.last_error().empty() ? "" : "  last error: ",
-                  t.last_error().c_str());
+      std::printf("  task %llu %-10s %-9s attempt %u%s%s\n",
+                  static_cast<unsigned long long>(t.task_id()), t.kind().c_str(), t.state().c_str(),
+                  t.attempt(),
+                  t.last_error().empty() ? "" : "  last error: ", t.last_error().c_str());
     }
   }
   return 0;

@@ -26,7 +26,8 @@ const char kHelp[] =
     "  --json             one JSON line per directory\n\n"
     "example:\n"
     "  matscan submit --coordinator tcp://127.0.0.1:5600 --batch evening scans/shoe-*\n\n"
-    "exit status: 0 every directory acknowledged, 1 one failed (the rest are still tried), 2 bad usage\n";
+    "exit status: 0 every directory acknowledged, 1 one failed (the rest are still tried), 2 bad "
+    "usage\n";
 
 }  // namespace
 
@@ -37,7 +38,8 @@ int RunSubmit(const std::vector<std::string>& argv) {
   options.endpoint = args.Require("--coordinator");
   options.batch = args.Value("--batch", options.batch);
   options.priority = static_cast<int>(args.Int("--priority", 0));
-  options.give_up_after = std::chrono::milliseconds(args.Int("--timeout-ms", options.give_up_after.count()));
+  options.give_up_after =
+      std::chrono::milliseconds(args.Int("--timeout-ms", options.give_up_after.count()));
   const bool json = args.Flag("--json");
   const std::vector<std::string> dirs = args.Positionals();
   args.Finish();
@@ -49,21 +51,28 @@ int RunSubmit(const std::vector<std::string>& argv) {
     try {
       const jobs::UploadReport r = jobs::UploadCapture(dir, options);
       if (json) {
-        std::printf("{\"dir\": \"%s\", \"object\": \"%s\", \"object_id\": %llu, \"capture_id\": %llu, "
-                    "\"capture_sha256\": \"%s\", \"duplicate\": %s, \"files\": %zu, \"files_already_stored\": %zu, "
-                    "\"bytes_total\": %llu, \"bytes_sent\": %llu, \"bytes_resumed\": %llu, \"reconnects\": %d, "
-                    "\"seconds\": %.3f}\n",
-                    dir.c_str(), r.object.c_str(), static_cast<unsigned long long>(r.object_id),
-                    static_cast<unsigned long long>(r.capture_id), r.capture_sha256.c_str(),
-                    r.duplicate ? "true" : "false", r.files, r.files_already_stored,
-                    static_cast<unsigned long long>(r.bytes_total), static_cast<unsigned long long>(r.bytes_sent),
-                    static_cast<unsigned long long>(r.bytes_resumed), r.reconnects, r.seconds);
+        std::printf(
+            "{\"dir\": \"%s\", \"object\": \"%s\", \"object_id\": %llu, \"capture_id\": %llu, "
+            "\"capture_sha256\": \"%s\", \"duplicate\": %s, \"files\": %zu, "
+            "\"files_already_stored\": %zu, "
+            "\"bytes_total\": %llu, \"bytes_sent\": %llu, \"bytes_resumed\": %llu, \"reconnects\": "
+            "%d, "
+            "\"seconds\": %.3f}\n",
+            dir.c_str(), r.object.c_str(), static_cast<unsigned long long>(r.object_id),
+            static_cast<unsigned long long>(r.capture_id), r.capture_sha256.c_str(),
+            r.duplicate ? "true" : "false", r.files, r.files_already_stored,
+            static_cast<unsigned long long>(r.bytes_total),
+            static_cast<unsigned long long>(r.bytes_sent),
+            static_cast<unsigned long long>(r.bytes_resumed), r.reconnects, r.seconds);
       } else {
-        std::printf("%s: object %s (id %llu), capture %llu%s: %zu files, %.1f MB, %.1f MB sent, %d reconnects, "
-                    "%.2f s\n",
-                    dir.c_str(), r.object.c_str(), static_cast<unsigned long long>(r.object_id),
-                    static_cast<unsigned long long>(r.capture_id), r.duplicate ? " (duplicate: already stored)" : "",
-                    r.files, r.bytes_total / 1e6, r.bytes_sent / 1e6, r.reconnects, r.seconds);
+        std::printf(
+            "%s: object %s (id %llu), capture %llu%s: %zu files, %.1f MB, %.1f MB sent, %d "
+            "reconnects, "
+            "%.2f s\n",
+            dir.c_str(), r.object.c_str(), static_cast<unsigned long long>(r.object_id),
+            static_cast<unsigned long long>(r.capture_id),
+            r.duplicate ? " (duplicate: already stored)" : "", r.files, r.bytes_total / 1e6,
+            r.bytes_sent / 1e6, r.reconnects, r.seconds);
       }
       std::fflush(stdout);
     } catch (const jobs::UploadError& e) {

@@ -3,15 +3,14 @@
 // All three are real processes on loopback with ephemeral ports.
 
 #include <gtest/gtest.h>
+#include <sqlite3.h>
 
 #include <fstream>
 
-#include <sqlite3.h>
-
 #include "capture.pb.h"
 #include "dataset.pb.h"
-#include "tests/child_process.h"
 #include "proto/message_io.h"
+#include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 #include "tests/rig_sim/sim_process.h"
 
@@ -25,16 +24,38 @@ const char kPlan[] =
     "lights { light: 0 level: 1000 }\nlights { light: 2 level: 600 }\n";
 
 std::vector<std::string> SimArgs(const TempDir& dir) {
-  return {"--scene", std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/swatch_cotton.txtpb", "--size", "96x72",
-          "--time-scale", "0.02", "--write-calibration", dir.path() + "/cal.txtpb"};
+  return {"--scene",
+          std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/swatch_cotton.txtpb",
+          "--size",
+          "96x72",
+          "--time-scale",
+          "0.02",
+          "--write-calibration",
+          dir.path() + "/cal.txtpb"};
 }
 
-std::vector<std::string> AgentArgv(const SimProcess& sim, const TempDir& dir, const std::string& coordinator) {
+std::vector<std::string> AgentArgv(const SimProcess& sim, const TempDir& dir,
+                                   const std::string& coordinator) {
   std::ofstream(dir.path() + "/plan.txtpb") << kPlan;
-  return {MATSCAN_RIG_AGENT_PATH, "--rig", sim.modbus_host() + ":" + std::to_string(sim.modbus_port()), "--camera",
-          sim.camera(), "--plan", dir.path() + "/plan.txtpb", "--calibration", dir.path() + "/cal.txtpb", "--object",
-          "swatch-1", "--spool", dir.path() + "/spool", "--coordinator", coordinator, "--batch", "rig",
-          "--upload-timeout-ms", "3000"};
+  return {MATSCAN_RIG_AGENT_PATH,
+          "--rig",
+          sim.modbus_host() + ":" + std::to_string(sim.modbus_port()),
+          "--camera",
+          sim.camera(),
+          "--plan",
+          dir.path() + "/plan.txtpb",
+          "--calibration",
+          dir.path() + "/cal.txtpb",
+          "--object",
+          "swatch-1",
+          "--spool",
+          dir.path() + "/spool",
+          "--coordinator",
+          coordinator,
+          "--batch",
+          "rig",
+          "--upload-timeout-ms",
+          "3000"};
 }
 
 TEST(AgentUpload, SpoolCopyIsDeletedOnlyAfterTheAcknowledgement) {
@@ -54,8 +75,10 @@ TEST(AgentUpload, SpoolCopyIsDeletedOnlyAfterTheAcknowledgement) {
   // With the coordinator up, running again uploads the spooled capture and removes it.
   CoordinatorProcess coordinator(dir.path() + "/data", {});
   std::filesystem::remove(log);
-  ASSERT_EQ(RunToExit(AgentArgv(sim, dir, coordinator.endpoint()), log), 0) << ReadFileToString(log);
-  EXPECT_NE(ReadFileToString(log).find("uploaded swatch-1"), std::string::npos) << ReadFileToString(log);
+  ASSERT_EQ(RunToExit(AgentArgv(sim, dir, coordinator.endpoint()), log), 0)
+      << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("uploaded swatch-1"), std::string::npos)
+      << ReadFileToString(log);
   EXPECT_FALSE(fs::exists(dir.path() + "/spool/swatch-1")) << "the spool copy was kept";
   Peer client(coordinator.endpoint());
   Envelope e;
@@ -75,22 +98,25 @@ TEST(AgentUpload, SpoolCopyIsDeletedOnlyAfterTheAcknowledgement) {
 // it; it is the Dataset `matscan dataset` builds from the same capture.
 TEST(Pipeline, GeometryTaskOnAWorkerMatchesMatscanDataset) {
   TempDir dir;
-  SimProcess sim({"--scene", std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/orange.txtpb", "--size",
-                  "128x96", "--time-scale", "0.02", "--write-calibration", dir.path() + "/cal.txtpb"});
+  SimProcess sim({"--scene", std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/orange.txtpb",
+                  "--size", "128x96", "--time-scale", "0.02", "--write-calibration",
+                  dir.path() + "/cal.txtpb"});
   CoordinatorProcess coordinator(dir.path() + "/data", {"--heartbeat-ms", "100"});
   std::ofstream(dir.path() + "/plan.txtpb") << "lights { light: 2 level: 1000 }\n";
   const std::string log = dir.path() + "/agent.log";
-  ASSERT_EQ(RunToExit({MATSCAN_RIG_AGENT_PATH, "--rig", sim.modbus_host() + ":" + std::to_string(sim.modbus_port()),
-                       "--camera", sim.camera(), "--plan", dir.path() + "/plan.txtpb", "--calibration",
-                       dir.path() + "/cal.txtpb", "--object", "orange", "--spool", dir.path() + "/spool", "--out",
-                       dir.path() + "/capture", "--coordinator", coordinator.endpoint()},
-                      log),
-            0)
+  ASSERT_EQ(
+      RunToExit({MATSCAN_RIG_AGENT_PATH, "--rig",
+                 sim.modbus_host() + ":" + std::to_string(sim.modbus_port()), "--camera",
+                 sim.camera(), "--plan", dir.path() + "/plan.txtpb", "--calibration",
+                 dir.path() + "/cal.txtpb", "--object", "orange", "--spool", dir.path() + "/spool",
+                 "--out", dir.path() + "/capture", "--coordinator", coordinator.endpoint()},
+                log),
+      0)
       << ReadFileToString(log);
   ChildIo io;
   io.stdout_path = io.stderr_path = dir.path() + "/worker.log";
-  Child worker({MATSCAN_WORKER_PATH, "--coordinator", coordinator.endpoint(), "--heartbeat-ms", "100", "--cache-dir",
-                dir.path() + "/cache", "--cache-mb", "64"},
+  Child worker({MATSCAN_WORKER_PATH, "--coordinator", coordinator.endpoint(), "--heartbeat-ms",
+                "100", "--cache-dir", dir.path() + "/cache", "--cache-mb", "64"},
                io);
   Peer client(coordinator.endpoint());
   std::optional<StatusReply> status;
@@ -108,8 +134,10 @@ TEST(Pipeline, GeometryTaskOnAWorkerMatchesMatscanDataset) {
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
-  ASSERT_TRUE(status) << "the geometry task did not finish: " << ReadFileToString(dir.path() + "/worker.log");
-  ASSERT_EQ(status->object_state(), "DONE") << status->DebugString() << ReadFileToString(dir.path() + "/worker.log");
+  ASSERT_TRUE(status) << "the geometry task did not finish: "
+                      << ReadFileToString(dir.path() + "/worker.log");
+  ASSERT_EQ(status->object_state(), "DONE")
+      << status->DebugString() << ReadFileToString(dir.path() + "/worker.log");
   ASSERT_EQ(status->tasks_size(), 1);
   EXPECT_EQ(status->tasks(0).attempt(), 1u);
   EXPECT_EQ(worker.Terminate(std::chrono::seconds(10)), 0);
@@ -120,7 +148,9 @@ TEST(Pipeline, GeometryTaskOnAWorkerMatchesMatscanDataset) {
   sqlite3* handle = nullptr;
   ASSERT_EQ(sqlite3_open_v2(db.c_str(), &handle, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
   sqlite3_stmt* s = nullptr;
-  ASSERT_EQ(sqlite3_prepare_v2(handle, "SELECT output FROM tasks WHERE kind = 'geometry'", -1, &s, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_prepare_v2(handle, "SELECT output FROM tasks WHERE kind = 'geometry'", -1, &s,
+                               nullptr),
+            SQLITE_OK);
   ASSERT_EQ(sqlite3_step(s), SQLITE_ROW);
   GeometryOutput out;
   ASSERT_TRUE(out.ParseFromArray(sqlite3_column_blob(s, 0), sqlite3_column_bytes(s, 0)));
@@ -128,7 +158,8 @@ TEST(Pipeline, GeometryTaskOnAWorkerMatchesMatscanDataset) {
   sqlite3_close(handle);
   const std::string sha = out.dataset_sha256();
   Dataset distributed;
-  ASSERT_TRUE(distributed.ParseFromString(ReadFileToString(dir.path() + "/data/blobs/" + sha.substr(0, 2) + "/" + sha)));
+  ASSERT_TRUE(distributed.ParseFromString(
+      ReadFileToString(dir.path() + "/data/blobs/" + sha.substr(0, 2) + "/" + sha)));
   ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "dataset", "--capture", dir.path() + "/capture", "--out",
                        dir.path() + "/local.pb"},
                       log),
@@ -140,7 +171,8 @@ TEST(Pipeline, GeometryTaskOnAWorkerMatchesMatscanDataset) {
   EXPECT_EQ(out.views(), 8u);
   EXPECT_EQ(distributed.points_size(), local.points_size());
   EXPECT_EQ(distributed.views_size(), local.views_size());
-  EXPECT_EQ(distributed.SerializeAsString(), local.SerializeAsString()) << "the distributed Dataset differs";
+  EXPECT_EQ(distributed.SerializeAsString(), local.SerializeAsString())
+      << "the distributed Dataset differs";
 }
 
 }  // namespace

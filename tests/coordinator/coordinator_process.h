@@ -56,7 +56,8 @@ class CoordinatorProcess {
     const std::string line = ReadLine(std::chrono::steady_clock::now() + std::chrono::seconds(30));
     if (line.rfind("coordinator ", 0) != 0) {
       child_->Kill();
-      throw std::runtime_error("matscan-coordinator did not print its endpoint (got '" + line + "')");
+      throw std::runtime_error("matscan-coordinator did not print its endpoint (got '" + line +
+                               "')");
     }
     endpoint_ = line.substr(12);
   }
@@ -72,8 +73,8 @@ class CoordinatorProcess {
   std::string ReadLine(std::chrono::steady_clock::time_point deadline) {
     std::string line;
     for (;;) {
-      const auto left =
-          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+          deadline - std::chrono::steady_clock::now());
       if (left.count() <= 0) return line;
       pollfd p{stdout_, POLLIN, 0};
       if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) return line;
@@ -97,7 +98,8 @@ class Peer {
   void Send(const Envelope& e) { jobs::Send(socket_, e); }
   void SendRaw(const std::vector<std::string>& frames) {
     for (size_t i = 0; i < frames.size(); ++i) {
-      socket_.send(zmq::buffer(frames[i]), i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
+      socket_.send(zmq::buffer(frames[i]),
+                   i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
     }
   }
   // The next message within `timeout`, or nothing.
@@ -105,16 +107,18 @@ class Peer {
     Envelope e;
     jobs::Refusal refusal;
     if (!jobs::Receive(socket_, timeout, &e, &refusal)) return std::nullopt;
-    if (refusal != jobs::Refusal::kNone) throw std::runtime_error("the coordinator sent a refused message");
+    if (refusal != jobs::Refusal::kNone)
+      throw std::runtime_error("the coordinator sent a refused message");
     return e;
   }
   // Receives until `want` holds (heartbeats etc. skipped), within `timeout`.
-  std::optional<Envelope> ReceiveUntil(const std::function<bool(const Envelope&)>& want,
-                                       std::chrono::milliseconds timeout = std::chrono::seconds(20)) {
+  std::optional<Envelope> ReceiveUntil(
+      const std::function<bool(const Envelope&)>& want,
+      std::chrono::milliseconds timeout = std::chrono::seconds(20)) {
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (std::chrono::steady_clock::now() < deadline) {
-      const auto left =
-          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+          deadline - std::chrono::steady_clock::now());
       std::optional<Envelope> e = Receive(left);
       if (!e) return std::nullopt;
       if (want(*e)) return e;

@@ -15,7 +15,8 @@ namespace {
 using std::chrono::milliseconds;
 
 // Short intervals so that liveness clauses are seen in test time.
-const std::vector<std::string> kFast = {"--heartbeat-ms", "100", "--liveness", "3", "--backoff-ms", "10"};
+const std::vector<std::string> kFast = {"--heartbeat-ms", "100", "--liveness", "3",
+                                        "--backoff-ms",   "10"};
 
 uint64_t g_next_request = 1;
 
@@ -29,15 +30,20 @@ StatusReply Status(Peer& peer, uint64_t object_id = 0) {
   return r->status_reply();
 }
 
-uint64_t Value(const google::protobuf::RepeatedPtrField<Counter>& counters, const std::string& name) {
+uint64_t Value(const google::protobuf::RepeatedPtrField<Counter>& counters,
+               const std::string& name) {
   for (const Counter& c : counters) {
     if (c.name() == name) return c.value();
   }
   return 0;
 }
 
-uint64_t CounterOf(Peer& peer, const std::string& name) { return Value(Status(peer).counters(), name); }
-uint64_t TasksIn(Peer& peer, const std::string& state) { return Value(Status(peer).tasks_by_state(), state); }
+uint64_t CounterOf(Peer& peer, const std::string& name) {
+  return Value(Status(peer).counters(), name);
+}
+uint64_t TasksIn(Peer& peer, const std::string& state) {
+  return Value(Status(peer).tasks_by_state(), state);
+}
 
 void SubmitNoops(Peer& peer, int n, bool fail = false, int priority = 0) {
   Envelope e;
@@ -90,7 +96,8 @@ class Protocol : public ::testing::Test {
     coordinator_ = std::make_unique<CoordinatorProcess>(dir_.path() + "/data", extra);
   }
   void TearDown() override {
-    if (coordinator_) EXPECT_EQ(coordinator_->Terminate(), 0) << "the coordinator did not stop cleanly";
+    if (coordinator_)
+      EXPECT_EQ(coordinator_->Terminate(), 0) << "the coordinator did not stop cleanly";
   }
   TempDir dir_;
   std::unique_ptr<CoordinatorProcess> coordinator_;
@@ -109,8 +116,12 @@ TEST_F(Protocol, PrintsTheEphemeralEndpointItBound) {
 // §1 Without CURVE keys only loopback is bound.
 TEST_F(Protocol, RefusesANonLoopbackBind) {
   const std::string log = dir_.path() + "/refuse.log";
-  EXPECT_EQ(RunToExit({MATSCAN_COORDINATOR_PATH, "--data", dir_.path() + "/d", "--bind", "tcp://0.0.0.0:0"}, log), 1);
-  EXPECT_EQ(RunToExit({MATSCAN_COORDINATOR_PATH, "--bind", "tcp://127.0.0.1:0"}, log), 2) << "no --data";
+  EXPECT_EQ(RunToExit({MATSCAN_COORDINATOR_PATH, "--data", dir_.path() + "/d", "--bind",
+                       "tcp://0.0.0.0:0"},
+                      log),
+            1);
+  EXPECT_EQ(RunToExit({MATSCAN_COORDINATOR_PATH, "--bind", "tcp://127.0.0.1:0"}, log), 2)
+      << "no --data";
 }
 
 // §3 Worker messages before READY are out of order: DISCONNECT, counted.
@@ -231,7 +242,8 @@ TEST_F(Protocol, ASilentWorkersTaskIsReissuedToAnother) {
   // The dead worker's late result is ignored (its session is over).
   silent.Send(ResultMessage(first->assign(), true));
   other.Send(ResultMessage(second->assign(), true));
-  for (int i = 0; i < 200 && TasksIn(client, "DONE") == 0; ++i) std::this_thread::sleep_for(milliseconds(20));
+  for (int i = 0; i < 200 && TasksIn(client, "DONE") == 0; ++i)
+    std::this_thread::sleep_for(milliseconds(20));
   EXPECT_EQ(TasksIn(client, "DONE"), 1u);
   EXPECT_EQ(CounterOf(client, "results_accepted"), 1u);
   EXPECT_EQ(CounterOf(client, "workers_lost"), 1u);
@@ -297,7 +309,8 @@ TEST_F(Protocol, OneResultPerTask) {
   Assign old = a->assign();
   old.set_attempt(old.attempt() + 7);
   w.Send(ResultMessage(old, false));
-  for (int i = 0; i < 200 && CounterOf(client, "results_stale") < 2; ++i) std::this_thread::sleep_for(milliseconds(20));
+  for (int i = 0; i < 200 && CounterOf(client, "results_stale") < 2; ++i)
+    std::this_thread::sleep_for(milliseconds(20));
   EXPECT_EQ(CounterOf(client, "results_accepted"), 1u);
   EXPECT_EQ(CounterOf(client, "results_stale"), 2u);
   EXPECT_EQ(TasksIn(client, "DONE"), 1u);
@@ -322,7 +335,8 @@ TEST_F(Protocol, PoisonTaskEndsDead) {
     EXPECT_EQ(a->assign().attempt(), attempt);
     w.Send(ResultMessage(a->assign(), false));
   }
-  for (int i = 0; i < 200 && TasksIn(client, "DEAD") == 0; ++i) std::this_thread::sleep_for(milliseconds(20));
+  for (int i = 0; i < 200 && TasksIn(client, "DEAD") == 0; ++i)
+    std::this_thread::sleep_for(milliseconds(20));
   EXPECT_EQ(TasksIn(client, "DEAD"), 1u);
   EXPECT_EQ(CounterOf(client, "tasks_dead"), 1u);
 }
@@ -348,8 +362,9 @@ TEST_F(Protocol, MalformedMessagesDropThePeerAndTheCoordinatorServesOn) {
       {{"MDPW01", HeartbeatMessage().SerializeAsString()}, "dropped_malformed"},
       {{jobs::kProtocol, "\xff\xff\xff\xff garbage"}, "dropped_malformed"},
       {{jobs::kProtocol, HeartbeatMessage().SerializeAsString(), "extra"}, "dropped_malformed"},
-      {{jobs::kProtocol, ""}, "dropped_unknown"},                 // no body at all
-      {{jobs::kProtocol, std::string("\xf8\x06\x01", 3)}, "dropped_unknown"},  // field 111: a newer body
+      {{jobs::kProtocol, ""}, "dropped_unknown"},  // no body at all
+      {{jobs::kProtocol, std::string("\xf8\x06\x01", 3)},
+       "dropped_unknown"},  // field 111: a newer body
       {{jobs::kProtocol, assign.SerializeAsString()}, "dropped_unknown"},
       {{jobs::kProtocol, big.SerializeAsString()}, "dropped_oversized"},
   };
@@ -447,7 +462,8 @@ TEST_F(Protocol, RestartKeepsLeasesOfAWorkerThatComesBack) {
   w.Send(ready);
   w.Send(ResultMessage(assigned, true));
   Peer client(endpoint);
-  for (int i = 0; i < 200 && TasksIn(client, "DONE") == 0; ++i) std::this_thread::sleep_for(milliseconds(20));
+  for (int i = 0; i < 200 && TasksIn(client, "DONE") == 0; ++i)
+    std::this_thread::sleep_for(milliseconds(20));
   EXPECT_EQ(TasksIn(client, "DONE"), 1u);
   EXPECT_EQ(CounterOf(client, "leases_adopted"), 1u);
   EXPECT_EQ(CounterOf(client, "tasks_assigned"), 0u) << "a DONE-bound task was run again";

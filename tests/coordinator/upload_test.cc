@@ -29,8 +29,8 @@ std::string RandomBytes(size_t n, uint32_t seed) {
 
 // A capture directory as the rig agent writes it (the frames' bytes are
 // random: the coordinator never decodes images).
-std::string MakeCapture(const std::string& root, const std::string& object, int frames, size_t frame_bytes,
-                        uint32_t seed) {
+std::string MakeCapture(const std::string& root, const std::string& object, int frames,
+                        size_t frame_bytes, uint32_t seed) {
   const std::string dir = root + "/" + object;
   std::filesystem::create_directories(dir);
   CaptureManifest m;
@@ -52,10 +52,13 @@ std::string MakeCapture(const std::string& root, const std::string& object, int 
 
 std::string IntegrityCheck(const std::string& db_path) {
   sqlite3* db = nullptr;
-  if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return "cannot open";
+  if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK)
+    return "cannot open";
   sqlite3_stmt* s = nullptr;
   sqlite3_prepare_v2(db, "PRAGMA integrity_check", -1, &s, nullptr);
-  std::string out = sqlite3_step(s) == SQLITE_ROW ? reinterpret_cast<const char*>(sqlite3_column_text(s, 0)) : "?";
+  std::string out = sqlite3_step(s) == SQLITE_ROW
+                        ? reinterpret_cast<const char*>(sqlite3_column_text(s, 0))
+                        : "?";
   sqlite3_finalize(s);
   sqlite3_close(db);
   return out;
@@ -66,7 +69,8 @@ int64_t Count(const std::string& db_path, const std::string& sql) {
   if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return -1;
   sqlite3_stmt* s = nullptr;
   int64_t n = -1;
-  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK && sqlite3_step(s) == SQLITE_ROW) {
+  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK &&
+      sqlite3_step(s) == SQLITE_ROW) {
     n = sqlite3_column_int64(s, 0);
   }
   sqlite3_finalize(s);
@@ -81,11 +85,13 @@ BlobState Query(Peer& p, const std::string& sha, uint64_t size) {
   e.mutable_blob_query()->set_sha256(sha);
   e.mutable_blob_query()->set_size(size);
   std::optional<Envelope> r = p.Request(e, id);
-  if (!r || !r->has_blob_state()) throw std::runtime_error("no BLOB_STATE: " + (r ? r->DebugString() : "nothing"));
+  if (!r || !r->has_blob_state())
+    throw std::runtime_error("no BLOB_STATE: " + (r ? r->DebugString() : "nothing"));
   return r->blob_state();
 }
 
-Envelope Chunk(Peer& p, const std::string& sha, const std::string& bytes, uint64_t offset, size_t n) {
+Envelope Chunk(Peer& p, const std::string& sha, const std::string& bytes, uint64_t offset,
+               size_t n) {
   Envelope e;
   const uint64_t id = g_id++;
   UploadChunk* c = e.mutable_upload_chunk();
@@ -184,7 +190,8 @@ TEST_F(Upload, SigkillMidUploadResumesWhereTheAcknowledgedBytesEnd) {
   EXPECT_EQ(IntegrityCheck(db()), "ok");
   EXPECT_EQ(Count(db(), "SELECT count(*) FROM captures"), 1);
   EXPECT_EQ(Count(db(), "SELECT count(*) FROM capture_files"), 2);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM tasks WHERE kind = 'geometry' AND state = 'PENDING'"), 1);
+  EXPECT_EQ(Count(db(), "SELECT count(*) FROM tasks WHERE kind = 'geometry' AND state = 'PENDING'"),
+            1);
   EXPECT_EQ(ReadFileToString(data() + "/blobs/" + sha.substr(0, 2) + "/" + sha), big);
 
   // Uploaded twice = stored once.
@@ -298,8 +305,8 @@ TEST_F(Upload, MatscanSubmitUploadsOnceAndReportsDuplicates) {
   const std::string a = MakeCapture(dir_.path(), "cup", 3, 20000, 4);
   const std::string b = MakeCapture(dir_.path(), "toy", 2, 30000, 5);
   const std::string log = dir_.path() + "/submit.log";
-  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", coordinator.endpoint(), "--batch", "evening",
-                       "--json", a, b},
+  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", coordinator.endpoint(),
+                       "--batch", "evening", "--json", a, b},
                       log),
             0)
       << ReadFileToString(log);
@@ -308,14 +315,19 @@ TEST_F(Upload, MatscanSubmitUploadsOnceAndReportsDuplicates) {
   EXPECT_NE(out.find("\"object\": \"toy\""), std::string::npos) << out;
   EXPECT_NE(out.find("\"duplicate\": false"), std::string::npos) << out;
   std::filesystem::remove(log);
-  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", coordinator.endpoint(), "--json", a}, log), 0);
+  ASSERT_EQ(
+      RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", coordinator.endpoint(), "--json", a},
+                log),
+      0);
   out = ReadFileToString(log);
   EXPECT_NE(out.find("\"duplicate\": true"), std::string::npos) << out;
   EXPECT_NE(out.find("\"bytes_sent\": 0,"), std::string::npos) << out;
   EXPECT_NE(out.find("\"files_already_stored\": 3,"), std::string::npos) << out;
   EXPECT_EQ(coordinator.Terminate(), 0);
   EXPECT_EQ(Count(db(), "SELECT count(*) FROM captures"), 2);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM objects o JOIN batches b ON b.id = o.batch_id WHERE b.name = 'evening'"),
+  EXPECT_EQ(Count(db(),
+                  "SELECT count(*) FROM objects o JOIN batches b ON b.id = o.batch_id WHERE b.name "
+                  "= 'evening'"),
             2);
 
   // A directory with a corrupt frame is refused with its name.
@@ -323,7 +335,8 @@ TEST_F(Upload, MatscanSubmitUploadsOnceAndReportsDuplicates) {
   std::filesystem::remove(log);
   CoordinatorProcess again(data(), {});
   EXPECT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", again.endpoint(), a}, log), 1);
-  EXPECT_NE(ReadFileToString(log).find("v00_light1.png"), std::string::npos) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("v00_light1.png"), std::string::npos)
+      << ReadFileToString(log);
   EXPECT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", a}, log), 2) << "no --coordinator";
 }
 
@@ -340,14 +353,19 @@ TEST_F(Upload, MatscanStatusCancelRetry) {
   };
   ASSERT_EQ(run({"submit", "--coordinator", ep, capture}), 0) << ReadFileToString(log);
   ASSERT_EQ(run({"status", "--coordinator", ep, "--object", "1"}), 0) << ReadFileToString(log);
-  EXPECT_NE(ReadFileToString(log).find("object 1: ACTIVE"), std::string::npos) << ReadFileToString(log);
-  EXPECT_NE(ReadFileToString(log).find("geometry   PENDING"), std::string::npos) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("object 1: ACTIVE"), std::string::npos)
+      << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("geometry   PENDING"), std::string::npos)
+      << ReadFileToString(log);
   ASSERT_EQ(run({"cancel", "--coordinator", ep, "--object", "1"}), 0) << ReadFileToString(log);
-  EXPECT_NE(ReadFileToString(log).find("1 tasks cancelled"), std::string::npos) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("1 tasks cancelled"), std::string::npos)
+      << ReadFileToString(log);
   ASSERT_EQ(run({"status", "--coordinator", ep, "--object", "1", "--json"}), 0);
-  EXPECT_NE(ReadFileToString(log).find("\"object_state\":\"CANCELLED\""), std::string::npos) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("\"object_state\":\"CANCELLED\""), std::string::npos)
+      << ReadFileToString(log);
   ASSERT_EQ(run({"retry", "--coordinator", ep, "--object", "1"}), 0) << ReadFileToString(log);
-  EXPECT_NE(ReadFileToString(log).find("1 tasks back to PENDING"), std::string::npos) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("1 tasks back to PENDING"), std::string::npos)
+      << ReadFileToString(log);
   EXPECT_EQ(run({"cancel", "--coordinator", ep, "--object", "42"}), 1);
   EXPECT_NE(ReadFileToString(log).find("NOT_FOUND"), std::string::npos) << ReadFileToString(log);
   EXPECT_EQ(run({"cancel", "--coordinator", ep}), 2);
@@ -377,7 +395,8 @@ TEST_F(Upload, MatscanSubmitRidesOutACoordinatorRestart) {
     }
     return false;
   };
-  while (!begun() && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(milliseconds(2));
+  while (!begun() && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(milliseconds(2));
   ASSERT_TRUE(begun()) << "the upload never started";
   EXPECT_EQ(coordinator->Kill(), 128 + SIGKILL);
   coordinator = std::make_unique<CoordinatorProcess>(data(), std::vector<std::string>{}, endpoint);
@@ -392,7 +411,9 @@ TEST_F(Upload, MatscanSubmitRidesOutACoordinatorRestart) {
   CaptureManifest m;
   ReadMessage(capture + "/capture.txtpb", &m);
   for (const CapturedFrame& f : m.frames()) {
-    EXPECT_EQ(Sha256Hex(ReadFileToString(data() + "/blobs/" + f.sha256().substr(0, 2) + "/" + f.sha256())), f.sha256());
+    EXPECT_EQ(Sha256Hex(ReadFileToString(data() + "/blobs/" + f.sha256().substr(0, 2) + "/" +
+                                         f.sha256())),
+              f.sha256());
   }
 }
 

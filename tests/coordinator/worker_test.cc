@@ -15,7 +15,8 @@ namespace {
 
 using std::chrono::milliseconds;
 
-const std::vector<std::string> kFast = {"--heartbeat-ms", "100", "--liveness", "3", "--backoff-ms", "10"};
+const std::vector<std::string> kFast = {"--heartbeat-ms", "100", "--liveness", "3",
+                                        "--backoff-ms",   "10"};
 
 int64_t Query(const std::string& db_path, const std::string& sql) {
   sqlite3* db = nullptr;
@@ -23,7 +24,8 @@ int64_t Query(const std::string& db_path, const std::string& sql) {
   sqlite3_busy_timeout(db, 5000);
   sqlite3_stmt* s = nullptr;
   int64_t n = -1;
-  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK && sqlite3_step(s) == SQLITE_ROW) {
+  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK &&
+      sqlite3_step(s) == SQLITE_ROW) {
     n = sqlite3_column_int64(s, 0);
   }
   sqlite3_finalize(s);
@@ -36,8 +38,8 @@ std::string QueryText(const std::string& db_path, const std::string& sql) {
   if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return "";
   sqlite3_stmt* s = nullptr;
   std::string out;
-  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK && sqlite3_step(s) == SQLITE_ROW &&
-      sqlite3_column_text(s, 0)) {
+  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK &&
+      sqlite3_step(s) == SQLITE_ROW && sqlite3_column_text(s, 0)) {
     out = reinterpret_cast<const char*>(sqlite3_column_text(s, 0));
   }
   sqlite3_finalize(s);
@@ -59,9 +61,9 @@ class Workers : public ::testing::Test {
     ChildIo io;
     io.stdout_path = io.stderr_path = dir_.path() + "/" + id + ".log";
     workers_.push_back(std::make_unique<Child>(
-        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", coordinator_->endpoint(), "--id", id,
-                                 "--slots", std::to_string(slots), "--heartbeat-ms", "100", "--cache-dir",
-                                 dir_.path() + "/cache-" + id},
+        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", coordinator_->endpoint(),
+                                 "--id", id, "--slots", std::to_string(slots), "--heartbeat-ms",
+                                 "100", "--cache-dir", dir_.path() + "/cache-" + id},
         io));
     return *workers_.back();
   }
@@ -88,7 +90,8 @@ class Workers : public ::testing::Test {
     if (!r || !r->has_status_reply()) throw std::runtime_error("no status");
     return r->status_reply();
   }
-  static uint64_t Value(const google::protobuf::RepeatedPtrField<Counter>& c, const std::string& name) {
+  static uint64_t Value(const google::protobuf::RepeatedPtrField<Counter>& c,
+                        const std::string& name) {
     for (const Counter& x : c) {
       if (x.name() == name) return x.value();
     }
@@ -113,20 +116,23 @@ TEST_F(Workers, TwoWorkersRunEveryTaskOnce) {
   Submit(300, 0);
   StartWorker("a", 2);
   StartWorker("b", 2);
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 300; }));
+  ASSERT_TRUE(
+      WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 300; }));
   const StatusReply s = Status();
   EXPECT_EQ(Value(s.counters(), "results_accepted"), 300u);
   EXPECT_EQ(Value(s.counters(), "tasks_assigned"), 300u);
   EXPECT_EQ(s.workers(), 2u);
   EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE state = 'DONE' AND attempt = 1"), 300);
-  EXPECT_EQ(Query(db(), "SELECT count(DISTINCT lease_owner) FROM tasks"), 0) << "DONE tasks keep no lease";
+  EXPECT_EQ(Query(db(), "SELECT count(DISTINCT lease_owner) FROM tasks"), 0)
+      << "DONE tasks keep no lease";
 }
 
 // A SIGKILLed worker's task runs again elsewhere; exactly one result is stored.
 TEST_F(Workers, KilledWorkersTaskIsRerunElsewhere) {
   Submit(1, 1500);
   Child& a = StartWorker("a", 1);
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
+  ASSERT_TRUE(
+      WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
   a.Kill();
   StartWorker("b", 1);
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 1; }));
@@ -140,9 +146,11 @@ TEST_F(Workers, KilledWorkersTaskIsRerunElsewhere) {
 TEST_F(Workers, StoppedWorkersLateResultIsIgnored) {
   Submit(1, 1500);
   Child& a = StartWorker("a", 1);
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
+  ASSERT_TRUE(
+      WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
   a.Signal(SIGSTOP);
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.counters(), "workers_lost") == 1; }));
+  ASSERT_TRUE(
+      WaitFor([](const StatusReply& s) { return Value(s.counters(), "workers_lost") == 1; }));
   StartWorker("b", 1);
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 1; }));
   a.Signal(SIGCONT);
@@ -162,16 +170,21 @@ TEST_F(Workers, PoisonTaskEndsDead) {
     return Value(s.tasks_by_state(), "DEAD") == 1 && Value(s.tasks_by_state(), "DONE") == 5;
   }));
   EXPECT_EQ(Query(db(), "SELECT attempt FROM tasks WHERE state = 'DEAD'"), 3);
-  EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE state = 'DEAD' AND last_error LIKE '%failing as asked%'"), 1);
+  EXPECT_EQ(Query(db(),
+                  "SELECT count(*) FROM tasks WHERE state = 'DEAD' AND last_error LIKE '%failing "
+                  "as asked%'"),
+            1);
 }
 
 // SIGTERM hands the running task back: another worker runs it.
 TEST_F(Workers, SigtermHandsTheTaskBack) {
   Submit(1, 1000);
   Child& a = StartWorker("a", 1);
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
+  ASSERT_TRUE(
+      WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 1; }));
   EXPECT_EQ(a.Terminate(std::chrono::seconds(10)), 0);
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.counters(), "workers_disconnected") == 1; }));
+  ASSERT_TRUE(WaitFor(
+      [](const StatusReply& s) { return Value(s.counters(), "workers_disconnected") == 1; }));
   StartWorker("b", 1);
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 1; }));
   EXPECT_EQ(Query(db(), "SELECT attempt FROM tasks"), 2);
@@ -182,7 +195,8 @@ TEST_F(Workers, SigtermHandsTheTaskBack) {
 TEST_F(Workers, CoordinatorRestartKeepsRunningTasks) {
   Submit(4, 800);
   StartWorker("a", 2);
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 2; }));
+  ASSERT_TRUE(
+      WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "LEASED") == 2; }));
   const std::string endpoint = coordinator_->endpoint();
   ASSERT_EQ(coordinator_->Terminate(), 0);
   coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast, endpoint);
@@ -197,21 +211,25 @@ TEST_F(Workers, CoordinatorKilledDuringResultCommits) {
   Submit(3000, 1);  // 1 ms each: over a second of work is left after the 500th
   StartWorker("a", 1);
   StartWorker("b", 1);
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") >= 500; }));
+  ASSERT_TRUE(
+      WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") >= 500; }));
   const std::string endpoint = coordinator_->endpoint();
   ASSERT_EQ(coordinator_->Kill(), 128 + SIGKILL);
   const int64_t done_at_kill = Query(db(), "SELECT count(*) FROM tasks WHERE state = 'DONE'");
-  const std::string done_ids =
-      QueryText(db(), "SELECT group_concat(id) FROM (SELECT id FROM tasks WHERE state = 'DONE' ORDER BY id)");
-  const std::string attempts_sql = "SELECT group_concat(id || ':' || attempt) FROM (SELECT id, attempt FROM tasks "
-                                   "WHERE id IN (" + done_ids + ") ORDER BY id)";
+  const std::string done_ids = QueryText(
+      db(), "SELECT group_concat(id) FROM (SELECT id FROM tasks WHERE state = 'DONE' ORDER BY id)");
+  const std::string attempts_sql =
+      "SELECT group_concat(id || ':' || attempt) FROM (SELECT id, attempt FROM tasks "
+      "WHERE id IN (" +
+      done_ids + ") ORDER BY id)";
   const std::string attempts_at_kill = QueryText(db(), attempts_sql);
   EXPECT_GE(done_at_kill, 500);
   coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast, endpoint);
   // Not a timing assertion: if this thread slept through the rest, the kill
   // was not during the commits and the test has nothing to say.
   if (done_at_kill == 3000) GTEST_SKIP() << "every task was DONE before the kill";
-  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 3000; }));
+  ASSERT_TRUE(
+      WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 3000; }));
   sqlite3* handle = nullptr;
   ASSERT_EQ(sqlite3_open_v2(db().c_str(), &handle, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
   sqlite3_stmt* s = nullptr;

@@ -111,7 +111,8 @@ TEST(JobStore, PoisonTaskEndsDeadAfterMaxAttemptsWithItsError) {
     auto t = store->ClaimTask("w/1", now, 10, {});
     ASSERT_TRUE(t) << "attempt " << attempt;
     EXPECT_EQ(t->attempt, attempt);
-    const AfterFailure after = store->FailTask(id, attempt, "boom " + std::to_string(attempt), true, now, policy);
+    const AfterFailure after =
+        store->FailTask(id, attempt, "boom " + std::to_string(attempt), true, now, policy);
     EXPECT_EQ(after, attempt < 3 ? AfterFailure::kRetry : AfterFailure::kDead);
   }
   EXPECT_FALSE(store->ClaimTask("w/1", now + 1000, 10, {}));
@@ -224,7 +225,8 @@ TEST(BlobStore, ChunkedUploadResumesAndVerifies) {
     BlobStore blobs(dir.path());
     EXPECT_EQ(blobs.Received(sha), 0u);
     EXPECT_TRUE(blobs.Append(sha, bytes.size(), 0, bytes.substr(0, 4000)));
-    EXPECT_FALSE(blobs.Append(sha, bytes.size(), 1000, bytes.substr(1000, 10))) << "an out-of-place chunk";
+    EXPECT_FALSE(blobs.Append(sha, bytes.size(), 1000, bytes.substr(1000, 10)))
+        << "an out-of-place chunk";
     EXPECT_FALSE(blobs.Append(sha, 4005, 4000, bytes.substr(4000, 10))) << "beyond the size";
   }
   BlobStore reopened(dir.path());  // a restart: the .part is where it was

@@ -13,7 +13,8 @@ std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop.store(true); }
 
 const char kHelp[] =
-    "usage: matscan-worker --coordinator ENDPOINT [--slots N] [--prefetch N] [--cache-mb M] [--cache-dir DIR]\n"
+    "usage: matscan-worker --coordinator ENDPOINT [--slots N] [--prefetch N] [--cache-mb M] "
+    "[--cache-dir DIR]\n"
     "                      [--id NAME] [--heartbeat-ms N] [--liveness N] [--time-limit-s N]\n\n"
     "Runs tasks for a matscan-coordinator (proto/PROTOCOL.md): up to --slots at once,\n"
     "one thread each. Stateless: inputs are fetched by SHA-256 over the same\n"
@@ -55,7 +56,8 @@ int Run(const std::vector<std::string>& argv) {
   std::signal(SIGPIPE, SIG_IGN);
   const service::WorkerStats s = service::RunWorker(o, g_stop);
   std::fprintf(stderr, "matscan-worker: stopped after %llu tasks (%llu failed), %llu sessions\n",
-               static_cast<unsigned long long>(s.tasks_run), static_cast<unsigned long long>(s.tasks_failed),
+               static_cast<unsigned long long>(s.tasks_run),
+               static_cast<unsigned long long>(s.tasks_failed),
                static_cast<unsigned long long>(s.sessions));
   return 0;
 }

@@ -14,18 +14,18 @@
 namespace matscan::service {
 
 struct WorkerOptions {
-  std::string endpoint;             // the coordinator
-  std::string worker_id;            // [host:pid]
-  int slots = 1;                    // tasks run at once (threads), 1..1024
+  std::string endpoint;   // the coordinator
+  std::string worker_id;  // [host:pid]
+  int slots = 1;          // tasks run at once (threads), 1..1024
   // Tasks held beyond the running ones, queued here: READY announces
   // slots + prefetch as the credit. Short tasks need it to keep the threads
   // busy across the round trip; long ones do not (prefetched tasks wait).
   int prefetch = 0;
-  std::string cache_dir;            // blob cache [/tmp/matscan-worker-<pid>]
+  std::string cache_dir;              // blob cache [/tmp/matscan-worker-<pid>]
   uint64_t cache_bytes = 1ull << 30;  // the cache is trimmed (oldest first) beyond this
   int heartbeat_ms = 1000;
   int liveness = 3;
-  int reconnect_min_ms = 250;       // backoff: doubled per failed session, with jitter
+  int reconnect_min_ms = 250;  // backoff: doubled per failed session, with jitter
   int reconnect_max_ms = 8000;
   // A task running longer than this is no longer renewed: its lease runs out
   // and the coordinator retries it elsewhere (its late result is ignored).

@@ -43,7 +43,8 @@ TaskOutcome Geometry(const std::string& input, BlobAccess& blobs, const std::str
   GeometryInput in;
   if (!in.ParseFromString(input)) return Fail("geometry: the input is not a GeometryInput", false);
   const std::string dir = scratch + "/capture";
-  if (::mkdir(scratch.c_str(), 0755) != 0 || ::mkdir(dir.c_str(), 0755) != 0) return Fail(dir + ": cannot create", true);
+  if (::mkdir(scratch.c_str(), 0755) != 0 || ::mkdir(dir.c_str(), 0755) != 0)
+    return Fail(dir + ": cannot create", true);
   auto place = [&](const std::string& sha, const std::string& name) {
     if (name.empty() || name.find('/') != std::string::npos || name == "." || name == "..") {
       throw std::invalid_argument("geometry: '" + name + "' is not a plain file name");
@@ -89,7 +90,8 @@ TaskOutcome Geometry(const std::string& input, BlobAccess& blobs, const std::str
 
 std::vector<std::string> Kinds() { return {"noop", "geometry"}; }
 
-TaskOutcome RunTask(const std::string& kind, const std::string& input, BlobAccess& blobs, const std::string& scratch) {
+TaskOutcome RunTask(const std::string& kind, const std::string& input, BlobAccess& blobs,
+                    const std::string& scratch) {
   try {
     if (kind == "noop") return Noop(input);
     if (kind == "geometry") return Geometry(input, blobs, scratch);

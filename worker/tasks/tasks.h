@@ -30,8 +30,9 @@ struct TaskOutcome {
 std::vector<std::string> Kinds();
 
 // Runs one task. `scratch` is a path (not yet existing) the task may create
-// as its working directory (removed by the caller). Never throws: failures come back as outcomes (a bad input
-// is not retryable; a missing blob or a full disk is).
-TaskOutcome RunTask(const std::string& kind, const std::string& input, BlobAccess& blobs, const std::string& scratch);
+// as its working directory (removed by the caller). Never throws: failures come back as outcomes (a
+// bad input is not retryable; a missing blob or a full disk is).
+TaskOutcome RunTask(const std::string& kind, const std::string& input, BlobAccess& blobs,
+                    const std::string& scratch);
 
 }  // namespace matscan::tasks

@@ -8,7 +8,8 @@
 // Then the peers on the same machine in the same run: Celery 5 + Redis
 // (task_acks_late) and Dask distributed, 2 worker processes (peers.py).
 //
-// usage: matscan_jobs_benchmark [--tasks N] [--rows N] [--prefetch N] [--peer-tasks N (0: no peers)]
+// usage: matscan_jobs_benchmark [--tasks N] [--rows N] [--prefetch N] [--peer-tasks N (0: no
+// peers)]
 
 #include <sys/resource.h>
 #include <unistd.h>
@@ -83,7 +84,8 @@ Run Throughput(int workers, int n, const std::string& root) {
   std::vector<std::unique_ptr<Child>> procs;
   const pid_t pid = [&] {
     // The coordinator's pid: the newest matscan-coordinator child of ours.
-    FILE* p = ::popen(("pgrep -n -P " + std::to_string(::getpid()) + " matscan-coordin").c_str(), "r");
+    FILE* p =
+        ::popen(("pgrep -n -P " + std::to_string(::getpid()) + " matscan-coordin").c_str(), "r");
     int v = 0;
     if (p && std::fscanf(p, "%d", &v) != 1) v = 0;
     if (p) ::pclose(p);
@@ -95,11 +97,13 @@ Run Throughput(int workers, int n, const std::string& root) {
     ChildIo io;
     io.stdout_path = io.stderr_path = dir.path() + "/worker" + std::to_string(w) + ".log";
     procs.push_back(std::make_unique<Child>(
-        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", coordinator.endpoint(), "--slots", "1", "--prefetch", std::to_string(g_prefetch),
+        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", coordinator.endpoint(),
+                                 "--slots", "1", "--prefetch", std::to_string(g_prefetch),
                                  "--cache-dir", dir.path() + "/cache" + std::to_string(w)},
         io));
   }
-  while (Done(client) < static_cast<uint64_t>(n)) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  while (Done(client) < static_cast<uint64_t>(n))
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
   Run r;
   r.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   {
@@ -127,15 +131,23 @@ int main(int argc, char** argv) {
     if (std::string(argv[i]) == "--prefetch") g_prefetch = std::atoi(argv[i + 1]);
     if (std::string(argv[i]) == "--peer-tasks") peer_tasks = std::atoi(argv[i + 1]);
   }
-  std::printf("no-op tasks through matscan-coordinator + matscan-worker processes (1 slot, prefetch %d each),\n"
-              "loopback, every transition committed (synchronous=FULL, one commit per poll turn)\n", g_prefetch);
+  std::printf(
+      "no-op tasks through matscan-coordinator + matscan-worker processes (1 slot, prefetch %d "
+      "each),\n"
+      "loopback, every transition committed (synchronous=FULL, one commit per poll turn)\n",
+      g_prefetch);
   const Run one = Throughput(1, tasks, "");
-  std::printf("1 worker : %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; %.1f tasks/turn\n",
-              tasks, one.seconds, tasks / one.seconds, 1e3 * one.coordinator_cpu / tasks,
-              static_cast<double>(tasks) / std::max<uint64_t>(one.turns, 1));
+  std::printf(
+      "1 worker : %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; %.1f "
+      "tasks/turn\n",
+      tasks, one.seconds, tasks / one.seconds, 1e3 * one.coordinator_cpu / tasks,
+      static_cast<double>(tasks) / std::max<uint64_t>(one.turns, 1));
   const Run two = Throughput(2, tasks, "");
-  std::printf("2 workers: %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; 2 vs 1: %.2fx\n", tasks,
-              two.seconds, tasks / two.seconds, 1e3 * two.coordinator_cpu / tasks, one.seconds / two.seconds);
+  std::printf(
+      "2 workers: %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; 2 vs 1: "
+      "%.2fx\n",
+      tasks, two.seconds, tasks / two.seconds, 1e3 * two.coordinator_cpu / tasks,
+      one.seconds / two.seconds);
 
   // The peers, in the same run (tests/bench/jobs/peers.py, Debian's packages).
   if (peer_tasks > 0) {
@@ -181,11 +193,14 @@ int main(int argc, char** argv) {
     double reissued = -1;
     while (reissued < 0 && Clock::now() - died < std::chrono::seconds(30)) {
       std::optional<Envelope> e = alive.Receive(std::chrono::milliseconds(100));
-      if (e && e->has_assign()) reissued = std::chrono::duration<double>(Clock::now() - died).count();
+      if (e && e->has_assign())
+        reissued = std::chrono::duration<double>(Clock::now() - died).count();
       alive.Send(heartbeat);
     }
-    std::printf("a dead worker's task re-issued %.2f s after its last message (heartbeat 1 s, liveness 3)\n",
-                reissued);
+    std::printf(
+        "a dead worker's task re-issued %.2f s after its last message (heartbeat 1 s, liveness "
+        "3)\n",
+        reissued);
     coordinator.Terminate();
   }
 
@@ -199,7 +214,8 @@ int main(int argc, char** argv) {
       Peer client(endpoint);
       const auto t0 = Clock::now();
       SubmitNoops(client, rows);
-      std::printf("%d task rows inserted in %.2f s\n", rows, std::chrono::duration<double>(Clock::now() - t0).count());
+      std::printf("%d task rows inserted in %.2f s\n", rows,
+                  std::chrono::duration<double>(Clock::now() - t0).count());
       coordinator.Kill();
     }
     const auto t0 = Clock::now();
@@ -211,8 +227,9 @@ int main(int argc, char** argv) {
     ready.mutable_ready()->set_slots(1);
     w.Send(ready);
     std::optional<Envelope> a = w.ReceiveUntil([](const Envelope& e) { return e.has_assign(); });
-    std::printf("restart with %d task rows (after SIGKILL): first ASSIGN %.3f s after the spawn%s\n", rows,
-                std::chrono::duration<double>(Clock::now() - t0).count(), a ? "" : " (NONE)");
+    std::printf(
+        "restart with %d task rows (after SIGKILL): first ASSIGN %.3f s after the spawn%s\n", rows,
+        std::chrono::duration<double>(Clock::now() - t0).count(), a ? "" : " (NONE)");
     coordinator.Terminate();
   }
   return 0;
