@@ -208,9 +208,18 @@ class SqliteJobStore final : public JobStore {
                         int64_t now_ms, const RetryPolicy& policy) override {
     AfterFailure after = AfterFailure::kStale;
     conn_.InTransaction([&] {
-      const bool dead = !retryable || attempt >= policy.max_attempts;
+      int64_t base = 0;  // attempts before the object's last retry
+      {
+        Use s(Prep(
+            "SELECT retry_base FROM tasks WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED'"));
+        s->Bind(1, task_id).Bind(2, static_cast<int64_t>(attempt));
+        if (!s->Step()) return;
+        base = s->Int(0);
+      }
+      const int64_t since_retry = attempt - base;
+      const bool dead = !retryable || since_retry >= policy.max_attempts;
       int64_t backoff = policy.backoff_ms;
-      for (int i = 1; i < attempt && backoff < policy.max_backoff_ms; ++i) backoff *= 2;
+      for (int64_t i = 1; i < since_retry && backoff < policy.max_backoff_ms; ++i) backoff *= 2;
       backoff = std::min(backoff, policy.max_backoff_ms);
       int64_t object_id = 0;
       {
@@ -305,9 +314,8 @@ class SqliteJobStore final : public JobStore {
       if (!ObjectState(object_id)) return;
       {
         Use s(
-            Prep("UPDATE tasks SET state = 'PENDING', attempt = 0, not_before_ms = 0, finished_at "
-                 "= NULL "
-                 "WHERE object_id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
+            Prep("UPDATE tasks SET state = 'PENDING', retry_base = attempt, not_before_ms = 0, "
+                 "finished_at = NULL WHERE object_id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
         s->Bind(1, object_id).Run();
         changed = sqlite3_changes(db_);
       }

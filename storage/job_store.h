@@ -137,8 +137,10 @@ class JobStore {
   // Cancels the object and its not-yet-DONE tasks; the number of tasks
   // changed, or nothing when there is no such object.
   virtual std::optional<int> CancelObject(int64_t object_id) = 0;
-  // Every DEAD or CANCELLED task of the object back to PENDING with a fresh
-  // attempt count; the object ACTIVE again. Nothing when there is no such object.
+  // Every DEAD or CANCELLED task of the object back to PENDING with
+  // max_attempts more attempts (attempt numbers go on, so a late result of an
+  // attempt before the retry is still stale); the object ACTIVE again.
+  // Nothing when there is no such object.
   virtual std::optional<int> RetryObject(int64_t object_id) = 0;
 
   // --- Workers -------------------------------------------------------------

@@ -84,6 +84,7 @@ CREATE TABLE tasks (
                 CHECK (state IN ('WAITING', 'PENDING', 'LEASED', 'DONE', 'DEAD', 'CANCELLED')),
   priority      INTEGER NOT NULL DEFAULT 0,
   attempt       INTEGER NOT NULL DEFAULT 0 CHECK (attempt >= 0),
+  retry_base    INTEGER NOT NULL DEFAULT 0 CHECK (retry_base >= 0 AND retry_base <= attempt),
   not_before_ms INTEGER NOT NULL DEFAULT 0,
   lease_owner   TEXT,
   lease_expires_ms INTEGER,

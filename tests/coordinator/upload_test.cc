@@ -370,7 +370,7 @@ TEST_F(Upload, MatscanStatusCancelRetry) {
   EXPECT_NE(ReadFileToString(log).find("NOT_FOUND"), std::string::npos) << ReadFileToString(log);
   EXPECT_EQ(run({"cancel", "--coordinator", ep}), 2);
   EXPECT_EQ(coordinator.Terminate(), 0);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM tasks WHERE state = 'PENDING' AND attempt = 0"), 1);
+  EXPECT_EQ(Count(db(), "SELECT count(*) FROM tasks WHERE state = 'PENDING' AND attempt = 0 AND retry_base = 0"), 1);
 }
 
 // matscan submit survives a SIGKILL and restart of the coordinator in the

@@ -145,8 +145,17 @@ TEST(JobStore, CaptureStoredOnceAndObjectStateFollowsTasks) {
   EXPECT_EQ(*store->ObjectState(first.object_id), "ACTIVE");
   auto claimed = store->ClaimTask("w/1", 0, 10, {});
   ASSERT_TRUE(claimed);
-  EXPECT_EQ(claimed->attempt, 1) << "a retried object starts its attempts again";
-  EXPECT_TRUE(store->CompleteTask(t, 1, ""));
+  EXPECT_EQ(claimed->attempt, 2) << "attempt numbers go on after a retry";
+  EXPECT_FALSE(store->CompleteTask(t, 1, "late")) << "a result from before the retry was taken";
+  // A retry gives max_attempts more: the second attempt failing is not the end.
+  EXPECT_EQ(store->FailTask(t, 2, "again", true, 0, RetryPolicy{2, 0, 0}), AfterFailure::kRetry);
+  claimed = store->ClaimTask("w/1", 0, 10, {});
+  ASSERT_TRUE(claimed);
+  EXPECT_EQ(store->FailTask(t, 3, "and again", true, 0, RetryPolicy{2, 0, 0}), AfterFailure::kDead);
+  EXPECT_EQ(store->RetryObject(first.object_id), 1);
+  claimed = store->ClaimTask("w/1", 0, 10, {});
+  ASSERT_TRUE(claimed);
+  EXPECT_TRUE(store->CompleteTask(t, 4, ""));
   EXPECT_EQ(*store->ObjectState(first.object_id), "DONE");
   EXPECT_FALSE(store->ObjectState(12345));
   EXPECT_FALSE(store->CancelObject(12345));
