@@ -25,6 +25,10 @@ const std::vector<Command>& Commands() {
       {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
       {"analyze", "the material map of one scanned object (segment, fit, classify)", RunAnalyze},
       {"evaluate", "judge a material map against a simulated scene's truth", RunEvaluate},
+      {"submit", "upload capture directories to a coordinator (a batch, one object each)", RunSubmit},
+      {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
+      {"cancel", "cancel an object's tasks on a coordinator", RunCancel},
+      {"retry", "run an object's DEAD and cancelled tasks again", RunRetry},
   };
   return commands;
 }

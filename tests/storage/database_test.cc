@@ -173,7 +173,7 @@ TEST(Database, MigratesASchemaOneDatabase) {
       "signature) VALUES (1, 'radiometric', x''); PRAGMA user_version = 1;\"";
   ASSERT_EQ(std::system(create.c_str()), 0);
   const auto db = OpenDatabase(file.path());
-  EXPECT_EQ(db->SchemaVersion(), 2);
+  EXPECT_EQ(db->SchemaVersion(), LatestSchemaVersion());
   const TrainingSet set = db->LoadTrainingSet();
   ASSERT_EQ(set.materials_size(), 1);
   ASSERT_EQ(set.materials(0).samples_size(), 1);

@@ -1,0 +1,19 @@
+# The job system: the wire framing every side shares (matscan_wire), the
+# coordinator service (matscan_coordinator) and matscan-coordinator. No
+# OpenCV/PCL/Ceres here: the coordinator does no image maths.
+add_library(matscan_wire wire.cc)
+target_include_directories(matscan_wire PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_wire PUBLIC matscan_proto PkgConfig::ZMQ)
+
+add_library(matscan_coordinator coordinator.cc)
+target_include_directories(matscan_coordinator PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_storage)
+
+add_executable(matscan-coordinator main.cc)
+target_link_libraries(matscan-coordinator PRIVATE matscan_coordinator matscan_args)
+
+# The client side: uploading and submitting capture directories (the rig
+# agent, matscan submit).
+add_library(matscan_upload_client upload_client.cc client_connection.cc)
+target_include_directories(matscan_upload_client PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_upload_client PUBLIC matscan_wire PRIVATE matscan_storage)
