@@ -120,9 +120,11 @@ TEST(ObservationClassify, TheLossIsBoundedAndTheHighlightsCount) {
   std::vector<float> e_wood, e_matte;
   ObservationErrors(wood, prepared, {}, 0.01, &e_wood);
   ObservationErrors(matte, prepared, {}, 0.01, &e_matte);
-  for (float e : e_matte) {
-    EXPECT_GE(e, 0);
-    EXPECT_LE(e, 1);
+  for (const auto* errors : {&e_matte, &e_wood}) {
+    for (float e : *errors) {
+      EXPECT_GE(e, 0);
+      EXPECT_LE(e, 1);
+    }
   }
   const std::vector<uint8_t> all(prepared.size(), 1);
   auto median = [](std::vector<float> e) {
@@ -130,7 +132,7 @@ TEST(ObservationClassify, TheLossIsBoundedAndTheHighlightsCount) {
     return e[e.size() / 2];
   };
   // By the median the two are nearly the same; by the mean the gloss shows.
-  EXPECT_LT(median(e_matte) - median(e_wood), 0.01);
+  EXPECT_LT(std::abs(median(e_matte) - median(e_wood)), 0.01);
   EXPECT_GT(MeanError(e_matte, all), MeanError(e_wood, all) + 0.01);
 }
 
@@ -209,16 +211,26 @@ TEST(ObservationClassify, ScannedSwatchSummaryCorrectsTheSignatureWhereItWasSeen
   ObservationErrors(ToBrdf(canonical, RADIOMETRIC), prepared, correction, 0.01, &corrected);
   EXPECT_LT(MeanError(corrected, near), 0.85 * MeanError(plain, near));
 
-  // In a training set: the blind signature with its summary is wood again.
-  TrainingSet set = DefaultTrainingSet();
-  for (int i = 0; i < set.materials_size(); ++i) {
-    if (set.materials(i).name() != "wood") continue;
-    TrainingSample* s = set.mutable_materials(i)->mutable_samples(0);
-    *s->mutable_signature() = canonical;
-    *s->mutable_observed() = summary;
+  // In a training set: the blind signature is nearer to what another wood
+  // capture saw with its summary than without, and is wood.
+  TrainingSet blind_set = DefaultTrainingSet(), scanned_set;
+  for (int i = 0; i < blind_set.materials_size(); ++i) {
+    if (blind_set.materials(i).name() == "wood") *blind_set.mutable_materials(i)->mutable_samples(0)->mutable_signature() = canonical;
   }
-  const Classification c = Answer(other, TrainingIndex(set));
-  EXPECT_EQ(c.material(), "wood") << c.reason();
+  scanned_set = blind_set;
+  for (int i = 0; i < scanned_set.materials_size(); ++i) {
+    if (scanned_set.materials(i).name() == "wood") *scanned_set.mutable_materials(i)->mutable_samples(0)->mutable_observed() = summary;
+  }
+  auto wood_distance = [](const Classification& c) {
+    for (const Candidate& n : c.nearest()) {
+      if (n.material() == "wood") return n.distance();
+    }
+    return 1.0;
+  };
+  const Classification without = Answer(other, TrainingIndex(blind_set));
+  const Classification with = Answer(other, TrainingIndex(scanned_set));
+  EXPECT_EQ(with.material(), "wood") << with.reason();
+  EXPECT_LT(wood_distance(with), wood_distance(without) - 0.001);
 
   ObservationSummary bad = summary;
   bad.set_layout(7);

@@ -19,24 +19,6 @@ std::string RegionAnalysisOptions::Check() const {
   return "";
 }
 
-Classification ClassifyFittedRegion(const TrainingIndex& index, const RegionObservations& observations,
-                                    const FitResult& fit, const RegionEvidence& evidence,
-                                    const ClassifyOptions& options) {
-  if (!fit.ok()) {
-    // No signature to compare (too few usable observations, or the solver
-    // failed): unknown, and certain of it.
-    Classification c;
-    c.set_status("unknown");
-    c.set_reason("the fit gave no signature (" + fit.report.status() + ": " + fit.report.message() + ")");
-    c.set_confidence(1);
-    return c;
-  }
-  if (options.metric == ClassifyOptions::Metric::kObservations) {
-    return index.ClassifyObservations(observations, &fit.signature, fit.report.model(), evidence, options);
-  }
-  return index.Classify(fit.signature, fit.report.model(), evidence, options);
-}
-
 std::vector<MapMaterial> MaterialTable(const TrainingSet& training) {
   std::vector<MapMaterial> out(1);
   out[0].set_id(0);
@@ -81,10 +63,7 @@ MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points,
   r.set_fitted(true);
   if (fit.ok()) *r.mutable_signature() = fit.signature;
   *r.mutable_fit_report() = fit.report;
-  RegionEvidence evidence;
-  evidence.observations = static_cast<long long>(fit.report.observations_used());
-  evidence.points = points;
-  *r.mutable_classification() = ClassifyFittedRegion(index, used, fit, evidence, options.classify);
+  *r.mutable_classification() = ClassifyFitted(index, used, fit, points, options.classify);
   const Classification& c = r.classification();
   if (c.status() != "unknown") {
     for (const MapMaterial& m : materials) {

@@ -37,16 +37,6 @@ struct RegionAnalysisOptions {
   std::string Check() const;
 };
 
-// The one place the classifier is called: the fitted region's signature (or
-// none when the fit gave none) against the training set, with the region's
-// evidence (usable observations and points) for the size rules.
-// `observations` are those the fit saw: the observations metric (the
-// default) predicts them with each material; the signature metrics compare
-// the fitted signature.
-Classification ClassifyFittedRegion(const TrainingIndex& index, const RegionObservations& observations,
-                                    const FitResult& fit, const RegionEvidence& evidence,
-                                    const ClassifyOptions& options);
-
 // One region: below the size rule `unknown` without a fit; else fit and
 // classify. `materials` maps a material name to its map id (0 = unknown).
 // The returned MapRegion has id 0 (the map numbers it).

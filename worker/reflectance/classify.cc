@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <iomanip>
+#include <limits>
 #include <map>
 #include <sstream>
 #include <stdexcept>
@@ -112,6 +113,7 @@ std::vector<Candidate> Rank(std::map<std::string, Candidate> nearest, int candid
 }
 
 void Keep(const std::string& material, const std::string& family, double d, std::map<std::string, Candidate>* nearest) {
+  if (!std::isfinite(d)) d = std::numeric_limits<double>::max();  // never nearest; keeps the order strict
   auto it = nearest->find(material);
   if (it == nearest->end() || d < it->second.distance()) {
     Candidate c;
@@ -244,41 +246,46 @@ Classification TrainingIndex::ClassifyObservations(const RegionObservations& obs
                1.0 - options.unknown_error / d1, &out);
     return out;
   }
-  if (excess > excess_limit) {
+  if (own_fit != nullptr && excess > excess_limit) {
     SetUnknown("nearest material '" + ranked[0].material() + "' predicts the observations with error " + Fixed(d1) +
                    ", " + Fixed(excess) + " above the region's own fit (" + Fixed(own_error) + "), beyond " +
                    Fixed(excess_limit),
                1.0 - excess_limit / excess, &out);
     return out;
   }
-  const double closeness =
-      std::min(1.0 - d1 / options.unknown_error, 1.0 - std::max(0.0, excess) / excess_limit);
+  const double closeness = std::min(1.0 - d1 / options.unknown_error,
+                                    own_fit != nullptr ? 1.0 - std::max(0.0, excess) / excess_limit : 1.0);
   Decide(ranked, own_error, options.ambiguity_error_margin, options.confidence_error_scale, closeness, &out);
   return out;
+}
+
+Classification ClassifyFitted(const TrainingIndex& index, const RegionObservations& observations,
+                              const FitResult& fit, long long points, const ClassifyOptions& options) {
+  if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("classify options: " + e);
+  const ReflectanceModel model = Normalise(fit.report.model());
+  const bool observations_metric = options.metric == ClassifyOptions::Metric::kObservations;
+  RegionEvidence evidence;
+  evidence.points = points;
+  evidence.observations = static_cast<long long>(fit.report.observations_used());
+  if (!fit.ok()) {
+    Classification c;
+    c.set_metric(observations_metric ? "observations"
+                 : options.metric == ClassifyOptions::Metric::kBrdf ? "brdf"
+                                                                    : "parameter");
+    if (!TooSmall(evidence, options, &c)) {
+      SetUnknown("the fit gave no signature (" + fit.report.status() + ": " + fit.report.message() + ")", 1.0, &c);
+    }
+    return c;
+  }
+  if (observations_metric) return index.ClassifyObservations(observations, &fit.signature, model, evidence, options);
+  return index.Classify(fit.signature, model, evidence, options);
 }
 
 RegionAnswer ClassifyRegion(const TrainingIndex& index, const RegionObservations& observations,
                             const FitOptions& fit_options, const ClassifyOptions& options, long long points) {
   RegionAnswer answer;
   answer.fit = FitRegion(observations, fit_options);
-  RegionEvidence evidence;
-  evidence.points = points;
-  evidence.observations = static_cast<long long>(answer.fit.report.observations_used());
-  const ReflectanceModel model = fit_options.model;
-  if (answer.fit.status == FitStatus::kFailed) {
-    SetUnknown("the fit failed: " + answer.fit.report.message(), 1.0, &answer.classification);
-    return answer;
-  }
-  const Signature* own = answer.fit.ok() ? &answer.fit.signature : nullptr;
-  if (options.metric == ClassifyOptions::Metric::kObservations) {
-    answer.classification = index.ClassifyObservations(observations, own, model, evidence, options);
-  } else if (own != nullptr) {
-    answer.classification = index.Classify(*own, model, evidence, options);
-  } else {
-    Classification& c = answer.classification;
-    c.set_metric(options.metric == ClassifyOptions::Metric::kBrdf ? "brdf" : "parameter");
-    if (!TooSmall(evidence, options, &c)) SetUnknown("no signature: " + answer.fit.report.message(), 1.0, &c);
-  }
+  answer.classification = ClassifyFitted(index, observations, answer.fit, points, options);
   return answer;
 }
 

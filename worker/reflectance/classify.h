@@ -99,8 +99,10 @@ class TrainingIndex {
   // region's fitted signature: it decides which observations are outliers
   // (nullptr when the fit failed: then none are) and its error is the floor
   // the unknown_excess rules measure from. The answer also carries the
-  // coverage of the hemisphere. Throws std::invalid_argument when the options
-  // fail Check() or `own_fit` is invalid.
+  // coverage of the hemisphere. Without an own fit there is no floor to
+  // measure from: only the unknown_error bound applies. Throws
+  // std::invalid_argument when the options fail Check() or `own_fit` is
+  // invalid.
   Classification ClassifyObservations(const RegionObservations& observations, const Signature* own_fit,
                                       ReflectanceModel model, const RegionEvidence& evidence,
                                       const ClassifyOptions& options) const;
@@ -118,12 +120,19 @@ class TrainingIndex {
   size_t num_materials_ = 0;
 };
 
+// A fitted region's answer by options.metric: the observations metric
+// (default; the region's observations predicted by each material, the fit
+// deciding the outliers), or the fitted signature in BRDF or parameter
+// space. A fit without a signature (it failed, or too few usable
+// observations) gives unknown: the size rule's reason when it applies, else
+// the fit's. `points` is the region's surface points when known (-1: not
+// known). The one place a region's fit meets the classifier: the CLI, the
+// object analysis and the benchmarks all come through here.
+Classification ClassifyFitted(const TrainingIndex& index, const RegionObservations& observations,
+                              const FitResult& fit, long long points, const ClassifyOptions& options);
+
 // A region from its observations to its answer: fitted (the signature stays
-// in the result: it describes the region), then classified by
-// options.metric - the observations metric (default), or the fitted
-// signature in BRDF or parameter space. `points` is the region's surface
-// points when known (-1: not known). A fit that fails outright gives an
-// unknown answer whose reason is the fit's message.
+// in the result: it describes the region), then ClassifyFitted.
 struct RegionAnswer {
   FitResult fit;
   Classification classification;

@@ -34,11 +34,12 @@ __attribute__((target_clones("avx2", "default"))) void AddLobe(const float* a, c
                                                                float cz, float n, float* sum) {
   for (int k = 0; k < m; ++k) {
     const float base = cxy * a[k] + cz * b[k];
-    const bool positive = base > 1e-20f;  // below, base^n (n >= 1) is nothing observable
-    // The exponent floored at -80 (e^-80 is below anything observable, and
-    // above float's underflow, which sends the vector expf down a slow
-    // scalar path lane by lane).
-    const float value = std::exp(std::max(n * std::log(positive ? base : 1.0f), -80.0f));
+    const bool positive = base > 1e-37f;  // a normal float: logf's fast path
+    // The exponent within [-80, 80]: e^-80 is below anything observable and
+    // above float's underflow (which sends the vector expf down a slow scalar
+    // path lane by lane); e^80 is finite (a lobe never exceeds 1, so only a
+    // corrupt signature reaches it).
+    const float value = std::exp(std::clamp(n * std::log(positive ? base : 1.0f), -80.0f, 80.0f));
     sum[k] += positive ? value : 0.0f;
   }
 }
@@ -55,7 +56,8 @@ __attribute__((target_clones("avx2", "default"))) void Finish(const float* log_b
   const float d0 = model.diff[0], d1 = model.diff[1], d2 = model.diff[2];
   for (int k = 0; k < m; ++k) {
     const float fs = error[k];
-    const float fd = cd * std::exp(std::max(nd * log_b[k], -80.0f));
+    // A negative nd (allowed, if rare) at a small b must not overflow.
+    const float fd = cd * std::exp(std::clamp(nd * log_b[k], -80.0f, 80.0f));
     const float pr = factor_r[k] * scale[k] * (fs * s0 + fd * d0);
     const float pg = factor_g[k] * scale[k] * (fs * s1 + fd * d1);
     const float pb = factor_b[k] * scale[k] * (fs * s2 + fd * d2);
@@ -63,7 +65,8 @@ __attribute__((target_clones("avx2", "default"))) void Finish(const float* log_b
     const float d = std::sqrt(dr * dr + dg * dg + db * db);
     const float o = std::sqrt(obs_r[k] * obs_r[k] + obs_g[k] * obs_g[k] + obs_b[k] * obs_b[k]);
     const float p = std::sqrt(pr * pr + pg * pg + pb * pb);
-    error[k] = d / (o + p + floor);
+    const float e = d / (o + p + floor);
+    error[k] = std::isfinite(e) ? e : 1.0f;  // no prediction at all: as far as the loss goes
   }
 }
 

@@ -88,7 +88,8 @@ int ObservationBin(V3 u, V3 v) {
   b = nb > 1e-9 ? (1.0 / nb) * b : V3{0, 1, 0};
   const V3 t = Cross(b, h);
   const double cos_theta_d = std::clamp(Dot(u, h), -1.0, 1.0);
-  // phi_d folded to [0, 180) by reciprocity: the sign of its sine is dropped.
+  // phi_d folded to [0, 180) by reciprocity: a pair and its 180-degree
+  // rotation about h (x, y -> -x, -y) are one bin.
   double x = Dot(u, t), y = Dot(u, b);
   if (y < 0) {
     x = -x;
@@ -185,8 +186,9 @@ BinCorrection CorrectionOf(const ObservationSummary& summary) {
 
 namespace {
 
-// The prediction of prepared observation i, in double precision: the
-// summaries' and the blend form's path (the radiometric errors of
+// The prediction of prepared observation i, computed in double precision
+// from the prepared (single-precision) columns: the summaries' and the blend
+// form's path (the radiometric errors of
 // classification take the single-precision kernel).
 Color PredictPrepared(const BrdfParams& brdf, const PreparedObservations& obs, size_t i) {
   return CombineTerms(brdf, SpecularTerm(brdf, obs.a[i], obs.b[i]), DiffuseTerm(brdf, obs.b[i]), obs.scale[i]);
@@ -252,7 +254,8 @@ void ObservationErrors(const BrdfParams& brdf, const PreparedObservations& obs, 
       o2 += o[c] * o[c];
       p2 += p[c] * p[c];
     }
-    (*errors)[i] = static_cast<float>(std::sqrt(d2) / (std::sqrt(o2) + std::sqrt(p2) + error_floor));
+    const double e = std::sqrt(d2) / (std::sqrt(o2) + std::sqrt(p2) + error_floor);
+    (*errors)[i] = std::isfinite(e) ? static_cast<float>(e) : 1.0f;
   }
 }
 
@@ -345,9 +348,17 @@ ObservationSummary SummariseObservations(const RegionObservations& observations,
   std::vector<std::array<double, 3>> observed(kObservationBins, {0, 0, 0}), predicted(kObservationBins, {0, 0, 0});
   std::vector<uint32_t> count(kObservationBins, 0);
   const BrdfParams brdf = ToBrdf(fitted, model);
+  // Left out: the observations the fit misses by far (InlierMask) *and*
+  // that are darker than it predicts - cast shadows and creases, which would
+  // pull the ratios down. Those brighter than predicted stay: a highlight the
+  // fit missed is what the correction is for.
+  std::vector<float> errors;
+  ObservationErrors(brdf, obs, BinCorrection{}, options.error_floor, &errors);
+  const std::vector<uint8_t> inlier = InlierMask(errors, options);
   for (size_t i = 0; i < obs.size(); ++i) {
     const Color p = PredictPrepared(brdf, obs, i);
     const double o[3] = {obs.r[i], obs.g[i], obs.bl[i]};
+    if (!inlier[i] && o[0] + o[1] + o[2] < p[0] + p[1] + p[2]) continue;
     for (int c = 0; c < 3; ++c) {
       observed[obs.bin[i]][c] += o[c];
       predicted[obs.bin[i]][c] += p[c];

@@ -133,7 +133,8 @@ CoveragePicture DrawCoverage(const RegionObservations& observations, const Obser
 
 // --- Summaries of a training sample's own observations ----------------------
 // What a scanned swatch saw, per direction bin: the number of usable
-// observations and the ratio of their summed observed colour to their summed
+// observations (less the shadows: those its fit misses by far and that are
+// darker than it predicts) and the ratio of their summed observed colour to their summed
 // prediction by the swatch's fitted signature, per channel. Bins with fewer
 // than `min_count` observations are not kept.
 ObservationSummary SummariseObservations(const RegionObservations& observations, const Signature& fitted,

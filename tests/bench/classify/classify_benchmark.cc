@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <sstream>
 #include <string>
@@ -62,13 +63,21 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--size" && i + 1 < argc) {
-      std::sscanf(argv[++i], "%dx%d", &width, &height);
+      if (std::sscanf(argv[++i], "%dx%d", &width, &height) != 2 || width < 16 || height < 16) {
+        std::fprintf(stderr, "--size: '%s' is not WxH (at least 16x16)\n", argv[i]);
+        return 2;
+      }
     } else if (a == "--scenes" && i + 1 < argc) {
       scenes.clear();
       std::stringstream s(argv[++i]);
       for (std::string item; std::getline(s, item, ',');) scenes.push_back(item);
     } else if (a == "--points" && i + 1 < argc) {
-      max_points = std::stoul(argv[++i]);
+      char* end = nullptr;
+      max_points = std::strtoul(argv[++i], &end, 10);
+      if (*end != '\0' || max_points < 1) {
+        std::fprintf(stderr, "--points: '%s' is not a positive count\n", argv[i]);
+        return 2;
+      }
     } else if (a.rfind("--benchmark", 0) == 0) {
       // ops/bench passes Google Benchmark's flags to every benchmark.
     } else {
@@ -110,10 +119,7 @@ int main(int argc, char** argv) {
       const RegionObservations obs = geometry::ObservationsOfPoints(d, r.points);
       const long long points = static_cast<long long>(r.points.size());
       const RegionAnswer a = ClassifyRegion(index, obs, FitOptions{}, after, points);
-      const Classification b =
-          a.fit.ok() ? index.Classify(a.fit.signature, RADIOMETRIC,
-                                      {static_cast<long long>(a.fit.report.observations_used()), points}, before)
-                     : a.classification;
+      const Classification b = ClassifyFitted(index, obs, a.fit, points, before);
       const bool ra = Right(a.classification, r.material, in_set), rb = Right(b, r.material, in_set);
       for (auto [tally, right] : {std::pair{&tally_after, ra}, {&tally_before, rb}}) {
         if (in_set) {
@@ -148,6 +154,10 @@ int main(int argc, char** argv) {
   capture.points = 400;
   capture.include_shadowed = false;
   RegionObservations obs = SimulateSwatchCapture(set.materials(2).samples(0).signature(), RADIOMETRIC, capture);
+  if (obs.observations_size() < 10000) {
+    std::fprintf(stderr, "the timing region has %d observations, fewer than 10,000\n", obs.observations_size());
+    return 1;
+  }
   obs.mutable_observations()->DeleteSubrange(10000, obs.observations_size() - 10000);  // exactly 10,000
   const FitResult fit = FitRegion(obs);
   const RegionEvidence evidence{static_cast<long long>(fit.report.observations_used()), -1};
