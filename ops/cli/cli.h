@@ -11,6 +11,10 @@ namespace matscan::cli {
 // The database path: --db, else $MATSCAN_DB, else ./matscan.db.
 std::string DatabasePath(Args& args);
 
+// `s` as a JSON string literal: quoted, with quotes, backslashes and control
+// characters escaped.
+std::string JsonString(const std::string& s);
+
 // A subcommand: runs with the words after its name; returns the exit code.
 struct Command {
   const char* name;

@@ -65,21 +65,6 @@ const char kHelp[] =
     "  matscan analyze --capture scans/shoe-0001 --dataset shoe.pb --db training.db --out a2 --method 2 --json\n\n"
     "exit status: 0 analysed, 1 bad input (capture, Dataset, training set) or unwritable output, 2 bad usage\n";
 
-std::string JsonString(const std::string& s) {
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
-    if (static_cast<unsigned char>(c) < 0x20) {
-      char buffer[8];
-      std::snprintf(buffer, sizeof buffer, "\\u%04x", c);
-      out += buffer;
-    } else {
-      out += c;
-    }
-  }
-  return out + "\"";
-}
-
 // Stage progress on stderr: a bar redrawn in place on a terminal, plain
 // lines otherwise (logs, pipes).
 class Progress {

@@ -34,21 +34,6 @@ const char kHelp[] =
     "  matscan demo --db /tmp/demo.db\n\n"
     "exit status: 0 when every held-out sample is classified correctly, 1 otherwise\n";
 
-std::string JsonString(const std::string& s) {
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
-    if (static_cast<unsigned char>(c) < 0x20) {
-      char buffer[8];
-      std::snprintf(buffer, sizeof buffer, "\\u%04x", c);
-      out += buffer;
-    } else {
-      out += c;
-    }
-  }
-  return out + "\"";
-}
-
 struct Row {
   std::string material, match, status;
   double distance = 0, confidence = 0, fit_ms = 0;
