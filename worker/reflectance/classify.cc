@@ -63,6 +63,7 @@ TrainingIndex::TrainingIndex(const TrainingSet& set) {
         throw std::invalid_argument("training set: material '" + m.name() + "' sample " + std::to_string(i + 1) +
                                     ": " + error.what());
       }
+      any_correction_ |= !e.correction.factor.empty();
       entries_.push_back(std::move(e));
     }
     if (m.samples_size() > 0) ++num_materials_;
@@ -70,6 +71,12 @@ TrainingIndex::TrainingIndex(const TrainingSet& set) {
 }
 
 namespace {
+
+void SetUnknown(const std::string& reason, double confidence, Classification* out) {
+  out->set_status("unknown");
+  out->set_reason(reason);
+  out->set_confidence(std::clamp(confidence, 0.0, 1.0));
+}
 
 // The size rule (thesis 9.2.1), decided before any comparison: too little
 // data makes the answer "unknown" certain.
@@ -84,16 +91,8 @@ bool TooSmall(const RegionEvidence& evidence, const ClassifyOptions& options, Cl
   } else {
     return false;
   }
-  out->set_status("unknown");
-  out->set_reason(reason);
-  out->set_confidence(1.0);
+  SetUnknown(reason, 1.0, out);
   return true;
-}
-
-void SetUnknown(const std::string& reason, double confidence, Classification* out) {
-  out->set_status("unknown");
-  out->set_reason(reason);
-  out->set_confidence(std::clamp(confidence, 0.0, 1.0));
 }
 
 // Each material's nearest sample, closest first; the first `candidates` go
@@ -202,7 +201,7 @@ Classification TrainingIndex::ClassifyObservations(const RegionObservations& obs
   model = Normalise(model);
   Classification out;
   out.set_metric("observations");
-  const PreparedObservations obs = PrepareObservations(observations, options.match);
+  const PreparedObservations obs = PrepareObservations(observations, options.match, any_correction_);
   out.set_coverage(obs.coverage.fraction);
   out.set_min_half_angle_deg(obs.coverage.min_half_angle_deg);
   if (TooSmall(evidence, options, &out)) return out;

@@ -117,6 +117,7 @@ class TrainingIndex {
     BinCorrection correction;  // from the sample's own observations, when it was scanned
   };
   std::vector<Entry> entries_;
+  bool any_correction_ = false;  // a sample with a summary: predictions need the bins
   size_t num_materials_ = 0;
 };
 

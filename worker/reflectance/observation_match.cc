@@ -111,16 +111,15 @@ int HemisphereCell(V3 u, V3 v) {
 }
 
 PreparedObservations PrepareObservations(const RegionObservations& observations,
-                                         const ObservationMatchOptions& options) {
+                                         const ObservationMatchOptions& options, bool with_bins) {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("observation match options: " + e);
   PreparedObservations out;
-  out.total = static_cast<size_t>(observations.observations_size());
   struct Usable {
     int index;
     V3 u, v;
   };
   std::vector<Usable> usable;
-  usable.reserve(out.total);
+  usable.reserve(static_cast<size_t>(observations.observations_size()));
   std::vector<uint8_t> seen(kHemisphereCells, 0);
   double max_cos_half = 0;
   for (int i = 0; i < observations.observations_size(); ++i) {
@@ -144,7 +143,7 @@ PreparedObservations PrepareObservations(const RegionObservations& observations,
   const size_t stride = usable.size() > limit ? (usable.size() + limit - 1) / limit : 1;
   const size_t kept = (usable.size() + stride - 1) / stride;
   for (auto* column : {&out.a, &out.b, &out.log_b, &out.scale, &out.r, &out.g, &out.bl}) column->reserve(kept);
-  out.bin.reserve(kept);
+  if (with_bins) out.bin.reserve(kept);
   for (size_t k = 0; k < usable.size(); k += stride) {
     const Observation& o = observations.observations(usable[k].index);
     const V3 u = usable[k].u, v = usable[k].v;
@@ -155,7 +154,7 @@ PreparedObservations PrepareObservations(const RegionObservations& observations,
     out.r.push_back(static_cast<float>(o.color().r()));
     out.g.push_back(static_cast<float>(o.color().g()));
     out.bl.push_back(static_cast<float>(o.color().b()));
-    out.bin.push_back(static_cast<uint16_t>(ObservationBin(u, v)));
+    if (with_bins) out.bin.push_back(static_cast<uint16_t>(ObservationBin(u, v)));
   }
   return out;
 }
@@ -222,6 +221,9 @@ void ObservationErrors(const BrdfParams& brdf, const PreparedObservations& obs, 
   const size_t m = obs.size();
   errors->resize(m);
   const bool corrected = !correction.factor.empty();
+  if (corrected && obs.bin.size() != obs.size()) {
+    throw std::invalid_argument("observation errors: a corrected sample needs the observations' bins");
+  }
   kernel::RadiometricLobes model;
   if (KernelModel(brdf, &model)) {
     // The factors per observation (1 without a correction).
@@ -283,7 +285,7 @@ double MeanError(const std::vector<float>& errors, const std::vector<uint8_t>& i
 }
 
 Coverage CoverageOf(const RegionObservations& observations, const ObservationMatchOptions& options) {
-  return PrepareObservations(observations, options).coverage;
+  return PrepareObservations(observations, options, false).coverage;
 }
 
 CoveragePicture DrawCoverage(const RegionObservations& observations, const ObservationMatchOptions& options,

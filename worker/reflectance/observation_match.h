@@ -73,16 +73,18 @@ struct PreparedObservations {
   // the radiometric scale E u_z, the observed colour (r, g, b), the direction
   // bin (ObservationBin).
   std::vector<float> a, b, log_b, scale, r, g, bl;
-  std::vector<uint16_t> bin;
+  std::vector<uint16_t> bin;  // empty unless asked for (PrepareObservations)
   // Of every usable observation (before any subsample).
   Coverage coverage;
-  size_t total = 0;               // observations in the region
   size_t saturated = 0, grazing = 0, invalid = 0;  // left out
   size_t size() const { return a.size(); }
 };
 
+// `with_bins`: also each observation's direction bin, which only corrected
+// (scanned) training samples and summaries need; binning is a good part of
+// the preparation's time.
 PreparedObservations PrepareObservations(const RegionObservations& observations,
-                                         const ObservationMatchOptions& options);
+                                         const ObservationMatchOptions& options, bool with_bins = true);
 
 // Per-bin correction of a training sample's signature by the sample's own
 // observations (ObservationSummary): a factor per channel where the swatch
@@ -93,7 +95,7 @@ struct BinCorrection {
 BinCorrection CorrectionOf(const ObservationSummary& summary);
 
 // r per prepared observation for the prediction of `brdf` (corrected per bin
-// when `correction` has factors).
+// when `correction` has factors: `obs` must then have its bins).
 void ObservationErrors(const BrdfParams& brdf, const PreparedObservations& obs, const BinCorrection& correction,
                        double error_floor, std::vector<float>* errors);
 
