@@ -17,10 +17,11 @@ namespace {
 
 std::string Errno() { return std::strerror(errno); }
 
-void MakeDir(const std::string& path) {
-  if (::mkdir(path.c_str(), 0755) != 0 && errno != EEXIST) {
-    throw BlobError(path + ": cannot create directory (" + Errno() + ")");
-  }
+// True when the directory was created (it did not exist).
+bool MakeDir(const std::string& path) {
+  if (::mkdir(path.c_str(), 0755) == 0) return true;
+  if (errno != EEXIST) throw BlobError(path + ": cannot create directory (" + Errno() + ")");
+  return false;
 }
 
 void FsyncDir(const std::string& dir) {
@@ -29,6 +30,12 @@ void FsyncDir(const std::string& dir) {
   const int rc = ::fsync(fd);
   ::close(fd);
   if (rc != 0) throw BlobError(dir + ": fsync failed (" + Errno() + ")");
+}
+
+// A blob's fan-out directory, made durable: a new one is an entry of blobs/
+// that a power loss would take with it (and the acknowledged blob inside).
+void MakeFanoutDir(const std::string& blobs, const std::string& dir) {
+  if (MakeDir(dir)) FsyncDir(blobs);
 }
 
 void WriteAll(int fd, const char* data, size_t size, const std::string& path) {
@@ -117,7 +124,7 @@ std::string BlobStore::Put(const std::string& bytes) {
   const std::string path = PathOf(sha);
   if (FileSize(path)) return sha;
   const std::string dir = root_ + "/blobs/" + sha.substr(0, 2);
-  MakeDir(dir);
+  MakeFanoutDir(root_ + "/blobs", dir);
   const std::string tmp = root_ + "/incoming/" + sha + ".put." + std::to_string(::getpid());
   {
     Fd f{::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644)};
@@ -190,7 +197,7 @@ bool BlobStore::Finish(const std::string& sha256, uint64_t size) {
     if (f.fd < 0 || ::fsync(f.fd) != 0) throw BlobError(part + ": fsync failed (" + Errno() + ")");
   }
   const std::string dir = root_ + "/blobs/" + sha256.substr(0, 2);
-  MakeDir(dir);
+  MakeFanoutDir(root_ + "/blobs", dir);
   if (std::rename(part.c_str(), path.c_str()) != 0)
     throw BlobError(path + ": cannot rename into place (" + Errno() + ")");
   FsyncDir(dir);

@@ -13,6 +13,7 @@
 #include "proto/message_io.h"
 #include "tests/child_process.h"
 #include "tests/rig_agent/scan_fixture.h"
+#include "worker/analysis/map_output.h"
 #include "worker/geometry/ply.h"
 #include "worker/image/png.h"
 
@@ -106,9 +107,27 @@ TEST_F(AnalyzeTest, MapsTheCaptureEndToEnd) {
   const geometry::PlyCloud cloud = geometry::ReadPly(d + "/out/materials.ply");
   EXPECT_EQ(cloud.vertices.size(), static_cast<size_t>(n));
   EXPECT_EQ(cloud.materials.at(0), "unknown");
+  // Each view's picture shows the materials in their colours: the colour of
+  // the largest classified region is in every picture (its legend swatch at
+  // least; the legend alone is 300 px wide, so a width says nothing).
+  uint32_t shown = 0, most = 0;
+  for (const MapRegion& region : map.regions()) {
+    if (region.material_id() != 0 && region.points() > most) {
+      most = region.points();
+      shown = region.material_id();
+    }
+  }
+  ASSERT_NE(shown, 0u) << "no region classified";
+  const auto colour = analysis::MaterialColour(shown);
   for (int v = 0; v < dataset.views_size(); ++v) {
     const image::Image picture = image::ReadPng(d + "/out/view_" + std::to_string(v) + ".png");
     EXPECT_GT(picture.width, 300);
+    size_t matching = 0;
+    for (size_t k = 0; k < picture.pixels(); ++k) {
+      const uint16_t* p = &picture.rgb[3 * k];
+      matching += p[0] == colour[0] && p[1] == colour[1] && p[2] == colour[2];
+    }
+    EXPECT_GT(matching, 0u) << "view " << v << ": no pixel of material " << shown << "'s colour";
   }
 
   // Again from the Dataset, Method 2, JSON.

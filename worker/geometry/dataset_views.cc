@@ -89,6 +89,7 @@ std::vector<RegionObservations> ObservationsOfRegions(const Dataset& d, const st
         if (!framed[i]) continue;
         const V3 p = PointOf(d, i);
         const uint32_t r = region[i];
+        const V3 v = count ? V3{} : ToLocal(frames[i], Normalized(eye - p));  // once per mapping, not per light
         for (int l = 0; l < view.light_positions_size(); ++l) {
           const V3 to_light = FromVec3(view.light_positions(l)) - p;
           const double d2 = Dot(to_light, to_light);
@@ -101,7 +102,6 @@ std::vector<RegionObservations> ObservationsOfRegions(const Dataset& d, const st
             const uint64_t k = seen[r]++;
             if ((k + 1) * max_per_region / total[r] == k * max_per_region / total[r]) continue;
           }
-          const V3 v = ToLocal(frames[i], Normalized(eye - p));
           const V3 u = ToLocal(frames[i], Normalized(to_light));
           const float* rgb = view.color_observations(l).rgb().data() + 3 * j;
           AddObservation(u, v, {rgb[0], rgb[1], rgb[2]}, view.light_intensities(l) / d2, &out[r]);
