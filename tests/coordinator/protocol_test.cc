@@ -239,8 +239,20 @@ TEST_F(Protocol, ASilentWorkersTaskIsReissuedToAnother) {
   ASSERT_TRUE(second) << "the task was not re-issued: " << Status(client).DebugString();
   EXPECT_EQ(second->assign().task_id(), first->assign().task_id());
   EXPECT_EQ(second->assign().attempt(), 2u);
-  // The dead worker's late result is ignored (its session is over).
+  // The dead worker's late result is ignored (its session is over): it is
+  // dropped (or counted stale) before the live worker answers, so the one
+  // result accepted below can only be the live worker's.
+  const uint64_t refused_before = CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale");
   silent.Send(ResultMessage(first->assign(), true));
+  for (int i = 0; i < 500 && CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale") ==
+                                 refused_before;
+       ++i) {
+    other.Send(HeartbeatMessage());
+    std::this_thread::sleep_for(milliseconds(20));
+  }
+  ASSERT_EQ(CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale"), refused_before + 1)
+      << "the dead worker's late result was not refused";
+  EXPECT_EQ(CounterOf(client, "results_accepted"), 0u);
   other.Send(ResultMessage(second->assign(), true));
   for (int i = 0; i < 200 && TasksIn(client, "DONE") == 0; ++i)
     std::this_thread::sleep_for(milliseconds(20));
