@@ -1,10 +1,10 @@
 # The job system: the protocol clause by clause, uploads, restarts, against
 # the real matscan-coordinator on loopback.
-matscan_add_test(matscan_protocol_test SOURCES protocol_test.cc LIBS matscan_wire LABELS integration)
+matscan_add_test(matscan_protocol_test SOURCES protocol_test.cc LIBS matscan_wire matscan_upload_client LABELS integration)
 target_compile_definitions(matscan_protocol_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
 add_dependencies(matscan_protocol_test matscan-coordinator)
 
-matscan_add_test(matscan_upload_test SOURCES upload_test.cc LIBS matscan_wire matscan_storage SQLite::SQLite3
+matscan_add_test(matscan_upload_test SOURCES upload_test.cc LIBS matscan_wire matscan_upload_client matscan_storage SQLite::SQLite3
   LABELS integration)
 target_compile_definitions(matscan_upload_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
@@ -14,7 +14,7 @@ add_dependencies(matscan_upload_test matscan-coordinator matscan)
 # The rig agent uploading to the coordinator (simulated rig, agent, coordinator),
 # and a capture through the whole job system to its Dataset (plus a worker).
 matscan_add_test(matscan_agent_upload_test SOURCES agent_upload_test.cc
-  LIBS matscan_wire matscan_proto PkgConfig::MODBUS SQLite::SQLite3 LABELS integration)
+  LIBS matscan_wire matscan_upload_client matscan_proto PkgConfig::MODBUS SQLite::SQLite3 LABELS integration)
 target_compile_definitions(matscan_agent_upload_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
@@ -25,7 +25,7 @@ target_compile_definitions(matscan_agent_upload_test PRIVATE
 add_dependencies(matscan_agent_upload_test matscan-coordinator matscan-rig-sim matscan-rig-agent matscan-worker matscan)
 
 # matscan-worker against the coordinator.
-matscan_add_test(matscan_worker_test SOURCES worker_test.cc LIBS matscan_wire SQLite::SQLite3 LABELS integration)
+matscan_add_test(matscan_worker_test SOURCES worker_test.cc LIBS matscan_wire matscan_upload_client SQLite::SQLite3 LABELS integration)
 target_compile_definitions(matscan_worker_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>")

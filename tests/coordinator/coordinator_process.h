@@ -19,6 +19,7 @@
 #include <vector>
 #include <zmq.hpp>
 
+#include "coordinator/client_connection.h"
 #include "coordinator/wire.h"
 #include "jobs.pb.h"
 #include "tests/child_process.h"
@@ -128,25 +129,7 @@ class Peer {
   // A request and its reply (one with the same request id), skipping the rest.
   std::optional<Envelope> Request(const Envelope& e, uint64_t request_id) {
     Send(e);
-    return ReceiveUntil([&](const Envelope& r) { return RequestIdOf(r) == request_id; });
-  }
-  static uint64_t RequestIdOf(const Envelope& e) {
-    switch (e.body_case()) {
-      case Envelope::kBlobState:
-        return e.blob_state().request_id();
-      case Envelope::kBlobData:
-        return e.blob_data().request_id();
-      case Envelope::kSubmitAck:
-        return e.submit_ack().request_id();
-      case Envelope::kStatusReply:
-        return e.status_reply().request_id();
-      case Envelope::kDone:
-        return e.done().request_id();
-      case Envelope::kError:
-        return e.error().request_id();
-      default:
-        return 0;
-    }
+    return ReceiveUntil([&](const Envelope& r) { return jobs::RequestIdOf(r) == request_id; });
   }
   zmq::socket_t& socket() { return socket_; }
 
