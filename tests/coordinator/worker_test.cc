@@ -116,9 +116,12 @@ class Workers : public ::testing::Test {
 };
 
 TEST_F(Workers, TwoWorkersRunEveryTaskOnce) {
-  Submit(300, 0);
+  // Both workers are connected before the tasks exist: otherwise the first
+  // can run all 300 before the second's READY arrives (seen under load).
   StartWorker("a", 2);
   StartWorker("b", 2);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return s.workers() == 2; }));
+  Submit(300, 0);
   ASSERT_TRUE(
       WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 300; }));
   const StatusReply s = Status();
