@@ -360,6 +360,7 @@ PointSegmentation SegmentCloudMethod2(const Dataset& d, const Method2Options& op
 
 segmentation::HacInput SegmentStrips(const Dataset& d, const PointSegmentation& segments,
                                      const SegmentHacOptions& options, std::vector<std::string>* observed_views) {
+  geometry::CheckDataset(d);  // its point_index and colour arrays are indexed below
   const uint32_t n = NumPoints(d);
   if (segments.point_segment_size() != static_cast<int>(n)) {
     throw std::invalid_argument("point segmentation: point_segment is not parallel to the points");

@@ -115,7 +115,9 @@ struct SegmentHacOptions {
 // The strips HAC compares, over every (view, light) pair, 0 where the
 // segment did not observe the view (exposed for the tests and the
 // pictures); `observed_views`, if given, gets per segment a '0'/'1' string
-// of the views it observed.
+// of the views it observed. Throws std::invalid_argument naming the field
+// when the Dataset is inconsistent (CheckDataset) or the segmentation is not
+// parallel to its points.
 segmentation::HacInput SegmentStrips(const Dataset& dataset, const PointSegmentation& segments,
                                      const SegmentHacOptions& options,
                                      std::vector<std::string>* observed_views = nullptr);
