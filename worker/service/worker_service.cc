@@ -183,6 +183,11 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
   // still running after its task was handed back never touches freed state.
   struct Shared {
     Shared(const WorkerOptions& o) : options(o), cache(o.cache_dir, o.cache_bytes) {}
+    ~Shared() {  // the last holder (the loop or a task thread still finishing) closes the pipe
+      for (int fd : wake) {
+        if (fd >= 0) ::close(fd);
+      }
+    }
     WorkerOptions options;
     BlobCache cache;
     std::atomic<uint64_t> fetched{0};
