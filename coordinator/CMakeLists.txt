@@ -5,7 +5,7 @@ add_library(matscan_wire wire.cc)
 target_include_directories(matscan_wire PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_wire PUBLIC matscan_proto PkgConfig::ZMQ)
 
-add_library(matscan_coordinator coordinator.cc)
+add_library(matscan_coordinator coordinator.cc planner.cc)
 target_include_directories(matscan_coordinator PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_storage)
 

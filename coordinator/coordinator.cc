@@ -12,6 +12,7 @@
 #include <zmq.hpp>
 
 #include "capture.pb.h"
+#include "coordinator/planner.h"
 #include "coordinator/wire.h"
 #include "jobs.pb.h"
 #include "proto/message_io.h"
@@ -96,6 +97,7 @@ struct Coordinator::Impl {
   storage::RetryPolicy policy;
   std::unique_ptr<storage::JobStore> store;
   std::unique_ptr<storage::BlobStore> blobs;
+  std::unique_ptr<Planner> planner;
   zmq::context_t context{1};
   zmq::socket_t socket;
   std::string endpoint;
@@ -228,10 +230,30 @@ struct Coordinator::Impl {
     const int attempt = it->second;
     w.in_flight.erase(it);
     if (r.ok()) {
-      if (store->CompleteTask(task, attempt, r.output())) {
-        Count("results_accepted");
-      } else {
-        Count("results_stale");
+      // The result and what it plans next commit together, or neither does.
+      store->Savepoint();
+      try {
+        if (store->CompleteTask(task, attempt, r.output())) {
+          Count("results_accepted");
+          const std::optional<storage::TaskInfo> info = store->Task(task);
+          if (info && planner->After(info->object_id, task, info->kind, r.output()) > 0) {
+            maybe_runnable = true;
+          }
+        } else {
+          Count("results_stale");
+        }
+        store->ReleaseSavepoint();
+      } catch (const PlanError& e) {
+        // The worker's output does not fit the graph: that attempt failed.
+        store->RollbackToSavepoint();
+        Count("results_bad_output");
+        if (store->FailTask(task, attempt, std::string("bad output: ") + e.what(), false, WallMs(), policy) ==
+            storage::AfterFailure::kDead) {
+          Count("tasks_dead");
+        }
+      } catch (...) {
+        store->RollbackToSavepoint();
+        throw;
       }
       return;
     }
@@ -395,6 +417,12 @@ struct Coordinator::Impl {
     const std::string object = s.object().empty() ? manifest.object() : s.object();
     if (object.empty())
       return ReplyError(peer, id, Error::BAD_REQUEST, "object: empty (and none in the manifest)");
+    if (s.train_material().size() > 256 || s.train_family().size() > 256) {
+      return ReplyError(peer, id, Error::BAD_REQUEST, "train_material, train_family: at most 256 characters");
+    }
+    if (s.train_material().empty() && !s.train_family().empty()) {
+      return ReplyError(peer, id, Error::BAD_REQUEST, "train_family without train_material");
+    }
     std::map<std::string, const CaptureFile*> files;
     for (const CaptureFile& f : s.files()) {
       if (!IsPlainFileName(f.name())) {
@@ -439,17 +467,17 @@ struct Coordinator::Impl {
     capture.object = object;
     capture.manifest_sha256 = manifest_sha;
     capture.priority = s.priority();
+    capture.train_material = s.train_material();
+    capture.train_family = s.train_family();
     for (const auto& [name, f] : files) capture.files.push_back({name, f->sha256()});
     const storage::CaptureIds ids = store->AddCapture(capture);
     uint32_t planned = 0;
     if (!ids.duplicate) {
-      // The task graph of a capture (today its first stage; the rest follows
-      // the analysis stages).
-      GeometryInput input;
-      input.set_capture_id(static_cast<uint64_t>(ids.capture_id));
-      input.set_manifest_sha256(manifest_sha);
-      for (const auto& [name, f] : files) *input.add_files() = *f;
-      store->AddTask(ids.object_id, "geometry", input.SerializeAsString(), s.priority());
+      // The task graph's first stage; each next one is planned when the one
+      // before it is DONE (Planner).
+      google::protobuf::RepeatedPtrField<CaptureFile> listed;
+      for (const auto& [name, f] : files) *listed.Add() = *f;
+      planner->PlanCapture(ids.object_id, ids.capture_id, manifest_sha, listed, s.priority());
       planned = 1;
       maybe_runnable = true;
       Count("captures_acknowledged");
@@ -784,6 +812,7 @@ Coordinator::Coordinator(const CoordinatorOptions& options)
   try {
     m.blobs = std::make_unique<storage::BlobStore>(options.data_dir);
     m.store = storage::OpenJobStore(options.data_dir + "/matscan.db");
+    m.planner = std::make_unique<Planner>(*m.store, *m.blobs, DefaultAnalysisSettings());
   } catch (const std::exception& e) {
     throw CoordinatorError(e.what());
   }

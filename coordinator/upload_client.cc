@@ -102,6 +102,8 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
   s->set_object(manifest.object());
   s->set_manifest(manifest_text);
   s->set_priority(options.priority);
+  s->set_train_material(options.train_material);
+  s->set_train_family(options.train_family);
   for (const File& f : files) {
     CaptureFile* cf = s->add_files();
     cf->set_name(f.name);

@@ -24,6 +24,8 @@ struct UploadOptions {
   std::string endpoint;           // the coordinator, tcp://HOST:PORT
   std::string batch = "default";  // the batch the capture joins
   int priority = 0;               // higher runs first
+  std::string train_material;     // a training scan of this material (its sample joins the training set)
+  std::string train_family;
   size_t chunk_bytes = 1 << 20;   // 1 .. kMaxChunkBytes
   std::chrono::milliseconds reply_timeout{5000};
   std::chrono::milliseconds give_up_after{120000};

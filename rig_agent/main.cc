@@ -17,7 +17,8 @@ void OnSignal(int) { g_stop.store(true); }
 
 const char kHelp[] =
     "usage: matscan-rig-agent --rig HOST:PORT --camera ENDPOINT --plan F --object NAME\n"
-    "                         (--out DIR | --coordinator ENDPOINT [--batch NAME] [--priority N])\n"
+    "                         (--out DIR | --coordinator ENDPOINT [--batch NAME] [--priority N]\n"
+    "                          [--train MATERIAL [--family F]])\n"
     "                         [--calibration F] [--spool DIR] [--restart] [--watchdog-ms N] [--json]\n\n"
     "Captures one object on a turntable rig: drives the controller over Modbus TCP\n"
     "(ARCHITECTURE.md, the rig controller contract) and triggers the camera endpoint\n"
@@ -41,6 +42,9 @@ const char kHelp[] =
     "  --coordinator EP     upload the finished capture to this coordinator, e.g. tcp://127.0.0.1:5600\n"
     "  --batch NAME         the batch it joins [default]\n"
     "  --priority N         its priority (higher runs first) [0]\n"
+    "  --train MATERIAL     a training scan: the object is a swatch of MATERIAL, whose\n"
+    "                       fitted sample joins the coordinator's training set\n"
+    "  --family F           the new material's family (with --train)\n"
     "  --upload-timeout-ms N  give the upload up after this long without success [120000]\n"
     "  --spool DIR          the spool [./matscan-spool]\n"
     "  --restart            discard a spooled capture of this object and start again\n"
@@ -67,6 +71,8 @@ int Run(const std::vector<std::string>& argv) {
   jobs::UploadOptions upload;
   upload.batch = args.Value("--batch", upload.batch);
   upload.priority = static_cast<int>(args.Int("--priority", 0));
+  upload.train_material = args.Value("--train", "");
+  upload.train_family = args.Value("--family", "");
   upload.give_up_after = std::chrono::milliseconds(args.Int("--upload-timeout-ms", upload.give_up_after.count()));
   const std::string spool_root = args.Value("--spool", "matscan-spool");
   const bool restart = args.Flag("--restart");
@@ -77,6 +83,8 @@ int Run(const std::vector<std::string>& argv) {
   const bool json = args.Flag("--json");
   args.Finish();
   if (!out && !coordinator) throw cli::UsageError("--out or --coordinator is required");
+  if (!coordinator && !upload.train_material.empty()) throw cli::UsageError("--train needs --coordinator");
+  if (upload.train_material.empty() && !upload.train_family.empty()) throw cli::UsageError("--family needs --train");
   if (coordinator) {
     upload.endpoint = *coordinator;
     if (const std::string e = upload.Check(); !e.empty()) throw cli::UsageError(e);

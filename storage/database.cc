@@ -15,7 +15,11 @@ std::string ModelName(ReflectanceModel m) { return m == BLEND ? "blend" : "radio
 
 class SqliteDatabase final : public Database {
  public:
-  explicit SqliteDatabase(const std::string& path) : conn_(path), path_(path), db_(conn_.get()) {}
+  explicit SqliteDatabase(const std::string& path)
+      : owned_(std::make_unique<internal::Connection>(path)), conn_(*owned_), path_(path), db_(conn_.get()) {}
+  // Over a connection another store owns (the job store's): one connection,
+  // so the training set's writes join its transactions.
+  explicit SqliteDatabase(internal::Connection& conn) : conn_(conn), path_(conn.path()), db_(conn.get()) {}
 
   int SchemaVersion() override { return conn_.SchemaVersion(); }
 
@@ -170,12 +174,19 @@ class SqliteDatabase final : public Database {
 
   void InTransaction(const std::function<void()>& body) { conn_.InTransaction(body); }
 
-  internal::Connection conn_;
+  std::unique_ptr<internal::Connection> owned_;
+  internal::Connection& conn_;
   std::string path_;
   sqlite3* db_;
 };
 
 }  // namespace
+
+namespace internal {
+std::unique_ptr<Database> DatabaseOn(Connection& connection) {
+  return std::make_unique<SqliteDatabase>(connection);
+}
+}  // namespace internal
 
 std::unique_ptr<Database> OpenDatabase(const std::string& path) {
   return std::make_unique<SqliteDatabase>(path);

@@ -25,7 +25,8 @@ class Use {
 
 class SqliteJobStore final : public JobStore {
  public:
-  explicit SqliteJobStore(const std::string& path) : conn_(path), db_(conn_.get()) {}
+  explicit SqliteJobStore(const std::string& path)
+      : conn_(path), db_(conn_.get()), training_(internal::DatabaseOn(conn_)) {}
 
   void Begin() override {
     if (conn_.InOpenTransaction()) throw StorageError("Begin: a transaction is already open");
@@ -92,8 +93,16 @@ class SqliteJobStore final : public JobStore {
         batch_id = s->Int(0);
       }
       {
-        Use s(Prep("INSERT INTO objects (batch_id, name, priority) VALUES (?1, ?2, ?3)"));
-        s->Bind(1, batch_id).Bind(2, c.object).Bind(3, static_cast<int64_t>(c.priority)).Run();
+        Use s(Prep(
+            "INSERT INTO objects (batch_id, name, priority, train_material, train_family) "
+            "VALUES (?1, ?2, ?3, ?4, ?5)"));
+        s->Bind(1, batch_id).Bind(2, c.object).Bind(3, static_cast<int64_t>(c.priority));
+        if (c.train_material.empty()) {
+          s->BindNull(4);
+        } else {
+          s->Bind(4, c.train_material);
+        }
+        s->Bind(5, c.train_family).Run();
         ids.object_id = sqlite3_last_insert_rowid(db_);
       }
       {
@@ -117,6 +126,95 @@ class SqliteJobStore final : public JobStore {
     return s->Text(0);
   }
 
+  std::optional<ObjectInfo> Object(int64_t object_id) override {
+    ObjectInfo o;
+    {
+      Use s(Prep(
+          "SELECT o.id, o.name, b.name, o.state, o.priority, coalesce(o.train_material, ''), "
+          "o.train_family, coalesce(c.id, 0), coalesce(c.manifest_sha256, '') FROM objects o "
+          "JOIN batches b ON b.id = o.batch_id LEFT JOIN captures c ON c.object_id = o.id "
+          "WHERE o.id = ?1"));
+      s->Bind(1, object_id);
+      if (!s->Step()) return std::nullopt;
+      o.id = s->Int(0);
+      o.name = s->Text(1);
+      o.batch = s->Text(2);
+      o.state = s->Text(3);
+      o.priority = static_cast<int>(s->Int(4));
+      o.train_material = s->Text(5);
+      o.train_family = s->Text(6);
+      o.capture_id = s->Int(7);
+      o.manifest_sha256 = s->Text(8);
+    }
+    Use f(Prep("SELECT name, sha256 FROM capture_files WHERE capture_id = ?1 ORDER BY name"));
+    f->Bind(1, o.capture_id);
+    while (f->Step()) o.files.push_back({f->Text(0), f->Text(1)});
+    return o;
+  }
+
+  void StoreObjectResult(int64_t object_id, const ObjectResult& r) override {
+    conn_.InTransaction([&] {
+      for (const char* table : {"regions", "object_pictures", "object_results"}) {
+        Use d(Prep(std::string("DELETE FROM ") + table + " WHERE object_id = ?1"));
+        d->Bind(1, object_id).Run();
+      }
+      {
+        Use s(Prep(
+            "INSERT INTO object_results (object_id, points, regions, segments_before_hac, "
+            "segments_after_hac, method, dataset_sha256, map_sha256, ply_sha256, point_regions) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)"));
+        s->Bind(1, object_id)
+            .Bind(2, r.points)
+            .Bind(3, static_cast<int64_t>(r.regions.size()))
+            .Bind(4, static_cast<int64_t>(r.segments_before_hac))
+            .Bind(5, static_cast<int64_t>(r.segments_after_hac))
+            .Bind(6, r.method)
+            .Bind(7, r.dataset_sha256)
+            .Bind(8, r.map_sha256)
+            .Bind(9, r.ply_sha256)
+            .BindBlob(10, r.point_regions)
+            .Run();
+      }
+      {
+        Use s(Prep("INSERT INTO object_pictures (object_id, view, sha256) VALUES (?1, ?2, ?3)"));
+        for (size_t v = 0; v < r.pictures.size(); ++v) {
+          s->Bind(1, object_id).Bind(2, static_cast<int64_t>(v)).Bind(3, r.pictures[v]).Run();
+          s->Reset();
+        }
+      }
+      Use s(Prep(
+          "INSERT INTO regions (object_id, region, points, observations, fitted, material, status, "
+          "confidence, distance, nearest, signature, fit_report, fit_ms) "
+          "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)"));
+      for (const RegionRow& g : r.regions) {
+        s->Bind(1, object_id)
+            .Bind(2, static_cast<int64_t>(g.region))
+            .Bind(3, g.points)
+            .Bind(4, g.observations)
+            .Bind(5, static_cast<int64_t>(g.fitted))
+            .Bind(6, g.material)
+            .Bind(7, g.status)
+            .Bind(8, g.confidence)
+            .Bind(9, g.distance)
+            .Bind(10, g.nearest);
+        if (g.signature.empty()) {
+          s->BindNull(11);
+        } else {
+          s->BindBlob(11, g.signature);
+        }
+        if (g.fit_report.empty()) {
+          s->BindNull(12);
+        } else {
+          s->BindBlob(12, g.fit_report);
+        }
+        s->Bind(13, g.fit_ms).Run();
+        s->Reset();
+      }
+    });
+  }
+
+  Database& Training() override { return *training_; }
+
   int64_t AddTask(int64_t object_id, const std::string& kind, const std::string& input,
                   int priority) override {
     if (kind.empty()) throw StorageError("a task needs a kind");
@@ -126,6 +224,7 @@ class SqliteJobStore final : public JobStore {
       if (object_id > 0) s->Bind(1, object_id);
       s->Bind(2, kind).BindBlob(3, input).Bind(4, static_cast<int64_t>(priority)).Run();
       id = sqlite3_last_insert_rowid(db_);
+      if (object_id > 0) UpdateObjectState(object_id);  // a new stage: ACTIVE again
     });
     return id;
   }
@@ -144,7 +243,7 @@ class SqliteJobStore final : public JobStore {
       }
       const std::string sql =
           "UPDATE tasks SET state = 'LEASED', attempt = attempt + 1, lease_owner = ?1, "
-          "lease_expires_ms = ?2 "
+          "lease_expires_ms = ?2, started_ms = ?3, finished_ms = NULL "
           "WHERE id = (SELECT id FROM tasks WHERE state = 'PENDING' AND not_before_ms <= ?3" +
           kind_filter +
           " ORDER BY priority DESC, id LIMIT 1) "
@@ -189,8 +288,9 @@ class SqliteJobStore final : public JobStore {
       {
         Use s(
             Prep("UPDATE tasks SET state = 'DONE', output = ?3, lease_owner = NULL, "
-                 "lease_expires_ms = NULL, "
-                 "last_error = '', finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+                 "lease_expires_ms = NULL, last_error = '', "
+                 "finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), "
+                 "finished_ms = CAST((julianday('now') - 2440587.5) * 86400000 AS INTEGER) "
                  "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING "
                  "coalesce(object_id, 0)"));
         s->Bind(1, task_id).Bind(2, static_cast<int64_t>(attempt)).BindBlob(3, output);
@@ -226,14 +326,16 @@ class SqliteJobStore final : public JobStore {
         Use s(Prep(
             "UPDATE tasks SET state = ?3, not_before_ms = ?4, last_error = ?5, lease_owner = NULL, "
             "lease_expires_ms = NULL, finished_at = CASE WHEN ?3 = 'DEAD' "
-            "THEN strftime('%Y-%m-%dT%H:%M:%fZ', 'now') END "
+            "THEN strftime('%Y-%m-%dT%H:%M:%fZ', 'now') END, "
+            "finished_ms = CASE WHEN ?3 = 'DEAD' THEN ?6 END "
             "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING coalesce(object_id, "
             "0)"));
         s->Bind(1, task_id)
             .Bind(2, static_cast<int64_t>(attempt))
             .Bind(3, std::string(dead ? "DEAD" : "PENDING"))
             .Bind(4, now_ms + backoff)
-            .Bind(5, error);
+            .Bind(5, error)
+            .Bind(6, now_ms);
         if (!s->Step()) return;
         object_id = s->Int(0);
         s->Run();
@@ -350,8 +452,8 @@ class SqliteJobStore final : public JobStore {
 
  private:
   static constexpr const char* kTaskSelect =
-      "SELECT id, coalesce(object_id, 0), kind, state, attempt, last_error, coalesce(output, x'') "
-      "FROM tasks";
+      "SELECT id, coalesce(object_id, 0), kind, state, attempt, last_error, coalesce(output, x''), "
+      "input FROM tasks";
 
   static TaskInfo ReadTask(const Statement& s) {
     TaskInfo t;
@@ -362,6 +464,7 @@ class SqliteJobStore final : public JobStore {
     t.attempt = static_cast<int>(s.Int(4));
     t.last_error = s.Text(5);
     t.output = s.Blob(6);
+    t.input = s.Blob(7);
     return t;
   }
 
@@ -386,6 +489,7 @@ class SqliteJobStore final : public JobStore {
 
   internal::Connection conn_;
   sqlite3* db_;
+  std::unique_ptr<Database> training_;
   std::map<std::string, std::unique_ptr<Statement>> cache_;
 };
 

@@ -22,6 +22,8 @@
 #include <utility>
 #include <vector>
 
+#include "storage/database.h"
+
 namespace matscan::storage {
 
 struct NamedBlob {
@@ -35,6 +37,42 @@ struct NewCapture {
   std::string manifest_sha256;   // the capture's identity (a stored blob)
   std::vector<NamedBlob> files;  // every one a stored blob
   int priority = 0;
+  std::string train_material;    // non-empty: a training scan of this material
+  std::string train_family;
+};
+
+struct ObjectInfo {
+  int64_t id = 0;
+  std::string name, batch, state;
+  int priority = 0;
+  std::string train_material, train_family;  // a training scan when non-empty
+  int64_t capture_id = 0;
+  std::string manifest_sha256;
+  std::vector<NamedBlob> files;
+};
+
+// One region of an object's material map, as stored (SCHEMA.md `regions`).
+struct RegionRow {
+  int region = 0;  // 1..
+  int64_t points = 0, observations = 0;
+  bool fitted = false;
+  std::string material;  // the answer: a material name, or "unknown"
+  std::string status;    // known, ambiguous, unknown
+  double confidence = 0, distance = 0;
+  std::string nearest;   // the nearest material compared (also when unknown)
+  std::string signature, fit_report;  // serialized matscan.Signature / FitReport; empty = none
+  double fit_ms = 0;
+};
+
+// An object's analysis, stored at once (SCHEMA.md `object_results`).
+struct ObjectResult {
+  int64_t points = 0;
+  int segments_before_hac = 0, segments_after_hac = 0;
+  std::string method;
+  std::string dataset_sha256, map_sha256, ply_sha256;  // stored blobs
+  std::string point_regions;                           // uint32 little-endian per point
+  std::vector<std::string> pictures;                   // per view, stored blobs
+  std::vector<RegionRow> regions;
 };
 
 struct CaptureIds {
@@ -66,6 +104,7 @@ struct TaskInfo {
   int attempt = 0;
   std::string last_error;
   std::string output;
+  std::string input;
 };
 
 // What a failed attempt leads to.
@@ -105,9 +144,19 @@ class JobStore {
   virtual CaptureIds AddCapture(const NewCapture& capture) = 0;
   // The object's state (ACTIVE, DONE, FAILED, CANCELLED), or nothing.
   virtual std::optional<std::string> ObjectState(int64_t object_id) = 0;
+  // The object with its batch, training-scan material and capture, or nothing.
+  virtual std::optional<ObjectInfo> Object(int64_t object_id) = 0;
+  // Stores the object's results (replacing any earlier ones). Throws
+  // StorageError when a blob is not recorded or the object does not exist.
+  virtual void StoreObjectResult(int64_t object_id, const ObjectResult& result) = 0;
+  // The training set in the same file and on the same connection: its writes
+  // join the open transaction (a training scan's sample is stored with the
+  // result that made it).
+  virtual Database& Training() = 0;
 
   // --- Tasks ---------------------------------------------------------------
-  // A new PENDING task (object_id 0 = none).
+  // A new PENDING task (object_id 0 = none); its object is ACTIVE again (the
+  // task graph adds each stage when the one before it is DONE).
   virtual int64_t AddTask(int64_t object_id, const std::string& kind, const std::string& input,
                           int priority) = 0;
   // Atomically leases the runnable task of highest priority (then oldest) to

@@ -112,6 +112,70 @@ CREATE TABLE workers (
   state       TEXT NOT NULL DEFAULT 'CONNECTED' CHECK (state IN ('CONNECTED', 'GONE'))
 ) WITHOUT ROWID;
 )sql"},
+    {4, "job system: the analysis's results (object_results, object_pictures, regions), training scans, task timings",
+     R"sql(
+ALTER TABLE objects ADD COLUMN train_material TEXT;
+ALTER TABLE objects ADD COLUMN train_family TEXT NOT NULL DEFAULT '';
+ALTER TABLE tasks ADD COLUMN started_ms INTEGER;
+ALTER TABLE tasks ADD COLUMN finished_ms INTEGER;
+CREATE INDEX objects_by_state ON objects(state);
+CREATE TABLE object_results (
+  object_id           INTEGER PRIMARY KEY REFERENCES objects(id),
+  points              INTEGER NOT NULL CHECK (points >= 0),
+  regions             INTEGER NOT NULL CHECK (regions >= 0),
+  segments_before_hac INTEGER NOT NULL,
+  segments_after_hac  INTEGER NOT NULL,
+  method              TEXT NOT NULL,
+  dataset_sha256      TEXT NOT NULL REFERENCES blobs(sha256),
+  map_sha256          TEXT NOT NULL REFERENCES blobs(sha256),
+  ply_sha256          TEXT NOT NULL REFERENCES blobs(sha256),
+  point_regions       BLOB NOT NULL CHECK (length(point_regions) = 4 * points),
+  created_at          TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
+CREATE TABLE object_pictures (
+  object_id INTEGER NOT NULL REFERENCES objects(id),
+  view      INTEGER NOT NULL CHECK (view >= 0),
+  sha256    TEXT NOT NULL REFERENCES blobs(sha256),
+  PRIMARY KEY (object_id, view)
+) WITHOUT ROWID;
+CREATE TABLE regions (
+  object_id    INTEGER NOT NULL REFERENCES objects(id),
+  region       INTEGER NOT NULL CHECK (region >= 1),
+  points       INTEGER NOT NULL,
+  observations INTEGER NOT NULL,
+  fitted       INTEGER NOT NULL CHECK (fitted IN (0, 1)),
+  material     TEXT NOT NULL,
+  status       TEXT NOT NULL CHECK (status IN ('known', 'ambiguous', 'unknown')),
+  confidence   REAL NOT NULL,
+  distance     REAL NOT NULL,
+  nearest      TEXT NOT NULL,
+  signature    BLOB,
+  fit_report   BLOB,
+  fit_ms       REAL NOT NULL,
+  PRIMARY KEY (object_id, region)
+) WITHOUT ROWID;
+CREATE INDEX regions_by_material ON regions(material, object_id);
+CREATE VIEW material_shares AS
+  SELECT o.id AS object_id, o.name AS object, b.name AS batch, r.material,
+         sum(r.points) AS points, round(1.0 * sum(r.points) / res.points, 4) AS share
+  FROM regions r JOIN objects o ON o.id = r.object_id JOIN batches b ON b.id = o.batch_id
+       JOIN object_results res ON res.object_id = r.object_id
+  GROUP BY r.object_id, r.material;
+CREATE VIEW regions_to_review AS
+  SELECT o.id AS object_id, o.name AS object, r.region, r.points, r.material, r.status,
+         r.confidence, r.distance, r.nearest
+  FROM regions r JOIN objects o ON o.id = r.object_id
+  WHERE r.fitted = 1 AND (r.status != 'known' OR r.confidence < 0.5);
+CREATE VIEW stage_timings AS
+  SELECT object_id, kind, count(*) AS tasks,
+         round(sum(finished_ms - started_ms) / 1000.0, 3) AS task_seconds,
+         round((max(finished_ms) - min(started_ms)) / 1000.0, 3) AS wall_seconds
+  FROM tasks WHERE state = 'DONE' AND started_ms IS NOT NULL AND object_id IS NOT NULL
+  GROUP BY object_id, kind;
+CREATE VIEW failures AS
+  SELECT t.id AS task, t.object_id, o.name AS object, t.kind, t.attempt, t.last_error
+  FROM tasks t LEFT JOIN objects o ON o.id = t.object_id WHERE t.state = 'DEAD';
+)sql"},
 };
 
 constexpr int kLatestVersion = sizeof(kMigrations) / sizeof(kMigrations[0]);

@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 
 #include "storage/database.h"
@@ -121,5 +122,8 @@ class Connection {
 };
 
 int LatestVersion();
+
+// The training set's store over `connection` (which must outlive it).
+std::unique_ptr<Database> DatabaseOn(Connection& connection);
 
 }  // namespace matscan::storage::internal

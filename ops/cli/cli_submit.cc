@@ -10,7 +10,7 @@ namespace {
 
 const char kHelp[] =
     "usage: matscan submit --coordinator ENDPOINT [--batch NAME] [--priority N]\n"
-    "                      [--timeout-ms N] [--json] DIR...\n\n"
+    "                      [--train MATERIAL [--family F]] [--timeout-ms N] [--json] DIR...\n\n"
     "Uploads capture directories (capture.txtpb and its PNG frames, as written by\n"
     "matscan-rig-agent) to a coordinator as one batch, one object per directory\n"
     "(proto/PROTOCOL.md, section 8): each file by its SHA-256 in 1 MiB chunks,\n"
@@ -22,10 +22,16 @@ const char kHelp[] =
     "  --coordinator EP   the coordinator, e.g. tcp://127.0.0.1:5600 (required)\n"
     "  --batch NAME       the batch [default]\n"
     "  --priority N       higher runs first (a rush object) [0]\n"
+    "  --train MATERIAL   training scans: each directory is a swatch of MATERIAL; its\n"
+    "                     largest region's fitted signature becomes a sample of it in\n"
+    "                     the coordinator's training set (created if new) instead of\n"
+    "                     being classified\n"
+    "  --family F         the new material's family (with --train)\n"
     "  --timeout-ms N     give up on a directory after this long without success [120000]\n"
     "  --json             one JSON line per directory\n\n"
-    "example:\n"
-    "  matscan submit --coordinator tcp://127.0.0.1:5600 --batch evening scans/shoe-*\n\n"
+    "examples:\n"
+    "  matscan submit --coordinator tcp://127.0.0.1:5600 --batch evening scans/shoe-*\n"
+    "  matscan submit --coordinator tcp://127.0.0.1:5600 --batch swatches --train leather scans/leather-1\n\n"
     "exit status: 0 every directory acknowledged, 1 one failed (the rest are still tried), 2 bad "
     "usage\n";
 
@@ -38,12 +44,15 @@ int RunSubmit(const std::vector<std::string>& argv) {
   options.endpoint = args.Require("--coordinator");
   options.batch = args.Value("--batch", options.batch);
   options.priority = static_cast<int>(args.Int("--priority", 0));
+  options.train_material = args.Value("--train", "");
+  options.train_family = args.Value("--family", "");
   options.give_up_after =
       std::chrono::milliseconds(args.Int("--timeout-ms", options.give_up_after.count()));
   const bool json = args.Flag("--json");
   const std::vector<std::string> dirs = args.Positionals();
   args.Finish();
   if (dirs.empty()) throw UsageError("no capture directory given");
+  if (options.train_material.empty() && !options.train_family.empty()) throw UsageError("--family needs --train");
   if (const std::string e = options.Check(); !e.empty()) throw UsageError(e);
 
   std::string first_error;

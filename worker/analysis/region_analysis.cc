@@ -32,20 +32,24 @@ std::vector<MapMaterial> MaterialTable(const TrainingSet& training) {
   return out;
 }
 
+MapRegion UnfittedRegion(uint32_t points, const RegionAnalysisOptions& options) {
+  MapRegion r;
+  r.set_points(points);
+  Classification* c = r.mutable_classification();
+  c->set_status("unknown");
+  c->set_reason("region of " + std::to_string(points) + " points, below the size rule (" +
+                std::to_string(options.min_region_points) + " points): not fitted");
+  c->set_confidence(1);
+  return r;
+}
+
 MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points, const TrainingIndex& index,
                         const std::vector<MapMaterial>& materials, const RegionAnalysisOptions& options) {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("region analysis options: " + e);
+  if (points < static_cast<uint32_t>(options.min_region_points)) return UnfittedRegion(points, options);
   MapRegion r;
   r.set_points(points);
   r.set_observations(static_cast<uint64_t>(observations.observations_size()));
-  if (points < static_cast<uint32_t>(options.min_region_points)) {
-    Classification* c = r.mutable_classification();
-    c->set_status("unknown");
-    c->set_reason("region of " + std::to_string(points) + " points, below the size rule (" +
-                  std::to_string(options.min_region_points) + " points): not fitted");
-    c->set_confidence(1);
-    return r;
-  }
   const auto t0 = std::chrono::steady_clock::now();
   const int total = observations.observations_size();
   RegionObservations subsample;
@@ -73,9 +77,7 @@ MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points,
   return r;
 }
 
-MaterialMap BuildMaterialMap(const Dataset& d, const PointSegmentation& segments, const TrainingSet& training,
-                             const RegionAnalysisOptions& options) {
-  if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("region analysis options: " + e);
+RegionPlan PlanRegions(const Dataset& d, const PointSegmentation& segments) {
   const uint32_t n = static_cast<uint32_t>(d.points_size() / 3);
   if (segments.point_segment_size() != static_cast<int>(n)) {
     throw std::invalid_argument("point segmentation: point_segment is not parallel to the points");
@@ -94,17 +96,65 @@ MaterialMap BuildMaterialMap(const Dataset& d, const PointSegmentation& segments
             [&](uint32_t a, uint32_t b) { return size[a] != size[b] ? size[a] > size[b] : lowest[a] < lowest[b]; });
   std::vector<uint32_t> region_of_segment(k);
   for (uint32_t r = 0; r < k; ++r) region_of_segment[order[r]] = r;
-  std::vector<uint32_t> region(n);
-  for (uint32_t i = 0; i < n; ++i) region[i] = region_of_segment[segments.point_segment(static_cast<int>(i))];
-  // Only the regions that will be fitted need their observations.
-  std::vector<uint32_t> fitted_region(n);
-  for (uint32_t i = 0; i < n; ++i) {
-    fitted_region[i] = size[order[region[i]]] >= static_cast<uint32_t>(options.min_region_points) ? region[i] : k;
-  }
-  std::vector<uint64_t> totals;
-  std::vector<RegionObservations> observations = geometry::ObservationsOfRegions(
-      d, fitted_region, k, static_cast<size_t>(options.max_fit_observations), &totals);
+  RegionPlan plan;
+  plan.point_region.resize(n);
+  for (uint32_t i = 0; i < n; ++i) plan.point_region[i] = region_of_segment[segments.point_segment(static_cast<int>(i))];
+  plan.points.resize(k);
+  for (uint32_t r = 0; r < k; ++r) plan.points[r] = size[order[r]];
+  return plan;
+}
 
+std::vector<RegionObservations> ObservationsOfPlan(const Dataset& d, const RegionPlan& plan,
+                                                   const RegionAnalysisOptions& options,
+                                                   std::vector<uint64_t>* totals) {
+  const uint32_t k = static_cast<uint32_t>(plan.points.size());
+  std::vector<uint32_t> fitted_region(plan.point_region.size());
+  for (size_t i = 0; i < fitted_region.size(); ++i) {
+    const uint32_t r = plan.point_region[i];
+    fitted_region[i] = plan.points[r] >= static_cast<uint32_t>(options.min_region_points) ? r : k;
+  }
+  return geometry::ObservationsOfRegions(d, fitted_region, k, static_cast<size_t>(options.max_fit_observations),
+                                         totals);
+}
+
+MaterialMap AssembleMaterialMap(const Dataset& d, const RegionPlan& plan, std::vector<MapRegion> regions,
+                                const std::vector<MapMaterial>& materials, const std::string& method,
+                                const RegionAnalysisOptions& options) {
+  if (regions.size() != plan.points.size()) {
+    throw std::invalid_argument("material map: " + std::to_string(regions.size()) + " regions analysed, " +
+                                std::to_string(plan.points.size()) + " planned");
+  }
+  if (plan.point_region.size() * 3 != static_cast<size_t>(d.points_size())) {
+    throw std::invalid_argument("material map: the region plan is not parallel to the Dataset's points");
+  }
+  MaterialMap map;
+  map.set_object(d.object());
+  map.set_method(method);
+  map.set_min_region_points(static_cast<uint32_t>(options.min_region_points));
+  map.set_model(options.fit.model);
+  map.mutable_point_region()->Reserve(static_cast<int>(plan.point_region.size()));
+  for (uint32_t r : plan.point_region) map.add_point_region(r + 1);
+  for (size_t r = 0; r < regions.size(); ++r) {
+    if (regions[r].points() != plan.points[r]) {
+      throw std::invalid_argument("material map: region " + std::to_string(r + 1) + " has " +
+                                  std::to_string(regions[r].points()) + " points, the plan " +
+                                  std::to_string(plan.points[r]));
+    }
+    regions[r].set_id(static_cast<uint32_t>(r + 1));
+    *map.add_regions() = std::move(regions[r]);
+  }
+  for (const MapMaterial& m : materials) *map.add_materials() = m;
+  return map;
+}
+
+MaterialMap BuildMaterialMap(const Dataset& d, const PointSegmentation& segments, const TrainingSet& training,
+                             const RegionAnalysisOptions& options) {
+  if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("region analysis options: " + e);
+  const RegionPlan plan = PlanRegions(d, segments);
+  const size_t k = plan.points.size();
+  // Only the regions that will be fitted need their observations.
+  std::vector<uint64_t> totals;
+  std::vector<RegionObservations> observations = ObservationsOfPlan(d, plan, options, &totals);
   const TrainingIndex index(training);
   const std::vector<MapMaterial> materials = MaterialTable(training);
   std::vector<MapRegion> regions(k);
@@ -112,23 +162,12 @@ MaterialMap BuildMaterialMap(const Dataset& d, const PointSegmentation& segments
   geometry::ParallelFor(
       k,
       [&](size_t r) {
-        regions[r] = AnalyzeRegion(observations[r], size[order[r]], index, materials, options);
-        regions[r].set_id(static_cast<uint32_t>(r + 1));
+        regions[r] = AnalyzeRegion(observations[r], plan.points[r], index, materials, options);
         regions[r].set_observations(totals[r]);  // before the fit's cap
         RegionObservations().Swap(&observations[r]);  // free as we go
       },
       options.threads);
-
-  MaterialMap map;
-  map.set_object(d.object());
-  map.set_method(segments.method());
-  map.set_min_region_points(static_cast<uint32_t>(options.min_region_points));
-  map.set_model(options.fit.model);
-  map.mutable_point_region()->Reserve(static_cast<int>(n));
-  for (uint32_t i = 0; i < n; ++i) map.add_point_region(region[i] + 1);
-  for (MapRegion& r : regions) *map.add_regions() = std::move(r);
-  for (const MapMaterial& m : materials) *map.add_materials() = m;
-  return map;
+  return AssembleMaterialMap(d, plan, std::move(regions), materials, segments.method(), options);
 }
 
 }  // namespace matscan::analysis

@@ -43,13 +43,40 @@ struct RegionAnalysisOptions {
 MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points, const TrainingIndex& index,
                         const std::vector<MapMaterial>& materials, const RegionAnalysisOptions& options);
 
+// A region below the size rule: `unknown`, not fitted, no observations.
+MapRegion UnfittedRegion(uint32_t points, const RegionAnalysisOptions& options);
+
 // The map's material table: 0 "unknown", then the training set's materials
 // in its order, 1..M.
 std::vector<MapMaterial> MaterialTable(const TrainingSet& training);
 
-// The whole map: regions are the segments of `segments`, numbered 1..R by
-// decreasing point count (ties: lowest point first); every region analysed
-// (in parallel). Throws std::invalid_argument when `segments` does not fit
+// The regions of a segmentation: the segments numbered by decreasing point
+// count (ties: lowest point first). `point_region[i]` is point i's region,
+// 0-based; `points[r]` region r's size. Throws std::invalid_argument when
+// `segments` does not fit the Dataset.
+struct RegionPlan {
+  std::vector<uint32_t> point_region;
+  std::vector<uint32_t> points;
+};
+RegionPlan PlanRegions(const Dataset& dataset, const PointSegmentation& segments);
+
+// The observations of every region the size rule lets be fitted (the others
+// empty), each capped at options.max_fit_observations; `totals` gets every
+// region's count before the cap. One pass over the Dataset.
+std::vector<RegionObservations> ObservationsOfPlan(const Dataset& dataset, const RegionPlan& plan,
+                                                   const RegionAnalysisOptions& options,
+                                                   std::vector<uint64_t>* totals);
+
+// The map from the plan and one analysed region per planned region (in plan
+// order; numbered 1..R here). Throws std::invalid_argument when they do not
+// fit each other or the Dataset.
+MaterialMap AssembleMaterialMap(const Dataset& dataset, const RegionPlan& plan, std::vector<MapRegion> regions,
+                                const std::vector<MapMaterial>& materials, const std::string& method,
+                                const RegionAnalysisOptions& options);
+
+// The whole map in one process: PlanRegions, ObservationsOfPlan, every
+// region analysed (in parallel), AssembleMaterialMap. The job system runs the
+// same steps as tasks. Throws std::invalid_argument when `segments` does not fit
 // the Dataset or the options fail Check(); std::invalid_argument from
 // TrainingIndex when the training set is invalid.
 MaterialMap BuildMaterialMap(const Dataset& dataset, const PointSegmentation& segments, const TrainingSet& training,

@@ -186,6 +186,16 @@ std::vector<segmentation::RgbImage> ReadViewLightFrames(const std::string& dir, 
   return out;
 }
 
+std::vector<std::string> ViewLightFrameFiles(const CaptureManifest& manifest, int view) {
+  const auto views = LightFramesByView(manifest);
+  if (view < 0 || view >= static_cast<int>(views.size())) return {};
+  auto it = views.begin();
+  std::advance(it, view);
+  std::vector<std::string> files;
+  for (int i : it->second) files.push_back(manifest.frames(i).file());
+  return files;
+}
+
 void CheckDatasetMatchesCapture(const Dataset& d, const CaptureManifest& manifest) {
   const auto views = LightFramesByView(manifest);
   if (d.object() != manifest.object()) {

@@ -65,6 +65,11 @@ ViewSegmentation SegmentView(const CameraView& view, uint32_t view_index, int wi
 std::vector<segmentation::RgbImage> ReadViewLightFrames(const std::string& capture_dir,
                                                         const CaptureManifest& manifest, int view);
 
+// The file names of view `view`'s light frames (the Dataset's view order),
+// in the order ReadViewLightFrames reads them; empty for a view the capture
+// does not have.
+std::vector<std::string> ViewLightFrameFiles(const CaptureManifest& manifest, int view);
+
 // Checks that `dataset` was made from `manifest`'s capture: same object,
 // same camera, the same views at the same angles with as many lights.
 // Throws std::invalid_argument naming the field that differs.
