@@ -9,6 +9,7 @@
 #include "storage/blob_store.h"
 #include "storage/checksum.h"
 #include "storage/job_store.h"
+#include "storage/results.h"
 
 namespace matscan::coordinator {
 namespace {
@@ -45,10 +46,6 @@ const storage::TaskInfo& Single(const std::vector<storage::TaskInfo>& tasks, con
     throw PlanError("the object's " + kind + " task is not DONE");
   }
   return *of_kind[0];
-}
-
-std::string Summary(const Classification& c) {
-  return c.status() == "unknown" ? "unknown" : c.material();
 }
 
 }  // namespace
@@ -271,23 +268,7 @@ int Planner::AfterMaterialMap(int64_t object_id, const std::string& output) {
     if (r < 1 || r > static_cast<uint32_t>(map.regions_size())) throw PlanError("material map: a point's region is out of range");
     for (int b = 0; b < 4; ++b) result.point_regions[4 * static_cast<size_t>(i) + b] = static_cast<char>((r >> (8 * b)) & 0xff);
   }
-  for (const MapRegion& r : map.regions()) {
-    storage::RegionRow row;
-    row.region = static_cast<int>(r.id());
-    row.points = r.points();
-    row.observations = static_cast<int64_t>(r.observations());
-    row.fitted = r.fitted();
-    const Classification& c = r.classification();
-    row.material = Summary(c);
-    row.status = c.status().empty() ? "unknown" : c.status();
-    row.confidence = c.confidence();
-    row.distance = c.distance();
-    row.nearest = c.material();
-    if (r.has_signature()) row.signature = r.signature().SerializeAsString();
-    if (r.has_fit_report()) row.fit_report = r.fit_report().SerializeAsString();
-    row.fit_ms = r.fit_ms();
-    result.regions.push_back(std::move(row));
-  }
+  for (const MapRegion& r : map.regions()) result.regions.push_back(storage::RegionRowOf(r));
   store_.StoreObjectResult(object_id, result);
   return 0;
 }

@@ -103,10 +103,10 @@ BlobStore::BlobStore(const std::string& root) : root_(root) {
   MakeDir(root_ + "/incoming");
 }
 
-std::string BlobStore::PathOf(const std::string& sha256) const {
+std::string BlobStore::PathIn(const std::string& root, const std::string& sha256) {
   if (!IsSha256Hex(sha256))
     throw BlobError("'" + sha256 + "' is not a SHA-256 (64 lowercase hex digits)");
-  return root_ + "/blobs/" + sha256.substr(0, 2) + "/" + sha256;
+  return root + "/blobs/" + sha256.substr(0, 2) + "/" + sha256;
 }
 
 std::string BlobStore::PartPath(const std::string& sha256) const {

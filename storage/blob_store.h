@@ -34,7 +34,10 @@ class BlobStore {
   explicit BlobStore(const std::string& root);
 
   const std::string& root() const { return root_; }
-  std::string PathOf(const std::string& sha256) const;
+  std::string PathOf(const std::string& sha256) const { return PathIn(root_, sha256); }
+  // Where a store rooted at `root` keeps the blob (nothing is created: for
+  // readers of a store another process writes). Throws BlobError for a bad name.
+  static std::string PathIn(const std::string& root, const std::string& sha256);
   // The stored blob's size, or nothing if it is not stored.
   std::optional<uint64_t> StoredSize(const std::string& sha256) const;
 

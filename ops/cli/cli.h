@@ -41,5 +41,7 @@ int RunSubmit(const std::vector<std::string>& args);
 int RunStatus(const std::vector<std::string>& args);
 int RunCancel(const std::vector<std::string>& args);
 int RunRetry(const std::vector<std::string>& args);
+int RunShow(const std::vector<std::string>& args);
+int RunExport(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

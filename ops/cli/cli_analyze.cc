@@ -11,8 +11,10 @@
 #include <mutex>
 
 #include "ops/cli/cli.h"
+#include "ops/cli/region_table.h"
 #include "proto/message_io.h"
 #include "storage/database.h"
+#include "storage/results.h"
 #include "worker/analysis/cloud_segmentation.h"
 #include "worker/analysis/map_output.h"
 #include "worker/analysis/region_analysis.h"
@@ -324,22 +326,11 @@ int RunAnalyze(const std::vector<std::string>& argv) {
     std::printf("%s: %zu points, %zu image segments, %u point-cloud segments (%s), %u after HAC, %d regions\n\n",
                 map.object().c_str(), n, image_segments, map.segments_before_hac(), map.method().c_str(),
                 map.segments_after_hac(), map.regions_size());
-    std::printf("%6s %8s  %-14s %-9s %10s %8s %8s\n", "region", "points", "material", "status", "confidence",
-                "distance", "fit ms");
-    for (const MapRegion& r : map.regions()) {
-      const Classification& c = r.classification();
-      const std::string material = c.status() == "unknown" ? (c.material().empty() ? "-" : "(" + c.material() + ")")
-                                                           : c.material();
-      std::printf("%6u %8u  %-14s %-9s %10.2f %8.3f %8.1f\n", r.id(), r.points(), material.c_str(),
-                  c.status().c_str(), c.confidence(), c.distance(), r.fit_ms());
-    }
-    std::printf("\nmaterials of %s:\n", map.object().c_str());
-    std::vector<std::pair<size_t, uint32_t>> order;
-    for (const auto& [id, count] : share) order.emplace_back(count, id);
-    std::sort(order.rbegin(), order.rend());
-    for (const auto& [count, id] : order) {
-      std::printf("  %-14s %5.1f%%  (%zu points)\n", name_of(id).c_str(), 100.0 * count / n, count);
-    }
+    std::vector<storage::RegionRow> rows;
+    for (const MapRegion& r : map.regions()) rows.push_back(storage::RegionRowOf(r));
+    PrintRegionTable(rows);
+    std::printf("\n");
+    PrintMaterialShares(map.object(), rows);
     std::printf("\ntime: ");
     for (const auto& [stage, s] : seconds) std::printf("%s %.2f s, ", stage.c_str(), s);
     std::printf("total %.2f s\nwrote %s/{dataset.pb, material_map.pb, materials.ply, view_*.png}\n", total,

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <thread>
 
 #include "coordinator/client_connection.h"
 #include "ops/cli/cli.h"
@@ -11,13 +12,17 @@ namespace matscan::cli {
 namespace {
 
 const char kStatusHelp[] =
-    "usage: matscan status --coordinator ENDPOINT [--object ID] [--json]\n\n"
+    "usage: matscan status --coordinator ENDPOINT [--object ID] [--json] [--wait [--timeout-s N]]\n\n"
     "Prints the coordinator's tasks by state, its workers and counters (peers\n"
     "dropped by reason, results accepted and stale, ...), and with --object that\n"
-    "object's state and tasks (kind, state, attempt, last error).\n\n"
-    "example:\n"
-    "  matscan status --coordinator tcp://127.0.0.1:5600 --object 3\n\n"
-    "exit status: 0 answered, 1 no answer or no such object, 2 bad usage\n";
+    "object's state and tasks (kind, state, attempt, last error). With --wait it\n"
+    "first waits until no task is PENDING or LEASED (every object submitted so far\n"
+    "is DONE, FAILED or cancelled; with --object: that object is), printing the\n"
+    "tasks by state every few seconds on stderr.\n\n"
+    "examples:\n"
+    "  matscan status --coordinator tcp://127.0.0.1:5600 --object 3\n"
+    "  matscan status --coordinator tcp://127.0.0.1:5600 --wait --timeout-s 3600\n\n"
+    "exit status: 0 answered, 1 no answer, no such object or --wait timed out, 2 bad usage\n";
 
 const char kCancelHelp[] =
     "usage: matscan cancel --coordinator ENDPOINT --object ID\n\n"
@@ -75,10 +80,32 @@ int RunStatus(const std::vector<std::string>& argv) {
   const std::string endpoint = args.Require("--coordinator");
   const uint64_t object = ObjectFlag(args, false);
   const bool json = args.Flag("--json");
+  const bool wait = args.Flag("--wait");
+  const long long timeout_s = args.Int("--timeout-s", 86400);
   args.Finish();
+  if (timeout_s < 1) throw UsageError("--timeout-s must be >= 1");
   Envelope e;
   e.mutable_status()->set_object_id(object);
-  const Envelope r = Ask(endpoint, e);
+  Envelope r = Ask(endpoint, e);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
+  auto last_print = std::chrono::steady_clock::now();
+  for (; wait; r = Ask(endpoint, e)) {
+    const StatusReply& s = r.status_reply();
+    uint64_t runnable = 0;
+    std::string line;
+    for (const Counter& c : s.tasks_by_state()) {
+      if (c.name() == "PENDING" || c.name() == "LEASED") runnable += c.value();
+      line += " " + c.name() + " " + std::to_string(c.value());
+    }
+    if (object != 0 ? s.object_state() != "ACTIVE" : runnable == 0) break;
+    const auto now = std::chrono::steady_clock::now();
+    if (now > deadline) throw Failure("--wait: still running after " + std::to_string(timeout_s) + " s:" + line);
+    if (now - last_print > std::chrono::seconds(5)) {
+      std::fprintf(stderr, "matscan status: waiting; tasks:%s\n", line.c_str());
+      last_print = now;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+  }
   const StatusReply& s = r.status_reply();
   if (json) {
     std::printf("%s\n", ToJson(s, false).c_str());

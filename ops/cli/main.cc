@@ -29,6 +29,8 @@ const std::vector<Command>& Commands() {
       {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
       {"cancel", "cancel an object's tasks on a coordinator", RunCancel},
       {"retry", "run an object's DEAD and cancelled tasks again", RunRetry},
+      {"show", "an object's stored material map: regions, shares, stage times, files", RunShow},
+      {"export", "write an object's stored map, PLY, pictures or JSON as files", RunExport},
   };
   return commands;
 }

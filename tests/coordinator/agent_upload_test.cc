@@ -134,11 +134,14 @@ TEST(Pipeline, GeometryTaskOnAWorkerMatchesMatscanDataset) {
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
-  ASSERT_TRUE(status) << "the geometry task did not finish: "
+  ASSERT_TRUE(status) << "the object's tasks did not finish: "
                       << ReadFileToString(dir.path() + "/worker.log");
   ASSERT_EQ(status->object_state(), "DONE")
       << status->DebugString() << ReadFileToString(dir.path() + "/worker.log");
-  ASSERT_EQ(status->tasks_size(), 1);
+  // The whole task graph ran (no training set: every region unknown); the
+  // geometry, the first, once.
+  ASSERT_GT(status->tasks_size(), 1);
+  EXPECT_EQ(status->tasks(0).kind(), "geometry");
   EXPECT_EQ(status->tasks(0).attempt(), 1u);
   EXPECT_EQ(worker.Terminate(std::chrono::seconds(10)), 0);
   EXPECT_EQ(coordinator.Terminate(), 0);
