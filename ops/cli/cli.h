@@ -11,6 +11,11 @@ namespace matscan::cli {
 // The database path: --db, else $MATSCAN_DB, else ./matscan.db.
 std::string DatabasePath(Args& args);
 
+// The database a read-only command reads: --db FILE, or --data DIR (a
+// coordinator's data directory: DIR/matscan.db), else as DatabasePath.
+// Both flags: UsageError.
+std::string ReadDatabasePath(Args& args);
+
 // `s` as a JSON string literal: quoted, with quotes, backslashes and control
 // characters escaped.
 std::string JsonString(const std::string& s);
@@ -41,5 +46,7 @@ int RunSubmit(const std::vector<std::string>& args);
 int RunStatus(const std::vector<std::string>& args);
 int RunCancel(const std::vector<std::string>& args);
 int RunRetry(const std::vector<std::string>& args);
+int RunQuery(const std::vector<std::string>& args);
+int RunWorkers(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

@@ -10,4 +10,10 @@ std::string DatabasePath(Args& args) {
   return "matscan.db";
 }
 
+std::string ReadDatabasePath(Args& args) {
+  if (args.Has("--db") && args.Has("--data")) throw UsageError("--db and --data are exclusive");
+  if (std::optional<std::string> data = args.Value("--data")) return *data + "/matscan.db";
+  return DatabasePath(args);
+}
+
 }  // namespace matscan::cli

@@ -29,6 +29,8 @@ const std::vector<Command>& Commands() {
       {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
       {"cancel", "cancel an object's tasks on a coordinator", RunCancel},
       {"retry", "run an object's DEAD and cancelled tasks again", RunRetry},
+      {"query", "run one read-only SQL statement against the database", RunQuery},
+      {"workers", "the workers a coordinator has seen, from its database", RunWorkers},
   };
   return commands;
 }
