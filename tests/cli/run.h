@@ -8,6 +8,9 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <vector>
+
+#include "tests/child_process.h"
 
 namespace matscan::testing {
 
@@ -34,6 +37,21 @@ inline Run Matscan(const std::string& args) {
   r.err = Slurp(base + ".err");
   std::remove((base + ".out").c_str());
   std::remove((base + ".err").c_str());
+  return r;
+}
+
+// Runs the binary with `args` as its argv (no shell: SQL and quotes pass as
+// they are); stdout and stderr go through files under `dir`.
+inline Run MatscanArgv(const std::vector<std::string>& args, const std::string& dir) {
+  std::vector<std::string> argv = {MATSCAN_CLI};
+  argv.insert(argv.end(), args.begin(), args.end());
+  ChildIo io;
+  io.stdout_path = dir + "/matscan.out";
+  io.stderr_path = dir + "/matscan.err";
+  Run r;
+  r.code = Child(argv, io).Wait();
+  r.out = Slurp(io.stdout_path);
+  r.err = Slurp(io.stderr_path);
   return r;
 }
 
