@@ -15,13 +15,12 @@ namespace {
 // argument (`PRAGMA table_info(tasks)`); the second takes no argument at all,
 // because with one it would change the database or the connection
 // (`PRAGMA user_version = 9`, `PRAGMA journal_mode = DELETE`).
-const char* const kObjectPragmas[] = {"table_info",  "table_xinfo",      "index_list",
-                                      "index_info",  "index_xinfo",      "foreign_key_list",
-                                      "table_list"};
-const char* const kNoArgumentPragmas[] = {
-    "user_version",   "application_id", "schema_version", "data_version", "page_count",
-    "page_size",      "freelist_count", "encoding",       "database_list", "collation_list",
-    "compile_options"};
+const char* const kObjectPragmas[] = {"table_info",  "table_xinfo",      "index_list", "index_info",
+                                      "index_xinfo", "foreign_key_list", "table_list"};
+const char* const kNoArgumentPragmas[] = {"user_version",   "application_id", "schema_version",
+                                          "data_version",   "page_count",     "page_size",
+                                          "freelist_count", "encoding",       "database_list",
+                                          "collation_list", "compile_options"};
 
 bool IsOneOf(const char* name, const char* const* list, size_t n) {
   for (size_t i = 0; i < n; ++i) {
@@ -53,6 +52,35 @@ bool IsSchemaTable(const std::string& table) {
   return table == "sqlite_master" || table == "sqlite_temp_master" || table == "sqlite_schema" ||
          table == "sqlite_temp_schema";
 }
+
+// Actions that write, by what they are called in a refusal.
+struct NamedAction {
+  int action;
+  const char* name;
+};
+const NamedAction kWrites[] = {
+    {SQLITE_CREATE_INDEX, "CREATE INDEX"},
+    {SQLITE_CREATE_TEMP_INDEX, "CREATE INDEX"},
+    {SQLITE_CREATE_TABLE, "CREATE TABLE"},
+    {SQLITE_CREATE_TEMP_TABLE, "CREATE TABLE"},
+    {SQLITE_CREATE_TRIGGER, "CREATE TRIGGER"},
+    {SQLITE_CREATE_TEMP_TRIGGER, "CREATE TRIGGER"},
+    {SQLITE_CREATE_VIEW, "CREATE VIEW"},
+    {SQLITE_CREATE_TEMP_VIEW, "CREATE VIEW"},
+    {SQLITE_CREATE_VTABLE, "CREATE VIRTUAL TABLE"},
+    {SQLITE_DROP_INDEX, "DROP INDEX"},
+    {SQLITE_DROP_TEMP_INDEX, "DROP INDEX"},
+    {SQLITE_DROP_TABLE, "DROP TABLE"},
+    {SQLITE_DROP_TEMP_TABLE, "DROP TABLE"},
+    {SQLITE_DROP_TRIGGER, "DROP TRIGGER"},
+    {SQLITE_DROP_TEMP_TRIGGER, "DROP TRIGGER"},
+    {SQLITE_DROP_VIEW, "DROP VIEW"},
+    {SQLITE_DROP_TEMP_VIEW, "DROP VIEW"},
+    {SQLITE_DROP_VTABLE, "DROP VIRTUAL TABLE"},
+    {SQLITE_ALTER_TABLE, "ALTER TABLE"},
+    {SQLITE_REINDEX, "REINDEX"},
+    {SQLITE_ANALYZE, "ANALYZE"},
+};
 
 // Why `action` (of the statement `sql`) is refused, or "" when a SELECT may
 // do it.
@@ -93,40 +121,6 @@ std::string Refusal(int action, const char* a1, const char* a2, const char* sql)
       return "UPDATE of " + arg1 + kReadOnly;
     case SQLITE_DELETE:
       return "DELETE from " + arg1 + kReadOnly;
-    case SQLITE_CREATE_INDEX:
-    case SQLITE_CREATE_TEMP_INDEX:
-      return "CREATE INDEX" + std::string(kReadOnly);
-    case SQLITE_CREATE_TABLE:
-    case SQLITE_CREATE_TEMP_TABLE:
-      return "CREATE TABLE" + std::string(kReadOnly);
-    case SQLITE_CREATE_TRIGGER:
-    case SQLITE_CREATE_TEMP_TRIGGER:
-      return "CREATE TRIGGER" + std::string(kReadOnly);
-    case SQLITE_CREATE_VIEW:
-    case SQLITE_CREATE_TEMP_VIEW:
-      return "CREATE VIEW" + std::string(kReadOnly);
-    case SQLITE_CREATE_VTABLE:
-      return "CREATE VIRTUAL TABLE" + std::string(kReadOnly);
-    case SQLITE_DROP_INDEX:
-    case SQLITE_DROP_TEMP_INDEX:
-      return "DROP INDEX" + std::string(kReadOnly);
-    case SQLITE_DROP_TABLE:
-    case SQLITE_DROP_TEMP_TABLE:
-      return "DROP TABLE" + std::string(kReadOnly);
-    case SQLITE_DROP_TRIGGER:
-    case SQLITE_DROP_TEMP_TRIGGER:
-      return "DROP TRIGGER" + std::string(kReadOnly);
-    case SQLITE_DROP_VIEW:
-    case SQLITE_DROP_TEMP_VIEW:
-      return "DROP VIEW" + std::string(kReadOnly);
-    case SQLITE_DROP_VTABLE:
-      return "DROP VIRTUAL TABLE" + std::string(kReadOnly);
-    case SQLITE_ALTER_TABLE:
-      return "ALTER TABLE" + std::string(kReadOnly);
-    case SQLITE_REINDEX:
-      return "REINDEX" + std::string(kReadOnly);
-    case SQLITE_ANALYZE:
-      return "ANALYZE" + std::string(kReadOnly);
     case SQLITE_ATTACH:
       return "ATTACH is refused (the query connection reads one database)";
     case SQLITE_DETACH:
@@ -135,6 +129,9 @@ std::string Refusal(int action, const char* a1, const char* a2, const char* sql)
     case SQLITE_SAVEPOINT:
       return arg1 + " is refused (a query is one read-only statement, no transactions)";
     default:
+      for (const NamedAction& w : kWrites) {
+        if (w.action == action) return w.name + std::string(kReadOnly);
+      }
       return "SQLite action " + std::to_string(action) + " is refused (only reads are allowed)";
   }
 }
@@ -250,7 +247,8 @@ class ReadOnlyConnection {
       if (rc != SQLITE_OK || next) {
         throw QueryRefused(
             "refused: more than one statement (matscan query runs exactly one; the second "
-            "begins '" + Excerpt(tail) + "')");
+            "begins '" +
+            Excerpt(tail) + "')");
       }
       if (after == tail) break;
       tail = after;

@@ -26,8 +26,10 @@ const char kQueryHelp[] =
     "  --json      JSON\n"
     "  --csv       CSV\n\n"
     "examples:\n"
-    "  matscan query \"SELECT state, count(*) AS tasks FROM tasks GROUP BY state\" --data /var/lib/matscan\n"
-    "  matscan query \"SELECT id, kind, attempt, last_error FROM tasks WHERE state = 'DEAD'\" --json\n"
+    "  matscan query \"SELECT state, count(*) AS tasks FROM tasks GROUP BY state\" --data "
+    "/var/lib/matscan\n"
+    "  matscan query \"SELECT id, kind, attempt, last_error FROM tasks WHERE state = 'DEAD'\" "
+    "--json\n"
     "  matscan query \"SELECT * FROM training_set ORDER BY name\" --db scans.db --csv\n"
     "  matscan query \"PRAGMA table_info(tasks)\"\n\n"
     "exit status: 0 answered, 1 refused, SQL error or no such database, 2 bad usage\n";

@@ -185,28 +185,11 @@ bool ColourEnabled(FILE* out) {
 }
 
 std::string Styled(const std::string& s, Style style) {
-  const char* code = nullptr;
-  switch (style) {
-    case Style::kPlain:
-      return s;
-    case Style::kBold:
-      code = "1";
-      break;
-    case Style::kDim:
-      code = "2";
-      break;
-    case Style::kGreen:
-      code = "32";
-      break;
-    case Style::kYellow:
-      code = "33";
-      break;
-    case Style::kRed:
-      code = "31";
-      break;
-  }
+  // SGR codes, in the order of Style.
+  static const char* const kCodes[] = {"", "1", "2", "32", "33", "31"};
+  if (style == Style::kPlain) return s;
   std::string out = "\x1b[";
-  out += code;
+  out += kCodes[static_cast<int>(style)];
   out += 'm';
   out += s;
   out += "\x1b[0m";

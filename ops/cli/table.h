@@ -28,6 +28,7 @@ enum class Align {
   kRight,
 };
 
+// A cell's look in colour; table.cc's SGR codes follow this order.
 enum class Style { kPlain, kBold, kDim, kGreen, kYellow, kRed };
 
 struct Column {

@@ -3,6 +3,7 @@
 // database, with the coordinator's connection open (the coordinator running)
 // or closed (down).
 
+#include <fcntl.h>
 #include <gtest/gtest.h>
 #include <stdlib.h>
 #include <sys/stat.h>
@@ -161,29 +162,24 @@ TEST_F(Query, RefusesEveryWriteWhileTheCoordinatorIsDown) {
   EXPECT_TRUE(!Exists(wal) || std::filesystem::file_size(wal) == 0);
 }
 
-TEST_F(Query, SelectsPrintAnAlignedTable) {
-  const Output r = Sql("SELECT state, count(*) AS n FROM tasks GROUP BY state ORDER BY state");
-  ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_EQ(r.out,
-            "state    n\n"
-            "DEAD     1\n"
-            "DONE     1\n"
-            "PENDING  1\n");
-  EXPECT_EQ(r.err, "");
-}
-
-TEST_F(Query, SelectsPrintJsonWithNumbersAndNulls) {
-  const Output r = Sql("SELECT state, count(*) AS n FROM tasks GROUP BY state ORDER BY state", "--json");
-  ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_EQ(r.out,
+TEST_F(Query, SelectsPrintAnAlignedTableOrJson) {
+  const std::string by_state =
+      "SELECT state, count(*) AS n FROM tasks GROUP BY state ORDER BY state";
+  const Output text = Sql(by_state);
+  ASSERT_EQ(text.code, 0) << text.err;
+  EXPECT_EQ(text.out, "state    n\nDEAD     1\nDONE     1\nPENDING  1\n");
+  EXPECT_EQ(text.err, "");
+  const Output json = Sql(by_state, "--json");
+  ASSERT_EQ(json.code, 0) << json.err;
+  EXPECT_EQ(json.out,
             "[\n"
             "  {\"state\": \"DEAD\", \"n\": 1},\n"
             "  {\"state\": \"DONE\", \"n\": 1},\n"
             "  {\"state\": \"PENDING\", \"n\": 1}\n"
             "]\n");
-  const Output cells = Sql("SELECT input, output, object_id, 0.5 AS r FROM tasks WHERE id = " +
-                            std::to_string(pending_),
-                        "--json");
+  const Output cells = Sql(
+      "SELECT input, output, object_id, 0.5 AS r FROM tasks WHERE id = " + std::to_string(pending_),
+      "--json");
   ASSERT_EQ(cells.code, 0) << cells.err;
   EXPECT_EQ(cells.out,
             "[\n  {\"input\": \"<blob 1 bytes>\", \"output\": null, \"object_id\": null, "
@@ -204,16 +200,16 @@ TEST_F(Query, BlobsAndNullsInTheTable) {
 }
 
 TEST_F(Query, JoinsCtesViewsAndPragmas) {
-  const Output join = Sql(
-      "SELECT o.name AS object, t.kind, t.state, t.last_error FROM objects o "
-      "JOIN tasks t ON t.object_id = o.id WHERE t.state = 'DEAD'",
-      "--csv");
+  const Output join =
+      Sql("SELECT o.name AS object, t.kind, t.state, t.last_error FROM objects o "
+          "JOIN tasks t ON t.object_id = o.id WHERE t.state = 'DEAD'",
+          "--csv");
   ASSERT_EQ(join.code, 0) << join.err;
   EXPECT_EQ(join.out, "object,kind,state,last_error\r\nshoe,fit,DEAD,worker crashed: exit 9\r\n");
 
-  const Output cte = Sql(
-      "WITH RECURSIVE c(n) AS (SELECT 1 UNION ALL SELECT n + 1 FROM c WHERE n < 10) "
-      "SELECT sum(n) AS total FROM c");
+  const Output cte =
+      Sql("WITH RECURSIVE c(n) AS (SELECT 1 UNION ALL SELECT n + 1 FROM c WHERE n < 10) "
+          "SELECT sum(n) AS total FROM c");
   ASSERT_EQ(cte.code, 0) << cte.err;
   EXPECT_EQ(cte.out, "total\n   55\n");
 
@@ -269,6 +265,20 @@ TEST_F(Query, ErrorsAreOneLine) {
   const Output notdb = Matscan({"query", "SELECT 1", "--db", junk});
   EXPECT_EQ(notdb.code, 1);
   EXPECT_NE(notdb.err.find("junk.db: file is not a database"), std::string::npos) << notdb.err;
+}
+
+TEST_F(Query, ReadsTheSqlFromStdin) {
+  const std::string sql = dir_ + "/q.sql";
+  std::ofstream(sql) << "SELECT count(*) AS workers\nFROM workers;\n";
+  const int in = ::open(sql.c_str(), O_RDONLY | O_CLOEXEC);
+  ASSERT_GE(in, 0);
+  testing::ChildIo io;
+  io.stdin_fd = in;
+  io.stdout_path = dir_ + "/stdin.out";
+  const int code = testing::Child({MATSCAN_CLI, "query", "-", "--db", db_}, io).Wait();
+  ::close(in);
+  EXPECT_EQ(code, 0);
+  EXPECT_EQ(Slurp(io.stdout_path), "workers\n      2\n");
 }
 
 TEST_F(Query, UsageAndHelp) {

@@ -96,15 +96,16 @@ TEST(Table, RowsMustMatchTheColumns) {
 
 TEST(Table, JsonKeepsNumbersNullsAndEscapesText) {
   Table t({{"name"}, {"n"}, {"r"}, {"missing"}});
-  t.AddRow({Cell::Text("say \"hi\"\\\n"), Cell::Number(int64_t{-3}), Cell::Number(0.1),
-            Cell::Null()});
+  t.AddRow(
+      {Cell::Text("say \"hi\"\\\n"), Cell::Number(int64_t{-3}), Cell::Number(0.1), Cell::Null()});
   t.AddRow({Cell::Text("ünï"), Cell::Number(int64_t{9007199254740993}), Cell::Number(3.0),
             Cell::Text("")});
-  EXPECT_EQ(t.Json(),
-            "[\n"
-            "  {\"name\": \"say \\\"hi\\\"\\\\\\u000a\", \"n\": -3, \"r\": 0.1, \"missing\": null},\n"
-            "  {\"name\": \"ünï\", \"n\": 9007199254740993, \"r\": 3.0, \"missing\": \"\"}\n"
-            "]\n");
+  EXPECT_EQ(
+      t.Json(),
+      "[\n"
+      "  {\"name\": \"say \\\"hi\\\"\\\\\\u000a\", \"n\": -3, \"r\": 0.1, \"missing\": null},\n"
+      "  {\"name\": \"ünï\", \"n\": 9007199254740993, \"r\": 3.0, \"missing\": \"\"}\n"
+      "]\n");
 }
 
 TEST(Table, NumbersReadBackAndNonFiniteAreText) {
