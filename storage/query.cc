@@ -38,7 +38,18 @@ std::string ReadOnlyPragmaList() {
 
 // The statement's first word, upper-cased ("VACUUM"), for a refusal message.
 std::string FirstWord(const char* sql) {
-  while (*sql && !std::isalpha(static_cast<unsigned char>(*sql))) ++sql;
+  for (;;) {  // past spaces, punctuation and comments
+    if (sql[0] == '-' && sql[1] == '-') {
+      while (*sql && *sql != '\n') ++sql;
+    } else if (sql[0] == '/' && sql[1] == '*') {
+      const char* end = std::strstr(sql + 2, "*/");
+      sql = end ? end + 2 : sql + std::strlen(sql);
+    } else if (*sql && !std::isalpha(static_cast<unsigned char>(*sql))) {
+      ++sql;
+    } else {
+      break;
+    }
+  }
   std::string word;
   while (std::isalpha(static_cast<unsigned char>(*sql))) {
     word += static_cast<char>(std::toupper(static_cast<unsigned char>(*sql++)));
@@ -167,23 +178,12 @@ class ReadOnlyConnection {
       sqlite3_close(db_);
       throw StorageError(path + ": cannot open database (" + message + ")");
     }
-    sqlite3_extended_result_codes(db_, 1);
-    sqlite3_busy_timeout(db_, 5000);
-    sqlite3_db_config(db_, SQLITE_DBCONFIG_DEFENSIVE, 1, nullptr);
-    sqlite3_db_config(db_, SQLITE_DBCONFIG_TRUSTED_SCHEMA, 0, nullptr);
-    sqlite3_db_config(db_, SQLITE_DBCONFIG_ENABLE_LOAD_EXTENSION, 0, nullptr);
-    sqlite3_limit(db_, SQLITE_LIMIT_ATTACHED, 0);
-    char* error = nullptr;
-    if (sqlite3_exec(db_, "PRAGMA query_only = 1", nullptr, nullptr, &error) != SQLITE_OK) {
-      const std::string message = error ? error : sqlite3_errmsg(db_);
-      sqlite3_free(error);
-      Fail(message);
+    try {
+      Lock();
+    } catch (...) {
+      sqlite3_close(db_);
+      throw;
     }
-    // From here on every statement is compiled under the authorizer.
-    sqlite3_set_authorizer(db_, Authorize, &guard_);
-    // Opening reads nothing: read the schema now, so that a file that is not
-    // a database is said to be one even for "SELECT 1".
-    Run("SELECT count(*) FROM sqlite_master");
   }
   ~ReadOnlyConnection() { sqlite3_close(db_); }
   ReadOnlyConnection(const ReadOnlyConnection&) = delete;
@@ -220,6 +220,33 @@ class ReadOnlyConnection {
     sqlite3_stmt* stmt;
     ~Finalizer() { sqlite3_finalize(stmt); }
   };
+
+  // Every layer of "read-only" but the file's open mode.
+  void Lock() {
+    sqlite3_extended_result_codes(db_, 1);
+    sqlite3_busy_timeout(db_, 5000);
+    for (const int option : {SQLITE_DBCONFIG_DEFENSIVE, SQLITE_DBCONFIG_TRUSTED_SCHEMA,
+                             SQLITE_DBCONFIG_ENABLE_LOAD_EXTENSION}) {
+      const int on = option == SQLITE_DBCONFIG_DEFENSIVE ? 1 : 0;
+      int now = -1;
+      if (sqlite3_db_config(db_, option, on, &now) != SQLITE_OK || now != on) {
+        throw StorageError(path_ + ": cannot configure a read-only connection (sqlite db_config " +
+                           std::to_string(option) + ")");
+      }
+    }
+    sqlite3_limit(db_, SQLITE_LIMIT_ATTACHED, 0);
+    char* error = nullptr;
+    if (sqlite3_exec(db_, "PRAGMA query_only = 1", nullptr, nullptr, &error) != SQLITE_OK) {
+      const std::string message = error ? error : sqlite3_errmsg(db_);
+      sqlite3_free(error);
+      Fail(message);
+    }
+    // From here on every statement is compiled under the authorizer.
+    sqlite3_set_authorizer(db_, Authorize, &guard_);
+    // Opening reads nothing: read the schema now, so that a file that is not
+    // a database is said to be one even for "SELECT 1".
+    Run("SELECT count(*) FROM sqlite_master");
+  }
 
   // The compiled first statement of `sql` (nullptr when there is none), the
   // rest in *tail. Throws QueryRefused when the authorizer refused it.

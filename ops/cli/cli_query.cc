@@ -86,6 +86,7 @@ int RunQuery(const std::vector<std::string>& argv) {
   }
   std::string sql = words[0];
   if (sql == "-") sql.assign(std::istreambuf_iterator<char>(std::cin), {});
+  if (sql.find_first_not_of(" \t\r\n") == std::string::npos) throw UsageError("the SQL is empty");
 
   const storage::QueryResult result = Storage([&] { return storage::RunReadOnlyQuery(path, sql); });
   std::vector<Column> columns;

@@ -100,6 +100,7 @@ bool Table::RightAligned(size_t column) const {
 
 std::string Table::Text(bool colour) const {
   const size_t n = columns_.size();
+  if (n == 0) return "";
   std::vector<std::vector<std::string>> lines;  // the header, then the rows, made visible
   lines.emplace_back();
   for (const Column& c : columns_) lines.back().push_back(Visible(c.name));

@@ -113,6 +113,7 @@ std::vector<Write> Writes(const std::string& dir) {
       {"PRAGMA journal_mode = DELETE", "PRAGMA journal_mode"},
       {"PRAGMA writable_schema = ON", "PRAGMA writable_schema is not one of the read-only pragmas"},
       {"VACUUM", "VACUUM is a write"},
+      {"/* tidy up */ -- first\n vacuum", "VACUUM is a write"},
       {"VACUUM INTO '" + dir + "/copy.db'", "VACUUM is a write"},
       {"REINDEX", "REINDEX"},
       {"ANALYZE", "ANALYZE"},
@@ -283,6 +284,7 @@ TEST_F(Query, ReadsTheSqlFromStdin) {
 
 TEST_F(Query, UsageAndHelp) {
   EXPECT_EQ(Matscan({"query", "--db", db_}).code, 2);
+  EXPECT_EQ(Sql(" \n ").code, 2);
   EXPECT_EQ(Matscan({"query", "SELECT", "1", "--db", db_}).code, 2);
   EXPECT_EQ(Sql("SELECT 1", "--json").code, 0);
   EXPECT_EQ(Matscan({"query", "SELECT 1", "--db", db_, "--json", "--csv"}).code, 2);

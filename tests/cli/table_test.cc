@@ -89,6 +89,13 @@ TEST(Table, EmptyTableIsItsHeader) {
   EXPECT_EQ(t.Csv(), "a,bb\r\n");
 }
 
+TEST(Table, NoColumnsPrintNothingAsText) {
+  Table t({});
+  t.AddRow({});
+  EXPECT_EQ(t.Text(), "");
+  EXPECT_EQ(t.Json(), "[\n  {}\n]\n");
+}
+
 TEST(Table, RowsMustMatchTheColumns) {
   Table t({{"a"}, {"b"}});
   EXPECT_THROW(t.AddRow({Cell::Text("x")}), std::invalid_argument);
