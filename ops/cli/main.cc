@@ -31,6 +31,8 @@ const std::vector<Command>& Commands() {
       {"retry", "run an object's DEAD and cancelled tasks again", RunRetry},
       {"show", "an object's stored material map: regions, shares, stage times, files", RunShow},
       {"export", "write an object's stored map, PLY, pictures or JSON as files", RunExport},
+      {"query", "run one read-only SQL statement against the database", RunQuery},
+      {"workers", "the workers a coordinator has seen, from its database", RunWorkers},
   };
   return commands;
 }
