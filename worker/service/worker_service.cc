@@ -21,6 +21,7 @@
 #include "coordinator/wire.h"
 #include "storage/blob_store.h"
 #include "storage/checksum.h"
+#include "worker/service/blob_cache.h"
 #include "worker/tasks/tasks.h"
 
 namespace matscan::service {
@@ -29,87 +30,16 @@ namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-// Verified blobs by SHA-256, trimmed oldest-first beyond its size. A task
-// hard-links what it uses, so trimming never pulls a file from under it.
-class BlobCache {
- public:
-  BlobCache(std::string dir, uint64_t max_bytes) : dir_(std::move(dir)), max_bytes_(max_bytes) {
-    fs::create_directories(dir_ + "/blobs");
-    fs::create_directories(dir_ + "/tmp");
-  }
-  const std::string& dir() const { return dir_; }
-
-  std::string Path(const std::string& sha, jobs::ClientConnection& c,
-                   std::atomic<uint64_t>* fetched) {
-    if (!storage::IsSha256Hex(sha)) throw std::runtime_error("'" + sha + "' is not a SHA-256");
-    const std::string path = dir_ + "/blobs/" + sha;
-    if (fs::exists(path)) {
-      std::error_code ec;
-      fs::last_write_time(path, fs::file_time_type::clock::now(), ec);  // most recently used
-      return path;
-    }
-    const std::string tmp = dir_ + "/tmp/" + sha + "." + std::to_string(next_tmp_++);
-    {
-      FILE* f = std::fopen(tmp.c_str(), "wb");
-      if (!f) throw std::runtime_error(tmp + ": cannot create");
-      uint64_t size = 0, offset = 0;
-      do {
-        const std::string data =
-            c.Fetch(sha, offset, static_cast<uint32_t>(jobs::kMaxChunkBytes), &size);
-        if (data.empty() && offset < size) {
-          std::fclose(f);
-          throw std::runtime_error("blob " + sha + ": empty reply at offset " +
-                                   std::to_string(offset));
-        }
-        if (std::fwrite(data.data(), 1, data.size(), f) != data.size()) {
-          std::fclose(f);
-          throw std::runtime_error(tmp + ": write failed");
-        }
-        offset += data.size();
-        *fetched += data.size();
-      } while (offset < size);
-      std::fclose(f);
-    }
-    if (storage::Sha256OfFile(tmp) != sha) {
-      fs::remove(tmp);
-      throw std::runtime_error("blob " + sha + ": the bytes fetched do not hash to it");
-    }
-    fs::rename(tmp, path);
-    Trim();
-    return path;
-  }
-
- private:
-  void Trim() {
-    std::lock_guard<std::mutex> lock(mu_);
-    std::vector<std::pair<fs::file_time_type, fs::path>> files;
-    uint64_t total = 0;
-    std::error_code ec;
-    for (const auto& e : fs::directory_iterator(dir_ + "/blobs", ec)) {
-      const uint64_t size = e.file_size(ec);
-      total += size;
-      files.emplace_back(e.last_write_time(ec), e.path());
-    }
-    if (total <= max_bytes_) return;
-    std::sort(files.begin(), files.end());
-    for (const auto& [time, path] : files) {
-      if (total <= max_bytes_) break;
-      const uint64_t size = fs::file_size(path, ec);
-      if (fs::remove(path, ec)) total -= size;
-    }
-  }
-
-  std::string dir_;
-  uint64_t max_bytes_;
-  std::mutex mu_;
-  std::atomic<uint64_t> next_tmp_{0};
-};
-
+// One task thread's blobs: its connection (kept across tasks) and the pins of
+// the task it runs (released by EndTask, so its files stay until it ends).
 class Access final : public tasks::BlobAccess {
  public:
-  Access(BlobCache& cache, const std::string& endpoint, std::atomic<uint64_t>* fetched)
-      : cache_(cache), endpoint_(endpoint), fetched_(fetched) {}
-  std::string Path(const std::string& sha) override { return cache_.Path(sha, Conn(), fetched_); }
+  Access(BlobCache& cache, const std::string& endpoint) : pins_(cache), endpoint_(endpoint) {}
+  std::string Path(const std::string& sha) override {
+    return pins_.Path(sha, [this](const std::string& s, uint64_t offset, uint64_t* size) {
+      return Conn().Fetch(s, offset, static_cast<uint32_t>(jobs::kMaxChunkBytes), size);
+    });
+  }
   std::string Put(const std::string& bytes) override {
     const std::string sha = Sha256Hex(bytes);
     Conn().UploadBlob(
@@ -118,6 +48,7 @@ class Access final : public tasks::BlobAccess {
         jobs::kMaxChunkBytes, "output blob " + sha);
     return sha;
   }
+  void EndTask() { pins_.Release(); }
 
  private:
   // Opened on first use: a task that needs no blob (noop) costs no connection.
@@ -127,10 +58,9 @@ class Access final : public tasks::BlobAccess {
                                                        std::chrono::seconds(60));
     return *conn_;
   }
-  BlobCache& cache_;
+  BlobCache::Pins pins_;
   std::string endpoint_;
   std::unique_ptr<jobs::ClientConnection> conn_;
-  std::atomic<uint64_t>* fetched_;
 };
 
 struct Finished {
@@ -190,7 +120,6 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
     }
     WorkerOptions options;
     BlobCache cache;
-    std::atomic<uint64_t> fetched{0};
     std::mutex mu;
     std::deque<Finished> finished;  // guarded by mu
     std::deque<Work> work;          // guarded by mu: assigned, not yet on a thread
@@ -198,7 +127,12 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
     int wake[2] = {-1, -1};  // a task thread's byte wakes the loop's poll
   };
   const auto shared = std::make_shared<Shared>(options);
-  BlobCache& cache = shared->cache;
+  {  // scratch directories of an earlier run's tasks (their links hold disk space)
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(options.cache_dir, ec)) {
+      if (e.path().filename().string().rfind("scratch-", 0) == 0) fs::remove_all(e.path(), ec);
+    }
+  }
   if (::pipe2(shared->wake, O_CLOEXEC | O_NONBLOCK) != 0) throw std::runtime_error("pipe failed");
   std::random_device seed;
   std::mt19937_64 rng((static_cast<uint64_t>(seed()) << 32) ^ seed() ^
@@ -225,7 +159,7 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
   // assigned tasks in order (what is beyond the slots waits: the prefetch).
   for (int t = 0; t < options.slots; ++t) {
     std::thread([shared, t] {
-      Access access(shared->cache, shared->options.endpoint, &shared->fetched);
+      Access access(shared->cache, shared->options.endpoint);
       for (uint64_t n = 0;; ++n) {
         Work w;
         {
@@ -245,6 +179,7 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
         }
         std::error_code ec;
         if (fs::exists(scratch, ec)) fs::remove_all(scratch, ec);
+        access.EndTask();  // its links and paths are gone: the cache may evict its blobs
         std::lock_guard<std::mutex> lock(shared->mu);
         shared->finished.push_back(std::move(f));
         const char byte = 1;
@@ -282,7 +217,7 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
         send(socket, bye, &last_send);
         // linger 0 would drop it: give the DISCONNECT a moment to leave.
         socket.set(zmq::sockopt::linger, 500);
-        stats.bytes_fetched = shared->fetched.load();
+        stats.bytes_fetched = shared->cache.bytes_fetched();
         return stats;
       }
       zmq::pollitem_t items[2] = {{static_cast<void*>(socket), 0, ZMQ_POLLIN, 0},
@@ -392,7 +327,7 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     backoff_ms = std::min(backoff_ms * 2, options.reconnect_max_ms);
   }
-  stats.bytes_fetched = shared->fetched.load();
+  stats.bytes_fetched = shared->cache.bytes_fetched();
   return stats;
 }
 

@@ -21,8 +21,12 @@ struct WorkerOptions {
   // slots + prefetch as the credit. Short tasks need it to keep the threads
   // busy across the round trip; long ones do not (prefetched tasks wait).
   int prefetch = 0;
-  std::string cache_dir;              // blob cache [/tmp/matscan-worker-<pid>]
-  uint64_t cache_bytes = 1ull << 30;  // the cache is trimmed (oldest first) beyond this
+  // The blob cache (worker/service/blob_cache.h), one worker's alone: what an
+  // earlier run left there is adopted (blobs) or removed (downloads, scratch).
+  std::string cache_dir;  // [/tmp/matscan-worker-<pid>]
+  // Least recently used blobs are evicted beyond this; blobs of running tasks
+  // never are, so with every blob in use the cache exceeds it for a while.
+  uint64_t cache_bytes = 1ull << 30;
   int heartbeat_ms = 1000;
   int liveness = 3;
   int reconnect_min_ms = 250;  // backoff: doubled per failed session, with jitter
