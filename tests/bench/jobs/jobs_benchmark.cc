@@ -2,22 +2,29 @@
 // loopback: no-op tasks through matscan-coordinator and matscan-worker
 // processes, every transition durable (synchronous=FULL, group commit).
 // Prints: tasks/s with 1 and 2 workers, the coordinator's CPU time per task,
-// a dead worker's task re-issue delay, and how long a restart with many task
-// rows takes to resume dispatch.
+// a dead worker's task re-issue delay, how long a restart with many task rows
+// takes to resume dispatch and a STATUS with them, and the upload throughput
+// of a 64 MB blob against the same bytes through a bare DEALER/ROUTER pair and
+// written to a file.
 //
 // Then the peers on the same machine in the same run: Celery 5 + Redis
 // (task_acks_late) and Dask distributed, 2 worker processes (peers.py).
 //
 // usage: matscan_jobs_benchmark [--tasks N] [--rows N] [--prefetch N] [--peer-tasks N (0: no
-// peers)]
+// peers)] [--upload-mb N (0: none)] [--only-upload]
 
+#include <fcntl.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
 #include <cstdio>
 #include <fstream>
+#include <random>
 #include <sstream>
+#include <thread>
 
+#include "coordinator/client_connection.h"
+#include "storage/checksum.h"
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 
@@ -121,36 +128,166 @@ Run Throughput(int workers, int n, const std::string& root) {
   return r;
 }
 
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+// One STATUS round trip (counters and tasks by state), in ms.
+double StatusMs(Peer& client) {
+  const auto t0 = Clock::now();
+  Done(client);
+  return 1e3 * Seconds(t0);
+}
+
+std::string RandomBytes(size_t n) {
+  std::mt19937_64 rng(42);
+  std::string out(n, '\0');
+  for (size_t i = 0; i + 8 <= n; i += 8) {
+    const uint64_t v = rng();
+    std::memcpy(&out[i], &v, 8);
+  }
+  return out;
+}
+
+// MB/s of storing `bytes` on a coordinator (BLOB_QUERY, chunks, verified,
+// fsynced, recorded), as the rig agent and workers upload.
+double UploadMBps(const std::string& bytes, size_t chunk) {
+  TempDir dir;
+  CoordinatorProcess coordinator(dir.path() + "/data", {});
+  jobs::ClientConnection c(coordinator.endpoint(), std::chrono::seconds(10),
+                           std::chrono::seconds(300));
+  const std::string sha = Sha256Hex(bytes);
+  const auto t0 = Clock::now();
+  c.UploadBlob(
+      sha, bytes.size(), [&](uint64_t o, uint64_t n) { return bytes.substr(o, n); }, chunk,
+      "bench blob");
+  const double s = Seconds(t0);
+  coordinator.Terminate();
+  return bytes.size() / 1e6 / s;
+}
+
+// The same chunks as envelopes through a bare ROUTER that parses each and
+// replies a BLOB_STATE (stop and wait, as the upload): the transport's share.
+double BareRouterMBps(const std::string& bytes, size_t chunk) {
+  zmq::context_t context(1);
+  zmq::socket_t router(context, zmq::socket_type::router);
+  router.set(zmq::sockopt::linger, 0);
+  router.bind("tcp://127.0.0.1:0");
+  const std::string endpoint = router.get(zmq::sockopt::last_endpoint);
+  std::atomic<bool> stop{false};
+  std::thread server([&] {
+    while (!stop.load()) {
+      std::vector<zmq::message_t> frames;
+      zmq::pollitem_t item{static_cast<void*>(router), 0, ZMQ_POLLIN, 0};
+      zmq::poll(&item, 1, std::chrono::milliseconds(50));
+      if (!(item.revents & ZMQ_POLLIN)) continue;
+      for (bool more = true; more;) {
+        zmq::message_t m;
+        (void)router.recv(m);
+        more = m.more();
+        frames.push_back(std::move(m));
+      }
+      Envelope in, out;
+      if (jobs::Decode(frames, 1, &in) != jobs::Refusal::kNone) continue;
+      const UploadChunk& u = in.upload_chunk();
+      out.mutable_blob_state()->set_request_id(u.request_id());
+      out.mutable_blob_state()->set_received(u.offset() + u.data().size());
+      const std::string body = out.SerializeAsString();
+      router.send(zmq::buffer(frames[0].to_string()), zmq::send_flags::sndmore);
+      router.send(zmq::buffer(jobs::kProtocol, std::strlen(jobs::kProtocol)),
+                  zmq::send_flags::sndmore);
+      router.send(zmq::buffer(body));
+    }
+  });
+  double mbps = 0;
+  {
+    Peer p(endpoint);
+    const auto t0 = Clock::now();
+    for (uint64_t offset = 0, id = 1; offset < bytes.size(); offset += chunk, ++id) {
+      Envelope e;
+      UploadChunk* u = e.mutable_upload_chunk();
+      u->set_request_id(id);
+      u->set_sha256(std::string(64, 'a'));
+      u->set_size(bytes.size());
+      u->set_offset(offset);
+      u->set_data(bytes.substr(offset, chunk));
+      if (!p.Request(e, id)) throw std::runtime_error("bare router: no reply");
+    }
+    mbps = bytes.size() / 1e6 / Seconds(t0);
+  }
+  stop = true;
+  server.join();
+  return mbps;
+}
+
+// The bytes written to a file in chunks, then one fsync (what the store's
+// disk costs at least).
+double FileWriteMBps(const std::string& bytes, size_t chunk) {
+  TempDir dir;
+  const std::string path = dir.path() + "/blob";
+  const auto t0 = Clock::now();
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  for (uint64_t offset = 0; offset < bytes.size(); offset += chunk) {
+    const size_t n = std::min<size_t>(chunk, bytes.size() - offset);
+    if (::write(fd, bytes.data() + offset, n) != static_cast<ssize_t>(n))
+      throw std::runtime_error(path + ": write failed");
+  }
+  ::fsync(fd);
+  ::close(fd);
+  return bytes.size() / 1e6 / Seconds(t0);
+}
+
+void UploadRows(int megabytes) {
+  const std::string bytes = RandomBytes(static_cast<size_t>(megabytes) << 20);
+  for (const size_t chunk : {size_t{1} << 20, size_t{64} << 10}) {
+    const double ours = UploadMBps(bytes, chunk);
+    const double bare = BareRouterMBps(bytes, chunk);
+    const double file = FileWriteMBps(bytes, chunk);
+    std::printf(
+        "upload %d MB in %zu KiB chunks: %6.1f MB/s (bare DEALER/ROUTER, no storage: %6.1f MB/s; "
+        "write + fsync to a file: %6.1f MB/s)\n",
+        megabytes, chunk >> 10, ours, bare, file);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  int tasks = 20000, rows = 1000000, peer_tasks = 5000;
+  int tasks = 20000, rows = 1000000, peer_tasks = 5000, upload_mb = 64;
+  for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]) == "--only-upload") tasks = rows = peer_tasks = 0;
+  }
   for (int i = 1; i + 1 < argc; i += 2) {
+    if (std::string(argv[i]) == "--upload-mb") upload_mb = std::atoi(argv[i + 1]);
     if (std::string(argv[i]) == "--tasks") tasks = std::atoi(argv[i + 1]);
     if (std::string(argv[i]) == "--rows") rows = std::atoi(argv[i + 1]);
     if (std::string(argv[i]) == "--prefetch") g_prefetch = std::atoi(argv[i + 1]);
     if (std::string(argv[i]) == "--peer-tasks") peer_tasks = std::atoi(argv[i + 1]);
   }
-  std::printf(
-      "no-op tasks through matscan-coordinator + matscan-worker processes (1 slot, prefetch %d "
-      "each),\n"
-      "loopback, every transition committed (synchronous=FULL, one commit per poll turn)\n",
-      g_prefetch);
-  const Run one = Throughput(1, tasks, "");
-  std::printf(
-      "1 worker : %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; %.1f "
-      "tasks/turn\n",
-      tasks, one.seconds, tasks / one.seconds, 1e3 * one.coordinator_cpu / tasks,
-      static_cast<double>(tasks) / std::max<uint64_t>(one.turns, 1));
-  const Run two = Throughput(2, tasks, "");
-  std::printf(
-      "2 workers: %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; 2 vs 1: "
-      "%.2fx\n",
-      tasks, two.seconds, tasks / two.seconds, 1e3 * two.coordinator_cpu / tasks,
-      one.seconds / two.seconds);
+  if (upload_mb > 0) UploadRows(upload_mb);
+  Run one, two;
+  if (tasks > 0) {
+    std::printf(
+        "no-op tasks through matscan-coordinator + matscan-worker processes (1 slot, prefetch %d "
+        "each),\n"
+        "loopback, every transition committed (synchronous=FULL, one commit per poll turn)\n",
+        g_prefetch);
+    one = Throughput(1, tasks, "");
+    std::printf(
+        "1 worker : %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; %.1f "
+        "tasks/turn\n",
+        tasks, one.seconds, tasks / one.seconds, 1e3 * one.coordinator_cpu / tasks,
+        static_cast<double>(tasks) / std::max<uint64_t>(one.turns, 1));
+    two = Throughput(2, tasks, "");
+    std::printf(
+        "2 workers: %6d tasks in %6.2f s = %7.0f tasks/s; coordinator CPU %.3f ms/task; 2 vs 1: "
+        "%.2fx\n",
+        tasks, two.seconds, tasks / two.seconds, 1e3 * two.coordinator_cpu / tasks,
+        one.seconds / two.seconds);
+  }
 
   // The peers, in the same run (tests/bench/jobs/peers.py, Debian's packages).
-  if (peer_tasks > 0) {
+  if (peer_tasks > 0 && tasks > 0) {
     const std::string cmd = std::string("/usr/bin/python3 ") + MATSCAN_PEERS_SCRIPT + " --tasks " +
                             std::to_string(peer_tasks) + " 2>/dev/null";
     FILE* p = ::popen(cmd.c_str(), "r");
@@ -173,7 +310,7 @@ int main(int argc, char** argv) {
 
   // A dead worker (silent from one moment: SIGKILL looks the same) with the
   // default heartbeat (1 s) and liveness (3): its task's re-issue delay.
-  {
+  if (tasks > 0) {
     TempDir dir;
     CoordinatorProcess coordinator(dir.path() + "/data", {});
     Peer client(coordinator.endpoint());
@@ -216,6 +353,9 @@ int main(int argc, char** argv) {
       SubmitNoops(client, rows);
       std::printf("%d task rows inserted in %.2f s\n", rows,
                   std::chrono::duration<double>(Clock::now() - t0).count());
+      double best = 1e9;
+      for (int i = 0; i < 5; ++i) best = std::min(best, StatusMs(client));
+      std::printf("STATUS with %d task rows: %.2f ms (best of 5)\n", rows, best);
       coordinator.Kill();
     }
     const auto t0 = Clock::now();
