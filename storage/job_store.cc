@@ -25,7 +25,9 @@ class Use {
 
 class SqliteJobStore final : public JobStore {
  public:
-  explicit SqliteJobStore(const std::string& path) : conn_(path), db_(conn_.get()) {}
+  explicit SqliteJobStore(const std::string& path) : conn_(path), db_(conn_.get()) {
+    CountTasksWithTriggers();
+  }
 
   void Begin() override {
     if (conn_.InOpenTransaction()) throw StorageError("Begin: a transaction is already open");
@@ -281,7 +283,7 @@ class SqliteJobStore final : public JobStore {
   }
 
   std::vector<std::pair<std::string, int64_t>> CountTasksByState() override {
-    Use s(Prep("SELECT state, count(*) FROM tasks GROUP BY state ORDER BY state"));
+    Use s(Prep("SELECT state, n FROM temp.task_counts WHERE n > 0 ORDER BY state"));
     std::vector<std::pair<std::string, int64_t>> out;
     while (s->Step()) out.emplace_back(s->Text(0), s->Int(1));
     return out;
@@ -349,6 +351,34 @@ class SqliteJobStore final : public JobStore {
   }
 
  private:
+  // The tasks per state, kept by triggers of this connection on every change
+  // of tasks.state (so every transition, present or future, and every
+  // rollback is counted without a scan) and counted once here at open. TEMP:
+  // not part of the schema, no migration; the coordinator is the only writer.
+  void CountTasksWithTriggers() {
+    // In memory: on disk, the temp table's statement journals (a file per
+    // statement that writes two databases) made every task insert ~4x slower.
+    conn_.Exec("PRAGMA temp_store = MEMORY");
+    conn_.InTransaction([&] {
+      conn_.Exec(
+          "CREATE TEMP TABLE task_counts (state TEXT PRIMARY KEY, n INTEGER NOT NULL);"
+          "INSERT INTO temp.task_counts SELECT state, count(*) FROM main.tasks GROUP BY state;"
+          "CREATE TEMP TRIGGER task_counts_insert AFTER INSERT ON main.tasks BEGIN "
+          "  INSERT INTO task_counts (state, n) VALUES (NEW.state, 1) "
+          "    ON CONFLICT(state) DO UPDATE SET n = n + 1; "
+          "END;"
+          "CREATE TEMP TRIGGER task_counts_update AFTER UPDATE OF state ON main.tasks "
+          "WHEN OLD.state IS NOT NEW.state BEGIN "
+          "  UPDATE task_counts SET n = n - 1 WHERE state = OLD.state; "
+          "  INSERT INTO task_counts (state, n) VALUES (NEW.state, 1) "
+          "    ON CONFLICT(state) DO UPDATE SET n = n + 1; "
+          "END;"
+          "CREATE TEMP TRIGGER task_counts_delete AFTER DELETE ON main.tasks BEGIN "
+          "  UPDATE task_counts SET n = n - 1 WHERE state = OLD.state; "
+          "END;");
+    });
+  }
+
   static constexpr const char* kTaskSelect =
       "SELECT id, coalesce(object_id, 0), kind, state, attempt, last_error, coalesce(output, x'') "
       "FROM tasks";

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <random>
 #include <string>
 
 #include "storage/blob_store.h"
@@ -208,6 +209,90 @@ TEST(JobStore, GroupCommitIsAllOrNothingAndDurable) {
   EXPECT_STREQ(reinterpret_cast<const char*>(sqlite3_column_text(s, 0)), "ok");
   sqlite3_finalize(s);
   sqlite3_close(db);
+}
+
+// (state, count) by a full GROUP BY on another connection: what
+// CountTasksByState must agree with (it keeps counts instead of scanning).
+std::vector<std::pair<std::string, int64_t>> CountByScan(const std::string& path) {
+  sqlite3* db = nullptr;
+  std::vector<std::pair<std::string, int64_t>> out;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return out;
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db, "SELECT state, count(*) FROM tasks GROUP BY state ORDER BY state", -1, &s,
+                     nullptr);
+  while (sqlite3_step(s) == SQLITE_ROW) {
+    out.emplace_back(reinterpret_cast<const char*>(sqlite3_column_text(s, 0)),
+                     sqlite3_column_int64(s, 1));
+  }
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+  return out;
+}
+
+TEST(JobStore, TaskCountsStayInStepWithTheTableThroughRandomTransitions) {
+  TempDir dir;
+  const std::string path = dir.path() + "/c.db";
+  std::mt19937 rng(7);
+  const RetryPolicy policy{2, 0, 0};
+  std::vector<int64_t> objects;
+  for (int round = 0; round < 3; ++round) {  // reopened: counts initialised from the table
+    auto store = OpenJobStore(path);
+    ASSERT_EQ(store->CountTasksByState(), CountByScan(path)) << "after opening, round " << round;
+    for (int turn = 0; turn < 60; ++turn) {
+      const size_t objects_before = objects.size();
+      store->Begin();
+      for (int op = 0; op < 8; ++op) {
+        const bool undo = rng() % 10 == 0;  // a request that failed: its savepoint rolled back
+        store->Savepoint();
+        switch (rng() % 7) {
+          case 0: {
+            const std::string sha = Sha256Hex(std::to_string(round * 10000 + turn * 100 + op));
+            const int64_t object = store->AddCapture(Capture(*store, "o", sha)).object_id;
+            if (!undo) objects.push_back(object);
+            [[fallthrough]];
+          }
+          case 1:
+            store->AddTask(objects.empty() || rng() % 2 ? 0 : objects[rng() % objects.size()],
+                           "noop", "", 0);
+            break;
+          case 2:
+          case 3: {
+            const auto t = store->ClaimTask("w/1", 0, 1000, {});
+            if (t && rng() % 2) store->CompleteTask(t->id, t->attempt, "out");
+            break;
+          }
+          case 4: {
+            const auto leased = store->LeasedTasks();
+            if (!leased.empty()) {
+              const LeasedTask& t = leased[rng() % leased.size()];
+              store->FailTask(t.id, t.attempt, "boom", rng() % 3 != 0, 0, policy);
+            }
+            break;
+          }
+          case 5:
+            if (!objects.empty()) store->CancelObject(objects[rng() % objects.size()]);
+            break;
+          case 6:
+            if (!objects.empty()) store->RetryObject(objects[rng() % objects.size()]);
+            break;
+        }
+        if (undo) {
+          store->RollbackToSavepoint();
+        } else {
+          store->ReleaseSavepoint();
+        }
+      }
+      if (rng() % 8 == 0) {
+        store->Rollback();  // a turn the database failed
+        objects.resize(objects_before);
+      } else {
+        store->Commit();
+      }
+      ASSERT_EQ(store->CountTasksByState(), CountByScan(path))
+          << "round " << round << " turn " << turn;
+    }
+  }
+  EXPECT_GT(CountByScan(path).size(), 3u) << "the mix reached too few states to mean much";
 }
 
 TEST(BlobStore, PutIsContentAddressedAndIdempotent) {
