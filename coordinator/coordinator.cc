@@ -284,6 +284,17 @@ struct Coordinator::Impl {
     return false;
   }
 
+  void QueueBlobState(const std::string& peer, uint64_t request_id, const std::string& sha,
+                      uint64_t received, bool stored) {
+    Envelope e;
+    BlobState* s = e.mutable_blob_state();
+    s->set_request_id(request_id);
+    s->set_sha256(sha);
+    s->set_received(received);
+    s->set_stored(stored);
+    Queue(peer, std::move(e));
+  }
+
   void ReplyBlobState(const std::string& peer, uint64_t request_id, const std::string& sha,
                       uint64_t size) {
     Envelope e;
@@ -327,13 +338,16 @@ struct Coordinator::Impl {
     ReplyBlobState(peer, q.request_id(), q.sha256(), q.size());
   }
 
+  // The common case, a chunk continuing an upload open in the blob store,
+  // costs no query and one write: the store knows it is not stored yet and
+  // where it ends.
   void OnChunk(const std::string& peer, const UploadChunk& c) {
     if (!CheckBlobRequest(peer, c.request_id(), c.sha256(), c.size())) return;
     if (c.data().empty() || c.offset() + c.data().size() > c.size()) {
       return ReplyError(peer, c.request_id(), Error::BAD_REQUEST,
                         "chunk: data must be non-empty and within size");
     }
-    if (Stored(c.sha256(), c.size()))
+    if (!blobs->Uploading(c.sha256()) && Stored(c.sha256(), c.size()))
       return ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
     if (!blobs->Append(c.sha256(), c.size(), c.offset(), c.data())) {
       Count("chunks_resync");
@@ -341,17 +355,19 @@ struct Coordinator::Impl {
     }
     Count("chunks_received");
     Count("bytes_received", c.data().size());
-    if (c.offset() + c.data().size() == c.size()) {
-      if (!blobs->Finish(c.sha256(), c.size())) {
-        Count("blobs_bad_checksum");
-        return ReplyError(
-            peer, c.request_id(), Error::BAD_CHECKSUM,
-            "blob " + c.sha256() + ": the bytes received do not hash to it; send it again");
-      }
-      store->RecordBlob(c.sha256(), c.size());
-      Count("blobs_stored");
+    const uint64_t received = c.offset() + c.data().size();
+    if (received < c.size())
+      return QueueBlobState(peer, c.request_id(), c.sha256(), received, false);
+    if (!blobs->Finish(c.sha256(), c.size())) {
+      Count("blobs_bad_checksum");
+      return ReplyError(
+          peer, c.request_id(), Error::BAD_CHECKSUM,
+          "blob " + c.sha256() + ": the bytes received do not hash to it; send it again");
     }
-    ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
+    store->RecordBlob(c.sha256(), c.size());
+    Count("blobs_stored");
+    // Acknowledged as stored after the turn's commit (replies wait for it).
+    QueueBlobState(peer, c.request_id(), c.sha256(), c.size(), true);
   }
 
   void OnFetch(const std::string& peer, const BlobFetch& f) {

@@ -103,6 +103,39 @@ BlobStore::BlobStore(const std::string& root) : root_(root) {
   MakeDir(root_ + "/incoming");
 }
 
+BlobStore::~BlobStore() {
+  for (const auto& [sha, u] : uploads_) ::close(u.fd);
+}
+
+BlobStore::Upload* BlobStore::OpenUpload(const std::string& sha256, bool create) {
+  if (auto it = uploads_.find(sha256); it != uploads_.end()) return &it->second;
+  const std::string part = PartPath(sha256);
+  ++io_.opens;
+  const int fd =
+      ::open(part.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC | (create ? O_CREAT : 0), 0644);
+  if (fd < 0) {
+    if (errno == ENOENT && !create) return nullptr;
+    throw BlobError(part + ": cannot open (" + Errno() + ")");
+  }
+  struct stat st;
+  ++io_.stats;
+  if (::fstat(fd, &st) != 0) {
+    const std::string reason = Errno();
+    ::close(fd);
+    throw BlobError(part + ": cannot stat (" + reason + ")");
+  }
+  if (uploads_.size() >= kMaxOpenUploads)
+    CloseUpload(uploads_.begin()->first);  // any: reopened on need
+  return &(uploads_[sha256] = Upload{fd, static_cast<uint64_t>(st.st_size)});
+}
+
+void BlobStore::CloseUpload(const std::string& sha256) {
+  auto it = uploads_.find(sha256);
+  if (it == uploads_.end()) return;
+  ::close(it->second.fd);
+  uploads_.erase(it);
+}
+
 std::string BlobStore::PathOf(const std::string& sha256) const {
   if (!IsSha256Hex(sha256))
     throw BlobError("'" + sha256 + "' is not a SHA-256 (64 lowercase hex digits)");
@@ -170,32 +203,45 @@ std::string BlobStore::ReadFileRange(const std::string& path, uint64_t offset, u
 }
 
 uint64_t BlobStore::Received(const std::string& sha256) const {
+  if (auto it = uploads_.find(sha256); it != uploads_.end()) return it->second.received;
+  ++io_.stats;
   return FileSize(PartPath(sha256)).value_or(0);
 }
 
 bool BlobStore::Append(const std::string& sha256, uint64_t size, uint64_t offset,
                        const std::string& data) {
-  const std::string part = PartPath(sha256);
-  if (offset != Received(sha256) || offset + data.size() > size) return false;
-  Fd f{::open(part.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644)};
-  if (f.fd < 0) throw BlobError(part + ": cannot open (" + Errno() + ")");
-  WriteAll(f.fd, data.data(), data.size(), part);
+  if (offset + data.size() > size) return false;
+  // Only the first chunk of an upload creates its .part.
+  if (!Uploading(sha256) && offset != Received(sha256)) return false;
+  Upload* u = OpenUpload(sha256, true);
+  if (offset != u->received) return false;
+  try {
+    WriteAll(u->fd, data.data(), data.size(), PartPath(sha256));
+  } catch (const BlobError&) {
+    CloseUpload(sha256);  // how much was written is unknown now: read it again from the file
+    throw;
+  }
+  u->received += data.size();
   return true;
 }
 
-void BlobStore::Discard(const std::string& sha256) { ::unlink(PartPath(sha256).c_str()); }
+void BlobStore::Discard(const std::string& sha256) {
+  CloseUpload(sha256);
+  ::unlink(PartPath(sha256).c_str());
+}
 
 bool BlobStore::Finish(const std::string& sha256, uint64_t size) {
   const std::string part = PartPath(sha256);
   const std::string path = PathOf(sha256);
-  if (FileSize(part).value_or(0) != size || Sha256OfFile(part) != sha256) {
-    ::unlink(part.c_str());
+  const Upload* u = OpenUpload(sha256, false);
+  if (!u || u->received != size || Sha256OfFile(part) != sha256) {
+    Discard(sha256);
     return false;
   }
-  {
-    Fd f{::open(part.c_str(), O_RDONLY | O_CLOEXEC)};
-    if (f.fd < 0 || ::fsync(f.fd) != 0) throw BlobError(part + ": fsync failed (" + Errno() + ")");
-  }
+  const int rc = ::fsync(u->fd);
+  const std::string reason = Errno();
+  CloseUpload(sha256);
+  if (rc != 0) throw BlobError(part + ": fsync failed (" + reason + ")");
   const std::string dir = root_ + "/blobs/" + sha256.substr(0, 2);
   MakeFanoutDir(root_ + "/blobs", dir);
   if (std::rename(part.c_str(), path.c_str()) != 0)

@@ -12,11 +12,17 @@
 // loss) is discarded and the upload starts again. Knows nothing of SQLite:
 // the caller records stored blobs (JobStore::RecordBlob) after Finish().
 // Every failure throws BlobError naming the path.
+//
+// Uploads in progress are kept open (fd and bytes received, in memory), so a
+// chunk continuing one costs one write: no stat, no open. A restart finds
+// them again from the .part's size on their next chunk. Not thread safe (the
+// coordinator's loop owns it); at most kMaxOpenUploads are kept open at once.
 
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <unordered_map>
 
 namespace matscan::storage {
 
@@ -32,6 +38,9 @@ class BlobStore {
  public:
   // Creates ROOT, ROOT/blobs and ROOT/incoming as needed.
   explicit BlobStore(const std::string& root);
+  ~BlobStore();
+  BlobStore(const BlobStore&) = delete;
+  BlobStore& operator=(const BlobStore&) = delete;
 
   const std::string& root() const { return root_; }
   std::string PathOf(const std::string& sha256) const;
@@ -49,6 +58,9 @@ class BlobStore {
 
   // Bytes of an upload received so far (0 when none is in progress).
   uint64_t Received(const std::string& sha256) const;
+  // True while an upload of it is open here (so it is not stored yet: a
+  // caller may skip asking whether it is).
+  bool Uploading(const std::string& sha256) const { return uploads_.count(sha256) > 0; }
   // Appends `data` at `offset`, which must equal Received() (else nothing is
   // written and false is returned). Never beyond `size`.
   bool Append(const std::string& sha256, uint64_t size, uint64_t offset, const std::string& data);
@@ -59,9 +71,28 @@ class BlobStore {
   // Forgets an upload in progress (its .part), e.g. one begun for another size.
   void Discard(const std::string& sha256);
 
+  // Files opened and stat() calls so far: the cost of the upload path.
+  struct IoCounts {
+    uint64_t opens = 0, stats = 0;
+  };
+  IoCounts io_counts() const { return io_; }
+
  private:
+  struct Upload {
+    int fd = -1;  // the .part, O_APPEND
+    uint64_t received = 0;
+  };
+  static constexpr size_t kMaxOpenUploads = 64;
+
   std::string PartPath(const std::string& sha256) const;
+  // The open upload, opened (and its size read) when it is not; nothing when
+  // its .part does not exist and `create` is false.
+  Upload* OpenUpload(const std::string& sha256, bool create);
+  void CloseUpload(const std::string& sha256);
+
   std::string root_;
+  std::unordered_map<std::string, Upload> uploads_;
+  mutable IoCounts io_;
 };
 
 // SHA-256 of a file's bytes, streamed (hex); throws BlobError naming it.

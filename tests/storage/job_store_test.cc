@@ -337,5 +337,34 @@ TEST(BlobStore, ChunkedUploadResumesAndVerifies) {
   EXPECT_EQ(reopened.Received(wrong), 0u) << "a bad upload must start again";
 }
 
+TEST(BlobStore, ChunksOfAnUploadInProgressCostOneWriteEach) {
+  TempDir dir;
+  std::string bytes;
+  for (int i = 0; i < 100 * 100; ++i) bytes += static_cast<char>(i * 13);
+  const std::string sha = Sha256Hex(bytes);
+  BlobStore blobs(dir.path());
+  ASSERT_TRUE(blobs.Append(sha, bytes.size(), 0, bytes.substr(0, 100)));
+  const BlobStore::IoCounts first = blobs.io_counts();
+  for (uint64_t offset = 100; offset < bytes.size(); offset += 100) {
+    EXPECT_EQ(blobs.Received(sha), offset);
+    ASSERT_TRUE(blobs.Append(sha, bytes.size(), offset, bytes.substr(offset, 100)));
+  }
+  EXPECT_EQ(blobs.io_counts().opens, first.opens) << "the .part was opened again per chunk";
+  EXPECT_EQ(blobs.io_counts().stats, first.stats) << "the .part's size was read again per chunk";
+  EXPECT_FALSE(blobs.Append(sha, bytes.size(), 100, "x")) << "an out-of-place chunk";
+  EXPECT_TRUE(blobs.Finish(sha, bytes.size()));
+  EXPECT_EQ(blobs.Read(sha), bytes);
+  EXPECT_EQ(blobs.Received(sha), 0u);
+  // Started again after a discard (another size): from 0, not the old offset.
+  const std::string other = Sha256Hex("abcdef");
+  ASSERT_TRUE(blobs.Append(other, 6, 0, "abc"));
+  blobs.Discard(other);
+  EXPECT_EQ(blobs.Received(other), 0u);
+  EXPECT_FALSE(blobs.Append(other, 6, 3, "def"));
+  ASSERT_TRUE(blobs.Append(other, 6, 0, "abc"));
+  ASSERT_TRUE(blobs.Append(other, 6, 3, "def"));
+  EXPECT_TRUE(blobs.Finish(other, 6));
+}
+
 }  // namespace
 }  // namespace matscan::storage
