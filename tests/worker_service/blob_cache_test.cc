@@ -112,7 +112,8 @@ TEST(BlobCache, EverythingPinnedExceedsTheBoundUntilReleased) {
   {
     BlobCache::Pins task(cache);
     std::vector<std::string> paths;
-    for (char c : std::string("abcd")) paths.push_back(task.Path(server.Add(Bytes(c, 40)), server.fetch()));
+    for (char c : std::string("abcd"))
+      paths.push_back(task.Path(server.Add(Bytes(c, 40)), server.fetch()));
     for (const std::string& p : paths) EXPECT_TRUE(fs::exists(p));
     EXPECT_EQ(cache.bytes(), 160u);
   }

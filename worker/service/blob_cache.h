@@ -37,8 +37,7 @@ class BlobCache {
   // Returns the bytes of blob `sha` from `offset` (at most one chunk; at
   // least one byte unless offset is the end) and sets *size to the blob's
   // total size. Throws on failure.
-  using Fetch =
-      std::function<std::string(const std::string& sha, uint64_t offset, uint64_t* size)>;
+  using Fetch = std::function<std::string(const std::string& sha, uint64_t offset, uint64_t* size)>;
 
   // The blobs one task uses: pinned until Release() or destruction.
   class Pins {
@@ -64,8 +63,8 @@ class BlobCache {
   BlobCache& operator=(const BlobCache&) = delete;
 
   const std::string& dir() const { return dir_; }
-  uint64_t bytes() const;          // the cached blobs' total size
-  size_t blobs() const;            // how many are cached
+  uint64_t bytes() const;  // the cached blobs' total size
+  size_t blobs() const;    // how many are cached
   bool Contains(const std::string& sha) const;
   uint64_t bytes_fetched() const;  // bytes downloaded since start
 
