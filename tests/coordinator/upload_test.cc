@@ -2,7 +2,6 @@
 // matscan-coordinator, including SIGKILLs of the coordinator mid-upload.
 
 #include <gtest/gtest.h>
-#include <sqlite3.h>
 
 #include <fstream>
 #include <random>
@@ -12,6 +11,7 @@
 #include "storage/checksum.h"
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
+#include "tests/coordinator/database_query.h"
 
 namespace matscan::testing {
 namespace {
@@ -48,34 +48,6 @@ std::string MakeCapture(const std::string& root, const std::string& object, int 
   }
   WriteMessage(dir + "/capture.txtpb", m);
   return dir;
-}
-
-std::string IntegrityCheck(const std::string& db_path) {
-  sqlite3* db = nullptr;
-  if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK)
-    return "cannot open";
-  sqlite3_stmt* s = nullptr;
-  sqlite3_prepare_v2(db, "PRAGMA integrity_check", -1, &s, nullptr);
-  std::string out = sqlite3_step(s) == SQLITE_ROW
-                        ? reinterpret_cast<const char*>(sqlite3_column_text(s, 0))
-                        : "?";
-  sqlite3_finalize(s);
-  sqlite3_close(db);
-  return out;
-}
-
-int64_t Count(const std::string& db_path, const std::string& sql) {
-  sqlite3* db = nullptr;
-  if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return -1;
-  sqlite3_stmt* s = nullptr;
-  int64_t n = -1;
-  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK &&
-      sqlite3_step(s) == SQLITE_ROW) {
-    n = sqlite3_column_int64(s, 0);
-  }
-  sqlite3_finalize(s);
-  sqlite3_close(db);
-  return n;
 }
 
 BlobState Query(Peer& p, const std::string& sha, uint64_t size) {
@@ -187,11 +159,12 @@ TEST_F(Upload, SigkillMidUploadResumesWhereTheAcknowledgedBytesEnd) {
 
   // Acknowledged means durable: SIGKILL right after the ack loses nothing.
   EXPECT_EQ(coordinator->Kill(), 128 + SIGKILL);
-  EXPECT_EQ(IntegrityCheck(db()), "ok");
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM captures"), 1);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM capture_files"), 2);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM tasks WHERE kind = 'geometry' AND state = 'PENDING'"),
-            1);
+  EXPECT_EQ(QueryText(db(), "PRAGMA integrity_check"), "ok");
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM captures"), 1);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM capture_files"), 2);
+  EXPECT_EQ(
+      QueryInt(db(), "SELECT count(*) FROM tasks WHERE kind = 'geometry' AND state = 'PENDING'"),
+      1);
   EXPECT_EQ(ReadFileToString(data() + "/blobs/" + sha.substr(0, 2) + "/" + sha), big);
 
   // Uploaded twice = stored once.
@@ -205,8 +178,8 @@ TEST_F(Upload, SigkillMidUploadResumesWhereTheAcknowledgedBytesEnd) {
   EXPECT_EQ(dup.submit_ack().object_id(), ack.submit_ack().object_id());
   EXPECT_EQ(dup.submit_ack().tasks_planned(), 0u);
   EXPECT_EQ(coordinator->Terminate(), 0);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM captures"), 1);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM tasks"), 1);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM captures"), 1);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM tasks"), 1);
 }
 
 // §8.1 Bytes that do not hash to their name are refused and start again.
@@ -324,11 +297,12 @@ TEST_F(Upload, MatscanSubmitUploadsOnceAndReportsDuplicates) {
   EXPECT_NE(out.find("\"bytes_sent\": 0,"), std::string::npos) << out;
   EXPECT_NE(out.find("\"files_already_stored\": 3,"), std::string::npos) << out;
   EXPECT_EQ(coordinator.Terminate(), 0);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM captures"), 2);
-  EXPECT_EQ(Count(db(),
-                  "SELECT count(*) FROM objects o JOIN batches b ON b.id = o.batch_id WHERE b.name "
-                  "= 'evening'"),
-            2);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM captures"), 2);
+  EXPECT_EQ(
+      QueryInt(db(),
+               "SELECT count(*) FROM objects o JOIN batches b ON b.id = o.batch_id WHERE b.name "
+               "= 'evening'"),
+      2);
 
   // A directory with a corrupt frame is refused with its name.
   std::ofstream(a + "/v00_light1.png", std::ios::app) << "x";
@@ -370,7 +344,11 @@ TEST_F(Upload, MatscanStatusCancelRetry) {
   EXPECT_NE(ReadFileToString(log).find("NOT_FOUND"), std::string::npos) << ReadFileToString(log);
   EXPECT_EQ(run({"cancel", "--coordinator", ep}), 2);
   EXPECT_EQ(coordinator.Terminate(), 0);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM tasks WHERE state = 'PENDING' AND attempt = 0 AND retry_base = 0"), 1);
+  EXPECT_EQ(
+      QueryInt(
+          db(),
+          "SELECT count(*) FROM tasks WHERE state = 'PENDING' AND attempt = 0 AND retry_base = 0"),
+      1);
 }
 
 // matscan submit survives a SIGKILL and restart of the coordinator in the
@@ -404,10 +382,10 @@ TEST_F(Upload, MatscanSubmitRidesOutACoordinatorRestart) {
   const std::string out = ReadFileToString(log);
   EXPECT_NE(out.find("\"object\": \"vase\""), std::string::npos) << out;
   EXPECT_EQ(coordinator->Terminate(), 0);
-  EXPECT_EQ(IntegrityCheck(db()), "ok");
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM captures"), 1);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM capture_files"), 24);
-  EXPECT_EQ(Count(db(), "SELECT count(*) FROM blobs"), 25) << "24 frames and the manifest";
+  EXPECT_EQ(QueryText(db(), "PRAGMA integrity_check"), "ok");
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM captures"), 1);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM capture_files"), 24);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM blobs"), 25) << "24 frames and the manifest";
   CaptureManifest m;
   ReadMessage(capture + "/capture.txtpb", &m);
   for (const CapturedFrame& f : m.frames()) {

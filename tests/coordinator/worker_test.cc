@@ -9,6 +9,7 @@
 
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
+#include "tests/coordinator/database_query.h"
 
 namespace matscan::testing {
 namespace {
@@ -19,35 +20,6 @@ using std::chrono::milliseconds;
 // a busy worker dead in tests that are not about that.
 const std::vector<std::string> kFast = {"--heartbeat-ms", "100", "--liveness", "10",
                                         "--backoff-ms",   "10"};
-
-int64_t Query(const std::string& db_path, const std::string& sql) {
-  sqlite3* db = nullptr;
-  if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return -1;
-  sqlite3_busy_timeout(db, 5000);
-  sqlite3_stmt* s = nullptr;
-  int64_t n = -1;
-  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK &&
-      sqlite3_step(s) == SQLITE_ROW) {
-    n = sqlite3_column_int64(s, 0);
-  }
-  sqlite3_finalize(s);
-  sqlite3_close(db);
-  return n;
-}
-
-std::string QueryText(const std::string& db_path, const std::string& sql) {
-  sqlite3* db = nullptr;
-  if (sqlite3_open_v2(db_path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return "";
-  sqlite3_stmt* s = nullptr;
-  std::string out;
-  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) == SQLITE_OK &&
-      sqlite3_step(s) == SQLITE_ROW && sqlite3_column_text(s, 0)) {
-    out = reinterpret_cast<const char*>(sqlite3_column_text(s, 0));
-  }
-  sqlite3_finalize(s);
-  sqlite3_close(db);
-  return out;
-}
 
 class Workers : public ::testing::Test {
  protected:
@@ -128,8 +100,8 @@ TEST_F(Workers, TwoWorkersRunEveryTaskOnce) {
   EXPECT_EQ(Value(s.counters(), "results_accepted"), 300u);
   EXPECT_EQ(Value(s.counters(), "tasks_assigned"), 300u);
   EXPECT_EQ(s.workers(), 2u);
-  EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE state = 'DONE' AND attempt = 1"), 300);
-  EXPECT_EQ(Query(db(), "SELECT count(DISTINCT lease_owner) FROM tasks"), 0)
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM tasks WHERE state = 'DONE' AND attempt = 1"), 300);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(DISTINCT lease_owner) FROM tasks"), 0)
       << "DONE tasks keep no lease";
 }
 
@@ -144,8 +116,8 @@ TEST_F(Workers, KilledWorkersTaskIsRerunElsewhere) {
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 1; }));
   EXPECT_EQ(Value(Status().counters(), "results_accepted"), 1u);
   // 2, or more if a loaded machine made b miss its liveness too.
-  EXPECT_GE(Query(db(), "SELECT attempt FROM tasks"), 2);
-  EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE output IS NOT NULL"), 1);
+  EXPECT_GE(QueryInt(db(), "SELECT attempt FROM tasks"), 2);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM tasks WHERE output IS NOT NULL"), 1);
 }
 
 // A worker stopped past liveness loses its task; its late result after
@@ -165,7 +137,7 @@ TEST_F(Workers, StoppedWorkersLateResultIsIgnored) {
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return s.workers() == 2; }));
   const StatusReply s = Status();
   EXPECT_EQ(Value(s.counters(), "results_accepted"), 1u);
-  EXPECT_GE(Query(db(), "SELECT attempt FROM tasks"), 2);
+  EXPECT_GE(QueryInt(db(), "SELECT attempt FROM tasks"), 2);
 }
 
 // A poison task ends DEAD after --max-attempts (3) with its error.
@@ -176,11 +148,12 @@ TEST_F(Workers, PoisonTaskEndsDead) {
   ASSERT_TRUE(WaitFor([](const StatusReply& s) {
     return Value(s.tasks_by_state(), "DEAD") == 1 && Value(s.tasks_by_state(), "DONE") == 5;
   }));
-  EXPECT_EQ(Query(db(), "SELECT attempt FROM tasks WHERE state = 'DEAD'"), 3);
-  EXPECT_EQ(Query(db(),
-                  "SELECT count(*) FROM tasks WHERE state = 'DEAD' AND last_error LIKE '%failing "
-                  "as asked%'"),
-            1);
+  EXPECT_EQ(QueryInt(db(), "SELECT attempt FROM tasks WHERE state = 'DEAD'"), 3);
+  EXPECT_EQ(
+      QueryInt(db(),
+               "SELECT count(*) FROM tasks WHERE state = 'DEAD' AND last_error LIKE '%failing "
+               "as asked%'"),
+      1);
 }
 
 // SIGTERM hands the running task back: another worker runs it.
@@ -194,7 +167,7 @@ TEST_F(Workers, SigtermHandsTheTaskBack) {
       [](const StatusReply& s) { return Value(s.counters(), "workers_disconnected") == 1; }));
   StartWorker("b", 1);
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 1; }));
-  EXPECT_GE(Query(db(), "SELECT attempt FROM tasks"), 2) << "the task was not handed back";
+  EXPECT_GE(QueryInt(db(), "SELECT attempt FROM tasks"), 2) << "the task was not handed back";
 }
 
 // Workers ride out a coordinator restart: leases of running tasks are kept
@@ -208,7 +181,7 @@ TEST_F(Workers, CoordinatorRestartKeepsRunningTasks) {
   ASSERT_EQ(coordinator_->Terminate(), 0);
   coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast, endpoint);
   ASSERT_TRUE(WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") == 4; }));
-  EXPECT_EQ(Query(db(), "SELECT max(attempt) FROM tasks"), 1) << "a task ran twice";
+  EXPECT_EQ(QueryInt(db(), "SELECT max(attempt) FROM tasks"), 1) << "a task ran twice";
 }
 
 // SIGKILL the coordinator while results are being committed, restart it:
@@ -222,7 +195,7 @@ TEST_F(Workers, CoordinatorKilledDuringResultCommits) {
       WaitFor([](const StatusReply& s) { return Value(s.tasks_by_state(), "DONE") >= 500; }));
   const std::string endpoint = coordinator_->endpoint();
   ASSERT_EQ(coordinator_->Kill(), 128 + SIGKILL);
-  const int64_t done_at_kill = Query(db(), "SELECT count(*) FROM tasks WHERE state = 'DONE'");
+  const int64_t done_at_kill = QueryInt(db(), "SELECT count(*) FROM tasks WHERE state = 'DONE'");
   const std::string done_ids = QueryText(
       db(), "SELECT group_concat(id) FROM (SELECT id FROM tasks WHERE state = 'DONE' ORDER BY id)");
   const std::string attempts_sql =
@@ -248,7 +221,7 @@ TEST_F(Workers, CoordinatorKilledDuringResultCommits) {
   // The tasks DONE before the kill kept their attempt: none ran again.
   EXPECT_FALSE(attempts_at_kill.empty());
   EXPECT_EQ(QueryText(db(), attempts_sql), attempts_at_kill);
-  EXPECT_EQ(Query(db(), "SELECT count(*) FROM tasks WHERE output IS NULL"), 0);
+  EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM tasks WHERE output IS NULL"), 0);
 }
 
 }  // namespace
