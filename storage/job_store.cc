@@ -283,6 +283,21 @@ class SqliteJobStore final : public JobStore {
   }
 
   std::vector<std::pair<std::string, int64_t>> CountTasksByState() override {
+    bool valid = false;
+    {
+      Use v(Prep("SELECT count(*) FROM temp.task_counts_valid"));
+      valid = v->Step() && v->Int(0) > 0;
+    }
+    // Counted once, at the first STATUS rather than at open: a restart with
+    // many rows dispatches without waiting for the scan.
+    if (!valid) {
+      conn_.InTransaction([&] {
+        conn_.Exec(
+            "DELETE FROM temp.task_counts;"
+            "INSERT INTO temp.task_counts SELECT state, count(*) FROM main.tasks GROUP BY state;"
+            "INSERT INTO temp.task_counts_valid VALUES (1);");
+      });
+    }
     Use s(Prep("SELECT state, n FROM temp.task_counts WHERE n > 0 ORDER BY state"));
     std::vector<std::pair<std::string, int64_t>> out;
     while (s->Step()) out.emplace_back(s->Text(0), s->Int(1));
@@ -356,13 +371,15 @@ class SqliteJobStore final : public JobStore {
   // rollback is counted without a scan) and counted once here at open. TEMP:
   // not part of the schema, no migration; the coordinator is the only writer.
   void CountTasksWithTriggers() {
-    // In memory: on disk, the temp table's statement journals (a file per
-    // statement that writes two databases) made every task insert ~4x slower.
+    // In memory: the temp table and its statement journals stay off the disk.
     conn_.Exec("PRAGMA temp_store = MEMORY");
     conn_.InTransaction([&] {
       conn_.Exec(
           "CREATE TEMP TABLE task_counts (state TEXT PRIMARY KEY, n INTEGER NOT NULL);"
-          "INSERT INTO temp.task_counts SELECT state, count(*) FROM main.tasks GROUP BY state;"
+          // A row once task_counts was counted from the table: until then it
+          // holds only the changes since the open. Transactional like the
+          // rest, so a rolled-back count is counted again.
+          "CREATE TEMP TABLE task_counts_valid (one INTEGER);"
           "CREATE TEMP TRIGGER task_counts_insert AFTER INSERT ON main.tasks BEGIN "
           "  INSERT INTO task_counts (state, n) VALUES (NEW.state, 1) "
           "    ON CONFLICT(state) DO UPDATE SET n = n + 1; "

@@ -237,13 +237,16 @@ TEST(JobStore, TaskCountsStayInStepWithTheTableThroughRandomTransitions) {
   std::vector<int64_t> objects;
   for (int round = 0; round < 3; ++round) {  // reopened: counts initialised from the table
     auto store = OpenJobStore(path);
-    ASSERT_EQ(store->CountTasksByState(), CountByScan(path)) << "after opening, round " << round;
+    // Counted at the first call (below, after changes since the open), in a
+    // savepoint or turn that may be rolled back.
+    if (round == 0) ASSERT_TRUE(store->CountTasksByState().empty());
     for (int turn = 0; turn < 60; ++turn) {
       const size_t objects_before = objects.size();
       store->Begin();
       for (int op = 0; op < 8; ++op) {
         const bool undo = rng() % 10 == 0;  // a request that failed: its savepoint rolled back
         store->Savepoint();
+        if (rng() % 4 == 0) store->CountTasksByState();
         switch (rng() % 7) {
           case 0: {
             const std::string sha = Sha256Hex(std::to_string(round * 10000 + turn * 100 + op));
