@@ -13,6 +13,7 @@
 #include <fstream>
 #include <map>
 #include <mutex>
+#include <random>
 #include <sstream>
 #include <thread>
 #include <vector>
@@ -57,11 +58,12 @@ class Server {
   std::string Add(const std::string& bytes) {
     const std::string sha = Sha256Hex(bytes);
     blobs_[sha] = bytes;
+    downloads_[sha];  // created here: fetch() runs on many threads
     return sha;
   }
   BlobCache::Fetch fetch() {
     return [this](const std::string& sha, uint64_t offset, uint64_t* size) {
-      if (offset == 0) ++downloads_[sha];
+      if (offset == 0) ++downloads_.at(sha);
       if (delay_ms_) std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms_));
       const std::string& b = blobs_.at(sha);
       *size = b.size();
@@ -70,7 +72,7 @@ class Server {
       return out;
     };
   }
-  int downloads(const std::string& sha) { return downloads_[sha].load(); }
+  int downloads(const std::string& sha) { return downloads_.at(sha).load(); }
   int delay_ms_ = 0;
   bool corrupt_ = false;
 
@@ -178,6 +180,40 @@ TEST(BlobCache, ConcurrentFetchOfOneBlobDownloadsOnce) {
   EXPECT_EQ(good.load(), 8);
   EXPECT_EQ(server.downloads(sha), 1);
   EXPECT_EQ(cache.bytes_fetched(), bytes.size());
+  EXPECT_TRUE(fs::is_empty(dir.path() + "/tmp"));
+}
+
+TEST(BlobCache, ManyThreadsOverATightBoundNeverLoseAPinnedFile) {
+  TempDir dir;
+  Server server(64);
+  std::vector<std::string> shas, contents;
+  for (int i = 0; i < 20; ++i) {
+    contents.push_back(Bytes(static_cast<char>('a' + i), 100 + 10 * i));
+    shas.push_back(server.Add(contents.back()));
+  }
+  BlobCache cache(dir.path(), 600);
+  std::atomic<int> bad{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 8; ++t) {
+    threads.emplace_back([&, t] {
+      std::mt19937 rng(t);
+      for (int task = 0; task < 40; ++task) {
+        BlobCache::Pins pins(cache);
+        std::vector<std::pair<std::string, int>> held;
+        for (int k = 0; k < 3; ++k) {
+          const int i = static_cast<int>(rng() % shas.size());
+          held.emplace_back(pins.Path(shas[i], server.fetch()), i);
+        }
+        for (const auto& [path, i] : held) {  // every file of the task intact until it ends
+          if (ReadFile(path) != contents[i]) ++bad;
+        }
+      }
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  EXPECT_EQ(bad.load(), 0);
+  EXPECT_LE(cache.bytes(), 600u);
+  EXPECT_EQ(DirBytes(dir.path() + "/blobs"), cache.bytes());
   EXPECT_TRUE(fs::is_empty(dir.path() + "/tmp"));
 }
 
