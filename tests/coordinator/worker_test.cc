@@ -26,7 +26,9 @@ class Workers : public ::testing::Test {
   void SetUp() override { coordinator_ = std::make_unique<CoordinatorProcess>(data(), kFast); }
   void TearDown() override {
     workers_.clear();
-    if (coordinator_) EXPECT_EQ(coordinator_->Terminate(), 0);
+    if (coordinator_) {
+      EXPECT_EQ(coordinator_->Terminate(), 0);
+    }
   }
   std::string data() const { return dir_.path() + "/data"; }
   std::string db() const { return data() + "/matscan.db"; }

@@ -239,7 +239,9 @@ TEST(JobStore, TaskCountsStayInStepWithTheTableThroughRandomTransitions) {
     auto store = OpenJobStore(path);
     // Counted at the first call (below, after changes since the open), in a
     // savepoint or turn that may be rolled back.
-    if (round == 0) ASSERT_TRUE(store->CountTasksByState().empty());
+    if (round == 0) {
+      ASSERT_TRUE(store->CountTasksByState().empty());
+    }
     for (int turn = 0; turn < 60; ++turn) {
       const size_t objects_before = objects.size();
       store->Begin();
