@@ -8,3 +8,15 @@ target_compile_definitions(matscan_jobs_benchmark PRIVATE
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
   MATSCAN_PEERS_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/peers.py")
 add_dependencies(matscan_jobs_benchmark matscan-coordinator matscan-worker)
+
+# A catalogue batch with 1 and 2 workers (real rig, coordinator, workers).
+add_executable(matscan_batch_benchmark batch_benchmark.cc)
+target_include_directories(matscan_batch_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_batch_benchmark PRIVATE matscan_wire matscan_upload_client matscan_proto matscan_geometry
+  matscan_image matscan_render matscan_scene PkgConfig::MODBUS SQLite::SQLite3 Threads::Threads)
+set_target_properties(matscan_batch_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+matscan_uses_rig_programs(matscan_batch_benchmark)
+target_compile_definitions(matscan_batch_benchmark PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>")
+add_dependencies(matscan_batch_benchmark matscan-coordinator matscan-worker)
