@@ -95,7 +95,7 @@ int main(int argc, char** argv) {
   }
   const std::string training = root + "/training.db";
   if (RunToExit({MATSCAN_CLI_PATH, "train", "import", "--default", "--db", training}, root + "/train.log") != 0) {
-    std::fprintf(stderr, "%s", ReadFileToString(root + "/train.log").c_str());
+    std::fprintf(stderr, "%s", matscan::ReadFileToString(root + "/train.log").c_str());
     return 1;
   }
   std::printf("a catalogue batch of %zu objects (%s at %s) through matscan-coordinator + matscan-worker (1 slot each),\n"
