@@ -58,6 +58,7 @@ Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load
 
 std::string DatasetOptions::Check() const {
   if (!(min_height >= 0)) return "min_height must be >= 0";
+  if (threads < 0) return "threads must be >= 0";
   if (outlier_neighbours < 0 || !(outlier_std_devs > 0)) return "outlier_neighbours must be >= 0 and outlier_std_devs > 0";
   for (const std::string& e : {decode.Check(), triangulation.Check(), fusion.Check(), surface.Check(),
                                visibility.Check()}) {
@@ -255,7 +256,7 @@ Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load
     return r;
   };
   std::vector<ViewResult> results(todo.size());
-  ParallelFor(todo.size(), [&](size_t i) { results[i] = process(*todo[i].second); });
+  ParallelFor(todo.size(), [&](size_t i) { results[i] = process(*todo[i].second); }, options.threads);
   for (size_t i = 0; i < todo.size(); ++i) {
     rep.views.push_back(results[i].report);
     object_points.push_back(std::move(results[i].points));
@@ -286,7 +287,9 @@ Dataset BuildFromFrames(const CaptureManifest& manifest, const FrameLoader& load
   for (double angle : angles) eyes.push_back(turntable.RigToObject(camera.center(), angle));
   std::vector<Eigen::Vector3d> viewpoints(cloud.points.size());
   for (size_t i = 0; i < cloud.points.size(); ++i) viewpoints[i] = eyes[cloud.view[i]];
-  const Surface surface = EstimateSurface(cloud.points, viewpoints, options.fusion.voxel_size, options.surface);
+  SurfaceOptions surface_options = options.surface;
+  if (surface_options.threads == 0) surface_options.threads = options.threads;
+  const Surface surface = EstimateSurface(cloud.points, viewpoints, options.fusion.voxel_size, surface_options);
   rep.fused_points = cloud.points.size();
   rep.triangles = surface.triangles.size();
   rep.surface_seconds = Since(t1);

@@ -32,6 +32,9 @@ struct DatasetOptions {
   double outlier_std_devs = 2.5;
   // Check every frame's SHA-256 against the manifest.
   bool verify_checksums = true;
+  // Threads for the views and the surface (0 = one per core; a worker's task
+  // uses 1: its slots are its parallelism). surface.threads, if set, wins.
+  int threads = 0;
   std::string Check() const;
 };
 

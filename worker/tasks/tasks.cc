@@ -132,7 +132,9 @@ TaskOutcome Geometry(const std::string& input, BlobAccess& blobs, const std::str
   Dataset d;
   geometry::DatasetReport report;
   try {
-    d = geometry::BuildDataset(dir, geometry::DatasetOptions{}, &report);
+    geometry::DatasetOptions options;
+    options.threads = 1;  // one task per slot: the worker's slots are its parallelism
+    d = geometry::BuildDataset(dir, options, &report);
   } catch (const std::exception& e) {
     // The capture itself is bad (incomplete, corrupt, no points).
     throw BadInput(e.what());
