@@ -236,7 +236,7 @@ struct Coordinator::Impl {
         if (store->CompleteTask(task, attempt, r.output())) {
           Count("results_accepted");
           const std::optional<storage::TaskInfo> info = store->Task(task);
-          if (info && planner->After(info->object_id, task, info->kind, r.output()) > 0) {
+          if (info && planner->After(info->object_id, task, info->kind, info->input, r.output()) > 0) {
             maybe_runnable = true;
           }
         } else {
@@ -251,9 +251,24 @@ struct Coordinator::Impl {
             storage::AfterFailure::kDead) {
           Count("tasks_dead");
         }
-      } catch (...) {
+      } catch (const std::exception& e) {
+        // The coordinator could not take it (a blob it cannot read, a row the
+        // database refuses): that attempt failed, retried like any failure,
+        // with the reason kept. If the database itself is broken, FailTask
+        // throws too and the turn stops (nothing acknowledged is lost).
         store->RollbackToSavepoint();
-        throw;
+        Count("results_not_stored");
+        std::fprintf(stderr, "matscan-coordinator: task %lld: %s\n", static_cast<long long>(task), e.what());
+        switch (store->FailTask(task, attempt, std::string("coordinator: ") + e.what(), true, WallMs(), policy)) {
+          case storage::AfterFailure::kDead:
+            Count("tasks_dead");
+            break;
+          case storage::AfterFailure::kRetry:
+            maybe_runnable = true;
+            break;
+          case storage::AfterFailure::kStale:
+            break;
+        }
       }
       return;
     }

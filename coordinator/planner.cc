@@ -40,6 +40,8 @@ bool AllDone(const std::vector<const storage::TaskInfo*>& tasks) {
 }
 
 // The one DONE task of a stage that has exactly one (geometry, segment-cloud).
+bool IsStatus(const std::string& s) { return s == "known" || s == "ambiguous" || s == "unknown"; }
+
 const storage::TaskInfo& Single(const std::vector<storage::TaskInfo>& tasks, const std::string& kind) {
   const auto of_kind = OfKind(tasks, kind);
   if (of_kind.size() != 1 || of_kind[0]->state != "DONE") {
@@ -77,19 +79,41 @@ int64_t Planner::PlanCapture(int64_t object_id, int64_t capture_id, const std::s
   return store_.AddTask(object_id, kGeometry, input.SerializeAsString(), priority);
 }
 
-int Planner::After(int64_t object_id, int64_t task_id, const std::string& kind, const std::string& output) {
+int Planner::After(int64_t object_id, int64_t task_id, const std::string& kind, const std::string& input,
+                   const std::string& output) {
   if (object_id <= 0) return 0;  // a task of no object (noop)
+  // Each output is checked against its own task's input here, so a bad one
+  // fails the task that made it (and a retry runs that task again).
   const std::string what = kind + " task " + std::to_string(task_id) + "'s output";
   if (kind == kGeometry) return AfterGeometry(object_id, output);
   if (kind == kSegmentView) {
     const auto out = Parse<SegmentViewOutput>(output, what);
+    const auto in = Parse<SegmentViewInput>(input, kind + " task's input");
+    if (out.view() != in.view()) {
+      throw PlanError(what + ": view " + std::to_string(out.view()) + ", the task's " + std::to_string(in.view()));
+    }
     for (const std::string* sha : {&out.segmentation_sha256(), &out.labels_sha256(), &out.mean_sha256()}) {
       if (!BlobRecorded(*sha)) throw PlanError(what + ": names blob '" + *sha + "', which is not stored");
     }
     return AfterSegmentView(object_id);
   }
   if (kind == kSegmentCloud) return AfterSegmentCloud(object_id, output);
-  if (kind == kFitRegion) return AfterFitRegion(object_id, output);
+  if (kind == kFitRegion) {
+    const auto out = Parse<FitRegionOutput>(output, what);
+    const auto in = Parse<FitRegionInput>(input, kind + " task's input");
+    if (out.region().id() != in.region().id() || out.region().points() != in.region().points()) {
+      throw PlanError(what + ": region " + std::to_string(out.region().id()) + " of " +
+                      std::to_string(out.region().points()) + " points, the task's " + std::to_string(in.region().id()) +
+                      " of " + std::to_string(in.region().points()));
+    }
+    if (in.train() && (!out.has_sample() || !out.sample().has_signature())) {
+      throw PlanError(what + ": a training scan's sample is missing");
+    }
+    if (!in.train() && !IsStatus(out.region().classification().status())) {
+      throw PlanError(what + ": status '" + out.region().classification().status() + "' is not known, ambiguous or unknown");
+    }
+    return AfterFitRegion(object_id, output);
+  }
   if (kind == kMaterialMap) return AfterMaterialMap(object_id, output);
   return 0;
 }
@@ -253,6 +277,17 @@ int Planner::AfterMaterialMap(int64_t object_id, const std::string& output) {
   const std::vector<storage::TaskInfo> tasks = store_.ObjectTasks(object_id);
   const auto geometry = Parse<GeometryOutput>(Single(tasks, kGeometry).output, "geometry output");
   const auto map = Parse<MaterialMap>(blobs_.Read(out.map_sha256()), "material-map output's map");
+  if (out.picture_sha256_size() != static_cast<int>(geometry.views())) {
+    throw PlanError("material-map output: " + std::to_string(out.picture_sha256_size()) + " pictures for " +
+                    std::to_string(geometry.views()) + " views");
+  }
+  for (int r = 0; r < map.regions_size(); ++r) {
+    if (map.regions(r).id() != static_cast<uint32_t>(r + 1)) throw PlanError("material map: regions not numbered 1..R");
+    if (!IsStatus(map.regions(r).classification().status())) {
+      throw PlanError("material map: region " + std::to_string(r + 1) + "'s status '" +
+                      map.regions(r).classification().status() + "' is not known, ambiguous or unknown");
+    }
+  }
   storage::ObjectResult result;
   result.points = map.point_region_size();
   result.segments_before_hac = static_cast<int>(map.segments_before_hac());

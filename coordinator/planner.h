@@ -43,7 +43,9 @@ class Planner {
   // After task `task_id` (of `kind`, of object `object_id`) was accepted as
   // DONE with `output`: adds what follows; returns the number of tasks added.
   // Throws PlanError for a bad output, StorageError when the database fails.
-  int After(int64_t object_id, int64_t task_id, const std::string& kind, const std::string& output);
+  // `input` is the task's own input, which its output is checked against.
+  int After(int64_t object_id, int64_t task_id, const std::string& kind, const std::string& input,
+            const std::string& output);
 
  private:
   int AfterGeometry(int64_t object_id, const std::string& output);

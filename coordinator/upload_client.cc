@@ -51,6 +51,8 @@ std::string UploadOptions::Check() const {
   if (chunk_bytes < 1 || chunk_bytes > kMaxChunkBytes) return "chunk_bytes must be in 1..1048576";
   if (reply_timeout.count() <= 0) return "reply_timeout must be > 0";
   if (give_up_after.count() <= 0) return "give_up_after must be > 0";
+  if (train_material.empty() && !train_family.empty()) return "--family needs --train";
+  if (train_material.size() > 256 || train_family.size() > 256) return "--train, --family: at most 256 characters";
   return "";
 }
 

@@ -84,7 +84,6 @@ int Run(const std::vector<std::string>& argv) {
   args.Finish();
   if (!out && !coordinator) throw cli::UsageError("--out or --coordinator is required");
   if (!coordinator && !upload.train_material.empty()) throw cli::UsageError("--train needs --coordinator");
-  if (upload.train_material.empty() && !upload.train_family.empty()) throw cli::UsageError("--family needs --train");
   if (coordinator) {
     upload.endpoint = *coordinator;
     if (const std::string e = upload.Check(); !e.empty()) throw cli::UsageError(e);

@@ -1,5 +1,7 @@
 #include "storage/query.h"
 
+#include "storage/sqlite_db.h"
+
 #include <sqlite3.h>
 #include <strings.h>
 #include <sys/stat.h>
@@ -164,20 +166,7 @@ int Authorize(void* user, int action, const char* a1, const char* a2, const char
 
 class ReadOnlyConnection {
  public:
-  explicit ReadOnlyConnection(const std::string& path) : path_(path) {
-    // A clearer message than SQLite's "unable to open database file"; the
-    // guarantee that nothing is created is the missing SQLITE_OPEN_CREATE.
-    struct stat st;
-    if (::stat(path.c_str(), &st) != 0) {
-      throw StorageError(path + ": no such database (" + std::strerror(errno) + ")");
-    }
-    if (S_ISDIR(st.st_mode)) throw StorageError(path + ": is a directory, not a database");
-    const int flags = SQLITE_OPEN_READONLY | SQLITE_OPEN_NOMUTEX;
-    if (sqlite3_open_v2(path.c_str(), &db_, flags, nullptr) != SQLITE_OK) {
-      const std::string message = db_ ? sqlite3_errmsg(db_) : "out of memory";
-      sqlite3_close(db_);
-      throw StorageError(path + ": cannot open database (" + message + ")");
-    }
+  explicit ReadOnlyConnection(const std::string& path) : path_(path), db_(internal::OpenReadOnlyFile(path)) {
     try {
       Lock();
     } catch (...) {

@@ -1,7 +1,5 @@
 #include "storage/results.h"
 
-#include <sys/stat.h>
-
 #include <algorithm>
 #include <cctype>
 
@@ -37,13 +35,7 @@ RegionRow RegionRowOf(const MapRegion& r) {
 
 ResultsReader::ResultsReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
   impl_->path = path;
-  struct stat st;
-  if (::stat(path.c_str(), &st) != 0) throw StorageError(path + ": no such database");
-  if (sqlite3_open_v2(path.c_str(), &impl_->db, SQLITE_OPEN_READONLY | SQLITE_OPEN_NOMUTEX, nullptr) != SQLITE_OK) {
-    throw StorageError(path + ": cannot open database (" + (impl_->db ? sqlite3_errmsg(impl_->db) : "out of memory") +
-                       ")");
-  }
-  sqlite3_busy_timeout(impl_->db, 5000);
+  impl_->db = internal::OpenReadOnlyFile(path);
   int version = 0;
   try {
     Statement s(impl_->db, "PRAGMA user_version");
@@ -60,7 +52,8 @@ ResultsReader::ResultsReader(const std::string& path) : impl_(std::make_unique<I
 ResultsReader::~ResultsReader() = default;
 
 std::optional<StoredObject> ResultsReader::FindObject(const std::string& key) {
-  const bool by_id = !key.empty() && std::all_of(key.begin(), key.end(), [](unsigned char c) { return std::isdigit(c); });
+  const bool by_id = !key.empty() && key.size() <= 18 &&
+                     std::all_of(key.begin(), key.end(), [](unsigned char c) { return std::isdigit(c); });
   Statement s(impl_->db, std::string(
                              "SELECT o.id, o.name, b.name, o.state, o.priority, coalesce(o.train_material, ''), "
                              "o.created_at, o.updated_at, r.object_id IS NOT NULL, coalesce(r.points, 0), "

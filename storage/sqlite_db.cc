@@ -1,5 +1,10 @@
 #include "storage/sqlite_db.h"
 
+#include <sys/stat.h>
+
+#include <cerrno>
+#include <cstring>
+
 namespace matscan::storage::internal {
 namespace {
 
@@ -181,6 +186,24 @@ CREATE VIEW failures AS
 constexpr int kLatestVersion = sizeof(kMigrations) / sizeof(kMigrations[0]);
 
 }  // namespace
+
+sqlite3* OpenReadOnlyFile(const std::string& path) {
+  // A clearer message than SQLite's "unable to open database file"; the
+  // guarantee that nothing is created is the missing SQLITE_OPEN_CREATE.
+  struct stat st;
+  if (::stat(path.c_str(), &st) != 0) {
+    throw StorageError(path + ": no such database (" + std::strerror(errno) + ")");
+  }
+  if (S_ISDIR(st.st_mode)) throw StorageError(path + ": is a directory, not a database");
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY | SQLITE_OPEN_NOMUTEX, nullptr) != SQLITE_OK) {
+    const std::string message = db ? sqlite3_errmsg(db) : "out of memory";
+    sqlite3_close(db);
+    throw StorageError(path + ": cannot open database (" + message + ")");
+  }
+  sqlite3_busy_timeout(db, 5000);
+  return db;
+}
 
 Connection::Connection(const std::string& path) : path_(path) {
   const int flags = SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX;

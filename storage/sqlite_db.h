@@ -123,6 +123,11 @@ class Connection {
 
 int LatestVersion();
 
+// Opens an existing database file read-only (SQLITE_OPEN_READONLY, never
+// created; busy timeout 5 s). Throws StorageError naming the path: missing,
+// a directory, not openable. The caller closes it.
+sqlite3* OpenReadOnlyFile(const std::string& path);
+
 // The training set's store over `connection` (which must outlive it).
 std::unique_ptr<Database> DatabaseOn(Connection& connection);
 

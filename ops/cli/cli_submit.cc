@@ -52,7 +52,6 @@ int RunSubmit(const std::vector<std::string>& argv) {
   const std::vector<std::string> dirs = args.Positionals();
   args.Finish();
   if (dirs.empty()) throw UsageError("no capture directory given");
-  if (options.train_material.empty() && !options.train_family.empty()) throw UsageError("--family needs --train");
   if (const std::string e = options.Check(); !e.empty()) throw UsageError(e);
 
   std::string first_error;

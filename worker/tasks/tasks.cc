@@ -8,6 +8,7 @@
 #include <chrono>
 #include <set>
 #include <stdexcept>
+#include <system_error>
 #include <thread>
 
 #include "analysis.pb.h"
@@ -202,6 +203,8 @@ TaskOutcome SegmentCloudTask(const std::string& input, BlobAccess& blobs) {
     merged = analysis::ClusterSegments(dataset, segments, analysis::SegmentHacOptions{});
   } catch (const std::invalid_argument& e) {
     throw BadInput(e.what());
+  } catch (const std::system_error&) {
+    throw;  // a thread or the system failed: another attempt may succeed
   } catch (const std::runtime_error& e) {
     throw BadInput(e.what());  // HAC refuses (too many segments): the same every time
   }
@@ -245,15 +248,24 @@ TaskOutcome FitRegionTask(const std::string& input, BlobAccess& blobs) {
                      "): the capture does not show a swatch");
     }
     const auto t0 = std::chrono::steady_clock::now();
-    const FitResult fit = FitRegion(observations, options.fit);
+    FitResult fit;
+    try {
+      fit = FitRegion(observations, options.fit);
+    } catch (const std::invalid_argument& e) {
+      throw BadInput(e.what());
+    }
     if (!fit.ok()) throw BadInput("training scan: the fit of the swatch failed: " + fit.report.message());
     TrainingSample* sample = out.mutable_sample();
     sample->set_model(options.fit.model);
     *sample->mutable_signature() = fit.signature;
     sample->set_observations(fit.report.observations_used());
     sample->set_rmse(fit.report.rmse());
-    *sample->mutable_observed() =
-        SummariseObservations(observations, fit.signature, options.fit.model, ObservationMatchOptions{});
+    try {
+      *sample->mutable_observed() =
+          SummariseObservations(observations, fit.signature, options.fit.model, ObservationMatchOptions{});
+    } catch (const std::invalid_argument& e) {
+      throw BadInput(e.what());
+    }
     MapRegion* r = out.mutable_region();
     r->set_id(in.region().id());
     r->set_points(in.region().points());
@@ -272,8 +284,12 @@ TaskOutcome FitRegionTask(const std::string& input, BlobAccess& blobs) {
   } catch (const std::invalid_argument& e) {
     throw BadInput(e.what());
   }
-  MapRegion r = analysis::AnalyzeRegion(observations, in.region().points(), *index, analysis::MaterialTable(training),
-                                        options);
+  MapRegion r;
+  try {
+    r = analysis::AnalyzeRegion(observations, in.region().points(), *index, analysis::MaterialTable(training), options);
+  } catch (const std::invalid_argument& e) {
+    throw BadInput(e.what());  // invalid observations or signature: the same every time
+  }
   r.set_id(in.region().id());
   r.set_observations(in.region().observations());  // before the fit's cap, as matscan analyze reports it
   *out.mutable_region() = std::move(r);
@@ -306,8 +322,14 @@ TaskOutcome MaterialMapTask(const std::string& input, BlobAccess& blobs, const s
   geometry::WritePly(scratch + "/materials.ply", analysis::CloudOfMap(dataset, map));
   out.set_ply_sha256(PutFile(blobs, scratch + "/materials.ply"));
   for (int v = 0; v < dataset.views_size(); ++v) {
-    const segmentation::LabelImage labels = segmentation::ReadLabelImage(blobs.Path(in.labels_sha256(v)));
-    const segmentation::RgbImage mean = segmentation::ReadRgbImage(blobs.Path(in.mean_sha256(v)));
+    segmentation::LabelImage labels;
+    segmentation::RgbImage mean;
+    try {
+      labels = segmentation::ReadLabelImage(blobs.Path(in.labels_sha256(v)));
+      mean = segmentation::ReadRgbImage(blobs.Path(in.mean_sha256(v)));
+    } catch (const segmentation::ImageIoError& e) {
+      throw BadInput(e.what());  // a blob that is not the image it should be (verified bytes: not transient)
+    }
     const std::string path = scratch + "/view_" + std::to_string(v) + ".png";
     segmentation::WriteRgbImage(path, analysis::ViewPicture(dataset, map, v, mean, labels));
     out.add_picture_sha256(PutFile(blobs, path));
