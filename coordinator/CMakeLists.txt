@@ -1,11 +1,11 @@
 # The job system: the wire framing every side shares (matscan_wire), the
 # coordinator service (matscan_coordinator) and matscan-coordinator. No
 # OpenCV/PCL/Ceres here: the coordinator does no image maths.
-add_library(matscan_wire wire.cc)
+add_library(matscan_wire wire.cc curve.cc)
 target_include_directories(matscan_wire PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_wire PUBLIC matscan_proto PkgConfig::ZMQ)
 
-add_library(matscan_coordinator coordinator.cc)
+add_library(matscan_coordinator coordinator.cc zap_handler.cc)
 target_include_directories(matscan_coordinator PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_storage)
 

@@ -56,10 +56,11 @@ uint64_t RequestIdOf(const Envelope& e) {
 }
 
 ClientConnection::ClientConnection(std::string endpoint, std::chrono::milliseconds reply_timeout,
-                                   std::chrono::milliseconds give_up_after)
+                                   std::chrono::milliseconds give_up_after, CurveKeys curve)
     : endpoint_(std::move(endpoint)),
       reply_timeout_(reply_timeout),
       give_up_after_(give_up_after),
+      curve_(std::move(curve)),
       context_(std::make_unique<zmq::context_t>(1)) {}
 
 ClientConnection::~ClientConnection() {
@@ -74,7 +75,7 @@ Envelope ClientConnection::Call(Envelope request) {
       throw ClientError("coordinator " + endpoint_ + ": no reply within " +
                         std::to_string(give_up_after_.count()) + " ms");
     }
-    if (!socket_) socket_ = std::make_unique<zmq::socket_t>(ConnectDealer(*context_, endpoint_));
+    if (!socket_) socket_ = std::make_unique<zmq::socket_t>(ConnectDealer(*context_, endpoint_, curve_));
     const uint64_t id = next_id_++;
     SetRequestId(request, id);
     Send(*socket_, request);

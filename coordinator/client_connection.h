@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "coordinator/curve.h"
 #include "jobs.pb.h"
 
 namespace zmq {
@@ -29,9 +30,10 @@ class ClientError : public std::runtime_error {
 
 class ClientConnection {
  public:
-  // `give_up_after` bounds every Call (each gets the whole budget).
+  // `give_up_after` bounds every Call (each gets the whole budget). With
+  // `curve` enabled every socket is a CURVE client (coordinator/curve.h).
   ClientConnection(std::string endpoint, std::chrono::milliseconds reply_timeout,
-                   std::chrono::milliseconds give_up_after);
+                   std::chrono::milliseconds give_up_after, CurveKeys curve = {});
   ~ClientConnection();
   ClientConnection(const ClientConnection&) = delete;
   ClientConnection& operator=(const ClientConnection&) = delete;
@@ -63,6 +65,7 @@ class ClientConnection {
  private:
   std::string endpoint_;
   std::chrono::milliseconds reply_timeout_, give_up_after_;
+  CurveKeys curve_;
   std::unique_ptr<zmq::context_t> context_;
   std::unique_ptr<zmq::socket_t> socket_;
   uint64_t next_id_ = 1;

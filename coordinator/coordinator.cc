@@ -12,7 +12,9 @@
 #include <zmq.hpp>
 
 #include "capture.pb.h"
+#include "coordinator/curve.h"
 #include "coordinator/wire.h"
+#include "coordinator/zap_handler.h"
 #include "jobs.pb.h"
 #include "proto/message_io.h"
 #include "storage/blob_store.h"
@@ -98,6 +100,7 @@ struct Coordinator::Impl {
   std::unique_ptr<storage::BlobStore> blobs;
   zmq::context_t context{1};
   zmq::socket_t socket;
+  std::unique_ptr<ZapHandler> zap;  // with CURVE keys
   std::string endpoint;
 
   std::unordered_map<std::string, Worker> workers;  // by routing id
@@ -729,8 +732,15 @@ struct Coordinator::Impl {
     outgoing.clear();
   }
 
+  // The ZAP user id of a message is its sender's key (ZapHandler).
+  bool FromAllowedKey(zmq::message_t& frame) {
+    const char* key = zmq_msg_gets(frame.handle(), "User-Id");
+    return key && zap->Allows(key);
+  }
+
   void Turn() {
     Count("turns");
+    if (zap) zap->Refresh();
     store->Begin();
     try {
       for (int i = 0; i < options.max_messages_per_turn; ++i) {
@@ -747,6 +757,14 @@ struct Coordinator::Impl {
         }
         Count("messages_received");
         const std::string peer = frames[0].to_string();
+        if (zap && !FromAllowedKey(frames.back())) {
+          // Revoked after its handshake: it gets nothing more, as an unknown key.
+          Count("dropped_revoked");
+          store->Savepoint();
+          ForgetWorker(peer, "revoked");
+          store->ReleaseSavepoint();
+          continue;
+        }
         Envelope e;
         const Refusal refusal = jobs::Decode(frames, 1, &e);
         if (refusal != Refusal::kNone) {
@@ -775,12 +793,32 @@ Coordinator::Coordinator(const CoordinatorOptions& options)
     : impl_(std::make_unique<Impl>(options)) {
   if (const std::string e = options.Check(); !e.empty())
     throw CoordinatorError("coordinator options: " + e);
-  if (!options.allow_remote && !IsLocalEndpoint(options.bind)) {
-    throw CoordinatorError(
-        "--bind " + options.bind +
-        ": only loopback (127.0.0.1, ::1, localhost) or ipc:// without CURVE keys");
+  const std::string key_file = jobs::CoordinatorKeyBase(options.data_dir) + ".key";
+  struct stat st;
+  const bool keys = ::stat(key_file.c_str(), &st) == 0;
+  if (options.curve && !keys) {
+    throw CoordinatorError(key_file + ": missing (--curve needs the coordinator's key: `matscan " +
+                           "keys generate --data " + options.data_dir + "`)");
+  }
+  if (!keys && !options.allow_remote && !IsLocalEndpoint(options.bind)) {
+    throw CoordinatorError("--bind " + options.bind +
+                           ": only loopback (127.0.0.1, ::1, localhost) or ipc:// without CURVE "
+                           "keys (create them with `matscan keys generate --data " +
+                           options.data_dir + "`)");
   }
   Impl& m = *impl_;
+  if (keys) {
+    try {
+      const std::string secret = jobs::ReadKeyFile(key_file);
+      // The handler first: a CURVE socket whose context has none lets every key in.
+      m.zap = std::make_unique<ZapHandler>(m.context, jobs::AllowListPath(options.data_dir));
+      jobs::ApplyServer(m.socket, secret);
+    } catch (const jobs::KeyError& e) {
+      throw CoordinatorError(e.what());
+    } catch (const zmq::error_t& e) {
+      throw CoordinatorError(std::string("CURVE: ") + e.what());
+    }
+  }
   try {
     m.blobs = std::make_unique<storage::BlobStore>(options.data_dir);
     m.store = storage::OpenJobStore(options.data_dir + "/matscan.db");
@@ -807,14 +845,24 @@ Coordinator::~Coordinator() = default;
 
 std::string Coordinator::endpoint() const { return impl_->endpoint; }
 
+bool Coordinator::curve() const { return impl_->zap != nullptr; }
+
 std::map<std::string, uint64_t> Coordinator::Counters() const { return impl_->counters; }
 
 void Coordinator::Run(const std::atomic<bool>& stop) {
   Impl& m = *impl_;
   while (!stop.load()) {
-    zmq::pollitem_t item{static_cast<void*>(m.socket), 0, ZMQ_POLLIN, 0};
+    zmq::pollitem_t items[2] = {{static_cast<void*>(m.socket), 0, ZMQ_POLLIN, 0}, {}};
+    if (m.zap) items[1] = {static_cast<void*>(m.zap->socket()), 0, ZMQ_POLLIN, 0};
     try {
-      zmq::poll(&item, 1, std::chrono::milliseconds(std::min(100, m.options.heartbeat_ms / 4 + 1)));
+      zmq::poll(items, m.zap ? 2 : 1,
+                std::chrono::milliseconds(std::min(100, m.options.heartbeat_ms / 4 + 1)));
+      // Handshakes first: an accepted peer's messages then arrive in this turn.
+      while (m.zap) {
+        const std::optional<bool> accepted = m.zap->AnswerOne();
+        if (!accepted) break;
+        m.Count(*accepted ? "zap_accepted" : "zap_refused");
+      }
     } catch (const zmq::error_t& e) {
       if (e.num() == EINTR) continue;
       throw CoordinatorError(std::string("poll: ") + e.what());

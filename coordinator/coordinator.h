@@ -22,8 +22,14 @@ struct CoordinatorOptions {
   std::string data_dir;
   // Where the ROUTER binds, tcp://HOST:PORT (port 0 = ephemeral) or ipc://PATH.
   std::string bind = "tcp://127.0.0.1:0";
-  // A non-loopback bind needs CURVE keys; until they exist it is refused.
+  // A non-loopback bind needs CURVE keys; without them it is refused unless
+  // this is set (tests of the refusal's absence only).
   bool allow_remote = false;
+  // Require CURVE: DATA/keys/coordinator.key must exist. CURVE is on whenever
+  // that file exists (coordinator/curve.h): the ROUTER is a CURVE server whose
+  // ZAP handler lets in only the keys of DATA/keys/allowed, and a non-loopback
+  // bind is allowed.
+  bool curve = false;
   // Heartbeat interval and liveness (a worker silent for liveness intervals is
   // dead; any message counts as a sign of life).
   int heartbeat_ms = 1000;
@@ -66,7 +72,11 @@ class Coordinator {
   // CoordinatorError when the database fails (nothing acknowledged is lost).
   void Run(const std::atomic<bool>& stop);
 
-  // Counters (peers dropped by reason, messages, tasks leased, ...).
+  // True when the ROUTER is a CURVE server (keys configured).
+  bool curve() const;
+
+  // Counters (peers dropped by reason, messages, tasks leased, ...;
+  // zap_accepted and zap_refused count CURVE handshakes).
   std::map<std::string, uint64_t> Counters() const;
 
  private:

@@ -12,9 +12,8 @@ std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop.store(true); }
 
 const char kHelp[] =
-    "usage: matscan-coordinator --data DIR [--bind tcp://HOST:PORT] [--heartbeat-ms N] [--liveness "
-    "N]\n"
-    "                           [--lease-ms N] [--max-attempts N] [--backoff-ms N]\n\n"
+    "usage: matscan-coordinator --data DIR [--bind tcp://HOST:PORT] [--curve] [--heartbeat-ms N]\n"
+    "                           [--liveness N] [--lease-ms N] [--max-attempts N] [--backoff-ms N]\n\n"
     "The job system's coordinator: one ZeroMQ ROUTER (proto/PROTOCOL.md), one SQLite\n"
     "file DIR/matscan.db and a content-addressed blob store under DIR\n"
     "(storage/SCHEMA.md). Takes uploads and captures from rig agents and `matscan\n"
@@ -22,16 +21,24 @@ const char kHelp[] =
     "credit and records the results. Prints `coordinator ENDPOINT` once bound.\n"
     "SIGTERM/SIGINT stop it cleanly; leases in flight stay in the database and a\n"
     "restart on the same endpoint resumes them.\n\n"
+    "Security: when DIR/keys/coordinator.key exists (`matscan keys generate --data\n"
+    "DIR`) every connection is CURVE-encrypted and only clients whose public key is\n"
+    "in DIR/keys/allowed (`matscan keys allow`) get an answer; others get nothing\n"
+    "and are counted (zap_refused). The list is re-read when it changes. Without\n"
+    "that key only loopback and ipc:// are bound.\n\n"
     "  --data DIR         the data directory (created if missing)\n"
     "  --bind ENDPOINT    tcp://HOST:PORT, port 0 = ephemeral [tcp://127.0.0.1:0];\n"
-    "                     loopback or ipc:// only (CURVE keys are not supported yet)\n"
+    "                     loopback or ipc:// only unless CURVE keys are configured\n"
+    "  --curve            require CURVE: fail when DIR/keys/coordinator.key is missing\n"
     "  --heartbeat-ms N   heartbeat interval [1000]\n"
     "  --liveness N       heartbeats a worker may miss before it is dead [3]\n"
     "  --lease-ms N       a task's lease, renewed by PROGRESS: the per-task time limit [30000]\n"
     "  --max-attempts N   attempts before a task is DEAD [3]\n"
     "  --backoff-ms N     wait before attempt 2, doubled per attempt [1000]\n\n"
     "example:\n"
-    "  matscan-coordinator --data /var/lib/matscan --bind tcp://127.0.0.1:5600\n\n"
+    "  matscan-coordinator --data /var/lib/matscan --bind tcp://127.0.0.1:5600\n"
+    "  matscan keys generate --data /var/lib/matscan\n"
+    "  matscan-coordinator --data /var/lib/matscan --bind tcp://0.0.0.0:5600 --curve\n\n"
     "exit status: 0 stopped by a signal, 1 failure, 2 bad usage\n";
 
 int Run(const std::vector<std::string>& argv) {
@@ -41,6 +48,7 @@ int Run(const std::vector<std::string>& argv) {
   coordinator::CoordinatorOptions options;
   options.data_dir = args.Require("--data");
   options.bind = args.Value("--bind", options.bind);
+  options.curve = args.Flag("--curve");
   options.heartbeat_ms = static_cast<int>(args.Int("--heartbeat-ms", options.heartbeat_ms));
   options.liveness = static_cast<int>(args.Int("--liveness", options.liveness));
   options.lease_ms = static_cast<int>(args.Int("--lease-ms", options.lease_ms));
@@ -53,6 +61,7 @@ int Run(const std::vector<std::string>& argv) {
   std::signal(SIGTERM, OnSignal);
   std::signal(SIGPIPE, SIG_IGN);
   coordinator::Coordinator server(options);
+  if (server.curve()) std::fprintf(stderr, "matscan-coordinator: CURVE on (ZAP domain matscan)\n");
   std::printf("coordinator %s\n", server.endpoint().c_str());
   std::fflush(stdout);
   server.Run(g_stop);

@@ -93,7 +93,7 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
     files.push_back(std::move(f));
   }
   report.files = files.size();
-  ClientConnection c(options.endpoint, options.reply_timeout, options.give_up_after);
+  ClientConnection c(options.endpoint, options.reply_timeout, options.give_up_after, options.curve);
   for (const File& f : files) UploadFile(c, f, options, &report);
 
   Envelope submit;

@@ -13,6 +13,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "coordinator/curve.h"
+
 namespace matscan::jobs {
 
 class UploadError : public std::runtime_error {
@@ -27,6 +29,7 @@ struct UploadOptions {
   size_t chunk_bytes = 1 << 20;   // 1 .. kMaxChunkBytes
   std::chrono::milliseconds reply_timeout{5000};
   std::chrono::milliseconds give_up_after{120000};
+  CurveKeys curve;  // empty: plaintext (a loopback coordinator without keys)
   std::string Check() const;
 };
 

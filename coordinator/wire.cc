@@ -61,10 +61,12 @@ bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope*
   return true;
 }
 
-zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint) {
+zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint,
+                            const CurveKeys& curve) {
   zmq::socket_t socket(context, zmq::socket_type::dealer);
   socket.set(zmq::sockopt::linger, 0);
   socket.set(zmq::sockopt::maxmsgsize, kMaxFrameBytes);
+  ApplyClient(socket, curve);
   socket.connect(endpoint);
   return socket;
 }

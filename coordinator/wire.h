@@ -10,6 +10,7 @@
 #include <vector>
 #include <zmq.hpp>
 
+#include "coordinator/curve.h"
 #include "jobs.pb.h"
 
 namespace matscan::jobs {
@@ -42,7 +43,9 @@ bool Send(zmq::socket_t& socket, const Envelope& envelope, bool dontwait = false
 bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope* out,
              Refusal* refusal);
 
-// A DEALER set up the protocol's way: linger 0, MAXMSGSIZE, connected.
-zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint);
+// A DEALER set up the protocol's way: linger 0, MAXMSGSIZE, CURVE with
+// `curve` (when enabled), connected.
+zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint,
+                            const CurveKeys& curve = {});
 
 }  // namespace matscan::jobs

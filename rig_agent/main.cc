@@ -7,6 +7,7 @@
 
 #include "coordinator/upload_client.h"
 #include "ops/cli/args.h"
+#include "ops/cli/key_flags.h"
 #include "proto/message_io.h"
 #include "rig_agent/capture_session.h"
 
@@ -17,7 +18,8 @@ void OnSignal(int) { g_stop.store(true); }
 
 const char kHelp[] =
     "usage: matscan-rig-agent --rig HOST:PORT --camera ENDPOINT --plan F --object NAME\n"
-    "                         (--out DIR | --coordinator ENDPOINT [--batch NAME] [--priority N])\n"
+    "                         (--out DIR | --coordinator ENDPOINT [--batch NAME] [--priority N]\n"
+    "                          [--server-key F.pub --key F.key])\n"
     "                         [--calibration F] [--spool DIR] [--restart] [--watchdog-ms N] [--json]\n\n"
     "Captures one object on a turntable rig: drives the controller over Modbus TCP\n"
     "(ARCHITECTURE.md, the rig controller contract) and triggers the camera endpoint\n"
@@ -42,6 +44,7 @@ const char kHelp[] =
     "  --batch NAME         the batch it joins [default]\n"
     "  --priority N         its priority (higher runs first) [0]\n"
     "  --upload-timeout-ms N  give the upload up after this long without success [120000]\n"
+    MATSCAN_KEY_FLAGS_HELP
     "  --spool DIR          the spool [./matscan-spool]\n"
     "  --restart            discard a spooled capture of this object and start again\n"
     "  --watchdog-ms N      the controller's watchdog during the capture [3000]\n"
@@ -68,6 +71,7 @@ int Run(const std::vector<std::string>& argv) {
   upload.batch = args.Value("--batch", upload.batch);
   upload.priority = static_cast<int>(args.Int("--priority", 0));
   upload.give_up_after = std::chrono::milliseconds(args.Int("--upload-timeout-ms", upload.give_up_after.count()));
+  upload.curve = cli::ClientKeyFlags(args);
   const std::string spool_root = args.Value("--spool", "matscan-spool");
   const bool restart = args.Flag("--restart");
   SessionOptions session;

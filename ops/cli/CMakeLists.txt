@@ -5,7 +5,7 @@ target_include_directories(matscan_args PUBLIC ${PROJECT_SOURCE_DIR})
 
 add_library(matscan_cli STATIC database_path.cc json_string.cc reflectance_flags.cc cli_fit.cc cli_classify.cc cli_train.cc cli_demo.cc
   cli_dataset.cc cli_segment.cc cli_cluster.cc segmentation_flags.cc cli_render.cc cli_analyze.cc cli_evaluate.cc
-  cli_submit.cc cli_jobs.cc)
+  cli_submit.cc cli_jobs.cc cli_keys.cc)
 target_include_directories(matscan_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_cli PUBLIC matscan_args matscan_worker matscan_storage matscan_render matscan_upload_client)
 

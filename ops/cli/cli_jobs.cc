@@ -5,34 +5,39 @@
 
 #include "coordinator/client_connection.h"
 #include "ops/cli/cli.h"
+#include "ops/cli/key_flags.h"
 #include "proto/message_io.h"
 
 namespace matscan::cli {
 namespace {
 
 const char kStatusHelp[] =
-    "usage: matscan status --coordinator ENDPOINT [--object ID] [--json]\n\n"
+    "usage: matscan status --coordinator ENDPOINT [--object ID] [--server-key F.pub --key F.key]\n"
+    "                      [--json]\n\n"
     "Prints the coordinator's tasks by state, its workers and counters (peers\n"
     "dropped by reason, results accepted and stale, ...), and with --object that\n"
     "object's state and tasks (kind, state, attempt, last error).\n\n"
+    MATSCAN_KEY_FLAGS_HELP "\n"
     "example:\n"
     "  matscan status --coordinator tcp://127.0.0.1:5600 --object 3\n\n"
     "exit status: 0 answered, 1 no answer or no such object, 2 bad usage\n";
 
 const char kCancelHelp[] =
-    "usage: matscan cancel --coordinator ENDPOINT --object ID\n\n"
+    "usage: matscan cancel --coordinator ENDPOINT --object ID [--server-key F.pub --key F.key]\n\n"
     "Cancels an object: its tasks that are not DONE stop being run (a running one's\n"
     "result is ignored). `matscan retry` runs them again.\n\n"
+    MATSCAN_KEY_FLAGS_HELP "\n"
     "exit status: 0 done, 1 no answer or no such object, 2 bad usage\n";
 
 const char kRetryHelp[] =
-    "usage: matscan retry --coordinator ENDPOINT --object ID\n\n"
+    "usage: matscan retry --coordinator ENDPOINT --object ID [--server-key F.pub --key F.key]\n\n"
     "Puts an object's DEAD and CANCELLED tasks back to PENDING with fresh attempts.\n\n"
+    MATSCAN_KEY_FLAGS_HELP "\n"
     "exit status: 0 done, 1 no answer or no such object, 2 bad usage\n";
 
-Envelope Ask(const std::string& endpoint, const Envelope& request) {
+Envelope Ask(const std::string& endpoint, const jobs::CurveKeys& keys, const Envelope& request) {
   try {
-    jobs::ClientConnection c(endpoint, std::chrono::seconds(5), std::chrono::seconds(15));
+    jobs::ClientConnection c(endpoint, std::chrono::seconds(5), std::chrono::seconds(15), keys);
     Envelope reply = c.Call(request);
     if (reply.has_error()) {
       throw Failure(Error::Code_Name(reply.error().code()) + ": " + reply.error().message());
@@ -54,6 +59,7 @@ int CancelOrRetry(const std::vector<std::string>& argv, bool cancel) {
   Args args(argv);
   const std::string endpoint = args.Require("--coordinator");
   const uint64_t object = ObjectFlag(args, true);
+  const jobs::CurveKeys keys = ClientKeyFlags(args);
   args.Finish();
   Envelope e;
   if (cancel) {
@@ -61,7 +67,7 @@ int CancelOrRetry(const std::vector<std::string>& argv, bool cancel) {
   } else {
     e.mutable_retry()->set_object_id(object);
   }
-  const Envelope r = Ask(endpoint, e);
+  const Envelope r = Ask(endpoint, keys, e);
   std::printf("object %llu: %u tasks %s\n", static_cast<unsigned long long>(object),
               r.done().tasks_changed(), cancel ? "cancelled" : "back to PENDING");
   return 0;
@@ -74,11 +80,12 @@ int RunStatus(const std::vector<std::string>& argv) {
   Args args(argv);
   const std::string endpoint = args.Require("--coordinator");
   const uint64_t object = ObjectFlag(args, false);
+  const jobs::CurveKeys keys = ClientKeyFlags(args);
   const bool json = args.Flag("--json");
   args.Finish();
   Envelope e;
   e.mutable_status()->set_object_id(object);
-  const Envelope r = Ask(endpoint, e);
+  const Envelope r = Ask(endpoint, keys, e);
   const StatusReply& s = r.status_reply();
   if (json) {
     std::printf("%s\n", ToJson(s, false).c_str());

@@ -4,13 +4,14 @@
 
 #include "coordinator/upload_client.h"
 #include "ops/cli/cli.h"
+#include "ops/cli/key_flags.h"
 
 namespace matscan::cli {
 namespace {
 
 const char kHelp[] =
     "usage: matscan submit --coordinator ENDPOINT [--batch NAME] [--priority N]\n"
-    "                      [--timeout-ms N] [--json] DIR...\n\n"
+    "                      [--timeout-ms N] [--server-key F.pub --key F.key] [--json] DIR...\n\n"
     "Uploads capture directories (capture.txtpb and its PNG frames, as written by\n"
     "matscan-rig-agent) to a coordinator as one batch, one object per directory\n"
     "(proto/PROTOCOL.md, section 8): each file by its SHA-256 in 1 MiB chunks,\n"
@@ -23,6 +24,7 @@ const char kHelp[] =
     "  --batch NAME       the batch [default]\n"
     "  --priority N       higher runs first (a rush object) [0]\n"
     "  --timeout-ms N     give up on a directory after this long without success [120000]\n"
+    MATSCAN_KEY_FLAGS_HELP
     "  --json             one JSON line per directory\n\n"
     "example:\n"
     "  matscan submit --coordinator tcp://127.0.0.1:5600 --batch evening scans/shoe-*\n\n"
@@ -40,6 +42,7 @@ int RunSubmit(const std::vector<std::string>& argv) {
   options.priority = static_cast<int>(args.Int("--priority", 0));
   options.give_up_after =
       std::chrono::milliseconds(args.Int("--timeout-ms", options.give_up_after.count()));
+  options.curve = ClientKeyFlags(args);
   const bool json = args.Flag("--json");
   const std::vector<std::string> dirs = args.Positionals();
   args.Finish();

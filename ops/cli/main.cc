@@ -29,6 +29,7 @@ const std::vector<Command>& Commands() {
       {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
       {"cancel", "cancel an object's tasks on a coordinator", RunCancel},
       {"retry", "run an object's DEAD and cancelled tasks again", RunRetry},
+      {"keys", "CURVE keys: generate, allow, revoke and list clients of a coordinator", RunKeys},
   };
   return commands;
 }

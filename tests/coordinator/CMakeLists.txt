@@ -30,3 +30,11 @@ target_compile_definitions(matscan_worker_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>")
 add_dependencies(matscan_worker_test matscan-coordinator matscan-worker)
+
+# CURVE, the ZAP allow-list and `matscan keys` (coordinator, worker, CLI).
+matscan_add_test(matscan_curve_test SOURCES curve_test.cc LIBS matscan_wire matscan_upload_client LABELS integration)
+target_compile_definitions(matscan_curve_test PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_curve_test matscan-coordinator matscan-worker matscan)

@@ -94,7 +94,9 @@ class CoordinatorProcess {
 // A DEALER connected to the coordinator.
 class Peer {
  public:
-  explicit Peer(const std::string& endpoint) : socket_(jobs::ConnectDealer(context_, endpoint)) {}
+  // With `curve` enabled, a CURVE client (coordinator/curve.h).
+  explicit Peer(const std::string& endpoint, const jobs::CurveKeys& curve = {})
+      : socket_(jobs::ConnectDealer(context_, endpoint, curve)) {}
 
   void Send(const Envelope& e) { jobs::Send(socket_, e); }
   void SendRaw(const std::vector<std::string>& frames) {

@@ -5,6 +5,7 @@
 #include <cstdlib>
 
 #include "ops/cli/args.h"
+#include "ops/cli/key_flags.h"
 #include "worker/service/worker_service.h"
 
 namespace {
@@ -15,7 +16,8 @@ void OnSignal(int) { g_stop.store(true); }
 const char kHelp[] =
     "usage: matscan-worker --coordinator ENDPOINT [--slots N] [--prefetch N] [--cache-mb M] "
     "[--cache-dir DIR]\n"
-    "                      [--id NAME] [--heartbeat-ms N] [--liveness N] [--time-limit-s N]\n\n"
+    "                      [--id NAME] [--heartbeat-ms N] [--liveness N] [--time-limit-s N]\n"
+    "                      [--server-key F.pub --key F.key]\n\n"
     "Runs tasks for a matscan-coordinator (proto/PROTOCOL.md): up to --slots at once,\n"
     "one thread each. Stateless: inputs are fetched by SHA-256 over the same\n"
     "connection into a size-bounded local cache, outputs stored back the same way.\n"
@@ -30,9 +32,11 @@ const char kHelp[] =
     "  --cache-dir DIR    the blob cache [/tmp/matscan-worker-PID]\n"
     "  --id NAME          the worker's name [host:pid]\n"
     "  --heartbeat-ms N   [1000]   --liveness N [3]\n"
-    "  --time-limit-s N   a task's time limit: past it its lease is not renewed [3600]\n\n"
+    "  --time-limit-s N   a task's time limit: past it its lease is not renewed [3600]\n"
+    MATSCAN_KEY_FLAGS_HELP "\n"
     "example:\n"
-    "  matscan-worker --coordinator tcp://10.0.0.5:5600 --slots 2 --cache-mb 4096\n\n"
+    "  matscan-worker --coordinator tcp://10.0.0.5:5600 --slots 2 --cache-mb 4096 \\\n"
+    "      --server-key coordinator.pub --key worker-1.key\n\n"
     "exit status: 0 stopped by a signal, 1 failure, 2 bad usage\n";
 
 int Run(const std::vector<std::string>& argv) {
@@ -41,6 +45,7 @@ int Run(const std::vector<std::string>& argv) {
   cli::Args args(argv);
   service::WorkerOptions o;
   o.endpoint = args.Require("--coordinator");
+  o.curve = cli::ClientKeyFlags(args);
   o.slots = static_cast<int>(args.Int("--slots", o.slots));
   o.prefetch = static_cast<int>(args.Int("--prefetch", o.prefetch));
   o.cache_bytes = static_cast<uint64_t>(args.Int("--cache-mb", 1024)) << 20;

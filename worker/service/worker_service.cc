@@ -107,8 +107,9 @@ class BlobCache {
 
 class Access final : public tasks::BlobAccess {
  public:
-  Access(BlobCache& cache, const std::string& endpoint, std::atomic<uint64_t>* fetched)
-      : cache_(cache), endpoint_(endpoint), fetched_(fetched) {}
+  Access(BlobCache& cache, const std::string& endpoint, const jobs::CurveKeys& curve,
+         std::atomic<uint64_t>* fetched)
+      : cache_(cache), endpoint_(endpoint), curve_(curve), fetched_(fetched) {}
   std::string Path(const std::string& sha) override { return cache_.Path(sha, Conn(), fetched_); }
   std::string Put(const std::string& bytes) override {
     const std::string sha = Sha256Hex(bytes);
@@ -124,11 +125,12 @@ class Access final : public tasks::BlobAccess {
   jobs::ClientConnection& Conn() {
     if (!conn_)
       conn_ = std::make_unique<jobs::ClientConnection>(endpoint_, std::chrono::seconds(5),
-                                                       std::chrono::seconds(60));
+                                                       std::chrono::seconds(60), curve_);
     return *conn_;
   }
   BlobCache& cache_;
   std::string endpoint_;
+  jobs::CurveKeys curve_;
   std::unique_ptr<jobs::ClientConnection> conn_;
   std::atomic<uint64_t>* fetched_;
 };
@@ -225,7 +227,7 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
   // assigned tasks in order (what is beyond the slots waits: the prefetch).
   for (int t = 0; t < options.slots; ++t) {
     std::thread([shared, t] {
-      Access access(shared->cache, shared->options.endpoint, &shared->fetched);
+      Access access(shared->cache, shared->options.endpoint, shared->options.curve, &shared->fetched);
       for (uint64_t n = 0;; ++n) {
         Work w;
         {
@@ -254,7 +256,7 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
   }
 
   while (!stop.load()) {
-    zmq::socket_t socket = jobs::ConnectDealer(context, options.endpoint);
+    zmq::socket_t socket = jobs::ConnectDealer(context, options.endpoint, options.curve);
     ++stats.sessions;
     Clock::time_point last_recv = Clock::now(), last_send = Clock::now();
     {

@@ -11,10 +11,13 @@
 #include <cstdint>
 #include <string>
 
+#include "coordinator/curve.h"
+
 namespace matscan::service {
 
 struct WorkerOptions {
   std::string endpoint;   // the coordinator
+  jobs::CurveKeys curve;  // its CURVE keys; empty = plaintext
   std::string worker_id;  // [host:pid]
   int slots = 1;          // tasks run at once (threads), 1..1024
   // Tasks held beyond the running ones, queued here: READY announces
