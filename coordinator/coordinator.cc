@@ -745,16 +745,7 @@ struct Coordinator::Impl {
     try {
       for (int i = 0; i < options.max_messages_per_turn; ++i) {
         std::vector<zmq::message_t> frames;
-        zmq::message_t first;
-        if (!socket.recv(first, zmq::recv_flags::dontwait)) break;
-        bool more = first.more();
-        frames.push_back(std::move(first));
-        while (more) {
-          zmq::message_t m;
-          (void)socket.recv(m, zmq::recv_flags::none);
-          more = m.more();
-          frames.push_back(std::move(m));
-        }
+        if (!jobs::ReceiveFrames(socket, &frames)) break;
         Count("messages_received");
         const std::string peer = frames[0].to_string();
         if (zap && !FromAllowedKey(frames.back())) {

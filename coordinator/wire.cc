@@ -44,19 +44,28 @@ bool Send(zmq::socket_t& socket, const Envelope& envelope, bool dontwait) {
   return true;
 }
 
+bool ReceiveFrames(zmq::socket_t& socket, std::vector<zmq::message_t>* frames) {
+  frames->clear();
+  zmq::message_t first;
+  if (!socket.recv(first, zmq::recv_flags::dontwait)) return false;
+  bool more = first.more();
+  frames->push_back(std::move(first));
+  while (more) {  // the rest of a message arrives with its first frame
+    zmq::message_t m;
+    (void)socket.recv(m, zmq::recv_flags::none);
+    more = m.more();
+    frames->push_back(std::move(m));
+  }
+  return true;
+}
+
 bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope* out,
              Refusal* refusal) {
   zmq::pollitem_t item{static_cast<void*>(socket), 0, ZMQ_POLLIN, 0};
   zmq::poll(&item, 1, timeout);
   if (!(item.revents & ZMQ_POLLIN)) return false;
   std::vector<zmq::message_t> frames;
-  for (;;) {
-    zmq::message_t m;
-    if (!socket.recv(m, zmq::recv_flags::none)) return false;
-    const bool more = m.more();
-    frames.push_back(std::move(m));
-    if (!more) break;
-  }
+  if (!ReceiveFrames(socket, &frames)) return false;
   *refusal = Decode(frames, 0, out);
   return true;
 }

@@ -38,6 +38,10 @@ Refusal Decode(const std::vector<zmq::message_t>& frames, size_t first, Envelope
 // zmq::error_t; false when it would block (high-water mark) with `dontwait`.
 bool Send(zmq::socket_t& socket, const Envelope& envelope, bool dontwait = false);
 
+// Every frame of the next message waiting on `socket`, without waiting for one;
+// false when none is waiting.
+bool ReceiveFrames(zmq::socket_t& socket, std::vector<zmq::message_t>* frames);
+
 // Receives one message on a DEALER within `timeout` (< 0 = forever); false on
 // timeout. Refusals are returned as such (the caller decides).
 bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope* out,

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "coordinator/curve.h"
+#include "coordinator/wire.h"
 
 namespace matscan::coordinator {
 namespace {
@@ -52,16 +53,7 @@ void ZapHandler::Refresh() {
 
 std::optional<bool> ZapHandler::AnswerOne() {
   std::vector<zmq::message_t> frames;
-  zmq::message_t first;
-  if (!socket_.recv(first, zmq::recv_flags::dontwait)) return std::nullopt;
-  bool more = first.more();
-  frames.push_back(std::move(first));
-  while (more) {
-    zmq::message_t m;
-    (void)socket_.recv(m, zmq::recv_flags::none);
-    more = m.more();
-    frames.push_back(std::move(m));
-  }
+  if (!jobs::ReceiveFrames(socket_, &frames)) return std::nullopt;
   // version, request id, domain, address, identity, mechanism, credentials...
   const auto text = [&](size_t i) { return i < frames.size() ? frames[i].to_string() : ""; };
   std::string key;
