@@ -64,8 +64,18 @@ ClientConnection::ClientConnection(std::string endpoint, std::chrono::millisecon
       context_(std::make_unique<zmq::context_t>(1)) {}
 
 ClientConnection::~ClientConnection() {
+  monitor_.reset();
   socket_.reset();
   context_.reset();
+}
+
+void ClientConnection::Open() {
+  const std::string monitor = "inproc://matscan-client-monitor-" + std::to_string(++sockets_);
+  monitor_.reset();
+  socket_ = std::make_unique<zmq::socket_t>(ConnectDealer(*context_, endpoint_, curve_, monitor));
+  monitor_ = std::make_unique<zmq::socket_t>(*context_, zmq::socket_type::pair);
+  monitor_->set(zmq::sockopt::linger, 0);
+  monitor_->connect(monitor);
 }
 
 Envelope ClientConnection::Call(Envelope request) {
@@ -73,9 +83,10 @@ Envelope ClientConnection::Call(Envelope request) {
   for (int attempt = 0;; ++attempt) {
     if (Clock::now() > deadline) {
       throw ClientError("coordinator " + endpoint_ + ": no reply within " +
-                        std::to_string(give_up_after_.count()) + " ms");
+                        std::to_string(give_up_after_.count()) + " ms" +
+                        (curve_.enabled() ? " (is --server-key its public key?)" : ""));
     }
-    if (!socket_) socket_ = std::make_unique<zmq::socket_t>(ConnectDealer(*context_, endpoint_, curve_));
+    if (!socket_) Open();
     const uint64_t id = next_id_++;
     SetRequestId(request, id);
     Send(*socket_, request);
@@ -89,6 +100,9 @@ Envelope ClientConnection::Call(Envelope request) {
       if (reply.has_disconnect()) break;  // our session is over: a new socket
       if (RequestIdOf(reply) == id) return reply;
     }
+    // A refused handshake is retried by libzmq forever: say why instead.
+    if (const std::string why = HandshakeFailure(*monitor_, curve_); !why.empty())
+      throw ClientError("coordinator " + endpoint_ + ": " + why);
     socket_.reset();
     ++reconnects_;
     std::this_thread::sleep_for(

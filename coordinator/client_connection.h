@@ -40,7 +40,8 @@ class ClientConnection {
 
   // Sends `request` (its request id set here) until the reply with that id
   // arrives. An ERROR reply is returned as such. Throws ClientError when no
-  // reply came within give_up_after.
+  // reply came within give_up_after, or at once when a reply is late and the
+  // handshake failed (our CURVE key refused, CURVE on one side only).
   Envelope Call(Envelope request);
 
   struct BlobUpload {
@@ -68,8 +69,12 @@ class ClientConnection {
   CurveKeys curve_;
   std::unique_ptr<zmq::context_t> context_;
   std::unique_ptr<zmq::socket_t> socket_;
+  std::unique_ptr<zmq::socket_t> monitor_;  // socket_'s failed handshakes
   uint64_t next_id_ = 1;
   int reconnects_ = 0;
+  int sockets_ = 0;
+
+  void Open();
 };
 
 // The request id of a client request or reply (0 for other messages).

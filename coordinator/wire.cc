@@ -71,13 +71,38 @@ bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope*
 }
 
 zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint,
-                            const CurveKeys& curve) {
+                            const CurveKeys& curve, const std::string& monitor) {
   zmq::socket_t socket(context, zmq::socket_type::dealer);
   socket.set(zmq::sockopt::linger, 0);
   socket.set(zmq::sockopt::maxmsgsize, kMaxFrameBytes);
   ApplyClient(socket, curve);
+  if (!monitor.empty() && zmq_socket_monitor(socket.handle(), monitor.c_str(),
+                                             ZMQ_EVENT_HANDSHAKE_FAILED_AUTH |
+                                                 ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) != 0) {
+    throw zmq::error_t();
+  }
   socket.connect(endpoint);
   return socket;
+}
+
+std::string HandshakeFailure(zmq::socket_t& monitor, const CurveKeys& curve) {
+  std::vector<zmq::message_t> frames;
+  while (ReceiveFrames(monitor, &frames)) {
+    // An event: [uint16 event, uint32 value] and the endpoint.
+    if (frames.empty() || frames[0].size() < 6) continue;
+    uint16_t event = 0;
+    std::memcpy(&event, frames[0].data(), sizeof event);
+    if (event == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
+      return "the coordinator refused this client's CURVE key " + curve.public_key +
+             " (not on its allow-list: matscan keys allow)";
+    }
+    if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) {
+      return curve.enabled() ? "the CURVE handshake failed (a coordinator without keys, or "
+                               "--server-key is not its public key)"
+                             : "the coordinator requires CURVE (give --server-key and --key)";
+    }
+  }
+  return "";
 }
 
 }  // namespace matscan::jobs

@@ -105,6 +105,19 @@ class Curve : public ::testing::Test {
     EXPECT_FALSE(stranger.Receive(milliseconds(500)).has_value()) << "a refused key got an answer";
   }
 
+  // The ClientError of a STATUS call with `keys` (the reply timeout is short,
+  // the deadline a hang guard).
+  std::string CallError(const jobs::CurveKeys& keys) {
+    jobs::ClientConnection c(coordinator_->endpoint(), milliseconds(500), std::chrono::seconds(20),
+                             keys);
+    try {
+      c.Call(StatusRequestMessage(0));
+    } catch (const jobs::ClientError& e) {
+      return e.what();
+    }
+    return "answered";
+  }
+
   TempDir dir_;
   std::string server_public_;
   jobs::CurveKeys client_;
@@ -172,8 +185,11 @@ TEST_F(Curve, UnknownKeyGetsNothingAndIsCounted) {
   stranger.public_key = pair.public_key;
   stranger.secret_key = pair.secret_key;
   ExpectRefused(stranger);
-  // A worker with an unknown key never becomes a worker.
   EXPECT_EQ(Status().workers(), 0u);
+  // The client library tells its user why instead of retrying until its deadline.
+  const std::string why = CallError(stranger);
+  EXPECT_NE(why.find("refused this client's CURVE key " + stranger.public_key), std::string::npos)
+      << why;
 }
 
 // §10.2 A plaintext client of a CURVE coordinator gets nothing.
@@ -185,6 +201,8 @@ TEST_F(Curve, PlaintextClientGetsNothing) {
   EXPECT_FALSE(plain.Receive(milliseconds(1000)).has_value());
   // Only our own STATUS requests reached the coordinator.
   EXPECT_EQ(CounterOf("messages_received"), before + 1);
+  const std::string why = CallError({});
+  EXPECT_NE(why.find("requires CURVE"), std::string::npos) << why;
 }
 
 // §10.3 Revoke and allow take effect without a restart, for new handshakes
