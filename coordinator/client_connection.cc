@@ -64,18 +64,8 @@ ClientConnection::ClientConnection(std::string endpoint, std::chrono::millisecon
       context_(std::make_unique<zmq::context_t>(1)) {}
 
 ClientConnection::~ClientConnection() {
-  monitor_.reset();
-  socket_.reset();
+  dealer_.reset();
   context_.reset();
-}
-
-void ClientConnection::Open() {
-  const std::string monitor = "inproc://matscan-client-monitor-" + std::to_string(++sockets_);
-  monitor_.reset();
-  socket_ = std::make_unique<zmq::socket_t>(ConnectDealer(*context_, endpoint_, curve_, monitor));
-  monitor_ = std::make_unique<zmq::socket_t>(*context_, zmq::socket_type::pair);
-  monitor_->set(zmq::sockopt::linger, 0);
-  monitor_->connect(monitor);
 }
 
 Envelope ClientConnection::Call(Envelope request) {
@@ -86,24 +76,25 @@ Envelope ClientConnection::Call(Envelope request) {
                         std::to_string(give_up_after_.count()) + " ms" +
                         (curve_.enabled() ? " (is --server-key its public key?)" : ""));
     }
-    if (!socket_) Open();
+    if (!dealer_) dealer_ = std::make_unique<MonitoredDealer>(*context_, endpoint_, curve_);
     const uint64_t id = next_id_++;
     SetRequestId(request, id);
-    Send(*socket_, request);
+    Send(dealer_->socket, request);
     const auto until = std::min(deadline, Clock::now() + reply_timeout_);
     while (Clock::now() < until) {
       Envelope reply;
       Refusal refusal;
       const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now());
-      if (!Receive(*socket_, std::max(left, std::chrono::milliseconds(1)), &reply, &refusal)) break;
+      if (!Receive(dealer_->socket, std::max(left, std::chrono::milliseconds(1)), &reply, &refusal))
+        break;
       if (refusal != Refusal::kNone) continue;
       if (reply.has_disconnect()) break;  // our session is over: a new socket
       if (RequestIdOf(reply) == id) return reply;
     }
     // A refused handshake is retried by libzmq forever: say why instead.
-    if (const std::string why = HandshakeFailure(*monitor_, curve_); !why.empty())
+    if (const std::string why = dealer_->HandshakeFailure(); !why.empty())
       throw ClientError("coordinator " + endpoint_ + ": " + why);
-    socket_.reset();
+    dealer_.reset();
     ++reconnects_;
     std::this_thread::sleep_for(
         std::chrono::milliseconds(std::min(1000, 100 << std::min(attempt, 3))));

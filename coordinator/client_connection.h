@@ -23,6 +23,8 @@ class socket_t;
 
 namespace matscan::jobs {
 
+struct MonitoredDealer;  // coordinator/wire.h
+
 class ClientError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
@@ -68,13 +70,9 @@ class ClientConnection {
   std::chrono::milliseconds reply_timeout_, give_up_after_;
   CurveKeys curve_;
   std::unique_ptr<zmq::context_t> context_;
-  std::unique_ptr<zmq::socket_t> socket_;
-  std::unique_ptr<zmq::socket_t> monitor_;  // socket_'s failed handshakes
+  std::unique_ptr<MonitoredDealer> dealer_;
   uint64_t next_id_ = 1;
   int reconnects_ = 0;
-  int sockets_ = 0;
-
-  void Open();
 };
 
 // The request id of a client request or reply (0 for other messages).

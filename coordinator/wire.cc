@@ -1,5 +1,6 @@
 #include "coordinator/wire.h"
 
+#include <atomic>
 #include <cstring>
 
 namespace matscan::jobs {
@@ -85,7 +86,27 @@ zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint
   return socket;
 }
 
-std::string HandshakeFailure(zmq::socket_t& monitor, const CurveKeys& curve) {
+namespace {
+
+// Unique within the process (every context's inproc names are its own, but
+// one context may hold many dealers).
+std::string MonitorEndpoint() {
+  static std::atomic<uint64_t> next{0};
+  return "inproc://matscan-dealer-monitor-" + std::to_string(++next);
+}
+
+}  // namespace
+
+MonitoredDealer::MonitoredDealer(zmq::context_t& context, const std::string& endpoint,
+                                 const CurveKeys& keys)
+    : curve(keys), monitor(context, zmq::socket_type::pair) {
+  const std::string events = MonitorEndpoint();
+  socket = ConnectDealer(context, endpoint, curve, events);
+  monitor.set(zmq::sockopt::linger, 0);
+  monitor.connect(events);
+}
+
+std::string MonitoredDealer::HandshakeFailure() {
   std::vector<zmq::message_t> frames;
   while (ReceiveFrames(monitor, &frames)) {
     // An event: [uint16 event, uint32 value] and the endpoint.

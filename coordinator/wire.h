@@ -49,14 +49,21 @@ bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope*
 
 // A DEALER set up the protocol's way: linger 0, MAXMSGSIZE, CURVE with
 // `curve` (when enabled), connected. With `monitor` (an inproc:// endpoint)
-// its failed handshakes are reported there from before it connects (see
-// HandshakeFailure).
+// its failed handshakes are reported there from before it connects.
 zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint,
                             const CurveKeys& curve = {}, const std::string& monitor = "");
 
-// Why a handshake failed, from the events waiting on a PAIR connected to a
-// ConnectDealer `monitor`: "" when none did; else one line (our key refused
-// by the coordinator's allow-list, or CURVE on one side only).
-std::string HandshakeFailure(zmq::socket_t& monitor, const CurveKeys& curve);
+// A ConnectDealer DEALER and a PAIR receiving its failed handshakes: libzmq
+// retries a refused handshake for ever, and only these events say why.
+struct MonitoredDealer {
+  MonitoredDealer(zmq::context_t& context, const std::string& endpoint, const CurveKeys& curve);
+  // "" when no handshake failed since the last call; else one line (our key
+  // refused by the coordinator's allow-list, or CURVE on one side only).
+  std::string HandshakeFailure();
+
+  CurveKeys curve;
+  zmq::socket_t socket;
+  zmq::socket_t monitor;
+};
 
 }  // namespace matscan::jobs

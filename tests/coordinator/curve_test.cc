@@ -178,14 +178,29 @@ TEST_F(Curve, AllowedClientsAreAnsweredAndAWorkerRunsTasks) {
 
 // §10.2 A key not on the list gets nothing, and is counted.
 TEST_F(Curve, UnknownKeyGetsNothingAndIsCounted) {
+  const jobs::CurveKeys stranger = MakeClient("stranger");
   Start();
-  jobs::CurveKeys stranger;
-  const jobs::KeyPair pair = jobs::GenerateKeyPair();
-  stranger.server_public = server_public_;
-  stranger.public_key = pair.public_key;
-  stranger.secret_key = pair.secret_key;
   ExpectRefused(stranger);
+  // A worker with it never becomes a worker, and its log says why.
+  const std::string worker_log = dir_.path() + "/worker.log";
+  ChildIo io;
+  io.stdout_path = io.stderr_path = worker_log;
+  workers_.push_back(std::make_unique<Child>(
+      std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", coordinator_->endpoint(),
+                               "--heartbeat-ms", "100", "--liveness", "3", "--cache-dir",
+                               dir_.path() + "/cache", "--server-key", server_pub(), "--key",
+                               dir_.path() + "/stranger.key"},
+      io));
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  while (std::chrono::steady_clock::now() < deadline &&
+         ReadAll(worker_log).find("refused this client's CURVE key") == std::string::npos) {
+    std::this_thread::sleep_for(milliseconds(20));
+  }
+  EXPECT_NE(ReadAll(worker_log).find("refused this client's CURVE key " + stranger.public_key),
+            std::string::npos)
+      << ReadAll(worker_log);
   EXPECT_EQ(Status().workers(), 0u);
+  EXPECT_EQ(CounterOf("workers_ready"), 0u);
   // The client library tells its user why instead of retrying until its deadline.
   const std::string why = CallError(stranger);
   EXPECT_NE(why.find("refused this client's CURVE key " + stranger.public_key), std::string::npos)

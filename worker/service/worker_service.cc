@@ -218,16 +218,20 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
   const auto liveness = heartbeat * options.liveness;
   int backoff_ms = options.reconnect_min_ms;
 
+  // Never blocks: a DEALER whose handshake was refused (CURVE) has no pipe,
+  // and a blocking send would wait for ever. False ends the session.
   auto send = [&](zmq::socket_t& s, const Envelope& e, Clock::time_point* last_send) {
-    jobs::Send(s, e);
+    if (!jobs::Send(s, e, /*dontwait=*/true)) return false;
     *last_send = Clock::now();
+    return true;
   };
 
   // One thread per slot, each with its own connection for blobs; they take
   // assigned tasks in order (what is beyond the slots waits: the prefetch).
   for (int t = 0; t < options.slots; ++t) {
     std::thread([shared, t] {
-      Access access(shared->cache, shared->options.endpoint, shared->options.curve, &shared->fetched);
+      Access access(shared->cache, shared->options.endpoint, shared->options.curve,
+                    &shared->fetched);
       for (uint64_t n = 0;; ++n) {
         Work w;
         {
@@ -256,7 +260,8 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
   }
 
   while (!stop.load()) {
-    zmq::socket_t socket = jobs::ConnectDealer(context, options.endpoint, options.curve);
+    jobs::MonitoredDealer dealer(context, options.endpoint, options.curve);
+    zmq::socket_t& socket = dealer.socket;
     ++stats.sessions;
     Clock::time_point last_recv = Clock::now(), last_send = Clock::now();
     {
@@ -344,12 +349,10 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
           shared->finished.pop_front();
         }
       }
+      size_t results_sent = 0;
       for (Finished& f : unsent) {
         auto it = running.find(f.task);
-        if (it != running.end()) {
-          f.attempt = it->second.attempt;  // the latest attempt assigned for it
-          running.erase(it);
-        }
+        if (it != running.end()) f.attempt = it->second.attempt;  // the latest attempt assigned
         Envelope r;
         Result* result = r.mutable_result();
         result->set_task_id(f.task);
@@ -358,11 +361,17 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
         result->set_output(f.outcome.output);
         result->set_error(f.outcome.error);
         result->set_retryable(f.outcome.retryable);
-        send(socket, r, &last_send);
+        // Unsent, it stays running here: the next session's READY keeps its lease.
+        if (!send(socket, r, &last_send)) {
+          session = false;
+          break;
+        }
+        if (it != running.end()) running.erase(it);
+        ++results_sent;
         ++stats.tasks_run;
         if (!f.outcome.ok) ++stats.tasks_failed;
       }
-      unsent.clear();
+      unsent.erase(unsent.begin(), unsent.begin() + static_cast<std::ptrdiff_t>(results_sent));
       const auto now = Clock::now();
       for (auto& [task, run] : running) {
         const auto renew_every = std::chrono::milliseconds(std::max<uint32_t>(run.lease_ms / 3, 1));
@@ -371,16 +380,20 @@ WorkerStats RunWorker(const WorkerOptions& given, const std::atomic<bool>& stop)
           Envelope p;
           p.mutable_progress()->set_task_id(task);
           p.mutable_progress()->set_attempt(run.attempt);
-          send(socket, p, &last_send);
+          if (!send(socket, p, &last_send)) session = false;
           run.last_renewal = now;
         }
       }
       if (now - last_send >= heartbeat) {
         Envelope h;
         h.mutable_heartbeat();
-        send(socket, h, &last_send);
+        if (!send(socket, h, &last_send)) session = false;
       }
-      if (session && now - last_recv > liveness) {
+      if (const std::string why = dealer.HandshakeFailure(); !why.empty()) {
+        std::fprintf(stderr, "matscan-worker: %s: %s; reconnecting\n", options.endpoint.c_str(),
+                     why.c_str());
+        session = false;
+      } else if (session && now - last_recv > liveness) {
         std::fprintf(stderr, "matscan-worker: no message from %s for %lld ms; reconnecting\n",
                      options.endpoint.c_str(), static_cast<long long>(liveness.count()));
         session = false;
