@@ -32,7 +32,8 @@ target_compile_definitions(matscan_worker_test PRIVATE
 add_dependencies(matscan_worker_test matscan-coordinator matscan-worker)
 
 # CURVE, the ZAP allow-list and `matscan keys` (coordinator, worker, CLI).
-matscan_add_test(matscan_curve_test SOURCES curve_test.cc LIBS matscan_wire matscan_upload_client LABELS integration)
+matscan_add_test(matscan_curve_test SOURCES curve_test.cc LIBS matscan_wire matscan_upload_client matscan_storage
+  LABELS integration)
 target_compile_definitions(matscan_curve_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "storage/checksum.h"
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 
@@ -174,6 +175,34 @@ TEST_F(Curve, AllowedClientsAreAnsweredAndAWorkerRunsTasks) {
   ::unsetenv("MATSCAN_KEY");
   EXPECT_EQ(with_env, 0) << Log();
   EXPECT_NE(Log().find("zap_accepted"), std::string::npos) << Log();
+}
+
+// §10.1 Uploads and fetches (the rig agent's, a worker's blobs) over CURVE,
+// chunks of the full 1 MiB included.
+TEST_F(Curve, BlobsGoBothWaysEncrypted) {
+  Start();
+  std::string bytes(2 * jobs::kMaxChunkBytes + 12345, '\0');
+  for (size_t i = 0; i < bytes.size(); ++i) bytes[i] = static_cast<char>((i * 7919) >> 3);
+  const std::string sha = Sha256Hex(bytes);
+  jobs::ClientConnection c(coordinator_->endpoint(), std::chrono::seconds(5),
+                           std::chrono::seconds(30), client_);
+  const jobs::ClientConnection::BlobUpload up = c.UploadBlob(
+      sha, bytes.size(), [&](uint64_t o, uint64_t n) { return bytes.substr(o, n); },
+      jobs::kMaxChunkBytes, "blob");
+  EXPECT_EQ(up.sent, bytes.size());
+  std::string back;
+  uint64_t size = 0;
+  while (back.size() < bytes.size()) back += c.Fetch(sha, back.size(), jobs::kMaxChunkBytes, &size);
+  EXPECT_EQ(size, bytes.size());
+  EXPECT_TRUE(back == bytes);
+  EXPECT_EQ(c.reconnects(), 0);
+  // Every client command takes the flags, both or neither.
+  for (const char* command : {"submit", "status", "cancel", "retry"}) {
+    EXPECT_EQ(Cli({command, "--coordinator", coordinator_->endpoint(), "--object", "1", "--key",
+                   dir_.path() + "/client.key", "dir"}),
+              2)
+        << command;
+  }
 }
 
 // §10.2 A key not on the list gets nothing, and is counted.
