@@ -22,6 +22,11 @@ ZapHandler::ZapHandler(zmq::context_t& context, std::string allow_list_path)
   socket_.set(zmq::sockopt::linger, 0);
   socket_.bind("inproc://zeromq.zap.01");
   Refresh();
+  if (!seen_) {
+    std::fprintf(stderr,
+                 "matscan-coordinator: no %s yet: no client is allowed (matscan keys allow)\n",
+                 path_.c_str());
+  }
 }
 
 void ZapHandler::Refresh() {

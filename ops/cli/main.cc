@@ -49,7 +49,8 @@ void PrintUsage(FILE* out) {
                "  matscan train import --default\n"
                "  matscan fit --observations region.pb --json\n"
                "  matscan classify --observations region.pb\n"
-               "  matscan demo --db /tmp/demo.db\n\n"
+               "  matscan demo --db /tmp/demo.db\n"
+               "  matscan keys generate --data /var/lib/matscan\n\n"
                "exit status: 0 success, 2 bad usage, 1 failure\n");
 }
 
