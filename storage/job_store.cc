@@ -26,7 +26,9 @@ class Use {
 class SqliteJobStore final : public JobStore {
  public:
   explicit SqliteJobStore(const std::string& path)
-      : conn_(path), db_(conn_.get()), training_(internal::DatabaseOn(conn_)) {}
+      : conn_(path), db_(conn_.get()), training_(internal::DatabaseOn(conn_)) {
+    CountTasksWithTriggers();
+  }
 
   void Begin() override {
     if (conn_.InOpenTransaction()) throw StorageError("Begin: a transaction is already open");
@@ -383,7 +385,22 @@ class SqliteJobStore final : public JobStore {
   }
 
   std::vector<std::pair<std::string, int64_t>> CountTasksByState() override {
-    Use s(Prep("SELECT state, count(*) FROM tasks GROUP BY state ORDER BY state"));
+    bool valid = false;
+    {
+      Use v(Prep("SELECT count(*) FROM temp.task_counts_valid"));
+      valid = v->Step() && v->Int(0) > 0;
+    }
+    // Counted once, at the first STATUS rather than at open: a restart with
+    // many rows dispatches without waiting for the scan.
+    if (!valid) {
+      conn_.InTransaction([&] {
+        conn_.Exec(
+            "DELETE FROM temp.task_counts;"
+            "INSERT INTO temp.task_counts SELECT state, count(*) FROM main.tasks GROUP BY state;"
+            "INSERT INTO temp.task_counts_valid VALUES (1);");
+      });
+    }
+    Use s(Prep("SELECT state, n FROM temp.task_counts WHERE n > 0 ORDER BY state"));
     std::vector<std::pair<std::string, int64_t>> out;
     while (s->Step()) out.emplace_back(s->Text(0), s->Int(1));
     return out;
@@ -451,6 +468,36 @@ class SqliteJobStore final : public JobStore {
   }
 
  private:
+  // The tasks per state, kept by triggers of this connection on every change
+  // of tasks.state (so every transition, present or future, and every
+  // rollback is counted without a scan) and counted once here at open. TEMP:
+  // not part of the schema, no migration; the coordinator is the only writer.
+  void CountTasksWithTriggers() {
+    // In memory: the temp table and its statement journals stay off the disk.
+    conn_.Exec("PRAGMA temp_store = MEMORY");
+    conn_.InTransaction([&] {
+      conn_.Exec(
+          "CREATE TEMP TABLE task_counts (state TEXT PRIMARY KEY, n INTEGER NOT NULL);"
+          // A row once task_counts was counted from the table: until then it
+          // holds only the changes since the open. Transactional like the
+          // rest, so a rolled-back count is counted again.
+          "CREATE TEMP TABLE task_counts_valid (one INTEGER);"
+          "CREATE TEMP TRIGGER task_counts_insert AFTER INSERT ON main.tasks BEGIN "
+          "  INSERT INTO task_counts (state, n) VALUES (NEW.state, 1) "
+          "    ON CONFLICT(state) DO UPDATE SET n = n + 1; "
+          "END;"
+          "CREATE TEMP TRIGGER task_counts_update AFTER UPDATE OF state ON main.tasks "
+          "WHEN OLD.state IS NOT NEW.state BEGIN "
+          "  UPDATE task_counts SET n = n - 1 WHERE state = OLD.state; "
+          "  INSERT INTO task_counts (state, n) VALUES (NEW.state, 1) "
+          "    ON CONFLICT(state) DO UPDATE SET n = n + 1; "
+          "END;"
+          "CREATE TEMP TRIGGER task_counts_delete AFTER DELETE ON main.tasks BEGIN "
+          "  UPDATE task_counts SET n = n - 1 WHERE state = OLD.state; "
+          "END;");
+    });
+  }
+
   static constexpr const char* kTaskSelect =
       "SELECT id, coalesce(object_id, 0), kind, state, attempt, last_error, coalesce(output, x''), "
       "input FROM tasks";

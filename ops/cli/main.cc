@@ -29,6 +29,10 @@ const std::vector<Command>& Commands() {
       {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
       {"cancel", "cancel an object's tasks on a coordinator", RunCancel},
       {"retry", "run an object's DEAD and cancelled tasks again", RunRetry},
+      {"show", "an object's stored material map: regions, shares, stage times, files", RunShow},
+      {"export", "write an object's stored map, PLY, pictures or JSON as files", RunExport},
+      {"query", "run one read-only SQL statement against the database", RunQuery},
+      {"workers", "the workers a coordinator has seen, from its database", RunWorkers},
       {"keys", "CURVE keys: generate, allow, revoke and list clients of a coordinator", RunKeys},
   };
   return commands;
