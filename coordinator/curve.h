@@ -1,5 +1,5 @@
 #pragma once
-// CURVE security of the job system (proto/PROTOCOL.md §10): key files, the
+// CURVE security of the job system (proto/PROTOCOL.md §11): key files, the
 // coordinator's allow-list of client keys, and setting sockets up as a CURVE
 // client or server. Keys are ZeroMQ Z85 text (40 characters, zmq_curve_keypair).
 //

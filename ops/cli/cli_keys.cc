@@ -1,6 +1,6 @@
 // matscan keys generate | allow | revoke | list: CURVE key pairs and the
 // coordinator's allow-list of client keys (coordinator/curve.h,
-// proto/PROTOCOL.md §10).
+// proto/PROTOCOL.md §11).
 
 #include <sys/stat.h>
 
@@ -21,7 +21,7 @@ const char kHelp[] =
     "       matscan keys allow --data DIR (--key Z85 | --pub FILE.pub) --name NAME\n"
     "       matscan keys revoke --data DIR NAME|KEY\n"
     "       matscan keys list --data DIR [--json]\n\n"
-    "CURVE keys of the job system (proto/PROTOCOL.md section 10). Keys are ZeroMQ\n"
+    "CURVE keys of the job system (proto/PROTOCOL.md section 11). Keys are ZeroMQ\n"
     "Z85 text, 40 characters; a key pair is PATH.key (the secret key, mode 0600)\n"
     "and PATH.pub (the public key), one line each.\n\n"
     "  generate --out PATH   a new key pair for a worker, rig agent or operator;\n"

@@ -1,4 +1,4 @@
-// CURVE and the ZAP allow-list (proto/PROTOCOL.md §10) against the real
+// CURVE and the ZAP allow-list (proto/PROTOCOL.md §11) against the real
 // matscan-coordinator, matscan-worker and `matscan keys`, on ephemeral
 // loopback ports. "Gets nothing" is observed over a bounded window after the
 // coordinator has counted the refused handshake, never by a sleep.
@@ -127,7 +127,7 @@ class Curve : public ::testing::Test {
   uint64_t next_id_ = 1;
 };
 
-// §10.1 An allowed client is answered; a worker with an allowed key runs tasks.
+// §11.1 An allowed client is answered; a worker with an allowed key runs tasks.
 TEST_F(Curve, AllowedClientsAreAnsweredAndAWorkerRunsTasks) {
   const jobs::CurveKeys worker = MakeClient("worker");
   ASSERT_EQ(Cli({"keys", "allow", "--data", data(), "--key", worker.public_key, "--name", "w1"}), 0)
@@ -177,7 +177,7 @@ TEST_F(Curve, AllowedClientsAreAnsweredAndAWorkerRunsTasks) {
   EXPECT_NE(Log().find("zap_accepted"), std::string::npos) << Log();
 }
 
-// §10.1 Uploads and fetches (the rig agent's, a worker's blobs) over CURVE,
+// §11.1 Uploads and fetches (the rig agent's, a worker's blobs) over CURVE,
 // chunks of the full 1 MiB included.
 TEST_F(Curve, BlobsGoBothWaysEncrypted) {
   Start();
@@ -205,7 +205,7 @@ TEST_F(Curve, BlobsGoBothWaysEncrypted) {
   }
 }
 
-// §10.2 A key not on the list gets nothing, and is counted.
+// §11.2 A key not on the list gets nothing, and is counted.
 TEST_F(Curve, UnknownKeyGetsNothingAndIsCounted) {
   const jobs::CurveKeys stranger = MakeClient("stranger");
   Start();
@@ -236,7 +236,7 @@ TEST_F(Curve, UnknownKeyGetsNothingAndIsCounted) {
       << why;
 }
 
-// §10.2 A plaintext client of a CURVE coordinator gets nothing.
+// §11.2 A plaintext client of a CURVE coordinator gets nothing.
 TEST_F(Curve, PlaintextClientGetsNothing) {
   Start();
   const uint64_t before = CounterOf("messages_received");
@@ -249,7 +249,7 @@ TEST_F(Curve, PlaintextClientGetsNothing) {
   EXPECT_NE(why.find("requires CURVE"), std::string::npos) << why;
 }
 
-// §10.3 Revoke and allow take effect without a restart, for new handshakes
+// §11.3 Revoke and allow take effect without a restart, for new handshakes
 // and for a connection that is already up.
 TEST_F(Curve, RevokeAndAllowTakeEffectWithoutRestart) {
   const jobs::CurveKeys later = MakeClient("later");
