@@ -56,14 +56,15 @@ uint64_t RequestIdOf(const Envelope& e) {
 }
 
 ClientConnection::ClientConnection(std::string endpoint, std::chrono::milliseconds reply_timeout,
-                                   std::chrono::milliseconds give_up_after)
+                                   std::chrono::milliseconds give_up_after, CurveKeys curve)
     : endpoint_(std::move(endpoint)),
       reply_timeout_(reply_timeout),
       give_up_after_(give_up_after),
+      curve_(std::move(curve)),
       context_(std::make_unique<zmq::context_t>(1)) {}
 
 ClientConnection::~ClientConnection() {
-  socket_.reset();
+  dealer_.reset();
   context_.reset();
 }
 
@@ -72,23 +73,28 @@ Envelope ClientConnection::Call(Envelope request) {
   for (int attempt = 0;; ++attempt) {
     if (Clock::now() > deadline) {
       throw ClientError("coordinator " + endpoint_ + ": no reply within " +
-                        std::to_string(give_up_after_.count()) + " ms");
+                        std::to_string(give_up_after_.count()) + " ms" +
+                        (curve_.enabled() ? " (is --server-key its public key?)" : ""));
     }
-    if (!socket_) socket_ = std::make_unique<zmq::socket_t>(ConnectDealer(*context_, endpoint_));
+    if (!dealer_) dealer_ = std::make_unique<MonitoredDealer>(*context_, endpoint_, curve_);
     const uint64_t id = next_id_++;
     SetRequestId(request, id);
-    Send(*socket_, request);
+    Send(dealer_->socket, request);
     const auto until = std::min(deadline, Clock::now() + reply_timeout_);
     while (Clock::now() < until) {
       Envelope reply;
       Refusal refusal;
       const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now());
-      if (!Receive(*socket_, std::max(left, std::chrono::milliseconds(1)), &reply, &refusal)) break;
+      if (!Receive(dealer_->socket, std::max(left, std::chrono::milliseconds(1)), &reply, &refusal))
+        break;
       if (refusal != Refusal::kNone) continue;
       if (reply.has_disconnect()) break;  // our session is over: a new socket
       if (RequestIdOf(reply) == id) return reply;
     }
-    socket_.reset();
+    // A refused handshake is retried by libzmq forever: say why instead.
+    if (const std::string why = dealer_->HandshakeFailure(); !why.empty())
+      throw ClientError("coordinator " + endpoint_ + ": " + why);
+    dealer_.reset();
     ++reconnects_;
     std::this_thread::sleep_for(
         std::chrono::milliseconds(std::min(1000, 100 << std::min(attempt, 3))));

@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "coordinator/curve.h"
 #include "jobs.pb.h"
 
 namespace zmq {
@@ -22,6 +23,8 @@ class socket_t;
 
 namespace matscan::jobs {
 
+struct MonitoredDealer;  // coordinator/wire.h
+
 class ClientError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
@@ -29,16 +32,18 @@ class ClientError : public std::runtime_error {
 
 class ClientConnection {
  public:
-  // `give_up_after` bounds every Call (each gets the whole budget).
+  // `give_up_after` bounds every Call (each gets the whole budget). With
+  // `curve` enabled every socket is a CURVE client (coordinator/curve.h).
   ClientConnection(std::string endpoint, std::chrono::milliseconds reply_timeout,
-                   std::chrono::milliseconds give_up_after);
+                   std::chrono::milliseconds give_up_after, CurveKeys curve = {});
   ~ClientConnection();
   ClientConnection(const ClientConnection&) = delete;
   ClientConnection& operator=(const ClientConnection&) = delete;
 
   // Sends `request` (its request id set here) until the reply with that id
   // arrives. An ERROR reply is returned as such. Throws ClientError when no
-  // reply came within give_up_after.
+  // reply came within give_up_after, or at once when a reply is late and the
+  // handshake failed (our CURVE key refused, CURVE on one side only).
   Envelope Call(Envelope request);
 
   struct BlobUpload {
@@ -63,8 +68,9 @@ class ClientConnection {
  private:
   std::string endpoint_;
   std::chrono::milliseconds reply_timeout_, give_up_after_;
+  CurveKeys curve_;
   std::unique_ptr<zmq::context_t> context_;
-  std::unique_ptr<zmq::socket_t> socket_;
+  std::unique_ptr<MonitoredDealer> dealer_;
   uint64_t next_id_ = 1;
   int reconnects_ = 0;
 };

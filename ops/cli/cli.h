@@ -50,5 +50,6 @@ int RunShow(const std::vector<std::string>& args);
 int RunExport(const std::vector<std::string>& args);
 int RunQuery(const std::vector<std::string>& args);
 int RunWorkers(const std::vector<std::string>& args);
+int RunKeys(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

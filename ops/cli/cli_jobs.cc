@@ -6,38 +6,43 @@
 
 #include "coordinator/client_connection.h"
 #include "ops/cli/cli.h"
+#include "ops/cli/key_flags.h"
 #include "proto/message_io.h"
 
 namespace matscan::cli {
 namespace {
 
 const char kStatusHelp[] =
-    "usage: matscan status --coordinator ENDPOINT [--object ID] [--json] [--wait [--timeout-s N]]\n\n"
+    "usage: matscan status --coordinator ENDPOINT [--object ID] [--json] [--wait [--timeout-s N]]\n"
+    "                      [--server-key F.pub --key F.key]\n\n"
     "Prints the coordinator's tasks by state, its workers and counters (peers\n"
     "dropped by reason, results accepted and stale, ...), and with --object that\n"
     "object's state and tasks (kind, state, attempt, last error). With --wait it\n"
     "first waits until no task is PENDING or LEASED (every object submitted so far\n"
     "is DONE, FAILED or cancelled; with --object: that object is), printing the\n"
     "tasks by state every few seconds on stderr.\n\n"
+    MATSCAN_KEY_FLAGS_HELP "\n"
     "examples:\n"
     "  matscan status --coordinator tcp://127.0.0.1:5600 --object 3\n"
     "  matscan status --coordinator tcp://127.0.0.1:5600 --wait --timeout-s 3600\n\n"
     "exit status: 0 answered, 1 no answer, no such object or --wait timed out, 2 bad usage\n";
 
 const char kCancelHelp[] =
-    "usage: matscan cancel --coordinator ENDPOINT --object ID\n\n"
+    "usage: matscan cancel --coordinator ENDPOINT --object ID [--server-key F.pub --key F.key]\n\n"
     "Cancels an object: its tasks that are not DONE stop being run (a running one's\n"
     "result is ignored). `matscan retry` runs them again.\n\n"
+    MATSCAN_KEY_FLAGS_HELP "\n"
     "exit status: 0 done, 1 no answer or no such object, 2 bad usage\n";
 
 const char kRetryHelp[] =
-    "usage: matscan retry --coordinator ENDPOINT --object ID\n\n"
+    "usage: matscan retry --coordinator ENDPOINT --object ID [--server-key F.pub --key F.key]\n\n"
     "Puts an object's DEAD and CANCELLED tasks back to PENDING with fresh attempts.\n\n"
+    MATSCAN_KEY_FLAGS_HELP "\n"
     "exit status: 0 done, 1 no answer or no such object, 2 bad usage\n";
 
-Envelope Ask(const std::string& endpoint, const Envelope& request) {
+Envelope Ask(const std::string& endpoint, const jobs::CurveKeys& keys, const Envelope& request) {
   try {
-    jobs::ClientConnection c(endpoint, std::chrono::seconds(5), std::chrono::seconds(15));
+    jobs::ClientConnection c(endpoint, std::chrono::seconds(5), std::chrono::seconds(15), keys);
     Envelope reply = c.Call(request);
     if (reply.has_error()) {
       throw Failure(Error::Code_Name(reply.error().code()) + ": " + reply.error().message());
@@ -59,6 +64,7 @@ int CancelOrRetry(const std::vector<std::string>& argv, bool cancel) {
   Args args(argv);
   const std::string endpoint = args.Require("--coordinator");
   const uint64_t object = ObjectFlag(args, true);
+  const jobs::CurveKeys keys = ClientKeyFlags(args);
   args.Finish();
   Envelope e;
   if (cancel) {
@@ -66,7 +72,7 @@ int CancelOrRetry(const std::vector<std::string>& argv, bool cancel) {
   } else {
     e.mutable_retry()->set_object_id(object);
   }
-  const Envelope r = Ask(endpoint, e);
+  const Envelope r = Ask(endpoint, keys, e);
   std::printf("object %llu: %u tasks %s\n", static_cast<unsigned long long>(object),
               r.done().tasks_changed(), cancel ? "cancelled" : "back to PENDING");
   return 0;
@@ -79,6 +85,7 @@ int RunStatus(const std::vector<std::string>& argv) {
   Args args(argv);
   const std::string endpoint = args.Require("--coordinator");
   const uint64_t object = ObjectFlag(args, false);
+  const jobs::CurveKeys keys = ClientKeyFlags(args);
   const bool json = args.Flag("--json");
   const bool wait = args.Flag("--wait");
   const long long timeout_s = args.Int("--timeout-s", 86400);
@@ -86,10 +93,10 @@ int RunStatus(const std::vector<std::string>& argv) {
   if (timeout_s < 1) throw UsageError("--timeout-s must be >= 1");
   Envelope e;
   e.mutable_status()->set_object_id(object);
-  Envelope r = Ask(endpoint, e);
+  Envelope r = Ask(endpoint, keys, e);
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
   auto last_print = std::chrono::steady_clock::now();
-  for (; wait; r = Ask(endpoint, e)) {
+  for (; wait; r = Ask(endpoint, keys, e)) {
     const StatusReply& s = r.status_reply();
     uint64_t runnable = 0;
     std::string line;

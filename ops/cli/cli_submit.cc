@@ -4,13 +4,15 @@
 
 #include "coordinator/upload_client.h"
 #include "ops/cli/cli.h"
+#include "ops/cli/key_flags.h"
 
 namespace matscan::cli {
 namespace {
 
 const char kHelp[] =
     "usage: matscan submit --coordinator ENDPOINT [--batch NAME] [--priority N]\n"
-    "                      [--train MATERIAL [--family F]] [--timeout-ms N] [--json] DIR...\n\n"
+    "                      [--train MATERIAL [--family F]] [--timeout-ms N]\n"
+    "                      [--server-key F.pub --key F.key] [--json] DIR...\n\n"
     "Uploads capture directories (capture.txtpb and its PNG frames, as written by\n"
     "matscan-rig-agent) to a coordinator as one batch, one object per directory\n"
     "(proto/PROTOCOL.md, section 8): each file by its SHA-256 in 1 MiB chunks,\n"
@@ -28,6 +30,7 @@ const char kHelp[] =
     "                     being classified\n"
     "  --family F         the new material's family (with --train)\n"
     "  --timeout-ms N     give up on a directory after this long without success [120000]\n"
+    MATSCAN_KEY_FLAGS_HELP
     "  --json             one JSON line per directory\n\n"
     "examples:\n"
     "  matscan submit --coordinator tcp://127.0.0.1:5600 --batch evening scans/shoe-*\n"
@@ -48,6 +51,7 @@ int RunSubmit(const std::vector<std::string>& argv) {
   options.train_family = args.Value("--family", "");
   options.give_up_after =
       std::chrono::milliseconds(args.Int("--timeout-ms", options.give_up_after.count()));
+  options.curve = ClientKeyFlags(args);
   const bool json = args.Flag("--json");
   const std::vector<std::string> dirs = args.Positionals();
   args.Finish();

@@ -33,6 +33,7 @@ const std::vector<Command>& Commands() {
       {"export", "write an object's stored map, PLY, pictures or JSON as files", RunExport},
       {"query", "run one read-only SQL statement against the database", RunQuery},
       {"workers", "the workers a coordinator has seen, from its database", RunWorkers},
+      {"keys", "CURVE keys: generate, allow, revoke and list clients of a coordinator", RunKeys},
   };
   return commands;
 }
@@ -52,7 +53,8 @@ void PrintUsage(FILE* out) {
                "  matscan train import --default\n"
                "  matscan fit --observations region.pb --json\n"
                "  matscan classify --observations region.pb\n"
-               "  matscan demo --db /tmp/demo.db\n\n"
+               "  matscan demo --db /tmp/demo.db\n"
+               "  matscan keys generate --data /var/lib/matscan\n\n"
                "exit status: 0 success, 2 bad usage, 1 failure\n");
 }
 
