@@ -120,7 +120,9 @@ TEST(Pipeline, GeometryTaskOnAWorkerMatchesMatscanDataset) {
                io);
   Peer client(coordinator.endpoint());
   std::optional<StatusReply> status;
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  // The whole task graph on one worker, on a loaded 2-core machine: a hang
+  // guard, not a timing bound.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(600);
   uint64_t request = 1;
   while (std::chrono::steady_clock::now() < deadline) {
     Envelope e;

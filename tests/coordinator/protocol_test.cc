@@ -96,8 +96,9 @@ class Protocol : public ::testing::Test {
     coordinator_ = std::make_unique<CoordinatorProcess>(dir_.path() + "/data", extra);
   }
   void TearDown() override {
-    if (coordinator_)
+    if (coordinator_) {
       EXPECT_EQ(coordinator_->Terminate(), 0) << "the coordinator did not stop cleanly";
+    }
   }
   TempDir dir_;
   std::unique_ptr<CoordinatorProcess> coordinator_;
