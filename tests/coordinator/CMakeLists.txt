@@ -51,3 +51,7 @@ target_compile_definitions(matscan_curve_test PRIVATE
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
   MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_curve_test matscan-coordinator matscan-worker matscan)
+
+# The task graph's planning over a real JobStore and BlobStore.
+matscan_add_test(matscan_planner_test SOURCES planner_test.cc LIBS matscan_coordinator matscan_storage)
+target_compile_definitions(matscan_planner_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
