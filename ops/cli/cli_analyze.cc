@@ -285,38 +285,19 @@ int RunAnalyze(const std::vector<std::string>& argv) {
   seconds["writing"] = progress.Finish(out_dir);
   const double total = Since(t_all);
 
-  // Shares of the object's points by material.
   const size_t n = static_cast<size_t>(dataset.points_size() / 3);
-  std::map<uint32_t, size_t> share;
-  for (uint32_t m : analysis::PointMaterials(map)) ++share[m];
-  auto name_of = [&](uint32_t id) {
-    for (const MapMaterial& m : map.materials()) {
-      if (m.id() == id) return m.name();
-    }
-    return std::string("?");
-  };
+  std::vector<storage::RegionRow> rows;
+  for (const MapRegion& r : map.regions()) rows.push_back(storage::RegionRowOf(r));
   if (json) {
+    // The regions and shares as `matscan show --json` prints them.
     std::printf("{\"object\": %s, \"method\": %s, \"points\": %zu, \"image_segments\": %zu, "
-                "\"segments_before_hac\": %u, \"segments_after_hac\": %u, \"min_region_points\": %lld,\n \"regions\": [\n",
+                "\"segments_before_hac\": %u, \"segments_after_hac\": %u, \"min_region_points\": %lld,\n \"regions\": %s,\n"
+                " \"shares\": %s",
                 JsonString(map.object()).c_str(), JsonString(map.method()).c_str(), n, image_segments,
-                map.segments_before_hac(), map.segments_after_hac(), min_points);
-    for (int i = 0; i < map.regions_size(); ++i) {
-      const MapRegion& r = map.regions(i);
-      const Classification& c = r.classification();
-      std::printf("  {\"id\": %u, \"points\": %u, \"observations\": %llu, \"fitted\": %s, \"material\": %s, "
-                  "\"material_id\": %u, \"status\": %s, \"confidence\": %.3f, \"distance\": %.4f, \"fit_ms\": %.1f}%s\n",
-                  r.id(), r.points(), static_cast<unsigned long long>(r.observations()), r.fitted() ? "true" : "false",
-                  JsonString(c.material()).c_str(), r.material_id(), JsonString(c.status()).c_str(), c.confidence(),
-                  c.distance(), r.fit_ms(), i + 1 < map.regions_size() ? "," : "");
-    }
-    std::printf(" ],\n \"shares\": {");
+                map.segments_before_hac(), map.segments_after_hac(), min_points, RegionsJson(rows).c_str(),
+                SharesJson(rows).c_str());
     bool first = true;
-    for (const auto& [id, count] : share) {
-      std::printf("%s%s: %.4f", first ? "" : ", ", JsonString(name_of(id)).c_str(), static_cast<double>(count) / n);
-      first = false;
-    }
-    std::printf("},\n \"seconds\": {");
-    first = true;
+    std::printf(",\n \"seconds\": {");
     for (const auto& [stage, s] : seconds) {
       std::printf("%s%s: %.3f", first ? "" : ", ", JsonString(stage).c_str(), s);
       first = false;
@@ -326,8 +307,6 @@ int RunAnalyze(const std::vector<std::string>& argv) {
     std::printf("%s: %zu points, %zu image segments, %u point-cloud segments (%s), %u after HAC, %d regions\n\n",
                 map.object().c_str(), n, image_segments, map.segments_before_hac(), map.method().c_str(),
                 map.segments_after_hac(), map.regions_size());
-    std::vector<storage::RegionRow> rows;
-    for (const MapRegion& r : map.regions()) rows.push_back(storage::RegionRowOf(r));
     PrintRegionTable(rows);
     std::printf("\n");
     PrintMaterialShares(map.object(), rows);

@@ -34,8 +34,8 @@ add_dependencies(matscan_worker_test matscan-coordinator matscan-worker)
 # An object's analysis as a job (two workers) against `matscan analyze`, and a
 # training scan.
 matscan_add_test(matscan_analysis_job_test SOURCES analysis_job_test.cc
-  LIBS matscan_wire matscan_upload_client matscan_proto matscan_geometry matscan_image matscan_render matscan_scene
-       PkgConfig::MODBUS SQLite::SQLite3
+  LIBS matscan_wire matscan_upload_client matscan_proto matscan_storage matscan_geometry matscan_image matscan_render
+       matscan_scene PkgConfig::MODBUS SQLite::SQLite3
   LABELS slow)
 matscan_uses_rig_programs(matscan_analysis_job_test)
 target_compile_definitions(matscan_analysis_job_test PRIVATE

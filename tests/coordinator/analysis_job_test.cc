@@ -6,7 +6,6 @@
 // training scan, whose swatch becomes a sample of the training set.
 
 #include <gtest/gtest.h>
-#include <sqlite3.h>
 
 #include <filesystem>
 #include <map>
@@ -15,7 +14,9 @@
 #include "jobs.pb.h"
 #include "proto/message_io.h"
 #include "tests/child_process.h"
+#include "storage/blob_store.h"
 #include "tests/coordinator/coordinator_process.h"
+#include "tests/coordinator/database_query.h"
 #include "tests/rig_agent/scan_fixture.h"
 #include "worker/image/png.h"
 
@@ -24,35 +25,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Rows of a read-only query of the coordinator's database, every column as text.
-std::vector<std::vector<std::string>> Rows(const std::string& db, const std::string& sql) {
-  sqlite3* handle = nullptr;
-  if (sqlite3_open_v2(db.c_str(), &handle, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
-    sqlite3_close(handle);
-    throw std::runtime_error(db + ": cannot open");
-  }
-  sqlite3_stmt* s = nullptr;
-  if (sqlite3_prepare_v2(handle, sql.c_str(), -1, &s, nullptr) != SQLITE_OK) {
-    const std::string e = sqlite3_errmsg(handle);
-    sqlite3_close(handle);
-    throw std::runtime_error(sql + ": " + e);
-  }
-  std::vector<std::vector<std::string>> rows;
-  while (sqlite3_step(s) == SQLITE_ROW) {
-    std::vector<std::string>& row = rows.emplace_back();
-    for (int c = 0; c < sqlite3_column_count(s); ++c) {
-      const void* b = sqlite3_column_blob(s, c);
-      row.emplace_back(b ? std::string(static_cast<const char*>(b), sqlite3_column_bytes(s, c)) : "");
-    }
-  }
-  sqlite3_finalize(s);
-  sqlite3_close(handle);
-  return rows;
-}
-
-std::string BlobPath(const std::string& data, const std::string& sha) {
-  return data + "/blobs/" + sha.substr(0, 2) + "/" + sha;
-}
+std::string BlobPath(const std::string& data, const std::string& sha) { return storage::BlobStore::PathIn(data, sha); }
 
 // Polls the object's state until it leaves ACTIVE (or the deadline).
 StatusReply WaitForObject(const std::string& endpoint, uint64_t object_id, std::chrono::seconds limit) {
@@ -129,7 +102,7 @@ TEST_F(AnalysisJob, TwoWorkersMakeTheMapOfMatscanAnalyze) {
   EXPECT_EQ(kinds["material-map"], 1);
   for (auto& w : workers) EXPECT_EQ(w->Terminate(std::chrono::seconds(20)), 0);
   EXPECT_EQ(coordinator.Terminate(), 0);
-  EXPECT_EQ(Rows(db, "SELECT count(*) FROM workers")[0][0], "2");
+  EXPECT_EQ(QueryRows(db, "SELECT count(*) FROM workers")[0][0], "2");
 
   // The same capture in one process.
   ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "analyze", "--capture", *dir_ + "/ball/capture", "--db", d + "/train.db", "--out",
@@ -139,7 +112,7 @@ TEST_F(AnalysisJob, TwoWorkersMakeTheMapOfMatscanAnalyze) {
       << ReadFileToString(log);
   MaterialMap local;
   ReadMessage(d + "/local/material_map.pb", &local);
-  const auto result = Rows(db, "SELECT map_sha256, points, regions, dataset_sha256 FROM object_results WHERE object_id = 1");
+  const auto result = QueryRows(db, "SELECT map_sha256, points, regions, dataset_sha256 FROM object_results WHERE object_id = 1");
   ASSERT_EQ(result.size(), 1u);
   MaterialMap distributed;
   ASSERT_TRUE(distributed.ParseFromString(ReadFileToString(BlobPath(data, result[0][0]))));
@@ -172,7 +145,7 @@ TEST_F(AnalysisJob, TwoWorkersMakeTheMapOfMatscanAnalyze) {
   ASSERT_EQ(distributed.materials_size(), local.materials_size());
 
   // The regions as rows, the shares as a view, a picture per view.
-  const auto regions = Rows(db, "SELECT region, points, material, status FROM regions WHERE object_id = 1 ORDER BY region");
+  const auto regions = QueryRows(db, "SELECT region, points, material, status FROM regions WHERE object_id = 1 ORDER BY region");
   ASSERT_EQ(regions.size(), static_cast<size_t>(local.regions_size()));
   for (int r = 0; r < local.regions_size(); ++r) {
     const Classification& c = local.regions(r).classification();
@@ -180,16 +153,16 @@ TEST_F(AnalysisJob, TwoWorkersMakeTheMapOfMatscanAnalyze) {
     EXPECT_EQ(regions[r][2], c.status() == "unknown" ? "unknown" : c.material());
     EXPECT_EQ(regions[r][3], c.status());
   }
-  const auto shares = Rows(db, "SELECT sum(share), sum(points) FROM material_shares WHERE object_id = 1");
+  const auto shares = QueryRows(db, "SELECT sum(share), sum(points) FROM material_shares WHERE object_id = 1");
   EXPECT_NEAR(std::stod(shares[0][0]), 1.0, 1e-3);
   EXPECT_EQ(shares[0][1], std::to_string(local.point_region_size()));
-  const auto pictures = Rows(db, "SELECT view, sha256 FROM object_pictures WHERE object_id = 1 ORDER BY view");
+  const auto pictures = QueryRows(db, "SELECT view, sha256 FROM object_pictures WHERE object_id = 1 ORDER BY view");
   ASSERT_EQ(pictures.size(), 8u);
   for (const auto& p : pictures) {
     const image::Image picture = image::ReadPng(BlobPath(data, p[1]));
     EXPECT_GT(picture.width, 320);  // the view and its legend
   }
-  const auto timings = Rows(db, "SELECT kind, tasks FROM stage_timings WHERE object_id = 1 ORDER BY kind");
+  const auto timings = QueryRows(db, "SELECT kind, tasks FROM stage_timings WHERE object_id = 1 ORDER BY kind");
   EXPECT_EQ(timings.size(), 5u);
 }
 
@@ -223,7 +196,7 @@ TEST_F(AnalysisJob, TrainingScanAddsTheSwatchAsASample) {
   EXPECT_EQ(maps, 0);  // a training scan is not classified
   EXPECT_EQ(worker.Terminate(std::chrono::seconds(20)), 0);
   EXPECT_EQ(coordinator.Terminate(), 0);
-  const auto samples = Rows(db,
+  const auto samples = QueryRows(db,
                             "SELECT m.family, s.observations, s.observed IS NOT NULL, s.source FROM materials m "
                             "JOIN material_samples s ON s.material_id = m.id WHERE m.name = 'test cotton'");
   ASSERT_EQ(samples.size(), 1u);
@@ -231,7 +204,7 @@ TEST_F(AnalysisJob, TrainingScanAddsTheSwatchAsASample) {
   EXPECT_GT(std::stoll(samples[0][1]), 1000);
   EXPECT_EQ(samples[0][2], "1");  // what the swatch's capture saw, for classification
   EXPECT_NE(samples[0][3].find("thing"), std::string::npos) << samples[0][3];
-  EXPECT_TRUE(Rows(db, "SELECT 1 FROM object_results").empty());
+  EXPECT_TRUE(QueryRows(db, "SELECT 1 FROM object_results").empty());
 }
 
 }  // namespace
