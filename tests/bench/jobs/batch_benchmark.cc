@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <sstream>
+#include <algorithm>
 #include <thread>
 
 #include "tests/child_process.h"
@@ -33,8 +34,8 @@ struct BatchRun {
 };
 
 BatchRun RunBatch(const std::string& root, const std::vector<std::string>& captures, const std::string& training_db,
-                  int workers) {
-  const std::string dir = root + "/run" + std::to_string(workers);
+                  int workers, const std::string& name) {
+  const std::string dir = root + "/" + name;
   fs::remove_all(dir);
   fs::create_directories(dir + "/data");
   fs::copy_file(training_db, dir + "/data/matscan.db");
@@ -101,8 +102,15 @@ int main(int argc, char** argv) {
   std::printf("a catalogue batch of %zu objects (%s at %s) through matscan-coordinator + matscan-worker (1 slot each),\n"
               "from the first upload to the last material map, every transition committed\n\n",
               captures.size(), scenes.c_str(), size.c_str());
-  const BatchRun one = RunBatch(root, captures, training, 1);
-  const BatchRun two = RunBatch(root, captures, training, 2);
+  const BatchRun one = RunBatch(root, captures, training, 1, "one");
+  const BatchRun two = RunBatch(root, captures, training, 2, "two");
+  // The peer: what this machine gives two processes at once on this very
+  // work - two independent 1-worker batches (two coordinators) side by side.
+  // On a shared 2-core machine that is often well below 2x.
+  BatchRun pair_a, pair_b;
+  std::thread a([&] { pair_a = RunBatch(root, captures, training, 1, "pair_a"); });
+  pair_b = RunBatch(root, captures, training, 1, "pair_b");
+  a.join();
   std::printf("| workers | objects done | tasks | wall s | task s (sum) | objects/hour/worker core |\n|---|---|---|---|---|---|\n");
   for (const auto& [n, r] : {std::pair<int, BatchRun>{1, one}, {2, two}}) {
     std::printf("| %d | %lld/%lld | %lld | %.1f | %.1f | %.0f |\n", n, static_cast<long long>(r.done),
@@ -110,7 +118,17 @@ int main(int argc, char** argv) {
                 3600.0 * r.done / r.seconds / n);
   }
   const double speedup = one.seconds / two.seconds;
+  const double machine = 2 * one.seconds / std::max(pair_a.seconds, pair_b.seconds);
+  std::printf("| 2 x 1 (two batches side by side) | %lld/%lld | %lld | %.1f, %.1f | %.1f | |\n",
+              static_cast<long long>(pair_a.done + pair_b.done), static_cast<long long>(pair_a.objects + pair_b.objects),
+              static_cast<long long>(pair_a.tasks + pair_b.tasks), pair_a.seconds, pair_b.seconds,
+              pair_a.task_seconds + pair_b.task_seconds);
   std::printf("\n2 workers vs 1: %.2fx faster (goal >= 1.8x)%s\n", speedup, speedup >= 1.8 ? "" : "  MISSED");
+  std::printf("this machine's own scaling for two processes on this work (the peer): %.2fx; "
+              "the job system reaches %.0f%% of it\n", machine, 100 * speedup / machine);
   fs::remove_all(root);
-  return one.done == one.objects && two.done == two.objects ? 0 : 1;
+  return one.done == one.objects && two.done == two.objects && pair_a.done == pair_a.objects &&
+                 pair_b.done == pair_b.objects
+             ? 0
+             : 1;
 }
