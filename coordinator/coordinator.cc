@@ -250,7 +250,8 @@ struct Coordinator::Impl {
         // The worker's output does not fit the graph: that attempt failed.
         store->RollbackToSavepoint();
         Count("results_bad_output");
-        if (store->FailTask(task, attempt, std::string("bad output: ") + e.what(), false, WallMs(), policy) ==
+        if (store->FailTask(task, attempt, std::string("bad output: ") + std::string(e.what()).substr(0, 1000), false,
+                            WallMs(), policy) ==
             storage::AfterFailure::kDead) {
           Count("tasks_dead");
         }
@@ -258,11 +259,14 @@ struct Coordinator::Impl {
         // The coordinator could not take it (a blob it cannot read, a row the
         // database refuses): that attempt failed, retried like any failure,
         // with the reason kept. If the database itself is broken, FailTask
-        // throws too and the turn stops (nothing acknowledged is lost).
+        // throws too: HandleSafely rolls this message back (its task stays
+        // leased, recovered when the lease expires) and the coordinator
+        // serves on; it stops only if the turn's commit fails.
         store->RollbackToSavepoint();
         Count("results_not_stored");
-        std::fprintf(stderr, "matscan-coordinator: task %lld: %s\n", static_cast<long long>(task), e.what());
-        switch (store->FailTask(task, attempt, std::string("coordinator: ") + e.what(), true, WallMs(), policy)) {
+        const std::string why = std::string(e.what()).substr(0, 1000);
+        std::fprintf(stderr, "matscan-coordinator: task %lld: %s\n", static_cast<long long>(task), why.c_str());
+        switch (store->FailTask(task, attempt, "coordinator: " + why, true, WallMs(), policy)) {
           case storage::AfterFailure::kDead:
             Count("tasks_dead");
             break;

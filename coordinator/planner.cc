@@ -39,9 +39,9 @@ bool AllDone(const std::vector<const storage::TaskInfo*>& tasks) {
   return std::all_of(tasks.begin(), tasks.end(), [](const storage::TaskInfo* t) { return t->state == "DONE"; });
 }
 
-// The one DONE task of a stage that has exactly one (geometry, segment-cloud).
 bool IsStatus(const std::string& s) { return s == "known" || s == "ambiguous" || s == "unknown"; }
 
+// The one DONE task of a stage that has exactly one (geometry, segment-cloud).
 const storage::TaskInfo& Single(const std::vector<storage::TaskInfo>& tasks, const std::string& kind) {
   const auto of_kind = OfKind(tasks, kind);
   if (of_kind.size() != 1 || of_kind[0]->state != "DONE") {
@@ -170,6 +170,9 @@ int Planner::AfterSegmentCloud(int64_t object_id, const std::string& output) {
   for (int r = 0; r < out.regions_size(); ++r) {
     const RegionRef& region = out.regions(r);
     if (region.id() != static_cast<uint32_t>(r + 1)) throw PlanError("segment-cloud output: regions not numbered 1..R");
+    if (region.observations_sha256().empty() && !IsStatus(region.unfitted().classification().status())) {
+      throw PlanError("segment-cloud output: region " + std::to_string(region.id()) + " has neither observations nor an unfitted answer");
+    }
     if (!region.observations_sha256().empty() && !BlobRecorded(region.observations_sha256())) {
       throw PlanError("segment-cloud output: region " + std::to_string(region.id()) + "'s observations are not stored");
     }
@@ -208,8 +211,7 @@ int Planner::AfterFitRegion(int64_t object_id, const std::string& output) {
   const std::optional<storage::ObjectInfo> object = store_.Object(object_id);
   if (!object) throw PlanError("no object " + std::to_string(object_id));
   if (!object->train_material.empty()) {
-    const auto out = Parse<FitRegionOutput>(output, "fit-region output");
-    if (!out.has_sample() || !out.sample().has_signature()) throw PlanError("fit-region output: a training scan's sample is missing");
+    const auto out = Parse<FitRegionOutput>(output, "fit-region output");  // checked in After
     storage::Database& training = store_.Training();
     if (!training.FindMaterial(object->train_material)) {
       training.AddMaterial(object->train_material, object->train_family, "training scans");

@@ -87,7 +87,9 @@ int Run(const std::vector<std::string>& argv) {
   const bool json = args.Flag("--json");
   args.Finish();
   if (!out && !coordinator) throw cli::UsageError("--out or --coordinator is required");
-  if (!coordinator && !upload.train_material.empty()) throw cli::UsageError("--train needs --coordinator");
+  if (!coordinator && (!upload.train_material.empty() || !upload.train_family.empty())) {
+    throw cli::UsageError("--train and --family need --coordinator");
+  }
   if (coordinator) {
     upload.endpoint = *coordinator;
     if (const std::string e = upload.Check(); !e.empty()) throw cli::UsageError(e);

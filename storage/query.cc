@@ -4,10 +4,8 @@
 
 #include <sqlite3.h>
 #include <strings.h>
-#include <sys/stat.h>
 
 #include <cctype>
-#include <cerrno>
 #include <cstring>
 
 namespace matscan::storage {
@@ -213,7 +211,6 @@ class ReadOnlyConnection {
   // Every layer of "read-only" but the file's open mode.
   void Lock() {
     sqlite3_extended_result_codes(db_, 1);
-    sqlite3_busy_timeout(db_, 5000);
     for (const int option : {SQLITE_DBCONFIG_DEFENSIVE, SQLITE_DBCONFIG_TRUSTED_SCHEMA,
                              SQLITE_DBCONFIG_ENABLE_LOAD_EXTENSION}) {
       const int on = option == SQLITE_DBCONFIG_DEFENSIVE ? 1 : 0;

@@ -65,12 +65,19 @@ inline std::vector<std::vector<std::string>> QueryRows(const std::string& db_pat
     throw std::runtime_error(sql + ": " + e);
   }
   std::vector<std::vector<std::string>> rows;
-  while (sqlite3_step(s) == SQLITE_ROW) {
+  int rc;
+  while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
     std::vector<std::string>& row = rows.emplace_back();
     for (int c = 0; c < sqlite3_column_count(s); ++c) {
       const void* b = sqlite3_column_blob(s, c);
       row.emplace_back(b ? std::string(static_cast<const char*>(b), sqlite3_column_bytes(s, c)) : "");
     }
+  }
+  if (rc != SQLITE_DONE) {
+    const std::string e = sqlite3_errmsg(db);
+    sqlite3_finalize(s);
+    sqlite3_close(db);
+    throw std::runtime_error(sql + ": " + e);
   }
   sqlite3_finalize(s);
   sqlite3_close(db);

@@ -172,6 +172,16 @@ TEST_F(PlannerTest, EachStageIsPlannedOnceWhenTheOneBeforeIsDoneAndTheResultsAre
   out.add_picture_sha256(Blob("picture 1"));
   EXPECT_EQ(Finish(object, "material-map", out), 0);
   EXPECT_EQ(*store_->ObjectState(object), "DONE");
+  // Each stage once: a result accepted again plans nothing more.
+  const std::vector<storage::TaskInfo> all = store_->ObjectTasks(object);
+  for (const storage::TaskInfo& t : all) {
+    EXPECT_EQ(planner_->After(object, t.id, t.kind, t.input, t.output), 0) << t.kind;
+  }
+  EXPECT_EQ(Kinds(object), (std::map<std::string, int>{{"geometry", 1},
+                                                       {"segment-view", 2},
+                                                       {"segment-cloud", 1},
+                                                       {"fit-region", 1},
+                                                       {"material-map", 1}}));
 
   storage::ResultsReader reader(dir_.path() + "/matscan.db");
   const std::optional<storage::StoredObject> stored = reader.FindObject("vase");
@@ -194,11 +204,17 @@ TEST_F(PlannerTest, ABadOutputIsTheFaultOfTheTaskThatMadeIt) {
   const int64_t other = Capture("bowl");
   ThroughViews(other);
   SegmentCloudOutput cloud = TwoRegions();
-  EXPECT_EQ(Finish(other, "segment-cloud", cloud), 1);
+  // Two regions to fit, so that the bad output is not the stage's last.
+  cloud.mutable_regions(1)->clear_unfitted();
+  cloud.mutable_regions(1)->set_observations_sha256(Blob("observations of region 2"));
+  EXPECT_EQ(Finish(other, "segment-cloud", cloud), 2);
   FitRegionOutput fit;
-  fit.mutable_region()->set_id(2);  // the task's region is 1
-  fit.mutable_region()->set_points(200);
+  fit.mutable_region()->set_id(1);
+  fit.mutable_region()->set_points(199);  // the task's region has 200
   fit.mutable_region()->mutable_classification()->set_status("known");
+  EXPECT_THROW(Finish(other, "fit-region", fit), PlanError);
+  fit.mutable_region()->set_points(10);
+  fit.mutable_region()->set_id(1);  // the task's region is 2
   EXPECT_THROW(Finish(other, "fit-region", fit), PlanError);
 
   // A view's output naming another view.

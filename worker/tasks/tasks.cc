@@ -136,6 +136,8 @@ TaskOutcome Geometry(const std::string& input, BlobAccess& blobs, const std::str
     geometry::DatasetOptions options;
     options.threads = 1;  // one task per slot: the worker's slots are its parallelism
     d = geometry::BuildDataset(dir, options, &report);
+  } catch (const std::system_error&) {
+    throw;  // a thread or the system failed: another attempt may succeed
   } catch (const std::exception& e) {
     // The capture itself is bad (incomplete, corrupt, no points).
     throw BadInput(e.what());

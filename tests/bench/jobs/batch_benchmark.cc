@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <sstream>
 #include <algorithm>
+#include <exception>
 #include <thread>
 
 #include "tests/child_process.h"
@@ -35,7 +36,7 @@ struct BatchRun {
 
 BatchRun RunBatch(const std::string& root, const std::vector<std::string>& captures, const std::string& training_db,
                   int workers, const std::string& name) {
-  const std::string dir = root + "/" + name;
+  const std::string dir = root + "/runs/" + name;
   fs::remove_all(dir);
   fs::create_directories(dir + "/data");
   fs::copy_file(training_db, dir + "/data/matscan.db");
@@ -108,9 +109,22 @@ int main(int argc, char** argv) {
   // work - two independent 1-worker batches (two coordinators) side by side.
   // On a shared 2-core machine that is often well below 2x.
   BatchRun pair_a, pair_b;
-  std::thread a([&] { pair_a = RunBatch(root, captures, training, 1, "pair_a"); });
-  pair_b = RunBatch(root, captures, training, 1, "pair_b");
+  std::exception_ptr failed;
+  std::thread a([&] {
+    try {
+      pair_a = RunBatch(root, captures, training, 1, "pair_a");
+    } catch (...) {
+      failed = std::current_exception();
+    }
+  });
+  try {
+    pair_b = RunBatch(root, captures, training, 1, "pair_b");
+  } catch (...) {
+    a.join();
+    throw;
+  }
   a.join();
+  if (failed) std::rethrow_exception(failed);
   std::printf("| workers | objects done | tasks | wall s | task s (sum) | objects/hour/worker core |\n|---|---|---|---|---|---|\n");
   for (const auto& [n, r] : {std::pair<int, BatchRun>{1, one}, {2, two}}) {
     std::printf("| %d | %lld/%lld | %lld | %.1f | %.1f | %.0f |\n", n, static_cast<long long>(r.done),
@@ -127,8 +141,8 @@ int main(int argc, char** argv) {
   std::printf("this machine's own scaling for two processes on this work (the peer): %.2fx; "
               "the job system reaches %.0f%% of it\n", machine, 100 * speedup / machine);
   fs::remove_all(root);
-  return one.done == one.objects && two.done == two.objects && pair_a.done == pair_a.objects &&
-                 pair_b.done == pair_b.objects
-             ? 0
-             : 1;
+  for (const BatchRun* r : std::initializer_list<const BatchRun*>{&one, &two, &pair_a, &pair_b}) {
+    if (r->objects != static_cast<int64_t>(captures.size()) || r->done != r->objects) return 1;
+  }
+  return 0;
 }
