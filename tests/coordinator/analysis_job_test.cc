@@ -7,7 +7,9 @@
 
 #include <gtest/gtest.h>
 
+#include <csignal>
 #include <filesystem>
+#include <thread>
 #include <map>
 
 #include "analysis.pb.h"
@@ -205,6 +207,60 @@ TEST_F(AnalysisJob, TrainingScanAddsTheSwatchAsASample) {
   EXPECT_EQ(samples[0][2], "1");  // what the swatch's capture saw, for classification
   EXPECT_NE(samples[0][3].find("thing"), std::string::npos) << samples[0][3];
   EXPECT_TRUE(QueryRows(db, "SELECT 1 FROM object_results").empty());
+}
+
+
+// The coordinator SIGKILLed in the middle of an object's task graph (after
+// some views are segmented) and restarted on the same endpoint: the graph
+// goes on from where the database says it was - no DONE task runs again,
+// the stage being planned is planned once - and the map is stored.
+TEST_F(AnalysisJob, CoordinatorKilledMidGraphResumesWithoutRerunningDoneTasks) {
+  const std::string d = *dir_ + "/kill";
+  const std::string data = d + "/data";
+  const std::string db = data + "/matscan.db";
+  const std::string log = d + "/log.txt";
+  fs::create_directories(data);
+  fs::create_directories(*dir_ + "/small");
+  Capture("hemisphere_on_sphere.txtpb", 160, 120, *dir_ + "/small", false);
+  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "train", "import", "--default", "--db", db}, log), 0) << ReadFileToString(log);
+  auto coordinator = std::make_unique<CoordinatorProcess>(data, std::vector<std::string>{"--heartbeat-ms", "200"});
+  const std::string endpoint = coordinator->endpoint();
+  ChildIo io;
+  io.stdout_path = io.stderr_path = d + "/worker.log";
+  Child worker({MATSCAN_WORKER_PATH, "--coordinator", endpoint, "--heartbeat-ms", "200", "--cache-dir", d + "/cache",
+                "--cache-mb", "256"},
+               io);
+  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", endpoint, *dir_ + "/small/capture"}, log), 0)
+      << ReadFileToString(log);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
+  while (QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'segment-view' AND state = 'DONE'") < 3 &&
+         std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_EQ(coordinator->Kill(), 128 + SIGKILL);
+  const std::string done_sql =
+      "SELECT group_concat(id || ':' || kind || ':' || attempt) FROM (SELECT id, kind, attempt FROM tasks "
+      "WHERE state = 'DONE' ORDER BY id)";
+  const std::string done_at_kill = QueryText(db, done_sql);
+  ASSERT_FALSE(done_at_kill.empty());
+  if (QueryText(db, "SELECT state FROM objects WHERE id = 1") == "DONE") {
+    GTEST_SKIP() << "the whole graph was DONE before the kill";
+  }
+  coordinator = std::make_unique<CoordinatorProcess>(data, std::vector<std::string>{"--heartbeat-ms", "200"}, endpoint);
+  const StatusReply status = WaitForObject(endpoint, 1, std::chrono::seconds(600));
+  ASSERT_EQ(status.object_state(), "DONE") << status.DebugString() << ReadFileToString(d + "/worker.log");
+  EXPECT_EQ(worker.Terminate(std::chrono::seconds(20)), 0);
+  EXPECT_EQ(coordinator->Terminate(), 0);
+  EXPECT_EQ(QueryText(db, "PRAGMA integrity_check"), "ok");
+  // The tasks DONE at the kill are the first ones now, with the same attempts.
+  const std::string done_now = QueryText(db, done_sql);
+  EXPECT_EQ(done_now.substr(0, done_at_kill.size()), done_at_kill);
+  // Each stage once.
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'geometry'"), 1);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'segment-view'"), 8);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'segment-cloud'"), 1);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'material-map'"), 1);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM object_results WHERE object_id = 1"), 1);
 }
 
 }  // namespace
