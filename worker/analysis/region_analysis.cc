@@ -51,17 +51,7 @@ MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points,
   r.set_points(points);
   r.set_observations(static_cast<uint64_t>(observations.observations_size()));
   const auto t0 = std::chrono::steady_clock::now();
-  const int total = observations.observations_size();
-  RegionObservations subsample;
-  const bool capped = options.max_fit_observations > 0 && total > options.max_fit_observations;
-  if (capped) {
-    subsample.mutable_observations()->Reserve(options.max_fit_observations);
-    for (int i = 0; i < options.max_fit_observations; ++i) {
-      *subsample.add_observations() =
-          observations.observations(static_cast<int>(static_cast<int64_t>(i) * total / options.max_fit_observations));
-    }
-  }
-  const RegionObservations& used = capped ? subsample : observations;
+  const RegionObservations& used = observations;  // capped where they were gathered (ObservationsOfPlan)
   const FitResult fit = FitRegion(used, options.fit);
   r.set_fit_ms(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   r.set_fitted(true);

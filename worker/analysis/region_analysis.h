@@ -25,6 +25,7 @@ struct RegionAnalysisOptions {
   // mostly the seams between parts, where a fit would mix two materials.
   int min_region_points = 100;
   // A region with more observations is fitted on this many, taken evenly
+  // when they are gathered (ObservationsOfPlan, geometry::ObservationsOfRegions)
   // (every k-th: the observations are ordered by view, point and light, so
   // every view and part of the region keeps its share); 0 = all. The fit's
   // cost is linear in them and 50,000 observations pin the thirteen
@@ -38,7 +39,8 @@ struct RegionAnalysisOptions {
 };
 
 // One region: below the size rule `unknown` without a fit; else fit and
-// classify. `materials` maps a material name to its map id (0 = unknown).
+// classify all of `observations` (gathered already capped at
+// max_fit_observations). `materials` maps a material name to its map id (0 = unknown).
 // The returned MapRegion has id 0 (the map numbers it).
 MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points, const TrainingIndex& index,
                         const std::vector<MapMaterial>& materials, const RegionAnalysisOptions& options);

@@ -172,18 +172,22 @@ int main(int argc, char** argv) {
       const Dataset d = geometry::BuildDataset(dir + "/capture", geometry::DatasetOptions());
       const std::vector<std::string> part = PartTruthOfPoints(d, scene);
       for (const char* shape : kShapes) {
-        std::vector<uint32_t> points;
+        // The shape's points as region 0 (every other point in none), its
+        // observations capped as the analysis gathers them.
+        std::vector<uint32_t> region_of_point(part.size(), 1);
+        uint32_t points = 0;
         for (size_t i = 0; i < part.size(); ++i) {
-          if (part[i] == std::string("shapes/") + shape) points.push_back(static_cast<uint32_t>(i));
+          if (part[i] == std::string("shapes/") + shape) region_of_point[i] = 0, ++points;
         }
-        if (points.empty()) continue;
-        const RegionObservations obs = geometry::ObservationsOfPoints(d, points);
-        const MapRegion r = analysis::AnalyzeRegion(obs, static_cast<uint32_t>(points.size()), index, table, options);
+        if (points == 0) continue;
+        const RegionObservations obs = geometry::ObservationsOfRegions(
+            d, region_of_point, 1, static_cast<size_t>(options.max_fit_observations))[0];
+        const MapRegion r = analysis::AnalyzeRegion(obs, points, index, table, options);
         const Classification& c = r.classification();
         const bool ok = c.status() == "known" && c.material() == material;
         right += ok;
         ++total;
-        std::printf("%-12s %-11s %7zu %-12s %-9s %8.3f%s\n", material.c_str(), shape, points.size(), c.material().c_str(),
+        std::printf("%-12s %-11s %7u %-12s %-9s %8.3f%s\n", material.c_str(), shape, points, c.material().c_str(),
                     c.status().c_str(), c.distance(), ok ? "" : "   <- not itself");
         if (r.has_signature() && r.signature().lobes_size() > 0) {
           fits.push_back({material, shape, ResponseTable(ToBrdf(r.signature(), r.fit_report().model()))});
