@@ -35,10 +35,6 @@ std::vector<const storage::TaskInfo*> OfKind(const std::vector<storage::TaskInfo
   return out;
 }
 
-bool AllDone(const std::vector<const storage::TaskInfo*>& tasks) {
-  return std::all_of(tasks.begin(), tasks.end(), [](const storage::TaskInfo* t) { return t->state == "DONE"; });
-}
-
 bool IsStatus(const std::string& s) { return s == "known" || s == "ambiguous" || s == "unknown"; }
 
 // The one DONE task of a stage that has exactly one (geometry, segment-cloud).
@@ -124,7 +120,7 @@ int Planner::AfterGeometry(int64_t object_id, const std::string& output) {
   if (out.views() == 0 || out.views() > 4096) throw PlanError("geometry output: views must be in 1..4096");
   const std::optional<storage::ObjectInfo> object = store_.Object(object_id);
   if (!object) throw PlanError("no object " + std::to_string(object_id));
-  if (!OfKind(store_.ObjectTasks(object_id), kSegmentView).empty()) return 0;
+  if (store_.CountObjectTasks(object_id, kSegmentView, false) > 0) return 0;
   for (uint32_t v = 0; v < out.views(); ++v) {
     SegmentViewInput in;
     in.set_dataset_sha256(out.dataset_sha256());
@@ -142,9 +138,14 @@ int Planner::AfterGeometry(int64_t object_id, const std::string& output) {
 }
 
 int Planner::AfterSegmentView(int64_t object_id) {
+  // Counted first: the object's tasks (with their inputs and outputs) are
+  // read only when this result completes the stage.
+  if (store_.CountObjectTasks(object_id, kSegmentView, true) > 0 ||
+      store_.CountObjectTasks(object_id, kSegmentCloud, false) > 0) {
+    return 0;
+  }
   const std::vector<storage::TaskInfo> tasks = store_.ObjectTasks(object_id);
   const auto views = OfKind(tasks, kSegmentView);
-  if (!AllDone(views) || !OfKind(tasks, kSegmentCloud).empty()) return 0;
   const auto geometry = Parse<GeometryOutput>(Single(tasks, kGeometry).output, "geometry output");
   std::map<uint32_t, std::string> by_view;
   for (const storage::TaskInfo* t : views) {
@@ -179,7 +180,7 @@ int Planner::AfterSegmentCloud(int64_t object_id, const std::string& output) {
   }
   const std::optional<storage::ObjectInfo> object = store_.Object(object_id);
   if (!object) throw PlanError("no object " + std::to_string(object_id));
-  if (!OfKind(store_.ObjectTasks(object_id), kFitRegion).empty()) return 0;
+  if (store_.CountObjectTasks(object_id, kFitRegion, false) > 0) return 0;
   if (!object->train_material.empty()) {
     // A training scan: the swatch is the largest region.
     if (out.regions_size() == 0) throw PlanError("segment-cloud output: no regions");
@@ -225,10 +226,13 @@ int Planner::AfterFitRegion(int64_t object_id, const std::string& output) {
 }
 
 int Planner::PlanMaterialMap(int64_t object_id, const std::string& training_sha) {
+  if (store_.CountObjectTasks(object_id, kFitRegion, true) > 0 ||
+      store_.CountObjectTasks(object_id, kMaterialMap, false) > 0) {
+    return 0;
+  }
   const std::optional<storage::ObjectInfo> object = store_.Object(object_id);
   const std::vector<storage::TaskInfo> tasks = store_.ObjectTasks(object_id);
   const auto fits = OfKind(tasks, kFitRegion);
-  if (!AllDone(fits) || !OfKind(tasks, kMaterialMap).empty()) return 0;
   const auto geometry = Parse<GeometryOutput>(Single(tasks, kGeometry).output, "geometry output");
   const auto cloud = Parse<SegmentCloudOutput>(Single(tasks, kSegmentCloud).output, "segment-cloud output");
   MaterialMapInput in;

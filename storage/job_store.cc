@@ -384,6 +384,13 @@ class SqliteJobStore final : public JobStore {
     return out;
   }
 
+  int64_t CountObjectTasks(int64_t object_id, const std::string& kind, bool not_done) override {
+    Use s(Prep("SELECT count(*) FROM tasks WHERE object_id = ?1 AND kind = ?2 AND (?3 = 0 OR state != 'DONE')"));
+    s->Bind(1, object_id).Bind(2, kind).Bind(3, static_cast<int64_t>(not_done));
+    s->Step();
+    return s->Int(0);
+  }
+
   std::vector<std::pair<std::string, int64_t>> CountTasksByState() override {
     bool valid = false;
     {

@@ -181,6 +181,9 @@ class JobStore {
   virtual std::vector<LeasedTask> ExpiredLeases(int64_t now_ms, int limit) = 0;
   virtual std::optional<TaskInfo> Task(int64_t task_id) = 0;
   virtual std::vector<TaskInfo> ObjectTasks(int64_t object_id) = 0;
+  // The object's tasks of `kind` (only those not DONE when `not_done`):
+  // one indexed count, no inputs or outputs read.
+  virtual int64_t CountObjectTasks(int64_t object_id, const std::string& kind, bool not_done) = 0;
   // (state, count) for every state that has tasks.
   virtual std::vector<std::pair<std::string, int64_t>> CountTasksByState() = 0;
   // Cancels the object and its not-yet-DONE tasks; the number of tasks

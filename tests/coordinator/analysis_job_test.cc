@@ -237,6 +237,8 @@ TEST_F(AnalysisJob, CoordinatorKilledMidGraphResumesWithoutRerunningDoneTasks) {
          std::chrono::steady_clock::now() < deadline) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
+  ASSERT_GE(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'segment-view' AND state = 'DONE'"), 3)
+      << "three views never got segmented (hang guard): " << ReadFileToString(d + "/worker.log");
   ASSERT_EQ(coordinator->Kill(), 128 + SIGKILL);
   const std::string done_sql =
       "SELECT group_concat(id || ':' || kind || ':' || attempt) FROM (SELECT id, kind, attempt FROM tasks "

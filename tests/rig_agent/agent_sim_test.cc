@@ -358,6 +358,7 @@ TEST_F(AgentSim, ALeftoverShortWatchdogCannotVoidAPendingClear) {
   while (requests() < before + 5 && std::chrono::steady_clock::now() < guard) {
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
   }
+  ASSERT_GE(requests(), before + 5) << "the agent never reached the pending clear (hang guard)";
   agent.Signal(SIGSTOP);
   std::this_thread::sleep_for(std::chrono::milliseconds(600));  // past the old 300 ms (a sleep never returns early)
   agent.Signal(SIGCONT);
