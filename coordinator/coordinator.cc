@@ -114,6 +114,9 @@ struct Coordinator::Impl {
   Clock::time_point recovery_deadline;
   bool maybe_runnable = true;
   Clock::time_point next_runnable_check, next_lease_check;
+  // Blobs stored but not yet durable nor recorded (MakeBlobsDurable).
+  std::map<std::string, uint64_t> unrecorded;
+  Clock::time_point oldest_unrecorded;
 
   void Count(const std::string& name, uint64_t n = 1) { counters[name] += n; }
 
@@ -236,6 +239,7 @@ struct Coordinator::Impl {
       // The result and what it plans next commit together, or neither does.
       store->Savepoint();
       try {
+        MakeBlobsDurable();  // the blobs the output names
         if (store->CompleteTask(task, attempt, r.output())) {
           Count("results_accepted");
           const std::optional<storage::TaskInfo> info = store->Task(task);
@@ -316,16 +320,39 @@ struct Coordinator::Impl {
     return true;
   }
 
-  // Stored = recorded; a blob whose file made it but whose record did not
-  // (a crash between the two) is recorded now.
+  // Stored = recorded, or arrived and waiting for the next MakeBlobsDurable.
+  // A file in the store that neither names (a crash came between its rename
+  // and its record, maybe before it was durable) is checked against its name
+  // first, and then counts as arrived.
   bool Stored(const std::string& sha, uint64_t size) {
     if (const auto recorded = store->BlobSize(sha)) return *recorded == size;
+    if (auto it = unrecorded.find(sha); it != unrecorded.end()) return it->second == size;
     const auto on_disk = blobs->StoredSize(sha);
-    if (on_disk && *on_disk == size) {
-      store->RecordBlob(sha, size);
+    if (on_disk && *on_disk == size && blobs->VerifyOrRemove(sha)) {
+      blobs->MarkUnsynced(sha);
+      Arrived(sha, size);
       return true;
     }
     return false;
+  }
+
+  // A blob verified and renamed into the store (Durability::kAtSync): stored
+  // for the uploader, durable and recorded at the next MakeBlobsDurable.
+  void Arrived(const std::string& sha, uint64_t size) {
+    if (unrecorded.empty()) oldest_unrecorded = Clock::now();
+    unrecorded.emplace(sha, size);
+  }
+
+  // Every arrived blob made durable (one syncfs for all) and recorded in the
+  // open transaction. Called before anything that refers to blobs commits (a
+  // capture's acknowledgement, a result) and at most a second after a blob
+  // arrived, so a crash costs at most that second's uploads, resent then.
+  void MakeBlobsDurable() {
+    if (unrecorded.empty()) return;
+    blobs->Sync();
+    for (const auto& [sha, size] : unrecorded) store->RecordBlob(sha, size);
+    Count("blob_syncs");
+    unrecorded.clear();
   }
 
   void QueueBlobState(const std::string& peer, uint64_t request_id, const std::string& sha,
@@ -363,8 +390,8 @@ struct Coordinator::Impl {
         received = 0;
       } else if (received == size && size > 0) {
         // Every byte arrived but the coordinator stopped before storing it.
-        if (blobs->Finish(sha, size)) {
-          store->RecordBlob(sha, size);
+        if (blobs->Finish(sha, size, storage::Durability::kAtSync)) {
+          Arrived(sha, size);
           Count("blobs_stored");
           s->set_stored(true);
         } else {
@@ -402,15 +429,16 @@ struct Coordinator::Impl {
     const uint64_t received = c.offset() + c.data().size();
     if (received < c.size())
       return QueueBlobState(peer, c.request_id(), c.sha256(), received, false);
-    if (!blobs->Finish(c.sha256(), c.size())) {
+    if (!blobs->Finish(c.sha256(), c.size(), storage::Durability::kAtSync)) {
       Count("blobs_bad_checksum");
       return ReplyError(
           peer, c.request_id(), Error::BAD_CHECKSUM,
           "blob " + c.sha256() + ": the bytes received do not hash to it; send it again");
     }
-    store->RecordBlob(c.sha256(), c.size());
+    Arrived(c.sha256(), c.size());
     Count("blobs_stored");
-    // Acknowledged as stored after the turn's commit (replies wait for it).
+    // "Stored" lets the uploader go on to its next file; what is acknowledged
+    // (a capture, a result) is made durable first (MakeBlobsDurable).
     QueueBlobState(peer, c.request_id(), c.sha256(), c.size(), true);
   }
 
@@ -419,7 +447,8 @@ struct Coordinator::Impl {
     if (f.length() < 1 || f.length() > jobs::kMaxChunkBytes) {
       return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "length must be in 1..1048576");
     }
-    const std::optional<uint64_t> size = store->BlobSize(f.sha256());
+    std::optional<uint64_t> size = store->BlobSize(f.sha256());
+    if (auto it = unrecorded.find(f.sha256()); !size && it != unrecorded.end()) size = it->second;
     if (!size) return ReplyError(peer, f.request_id(), Error::NOT_FOUND, "no blob " + f.sha256());
     if (f.offset() > *size)
       return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "offset beyond the blob");
@@ -498,8 +527,9 @@ struct Coordinator::Impl {
                         std::to_string(num_missing) + " file(s) not stored yet: " + missing +
                             (num_missing > 3 ? ", ..." : ""));
     }
-    const std::string manifest_sha = blobs->Put(s.manifest());
-    store->RecordBlob(manifest_sha, s.manifest().size());
+    const std::string manifest_sha = blobs->Put(s.manifest(), storage::Durability::kAtSync);
+    Arrived(manifest_sha, s.manifest().size());
+    MakeBlobsDurable();  // every byte of the capture, before it is acknowledged
     storage::NewCapture capture;
     capture.batch = s.batch();
     capture.object = object;
@@ -708,6 +738,15 @@ struct Coordinator::Impl {
       }
     }
     lost.clear();
+    if (!unrecorded.empty() && now - oldest_unrecorded >= std::chrono::seconds(1)) {
+      try {
+        MakeBlobsDurable();
+      } catch (const storage::BlobError& e) {  // they stay pending: tried again in a second
+        Count("blob_syncs_failed");
+        std::fprintf(stderr, "matscan-coordinator: %s\n", e.what());
+        oldest_unrecorded = now;
+      }
+    }
     const int64_t wall = WallMs();
     if (!recovering.empty() && now >= recovery_deadline) {
       storage::RetryPolicy at_once = policy;

@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -152,10 +153,12 @@ std::optional<uint64_t> BlobStore::StoredSize(const std::string& sha256) const {
   return FileSize(PathOf(sha256));
 }
 
-std::string BlobStore::Put(const std::string& bytes) {
+std::string BlobStore::Put(const std::string& bytes, Durability durability) {
   const std::string sha = Sha256Hex(bytes);
   const std::string path = PathOf(sha);
-  if (FileSize(path)) return sha;
+  // An existing file is trusted only if it holds these bytes: one left by a
+  // power loss before its Sync may be short or torn.
+  if (FileSize(path) == bytes.size() && ReadFileRange(path, 0, bytes.size()) == bytes) return sha;
   const std::string dir = root_ + "/blobs/" + sha.substr(0, 2);
   MakeFanoutDir(root_ + "/blobs", dir);
   const std::string tmp = root_ + "/incoming/" + sha + ".put." + std::to_string(::getpid());
@@ -163,14 +166,19 @@ std::string BlobStore::Put(const std::string& bytes) {
     Fd f{::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644)};
     if (f.fd < 0) throw BlobError(tmp + ": cannot create (" + Errno() + ")");
     WriteAll(f.fd, bytes.data(), bytes.size(), tmp);
-    if (::fsync(f.fd) != 0) throw BlobError(tmp + ": fsync failed (" + Errno() + ")");
+    if (durability == Durability::kNow && ::fsync(f.fd) != 0)
+      throw BlobError(tmp + ": fsync failed (" + Errno() + ")");
   }
   if (std::rename(tmp.c_str(), path.c_str()) != 0) {
     const std::string reason = Errno();
     ::unlink(tmp.c_str());
     throw BlobError(path + ": cannot rename into place (" + reason + ")");
   }
-  FsyncDir(dir);
+  if (durability == Durability::kNow) {
+    FsyncDir(dir);
+  } else {
+    unsynced_.push_back(sha);
+  }
   return sha;
 }
 
@@ -230,7 +238,7 @@ void BlobStore::Discard(const std::string& sha256) {
   ::unlink(PartPath(sha256).c_str());
 }
 
-bool BlobStore::Finish(const std::string& sha256, uint64_t size) {
+bool BlobStore::Finish(const std::string& sha256, uint64_t size, Durability durability) {
   const std::string part = PartPath(sha256);
   const std::string path = PathOf(sha256);
   const Upload* u = OpenUpload(sha256, false);
@@ -238,7 +246,7 @@ bool BlobStore::Finish(const std::string& sha256, uint64_t size) {
     Discard(sha256);
     return false;
   }
-  const int rc = ::fsync(u->fd);
+  const int rc = durability == Durability::kNow ? ::fsync(u->fd) : 0;
   const std::string reason = Errno();
   CloseUpload(sha256);
   if (rc != 0) throw BlobError(part + ": fsync failed (" + reason + ")");
@@ -246,9 +254,42 @@ bool BlobStore::Finish(const std::string& sha256, uint64_t size) {
   MakeFanoutDir(root_ + "/blobs", dir);
   if (std::rename(part.c_str(), path.c_str()) != 0)
     throw BlobError(path + ": cannot rename into place (" + Errno() + ")");
-  FsyncDir(dir);
-  FsyncDir(root_ + "/incoming");
+  if (durability == Durability::kNow) {
+    FsyncDir(dir);
+    FsyncDir(root_ + "/incoming");
+  } else {
+    unsynced_.push_back(sha256);
+  }
   return true;
+}
+
+void BlobStore::Sync() {
+  if (unsynced_.empty()) return;
+  Fd root{::open(root_.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)};
+  if (root.fd < 0) throw BlobError(root_ + ": cannot open directory (" + Errno() + ")");
+  if (::syncfs(root.fd) != 0) {
+    if (errno != ENOSYS) throw BlobError(root_ + ": syncfs failed (" + Errno() + ")");
+    // No syncfs: each file, then the directories that name them.
+    std::vector<std::string> dirs = {root_ + "/incoming"};
+    for (const std::string& sha : unsynced_) {
+      Fd f{::open(PathOf(sha).c_str(), O_RDONLY | O_CLOEXEC)};
+      if (f.fd < 0 || ::fsync(f.fd) != 0) throw BlobError(PathOf(sha) + ": fsync failed (" + Errno() + ")");
+      dirs.push_back(root_ + "/blobs/" + sha.substr(0, 2));
+    }
+    std::sort(dirs.begin(), dirs.end());
+    dirs.erase(std::unique(dirs.begin(), dirs.end()), dirs.end());
+    for (const std::string& d : dirs) FsyncDir(d);
+  }
+  unsynced_.clear();
+}
+
+bool BlobStore::VerifyOrRemove(const std::string& sha256) {
+  const std::string path = PathOf(sha256);
+  if (!FileSize(path)) return false;
+  if (Sha256OfFile(path) == sha256) return true;
+  if (::unlink(path.c_str()) != 0 && errno != ENOENT)
+    throw BlobError(path + ": torn, and cannot be removed (" + Errno() + ")");
+  return false;
 }
 
 }  // namespace matscan::storage

@@ -3,8 +3,17 @@
 // SHA-256 of its bytes (64 lowercase hex digits), so a file uploaded twice is
 // stored once.
 //
-//   ROOT/blobs/ab/abcdef...   a stored blob (verified, fsynced, renamed in, directory fsynced)
+//   ROOT/blobs/ab/abcdef...   a stored blob (verified, renamed in, made durable)
 //   ROOT/incoming/<sha>.part  a blob still arriving, appended chunk by chunk
+//
+// Durability: a blob stored with Durability::kNow is fsynced, renamed in and
+// its directory fsynced before Finish()/Put() return (three fsyncs). One
+// stored with kAtSync is verified and renamed in at once but becomes durable
+// only at the next Sync(): one syncfs(2) of the store's filesystem for every
+// blob stored since, however many (a capture is hundreds of frames; an fsync
+// costs milliseconds). Until then a power loss can leave its file missing,
+// short or torn: a file found in blobs/ that no caller recorded must be
+// checked (VerifyOrRemove) before it is trusted.
 //
 // An upload resumes at the size of its .part file, whichever side was
 // restarted. The bytes are verified against the name before the blob becomes
@@ -23,6 +32,7 @@
 #include <stdexcept>
 #include <string>
 #include <unordered_map>
+#include <vector>
 
 namespace matscan::storage {
 
@@ -33,6 +43,8 @@ class BlobError : public std::runtime_error {
 
 // True for 64 lowercase hex digits.
 bool IsSha256Hex(const std::string& s);
+
+enum class Durability { kNow, kAtSync };
 
 class BlobStore {
  public:
@@ -52,7 +64,8 @@ class BlobStore {
 
   // Stores `bytes` durably (temporary file, fsync, rename, fsync of the
   // directory); returns its SHA-256. Storing an existing blob changes nothing.
-  std::string Put(const std::string& bytes);
+  // An existing file of that name is compared first and replaced if it differs.
+  std::string Put(const std::string& bytes, Durability durability = Durability::kNow);
   // The whole blob, or `length` bytes from `offset` (fewer at its end).
   std::string Read(const std::string& sha256) const;
   std::string ReadRange(const std::string& sha256, uint64_t offset, uint64_t length) const;
@@ -70,7 +83,20 @@ class BlobStore {
   // With every byte received: verifies the SHA-256, fsyncs, renames the blob
   // into place and fsyncs its directory. False (and the .part discarded) when
   // the bytes do not hash to `sha256` or their count is not `size`.
-  bool Finish(const std::string& sha256, uint64_t size);
+  bool Finish(const std::string& sha256, uint64_t size, Durability durability = Durability::kNow);
+  // Makes every blob stored with kAtSync since the last Sync() durable (their
+  // bytes and their names), then forgets them. Throws BlobError when the
+  // filesystem reports a write error; they stay pending then.
+  void Sync();
+  // Blobs stored with kAtSync and not yet made durable by Sync().
+  size_t unsynced() const { return unsynced_.size(); }
+  // True when the stored file hashes to its name. A file that does not (torn
+  // by a power loss before its Sync) is removed, and false returned; so is a
+  // missing one. Reads the whole file.
+  bool VerifyOrRemove(const std::string& sha256);
+  // Counts a stored file (e.g. one just verified) as not durable yet: the
+  // next Sync() covers it.
+  void MarkUnsynced(const std::string& sha256) { unsynced_.push_back(sha256); }
   // Forgets an upload in progress (its .part), e.g. one begun for another size.
   void Discard(const std::string& sha256);
 
@@ -95,6 +121,7 @@ class BlobStore {
 
   std::string root_;
   std::unordered_map<std::string, Upload> uploads_;
+  std::vector<std::string> unsynced_;
   mutable IoCounts io_;
 };
 

@@ -5,6 +5,7 @@
 
 #include <fstream>
 #include <random>
+#include <thread>
 
 #include "capture.pb.h"
 #include "proto/message_io.h"
@@ -180,6 +181,59 @@ TEST_F(Upload, SigkillMidUploadResumesWhereTheAcknowledgedBytesEnd) {
   EXPECT_EQ(coordinator->Terminate(), 0);
   EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM captures"), 1);
   EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM tasks"), 1);
+}
+
+// §8.1 A stored blob is durable (and recorded) before anything that names it
+// is acknowledged, and at most about a second after it arrived. A blob file
+// that no record names - what a power loss before that can leave, torn - is
+// checked against its name before it is trusted, and uploaded again.
+TEST_F(Upload, BlobsAreMadeDurableInGroupsAndATornFileIsUploadedAgain) {
+  const std::string capture = MakeCapture(dir_.path(), "mug-7", 3, 20000, 4);
+  CaptureManifest m;
+  ReadMessage(capture + "/capture.txtpb", &m);
+  auto coordinator = std::make_unique<CoordinatorProcess>(data(), std::vector<std::string>{});
+  const std::string endpoint = coordinator->endpoint();
+  const std::string first = ReadFileToString(capture + "/" + m.frames(0).file());
+  const std::string sha = Sha256Hex(first);
+  {
+    Peer p(endpoint);
+    UploadAll(p, first, 64000);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+    while (QueryInt(db(), "SELECT count(*) FROM blobs WHERE sha256 = '" + sha + "'") == 0 &&
+           std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(milliseconds(50));
+    }
+    EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM blobs WHERE sha256 = '" + sha + "'"), 1)
+        << "a stored blob was not recorded (made durable) within seconds";
+    for (int i = 1; i < m.frames_size(); ++i) {
+      UploadAll(p, ReadFileToString(capture + "/" + m.frames(i).file()), 64000);
+    }
+    Envelope ack = SubmitDir(p, capture);
+    ASSERT_TRUE(ack.has_submit_ack()) << ack.DebugString();
+    // Replies follow the commit: every file of the capture is recorded now.
+    EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM capture_files f JOIN blobs b ON b.sha256 = f.sha256"), 3);
+  }
+  EXPECT_EQ(coordinator->Kill(), 128 + SIGKILL);
+
+  // A blob that arrived but was never recorded, torn: same size, other bytes.
+  const std::string other = RandomBytes(30000, 99);
+  const std::string other_sha = Sha256Hex(other);
+  const std::string path = data() + "/blobs/" + other_sha.substr(0, 2) + "/" + other_sha;
+  std::filesystem::create_directories(std::filesystem::path(path).parent_path());
+  std::string torn = other;
+  torn[100] ^= 1;
+  WriteStringToFileAtomic(path, torn);
+  coordinator = std::make_unique<CoordinatorProcess>(data(), std::vector<std::string>{}, endpoint);
+  Peer p(endpoint);
+  const BlobState s = Query(p, other_sha, other.size());
+  EXPECT_FALSE(s.stored()) << "a torn file was trusted";
+  EXPECT_EQ(s.received(), 0u);
+  EXPECT_FALSE(std::filesystem::exists(path)) << "the torn file was kept";
+  UploadAll(p, other, 64000);
+  EXPECT_EQ(ReadFileToString(path), other);
+  // One that arrived whole but unrecorded is verified and kept.
+  EXPECT_TRUE(Query(p, sha, first.size()).stored());
+  EXPECT_EQ(coordinator->Terminate(), 0);
 }
 
 // §8.1 Bytes that do not hash to their name are refused and start again.

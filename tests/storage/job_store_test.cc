@@ -5,6 +5,7 @@
 #include <stdlib.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <filesystem>
 #include <random>
 #include <string>
@@ -28,6 +29,13 @@ class TempDir {
  private:
   std::string path_;
 };
+
+void WriteAll(const std::string& path, const std::string& bytes) {
+  FILE* f = std::fopen(path.c_str(), "wb");
+  ASSERT_TRUE(f != nullptr) << path;
+  std::fwrite(bytes.data(), 1, bytes.size(), f);
+  std::fclose(f);
+}
 
 NewCapture Capture(JobStore& store, const std::string& object, const std::string& manifest_sha) {
   store.RecordBlob(manifest_sha, 10);
@@ -369,6 +377,41 @@ TEST(BlobStore, ChunksOfAnUploadInProgressCostOneWriteEach) {
   ASSERT_TRUE(blobs.Append(other, 6, 0, "abc"));
   ASSERT_TRUE(blobs.Append(other, 6, 3, "def"));
   EXPECT_TRUE(blobs.Finish(other, 6));
+}
+
+
+TEST(BlobStore, AtSyncBlobsAreVisibleAtOnceAndDurableAtTheNextSync) {
+  TempDir dir;
+  BlobStore blobs(dir.path());
+  std::string bytes(5000, 'x');
+  const std::string sha = Sha256Hex(bytes);
+  ASSERT_TRUE(blobs.Append(sha, bytes.size(), 0, bytes));
+  ASSERT_TRUE(blobs.Finish(sha, bytes.size(), Durability::kAtSync));
+  EXPECT_EQ(blobs.Read(sha), bytes) << "stored at once, durable later";
+  const std::string put = blobs.Put("manifest", Durability::kAtSync);
+  EXPECT_EQ(blobs.unsynced(), 2u);
+  EXPECT_TRUE(blobs.Finish(sha, bytes.size()) == false) << "no upload is open any more";
+  blobs.Sync();
+  EXPECT_EQ(blobs.unsynced(), 0u);
+  blobs.Sync();  // nothing pending: nothing to do
+  EXPECT_TRUE(blobs.Put("durable") == Sha256Hex("durable"));
+  EXPECT_EQ(blobs.unsynced(), 0u) << "kNow is durable when Put returns";
+  EXPECT_EQ(blobs.Read(put), "manifest");
+}
+
+TEST(BlobStore, ATornFileIsNotTrustedNorKept) {
+  TempDir dir;
+  BlobStore blobs(dir.path());
+  const std::string sha = blobs.Put("the real bytes");
+  EXPECT_TRUE(blobs.VerifyOrRemove(sha));
+  // What a power loss before its Sync can leave: the name, other bytes of the same size.
+  WriteAll(blobs.PathOf(sha), "the fake bytes");
+  EXPECT_FALSE(blobs.VerifyOrRemove(sha));
+  EXPECT_FALSE(blobs.StoredSize(sha)) << "a torn file is removed";
+  EXPECT_FALSE(blobs.VerifyOrRemove(sha)) << "a missing one is not stored either";
+  WriteAll(blobs.PathOf(sha), "torn");
+  EXPECT_EQ(blobs.Put("the real bytes"), sha) << "Put replaces a file that differs";
+  EXPECT_EQ(blobs.Read(sha), "the real bytes");
 }
 
 }  // namespace

@@ -32,6 +32,8 @@ struct BatchRun {
   double seconds = 0;
   int64_t done = 0, objects = 0, tasks = 0;
   double task_seconds = 0;  // the sum of every task's run time
+  double first_task = 0;    // from the first upload to the first task's start
+  double after_last = 0;    // from the last task's end to the batch seen done
 };
 
 BatchRun RunBatch(const std::string& root, const std::vector<std::string>& captures, const std::string& training_db,
@@ -51,6 +53,8 @@ BatchRun RunBatch(const std::string& root, const std::vector<std::string>& captu
         io));
   }
   const auto t0 = std::chrono::steady_clock::now();
+  const int64_t t0_ms = std::chrono::duration_cast<std::chrono::milliseconds>(
+                            std::chrono::system_clock::now().time_since_epoch()).count();
   std::vector<std::string> submit = {MATSCAN_CLI_PATH, "submit", "--coordinator", coordinator.endpoint(), "--batch",
                                      "catalogue"};
   submit.insert(submit.end(), captures.begin(), captures.end());
@@ -61,6 +65,7 @@ BatchRun RunBatch(const std::string& root, const std::vector<std::string>& captu
   }
   BatchRun r;
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const int64_t end_ms = t0_ms + static_cast<int64_t>(r.seconds * 1e3);
   for (auto& c : children) c->Terminate(std::chrono::seconds(20));
   coordinator.Terminate();
   const std::string db = dir + "/data/matscan.db";
@@ -68,6 +73,8 @@ BatchRun RunBatch(const std::string& root, const std::vector<std::string>& captu
   r.done = QueryInt(db, "SELECT count(*) FROM objects WHERE state = 'DONE'");
   r.tasks = QueryInt(db, "SELECT count(*) FROM tasks");
   r.task_seconds = QueryInt(db, "SELECT coalesce(sum(finished_ms - started_ms), 0) FROM tasks WHERE state = 'DONE'") / 1e3;
+  r.first_task = (QueryInt(db, "SELECT coalesce(min(started_ms), 0) FROM tasks") - t0_ms) / 1e3;
+  r.after_last = (end_ms - QueryInt(db, "SELECT coalesce(max(finished_ms), 0) FROM tasks")) / 1e3;
   return r;
 }
 
@@ -125,15 +132,17 @@ int main(int argc, char** argv) {
   }
   a.join();
   if (failed) std::rethrow_exception(failed);
-  std::printf("| workers | objects done | tasks | wall s | task s (sum) | objects/hour/worker core |\n|---|---|---|---|---|---|\n");
+  std::printf("| workers | objects done | tasks | wall s | task s (sum) | workers busy | first task at s | after last task s "
+              "| objects/hour/worker core |\n|---|---|---|---|---|---|---|---|---|\n");
   for (const auto& [n, r] : {std::pair<int, BatchRun>{1, one}, {2, two}}) {
-    std::printf("| %d | %lld/%lld | %lld | %.1f | %.1f | %.0f |\n", n, static_cast<long long>(r.done),
-                static_cast<long long>(r.objects), static_cast<long long>(r.tasks), r.seconds, r.task_seconds,
+    std::printf("| %d | %lld/%lld | %lld | %.1f | %.1f | %.0f%% | %.1f | %.1f | %.0f |\n", n,
+                static_cast<long long>(r.done), static_cast<long long>(r.objects), static_cast<long long>(r.tasks),
+                r.seconds, r.task_seconds, 100 * r.task_seconds / (n * r.seconds), r.first_task, r.after_last,
                 3600.0 * r.done / r.seconds / n);
   }
   const double speedup = one.seconds / two.seconds;
   const double machine = 2 * one.seconds / std::max(pair_a.seconds, pair_b.seconds);
-  std::printf("| 2 x 1 (two batches side by side) | %lld/%lld | %lld | %.1f, %.1f | %.1f | |\n",
+  std::printf("| 2 x 1 (two batches side by side) | %lld/%lld | %lld | %.1f, %.1f | %.1f | | | | |\n",
               static_cast<long long>(pair_a.done + pair_b.done), static_cast<long long>(pair_a.objects + pair_b.objects),
               static_cast<long long>(pair_a.tasks + pair_b.tasks), pair_a.seconds, pair_b.seconds,
               pair_a.task_seconds + pair_b.task_seconds);
