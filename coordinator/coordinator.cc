@@ -239,7 +239,6 @@ struct Coordinator::Impl {
       // The result and what it plans next commit together, or neither does.
       store->Savepoint();
       try {
-        MakeBlobsDurable();  // the blobs the output names
         if (store->CompleteTask(task, attempt, r.output())) {
           Count("results_accepted");
           const std::optional<storage::TaskInfo> info = store->Task(task);
@@ -320,20 +319,28 @@ struct Coordinator::Impl {
     return true;
   }
 
-  // Stored = recorded, or arrived and waiting for the next MakeBlobsDurable.
-  // A file in the store that neither names (a crash came between its rename
-  // and its record, maybe before it was durable) is checked against its name
-  // first, and then counts as arrived.
-  bool Stored(const std::string& sha, uint64_t size) {
-    if (const auto recorded = store->BlobSize(sha)) return *recorded == size;
-    if (auto it = unrecorded.find(sha); it != unrecorded.end()) return it->second == size;
+  // The size of a blob the coordinator holds: recorded, or arrived and
+  // waiting for the next MakeBlobsDurable. A file in the store that neither
+  // names (a crash came between its rename and its record, maybe before it
+  // was durable) is checked against its name first, and then counts as arrived.
+  std::optional<uint64_t> Held(const std::string& sha) {
+    if (const auto recorded = store->BlobSize(sha)) return recorded;
+    if (auto it = unrecorded.find(sha); it != unrecorded.end()) return it->second;
     const auto on_disk = blobs->StoredSize(sha);
-    if (on_disk && *on_disk == size && blobs->VerifyOrRemove(sha)) {
-      blobs->MarkUnsynced(sha);
-      Arrived(sha, size);
-      return true;
-    }
-    return false;
+    if (!on_disk || !blobs->VerifyOrRemove(sha)) return std::nullopt;
+    blobs->MarkUnsynced(sha);
+    Arrived(sha, *on_disk);
+    return on_disk;
+  }
+
+  bool Stored(const std::string& sha, uint64_t size) { return Held(sha) == size; }
+
+  // The planner's check of a blob an output names: held, and then durable
+  // and recorded in the open transaction.
+  bool MakeBlobDurable(const std::string& sha) {
+    if (!Held(sha)) return false;
+    if (unrecorded.count(sha)) MakeBlobsDurable();
+    return true;
   }
 
   // A blob verified and renamed into the store (Durability::kAtSync): stored
@@ -915,7 +922,8 @@ Coordinator::Coordinator(const CoordinatorOptions& options)
   try {
     m.blobs = std::make_unique<storage::BlobStore>(options.data_dir);
     m.store = storage::OpenJobStore(options.data_dir + "/matscan.db");
-    m.planner = std::make_unique<Planner>(*m.store, *m.blobs, DefaultAnalysisSettings());
+    m.planner = std::make_unique<Planner>(*m.store, *m.blobs, DefaultAnalysisSettings(),
+                                        [&m](const std::string& sha) { return m.MakeBlobDurable(sha); });
   } catch (const std::exception& e) {
     throw CoordinatorError(e.what());
   }

@@ -62,8 +62,12 @@ std::string Planner::PutBlob(const std::string& bytes) {
   return sha;
 }
 
-bool Planner::BlobRecorded(const std::string& sha256) {
-  return storage::IsSha256Hex(sha256) && store_.BlobSize(sha256).has_value();
+void Planner::RequireBlob(const std::string& sha256, const std::string& what) {
+  if (!storage::IsSha256Hex(sha256)) throw PlanError(what + ": '" + sha256 + "' is not a SHA-256");
+  if (!held_(sha256)) {
+    throw BlobMissing(what + ": names blob " + sha256 +
+                      ", which the coordinator does not hold (lost before it was durable?)");
+  }
 }
 
 int64_t Planner::PlanCapture(int64_t object_id, int64_t capture_id, const std::string& manifest_sha256,
@@ -89,7 +93,7 @@ int Planner::After(int64_t object_id, int64_t task_id, const std::string& kind, 
       throw PlanError(what + ": view " + std::to_string(out.view()) + ", the task's " + std::to_string(in.view()));
     }
     for (const std::string* sha : {&out.segmentation_sha256(), &out.labels_sha256(), &out.mean_sha256()}) {
-      if (!BlobRecorded(*sha)) throw PlanError(what + ": names blob '" + *sha + "', which is not stored");
+      RequireBlob(*sha, what);
     }
     return AfterSegmentView(object_id);
   }
@@ -116,7 +120,7 @@ int Planner::After(int64_t object_id, int64_t task_id, const std::string& kind, 
 
 int Planner::AfterGeometry(int64_t object_id, const std::string& output) {
   const auto out = Parse<GeometryOutput>(output, "geometry output");
-  if (!BlobRecorded(out.dataset_sha256())) throw PlanError("geometry output: its Dataset blob is not stored");
+  RequireBlob(out.dataset_sha256(), "geometry output: its Dataset");
   if (out.views() == 0 || out.views() > 4096) throw PlanError("geometry output: views must be in 1..4096");
   const std::optional<storage::ObjectInfo> object = store_.Object(object_id);
   if (!object) throw PlanError("no object " + std::to_string(object_id));
@@ -167,15 +171,16 @@ int Planner::AfterSegmentView(int64_t object_id) {
 
 int Planner::AfterSegmentCloud(int64_t object_id, const std::string& output) {
   const auto out = Parse<SegmentCloudOutput>(output, "segment-cloud output");
-  if (!BlobRecorded(out.segmentation_sha256())) throw PlanError("segment-cloud output: its segmentation is not stored");
+  RequireBlob(out.segmentation_sha256(), "segment-cloud output: its segmentation");
   for (int r = 0; r < out.regions_size(); ++r) {
     const RegionRef& region = out.regions(r);
     if (region.id() != static_cast<uint32_t>(r + 1)) throw PlanError("segment-cloud output: regions not numbered 1..R");
     if (region.observations_sha256().empty() && !IsStatus(region.unfitted().classification().status())) {
       throw PlanError("segment-cloud output: region " + std::to_string(region.id()) + " has neither observations nor an unfitted answer");
     }
-    if (!region.observations_sha256().empty() && !BlobRecorded(region.observations_sha256())) {
-      throw PlanError("segment-cloud output: region " + std::to_string(region.id()) + "'s observations are not stored");
+    if (!region.observations_sha256().empty()) {
+      RequireBlob(region.observations_sha256(),
+                  "segment-cloud output: region " + std::to_string(region.id()) + "'s observations");
     }
   }
   const std::optional<storage::ObjectInfo> object = store_.Object(object_id);
@@ -274,12 +279,8 @@ int Planner::PlanMaterialMap(int64_t object_id, const std::string& training_sha)
 
 int Planner::AfterMaterialMap(int64_t object_id, const std::string& output) {
   const auto out = Parse<MaterialMapOutput>(output, "material-map output");
-  for (const std::string* sha : {&out.map_sha256(), &out.ply_sha256()}) {
-    if (!BlobRecorded(*sha)) throw PlanError("material-map output: names blob '" + *sha + "', which is not stored");
-  }
-  for (const std::string& sha : out.picture_sha256()) {
-    if (!BlobRecorded(sha)) throw PlanError("material-map output: a picture blob is not stored");
-  }
+  for (const std::string* sha : {&out.map_sha256(), &out.ply_sha256()}) RequireBlob(*sha, "material-map output");
+  for (const std::string& sha : out.picture_sha256()) RequireBlob(sha, "material-map output: a picture");
   const std::vector<storage::TaskInfo> tasks = store_.ObjectTasks(object_id);
   const auto geometry = Parse<GeometryOutput>(Single(tasks, kGeometry).output, "geometry output");
   const auto map = Parse<MaterialMap>(blobs_.Read(out.map_sha256()), "material-map output's map");

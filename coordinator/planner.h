@@ -9,6 +9,7 @@
 // stores rows: no image maths, no sockets.
 
 #include <cstdint>
+#include <functional>
 #include <stdexcept>
 #include <string>
 
@@ -28,13 +29,25 @@ class PlanError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// An output names a blob the coordinator does not hold (e.g. one that was
+// lost in a crash before it was durable): not the task's fault; it runs again.
+class BlobMissing : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// True when the coordinator holds the blob, which is then durable and
+// recorded in the open transaction (the coordinator's MakeBlobDurable).
+using BlobCheck = std::function<bool(const std::string& sha256)>;
+
 // The defaults of `matscan analyze`.
 AnalysisSettings DefaultAnalysisSettings();
 
 class Planner {
  public:
-  Planner(storage::JobStore& store, storage::BlobStore& blobs, AnalysisSettings settings)
-      : store_(store), blobs_(blobs), settings_(std::move(settings)) {}
+  // `held` says whether a blob an output names is held (and makes it durable).
+  Planner(storage::JobStore& store, storage::BlobStore& blobs, AnalysisSettings settings, BlobCheck held)
+      : store_(store), blobs_(blobs), settings_(std::move(settings)), held_(std::move(held)) {}
 
   // The first task of an acknowledged capture: its geometry. Returns its id.
   int64_t PlanCapture(int64_t object_id, int64_t capture_id, const std::string& manifest_sha256,
@@ -42,7 +55,8 @@ class Planner {
 
   // After task `task_id` (of `kind`, of object `object_id`) was accepted as
   // DONE with `output`: adds what follows; returns the number of tasks added.
-  // Throws PlanError for a bad output, StorageError when the database fails.
+  // Throws PlanError for a bad output, BlobMissing when it names a blob the
+  // coordinator lacks, StorageError when the database fails.
   // `input` is the task's own input, which its output is checked against.
   int After(int64_t object_id, int64_t task_id, const std::string& kind, const std::string& input,
             const std::string& output);
@@ -58,11 +72,14 @@ class Planner {
   int AfterMaterialMap(int64_t object_id, const std::string& output);
   // A blob the coordinator stores itself (the training set's snapshot).
   std::string PutBlob(const std::string& bytes);
-  bool BlobRecorded(const std::string& sha256);
+  // Throws PlanError when `sha256` is no SHA-256, BlobMissing when the
+  // coordinator does not hold it; `what` names the output and its field.
+  void RequireBlob(const std::string& sha256, const std::string& what);
 
   storage::JobStore& store_;
   storage::BlobStore& blobs_;
   AnalysisSettings settings_;
+  BlobCheck held_;
 };
 
 }  // namespace matscan::coordinator

@@ -11,6 +11,8 @@
 #include <filesystem>
 #include <thread>
 #include <map>
+#include <set>
+#include <sstream>
 
 #include "analysis.pb.h"
 #include "jobs.pb.h"
@@ -214,55 +216,122 @@ TEST_F(AnalysisJob, TrainingScanAddsTheSwatchAsASample) {
 // some views are segmented) and restarted on the same endpoint: the graph
 // goes on from where the database says it was - no DONE task runs again,
 // the stage being planned is planned once - and the map is stored.
-TEST_F(AnalysisJob, CoordinatorKilledMidGraphResumesWithoutRerunningDoneTasks) {
-  const std::string d = *dir_ + "/kill";
-  const std::string data = d + "/data";
-  const std::string db = data + "/matscan.db";
-  const std::string log = d + "/log.txt";
-  fs::create_directories(data);
-  fs::create_directories(*dir_ + "/small");
-  Capture("hemisphere_on_sphere.txtpb", 160, 120, *dir_ + "/small", false);
-  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "train", "import", "--default", "--db", db}, log), 0) << ReadFileToString(log);
-  auto coordinator = std::make_unique<CoordinatorProcess>(data, std::vector<std::string>{"--heartbeat-ms", "200"});
-  const std::string endpoint = coordinator->endpoint();
+// An object's task graph under way on one worker: a small capture (8 views)
+// submitted to a real coordinator, three of its views segmented.
+struct GraphUnderWay {
+  std::string dir, data, db, log;
+  std::unique_ptr<CoordinatorProcess> coordinator;
+  std::string endpoint;
+  std::unique_ptr<Child> worker;
+  std::string worker_log() const { return ReadFileToString(dir + "/worker.log"); }
+};
+
+void StartGraph(const std::string& root, const std::string& name, GraphUnderWay* g) {
+  g->dir = root + "/" + name;
+  g->data = g->dir + "/data";
+  g->db = g->data + "/matscan.db";
+  g->log = g->dir + "/log.txt";
+  fs::create_directories(g->data);
+  if (!fs::exists(root + "/small/capture")) {
+    fs::create_directories(root + "/small");
+    Capture("hemisphere_on_sphere.txtpb", 160, 120, root + "/small", false);
+  }
+  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "train", "import", "--default", "--db", g->db}, g->log), 0)
+      << ReadFileToString(g->log);
+  g->coordinator = std::make_unique<CoordinatorProcess>(g->data, std::vector<std::string>{"--heartbeat-ms", "200"});
+  g->endpoint = g->coordinator->endpoint();
   ChildIo io;
-  io.stdout_path = io.stderr_path = d + "/worker.log";
-  Child worker({MATSCAN_WORKER_PATH, "--coordinator", endpoint, "--heartbeat-ms", "200", "--cache-dir", d + "/cache",
-                "--cache-mb", "256"},
-               io);
-  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", endpoint, *dir_ + "/small/capture"}, log), 0)
-      << ReadFileToString(log);
+  io.stdout_path = io.stderr_path = g->dir + "/worker.log";
+  g->worker = std::make_unique<Child>(std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", g->endpoint,
+                                                               "--heartbeat-ms", "200", "--cache-dir",
+                                                               g->dir + "/cache", "--cache-mb", "256"},
+                                      io);
+  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", g->endpoint, root + "/small/capture"}, g->log), 0)
+      << ReadFileToString(g->log);
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(300);
-  while (QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'segment-view' AND state = 'DONE'") < 3 &&
+  while (QueryInt(g->db, "SELECT count(*) FROM tasks WHERE kind = 'segment-view' AND state = 'DONE'") < 3 &&
          std::chrono::steady_clock::now() < deadline) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
-  ASSERT_GE(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'segment-view' AND state = 'DONE'"), 3)
-      << "three views never got segmented (hang guard): " << ReadFileToString(d + "/worker.log");
-  ASSERT_EQ(coordinator->Kill(), 128 + SIGKILL);
-  const std::string done_sql =
-      "SELECT group_concat(id || ':' || kind || ':' || attempt) FROM (SELECT id, kind, attempt FROM tasks "
-      "WHERE state = 'DONE' ORDER BY id)";
-  const std::string done_at_kill = QueryText(db, done_sql);
-  ASSERT_FALSE(done_at_kill.empty());
-  if (QueryText(db, "SELECT state FROM objects WHERE id = 1") == "DONE") {
-    GTEST_SKIP() << "the whole graph was DONE before the kill";
-  }
-  coordinator = std::make_unique<CoordinatorProcess>(data, std::vector<std::string>{"--heartbeat-ms", "200"}, endpoint);
-  const StatusReply status = WaitForObject(endpoint, 1, std::chrono::seconds(600));
-  ASSERT_EQ(status.object_state(), "DONE") << status.DebugString() << ReadFileToString(d + "/worker.log");
-  EXPECT_EQ(worker.Terminate(std::chrono::seconds(20)), 0);
-  EXPECT_EQ(coordinator->Terminate(), 0);
+  ASSERT_GE(QueryInt(g->db, "SELECT count(*) FROM tasks WHERE kind = 'segment-view' AND state = 'DONE'"), 3)
+      << "three views never got segmented (hang guard): " << g->worker_log();
+}
+
+// The DONE tasks, oldest first, with their attempts.
+const char kDoneSql[] =
+    "SELECT group_concat(id || ':' || kind || ':' || attempt) FROM (SELECT id, kind, attempt FROM tasks "
+    "WHERE state = 'DONE' ORDER BY id)";
+
+// Every task of `before` (kDoneSql) is DONE in `now` with the same attempt: none ran again.
+void ExpectStillDone(const std::string& before, const std::string& now) {
+  std::set<std::string> done;
+  std::stringstream in(now);
+  for (std::string t; std::getline(in, t, ',');) done.insert(t);
+  std::stringstream was(before);
+  for (std::string t; std::getline(was, t, ',');) EXPECT_EQ(done.count(t), 1u) << t << " ran again or is not DONE";
+}
+
+// The graph of a finished object: each stage planned once, one result.
+void ExpectEachStageOnce(const std::string& db) {
   EXPECT_EQ(QueryText(db, "PRAGMA integrity_check"), "ok");
-  // The tasks DONE at the kill are the first ones now, with the same attempts.
-  const std::string done_now = QueryText(db, done_sql);
-  EXPECT_EQ(done_now.substr(0, done_at_kill.size()), done_at_kill);
-  // Each stage once.
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'geometry'"), 1);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'segment-view'"), 8);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'segment-cloud'"), 1);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'material-map'"), 1);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM object_results WHERE object_id = 1"), 1);
+}
+
+TEST_F(AnalysisJob, CoordinatorKilledMidGraphResumesWithoutRerunningDoneTasks) {
+  GraphUnderWay g;
+  ASSERT_NO_FATAL_FAILURE(StartGraph(*dir_, "kill", &g));
+  ASSERT_EQ(g.coordinator->Kill(), 128 + SIGKILL);
+  const std::string done_at_kill = QueryText(g.db, kDoneSql);
+  ASSERT_FALSE(done_at_kill.empty());
+  if (QueryText(g.db, "SELECT state FROM objects WHERE id = 1") == "DONE") {
+    GTEST_SKIP() << "the whole graph was DONE before the kill";
+  }
+  g.coordinator =
+      std::make_unique<CoordinatorProcess>(g.data, std::vector<std::string>{"--heartbeat-ms", "200"}, g.endpoint);
+  const StatusReply status = WaitForObject(g.endpoint, 1, std::chrono::seconds(600));
+  ASSERT_EQ(status.object_state(), "DONE") << status.DebugString() << g.worker_log();
+  EXPECT_EQ(g.worker->Terminate(std::chrono::seconds(20)), 0);
+  EXPECT_EQ(g.coordinator->Terminate(), 0);
+  ExpectStillDone(done_at_kill, QueryText(g.db, kDoneSql));
+  ExpectEachStageOnce(g.db);
+}
+
+// Cancel in the middle of the graph: nothing of the object runs or is planned
+// any more (a running task's result is ignored); retry: the cancelled tasks
+// run again, the DONE ones are kept, and the graph goes on to the end.
+TEST_F(AnalysisJob, CancelledMidGraphStopsAndRetryFinishesWithoutRerunningDoneTasks) {
+  GraphUnderWay g;
+  ASSERT_NO_FATAL_FAILURE(StartGraph(*dir_, "cancel", &g));
+  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "cancel", "--coordinator", g.endpoint, "--object", "1"}, g.log), 0)
+      << ReadFileToString(g.log);
+  if (QueryText(g.db, "SELECT state FROM objects WHERE id = 1") == "DONE") {
+    GTEST_SKIP() << "the whole graph was DONE before the cancel";
+  }
+  EXPECT_EQ(QueryText(g.db, "SELECT state FROM objects WHERE id = 1"), "CANCELLED");
+  const std::string done_at_cancel = QueryText(g.db, kDoneSql);
+  const int64_t tasks_at_cancel = QueryInt(g.db, "SELECT count(*) FROM tasks");
+  // Longer than any view's segmentation here: a task running at the cancel ends meanwhile.
+  std::this_thread::sleep_for(std::chrono::seconds(3));
+  EXPECT_EQ(QueryText(g.db, kDoneSql), done_at_cancel) << "a cancelled task's result was taken";
+  EXPECT_EQ(QueryInt(g.db, "SELECT count(*) FROM tasks"), tasks_at_cancel) << "a stage was planned after the cancel";
+  EXPECT_EQ(QueryInt(g.db, "SELECT count(*) FROM tasks WHERE state IN ('PENDING', 'LEASED')"), 0);
+  const int64_t cancelled = QueryInt(g.db, "SELECT count(*) FROM tasks WHERE state = 'CANCELLED'");
+  EXPECT_GT(cancelled, 0);
+
+  ASSERT_EQ(RunToExit({MATSCAN_CLI_PATH, "retry", "--coordinator", g.endpoint, "--object", "1"}, g.log), 0)
+      << ReadFileToString(g.log);
+  EXPECT_NE(ReadFileToString(g.log).find(std::to_string(cancelled) + " tasks back to PENDING"), std::string::npos)
+      << ReadFileToString(g.log);
+  const StatusReply status = WaitForObject(g.endpoint, 1, std::chrono::seconds(600));
+  ASSERT_EQ(status.object_state(), "DONE") << status.DebugString() << g.worker_log();
+  EXPECT_EQ(g.worker->Terminate(std::chrono::seconds(20)), 0);
+  EXPECT_EQ(g.coordinator->Terminate(), 0);
+  ExpectStillDone(done_at_cancel, QueryText(g.db, kDoneSql));
+  ExpectEachStageOnce(g.db);
 }
 
 }  // namespace

@@ -24,7 +24,8 @@ class PlannerTest : public ::testing::Test {
   void SetUp() override {
     store_ = storage::OpenJobStore(dir_.path() + "/matscan.db");
     blobs_ = std::make_unique<storage::BlobStore>(dir_.path());
-    planner_ = std::make_unique<Planner>(*store_, *blobs_, DefaultAnalysisSettings());
+    planner_ = std::make_unique<Planner>(*store_, *blobs_, DefaultAnalysisSettings(),
+                                         [this](const std::string& sha) { return store_->BlobSize(sha).has_value(); });
   }
 
   std::string Blob(const std::string& bytes) {
@@ -197,7 +198,7 @@ TEST_F(PlannerTest, EachStageIsPlannedOnceWhenTheOneBeforeIsDoneAndTheResultsAre
 TEST_F(PlannerTest, ABadOutputIsTheFaultOfTheTaskThatMadeIt) {
   const int64_t object = Capture("vase");
   GeometryOutput g;
-  g.set_dataset_sha256(std::string(64, 'a'));  // not stored
+  g.set_dataset_sha256("not a SHA-256");
   g.set_views(2);
   EXPECT_THROW(Finish(object, "geometry", g), PlanError);
 
@@ -229,6 +230,24 @@ TEST_F(PlannerTest, ABadOutputIsTheFaultOfTheTaskThatMadeIt) {
   wrong.set_labels_sha256(Blob("l"));
   wrong.set_mean_sha256(Blob("m"));
   EXPECT_THROW(Finish(third, "segment-view", wrong), PlanError);
+}
+
+// A blob the coordinator lost (e.g. in a crash before it was durable) is no
+// fault of the task: BlobMissing, which the coordinator retries.
+TEST_F(PlannerTest, AnOutputNamingABlobTheCoordinatorLacksIsNotTheTasksFault) {
+  const int64_t object = Capture("vase");
+  GeometryOutput g;
+  g.set_dataset_sha256(std::string(64, 'a'));  // well formed, never stored
+  g.set_views(2);
+  try {
+    Finish(object, "geometry", g);
+    ADD_FAILURE() << "no exception";
+  } catch (const PlanError& e) {
+    ADD_FAILURE() << "blamed on the task: " << e.what();
+  } catch (const BlobMissing& e) {
+    EXPECT_NE(std::string(e.what()).find(std::string(64, 'a')), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(Kinds(object).count("segment-view"), 0u) << "planned on a missing blob";
 }
 
 TEST_F(PlannerTest, AMapWithAnUnknownStatusIsRefusedBeforeAnythingIsStored) {
