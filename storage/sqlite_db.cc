@@ -205,7 +205,9 @@ sqlite3* OpenReadOnlyFile(const std::string& path) {
   return db;
 }
 
-Connection::Connection(const std::string& path) : path_(path) {
+Connection::Connection(const std::string& path) : Connection(path, kLatestVersion) {}
+
+Connection::Connection(const std::string& path, int up_to_version) : path_(path) {
   const int flags = SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX;
   if (sqlite3_open_v2(path.c_str(), &db_, flags, nullptr) != SQLITE_OK) {
     const std::string message = db_ ? sqlite3_errmsg(db_) : "out of memory";
@@ -220,7 +222,7 @@ Connection::Connection(const std::string& path) : path_(path) {
     // WAL: readers never block the writer; FULL: a commit survives power loss.
     Exec("PRAGMA journal_mode = WAL");
     Exec("PRAGMA synchronous = FULL");
-    Migrate();
+    Migrate(up_to_version);
   } catch (const StorageError& e) {
     sqlite3_close(db_);
     db_ = nullptr;
@@ -264,7 +266,7 @@ void Connection::InTransaction(const std::function<void()>& body) {
   }
 }
 
-void Connection::Migrate() {
+void Connection::Migrate(int up_to_version) {
   const int current = SchemaVersion();
   if (current > kLatestVersion) {
     throw StorageError("schema version " + std::to_string(current) +
@@ -272,7 +274,7 @@ void Connection::Migrate() {
                        "); upgrade matscan");
   }
   for (const Migration& m : kMigrations) {
-    if (m.version <= current) continue;
+    if (m.version <= current || m.version > up_to_version) continue;
     InTransaction([&] {
       Exec(m.sql);
       Statement s(db_, "INSERT INTO schema_migrations (version, description) VALUES (?1, ?2)");

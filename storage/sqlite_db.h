@@ -102,6 +102,9 @@ class Statement {
 class Connection {
  public:
   explicit Connection(const std::string& path);
+  // Migrated only up to `up_to_version`: the file as an older matscan left
+  // it (for tests of the migrations).
+  Connection(const std::string& path, int up_to_version);
   ~Connection();
   Connection(const Connection&) = delete;
   Connection& operator=(const Connection&) = delete;
@@ -116,7 +119,7 @@ class Connection {
   bool InOpenTransaction() const { return sqlite3_get_autocommit(db_) == 0; }
 
  private:
-  void Migrate();
+  void Migrate(int up_to_version);
   std::string path_;
   sqlite3* db_ = nullptr;
 };

@@ -7,12 +7,14 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <random>
 #include <string>
 
 #include "storage/blob_store.h"
 #include "storage/checksum.h"
 #include "storage/database.h"
+#include "storage/sqlite_db.h"  // internal: an older schema
 
 namespace matscan::storage {
 namespace {
@@ -55,6 +57,53 @@ TEST(JobStore, MigratesBesideTheTrainingSet) {
   EXPECT_GE(LatestSchemaVersion(), 3);
   auto store = OpenJobStore(path);
   EXPECT_TRUE(store->CountTasksByState().empty());
+}
+
+// A coordinator's database as matscan of schema 3 left it (a night under
+// way: a task DONE, one LEASED, one PENDING) is migrated on open and goes on:
+// nothing lost, the new columns empty, the leased task still leased.
+TEST(JobStore, MigratesANightUnderWayFromSchemaThree) {
+  TempDir dir;
+  const std::string path = dir.path() + "/v3.db";
+  const std::string m = std::string(64, 'a'), f = std::string(64, 'b');
+  {
+    internal::Connection v3(path, 3);
+    ASSERT_EQ(v3.SchemaVersion(), 3);
+    v3.Exec("INSERT INTO blobs (sha256, size) VALUES ('" + m + "', 10), ('" + f + "', 20);"
+            "INSERT INTO batches (name) VALUES ('evening');"
+            "INSERT INTO objects (batch_id, name, priority) VALUES (1, 'shoe-1', 3);"
+            "INSERT INTO captures (object_id, manifest_sha256) VALUES (1, '" + m + "');"
+            "INSERT INTO capture_files (capture_id, name, sha256) VALUES (1, 'v00_light0.png', '" + f + "');"
+            "INSERT INTO tasks (object_id, kind, state, attempt, input, output) VALUES "
+            "  (1, 'geometry', 'DONE', 1, x'01', x'02');"
+            "INSERT INTO tasks (object_id, kind, state, attempt, lease_owner, lease_expires_ms, input) VALUES "
+            "  (1, 'segment-view', 'LEASED', 1, 'w/1', 4102444800000, x'03');"
+            "INSERT INTO tasks (object_id, kind, input) VALUES (1, 'segment-view', x'04');"
+            "INSERT INTO workers (worker_id, incarnation, host, slots) VALUES ('w', 1, 'render-1', 2);");
+  }
+  auto store = OpenJobStore(path);
+  EXPECT_EQ(OpenDatabase(path)->SchemaVersion(), LatestSchemaVersion());
+  std::map<std::string, int64_t> by_state;
+  for (const auto& [state, n] : store->CountTasksByState()) by_state[state] = n;
+  EXPECT_EQ(by_state, (std::map<std::string, int64_t>{{"DONE", 1}, {"LEASED", 1}, {"PENDING", 1}}));
+  const std::optional<ObjectInfo> object = store->Object(1);
+  ASSERT_TRUE(object);
+  EXPECT_EQ(object->name, "shoe-1");
+  EXPECT_EQ(object->batch, "evening");
+  EXPECT_EQ(object->state, "ACTIVE");
+  EXPECT_EQ(object->train_material, "") << "a schema-3 object is no training scan";
+  ASSERT_EQ(object->files.size(), 1u);
+  EXPECT_EQ(object->files[0].sha256, f);
+  const std::vector<LeasedTask> leased = store->LeasedTasks();
+  ASSERT_EQ(leased.size(), 1u);
+  EXPECT_EQ(leased[0].owner, "w/1");
+  // The pending one runs and completes on the new schema, with its timings.
+  std::optional<ClaimedTask> t = store->ClaimTask("w/2", 1000, 60000, {"segment-view"});
+  ASSERT_TRUE(t);
+  EXPECT_EQ(t->input, "\x04");
+  EXPECT_TRUE(store->CompleteTask(t->id, t->attempt, "out"));
+  EXPECT_EQ(store->CountObjectTasks(1, "segment-view", false), 2);
+  EXPECT_EQ(store->CountObjectTasks(1, "segment-view", true), 1) << "the leased one is not DONE";
 }
 
 TEST(JobStore, ClaimsByPriorityThenAgeAndCountsAttempts) {
