@@ -546,6 +546,20 @@ struct Coordinator::Impl {
     capture.train_family = s.train_family();
     for (const auto& [name, f] : files) capture.files.push_back({name, f->sha256()});
     const storage::CaptureIds ids = store->AddCapture(capture);
+    if (ids.duplicate) {
+      // The same bytes as an earlier scan: only a resend of that same
+      // submission is answered with its ids; another purpose is refused.
+      const std::optional<storage::ObjectInfo> first = store->Object(ids.object_id);
+      if (first && (first->train_material != s.train_material() || first->train_family != s.train_family())) {
+        return ReplyError(peer, id, Error::BAD_REQUEST,
+                          "this capture is already stored as object " + std::to_string(ids.object_id) + " (" +
+                              (first->train_material.empty() ? std::string("a catalogue scan")
+                                                             : "a training scan of " + first->train_material) +
+                              "); scan the swatch again to submit it as " +
+                              (s.train_material().empty() ? std::string("a catalogue scan")
+                                                          : "a training scan of " + s.train_material()));
+      }
+    }
     uint32_t planned = 0;
     if (!ids.duplicate) {
       // The task graph's first stage; each next one is planned when the one

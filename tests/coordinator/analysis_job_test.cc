@@ -198,6 +198,19 @@ TEST_F(AnalysisJob, TrainingScanAddsTheSwatchAsASample) {
   }
   EXPECT_EQ(fits, 1);  // the swatch, the largest region
   EXPECT_EQ(maps, 0);  // a training scan is not classified
+  // Sent again as the same training scan: the duplicate is answered; as a
+  // catalogue scan: refused, naming what it already is.
+  const std::vector<std::string> again = {MATSCAN_CLI_PATH, "submit", "--coordinator", coordinator.endpoint(),
+                                          "--batch", "swatches", "--train", "test cotton", "--family", "fabric",
+                                          *dir_ + "/swatch/capture"};
+  ASSERT_EQ(RunToExit(again, log), 0) << ReadFileToString(log);
+  EXPECT_NE(ReadFileToString(log).find("duplicate"), std::string::npos) << ReadFileToString(log);
+  EXPECT_EQ(RunToExit({MATSCAN_CLI_PATH, "submit", "--coordinator", coordinator.endpoint(), *dir_ + "/swatch/capture"},
+                      log),
+            1);
+  EXPECT_NE(ReadFileToString(log).find("already stored as object 1 (a training scan of test cotton)"),
+            std::string::npos)
+      << ReadFileToString(log);
   EXPECT_EQ(worker.Terminate(std::chrono::seconds(20)), 0);
   EXPECT_EQ(coordinator.Terminate(), 0);
   const auto samples = QueryRows(db,
@@ -211,11 +224,6 @@ TEST_F(AnalysisJob, TrainingScanAddsTheSwatchAsASample) {
   EXPECT_TRUE(QueryRows(db, "SELECT 1 FROM object_results").empty());
 }
 
-
-// The coordinator SIGKILLed in the middle of an object's task graph (after
-// some views are segmented) and restarted on the same endpoint: the graph
-// goes on from where the database says it was - no DONE task runs again,
-// the stage being planned is planned once - and the map is stored.
 // An object's task graph under way on one worker: a small capture (8 views)
 // submitted to a real coordinator, three of its views segmented.
 struct GraphUnderWay {
@@ -281,6 +289,10 @@ void ExpectEachStageOnce(const std::string& db) {
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM object_results WHERE object_id = 1"), 1);
 }
 
+// The coordinator SIGKILLed in the middle of an object's task graph (after
+// some views are segmented) and restarted on the same endpoint: the graph
+// goes on from where the database says it was - no DONE task runs again,
+// the stage being planned is planned once - and the map is stored.
 TEST_F(AnalysisJob, CoordinatorKilledMidGraphResumesWithoutRerunningDoneTasks) {
   GraphUnderWay g;
   ASSERT_NO_FATAL_FAILURE(StartGraph(*dir_, "kill", &g));
