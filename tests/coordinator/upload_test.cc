@@ -435,6 +435,9 @@ TEST_F(Upload, MatscanSubmitRidesOutACoordinatorRestart) {
   EXPECT_EQ(submit.Wait(), 0) << ReadFileToString(log);
   const std::string out = ReadFileToString(log);
   EXPECT_NE(out.find("\"object\": \"vase\""), std::string::npos) << out;
+  // It was cut for real: the client had to reconnect to finish.
+  ASSERT_NE(out.find("\"reconnects\": "), std::string::npos) << out;
+  EXPECT_EQ(out.find("\"reconnects\": 0"), std::string::npos) << out;
   EXPECT_EQ(coordinator->Terminate(), 0);
   EXPECT_EQ(QueryText(db(), "PRAGMA integrity_check"), "ok");
   EXPECT_EQ(QueryInt(db(), "SELECT count(*) FROM captures"), 1);
