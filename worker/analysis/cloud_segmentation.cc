@@ -10,6 +10,7 @@
 #include <unordered_map>
 
 #include "worker/geometry/dataset_views.h"
+#include "worker/segmentation/union_find.h"
 
 namespace matscan::analysis {
 namespace {
@@ -46,14 +47,7 @@ Adjacency MeshAdjacency(const Dataset& d) {
   return a;
 }
 
-struct UnionFind {
-  explicit UnionFind(size_t n) : parent(n) { std::iota(parent.begin(), parent.end(), 0u); }
-  uint32_t Find(uint32_t x) {
-    while (parent[x] != x) x = parent[x] = parent[parent[x]];
-    return x;
-  }
-  std::vector<uint32_t> parent;
-};
+using segmentation::UnionFind;
 
 }  // namespace
 

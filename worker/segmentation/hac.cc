@@ -13,6 +13,8 @@
 #include <stdexcept>
 #include <type_traits>
 
+#include "worker/segmentation/union_find.h"
+
 namespace matscan::segmentation {
 namespace {
 
@@ -526,11 +528,7 @@ struct MergeLog {
   std::vector<uint32_t>* parent;  // union-find over regions
   std::vector<HacMerge>* merges;  // in the order made
 
-  uint32_t Find(uint32_t x) {
-    std::vector<uint32_t>& p = *parent;
-    while (p[x] != x) x = p[x] = p[p[x]];
-    return x;
-  }
+  uint32_t Find(uint32_t x) { return FindRoot(*parent, x); }
 };
 
 // The smallest row[y] + penalty[y], y < count: the nearest active cluster
