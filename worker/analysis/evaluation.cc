@@ -11,11 +11,10 @@ MapEvaluation EvaluateMap(const MaterialMap& map, const std::vector<std::string>
   if (truth.size() != static_cast<size_t>(map.point_region_size())) {
     throw std::invalid_argument("truth: one entry per point of the map expected");
   }
-  std::map<uint32_t, std::string> name;
+  std::map<uint32_t, std::string> name = MaterialNames(map);
   std::set<std::string> known;
-  for (const MapMaterial& m : map.materials()) {
-    name[m.id()] = m.id() == 0 ? "unknown" : m.name();
-    if (m.id() != 0) known.insert(m.name());
+  for (const auto& [id, n] : name) {
+    if (id != 0) known.insert(n);
   }
   const std::vector<uint32_t> material = PointMaterials(map);
   MapEvaluation e;

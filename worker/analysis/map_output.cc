@@ -25,11 +25,14 @@ void CheckMap(const Dataset& d, const MaterialMap& map) {
   }
 }
 
-std::string MaterialName(const MaterialMap& map, uint32_t id) {
-  for (const MapMaterial& m : map.materials()) {
-    if (m.id() == id) return m.name();
-  }
-  return id == 0 ? "unknown" : "material " + std::to_string(id);
+// 255 * (v / 255)^(1/2.2): a linear byte gamma-encoded for display.
+const std::array<double, 256>& GammaEncoded() {
+  static const std::array<double, 256> table = [] {
+    std::array<double, 256> t{};
+    for (int v = 0; v < 256; ++v) t[v] = 255 * std::pow(v / 255.0, 1 / 2.2);
+    return t;
+  }();
+  return table;
 }
 
 }  // namespace
@@ -42,6 +45,13 @@ std::array<uint8_t, 3> MaterialColour(uint32_t id) {
       {0, 0, 128}};
   if (id == 0) return {128, 128, 128};
   return kPalette[(id - 1) % (sizeof kPalette / sizeof kPalette[0])];
+}
+
+std::map<uint32_t, std::string> MaterialNames(const MaterialMap& map) {
+  std::map<uint32_t, std::string> names;
+  for (const MapMaterial& m : map.materials()) names[m.id()] = m.name();
+  names[0] = "unknown";
+  return names;
 }
 
 std::vector<uint32_t> PointMaterials(const MaterialMap& map) {
@@ -77,8 +87,7 @@ geometry::PlyCloud CloudOfMap(const Dataset& d, const MaterialMap& map) {
   for (int t = 0; t + 2 < d.triangles_size(); t += 3) {
     cloud.faces.push_back({d.triangles(t), d.triangles(t + 1), d.triangles(t + 2)});
   }
-  cloud.materials[0] = "unknown";
-  for (const MapMaterial& m : map.materials()) cloud.materials[static_cast<int32_t>(m.id())] = m.name();
+  for (const auto& [id, name] : MaterialNames(map)) cloud.materials[static_cast<int32_t>(id)] = name;
   return cloud;
 }
 
@@ -122,13 +131,13 @@ segmentation::RgbImage ViewPicture(const Dataset& d, const MaterialMap& map, int
   }
   // Display: the linear frame gamma-encoded and dimmed, materials over it.
   cv::Mat img(h, w, CV_8UC3);
+  const std::array<double, 256>& gamma = GammaEncoded();
   for (int y = 0; y < h; ++y) {
     for (int x = 0; x < w; ++x) {
       const size_t p = static_cast<size_t>(y) * w + x;
       cv::Vec3b& out = img.at<cv::Vec3b>(y, x);
       for (int c = 0; c < 3; ++c) {
-        const double lin = background.rgb[3 * p + c] / 255.0;
-        double v = 255 * std::pow(lin, 1 / 2.2) * 0.7;
+        double v = gamma[background.rgb[3 * p + c]] * 0.7;
         if (region[p]) {
           const auto mc = MaterialColour(map.regions(static_cast<int>(region[p] - 1)).material_id());
           v = 0.4 * v + 0.6 * mc[c];
@@ -196,6 +205,7 @@ segmentation::RgbImage ViewPicture(const Dataset& d, const MaterialMap& map, int
   cv::putText(canvas, text, cv::Point(lx, 22), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
   std::snprintf(text, sizeof text, "%s: %d regions", map.object().c_str(), map.regions_size());
   cv::putText(canvas, text, cv::Point(lx, 22 + row), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
+  const std::map<uint32_t, std::string> names = MaterialNames(map);
   std::vector<std::pair<size_t, uint32_t>> order;
   for (auto& [m, c] : view_material_points) order.emplace_back(c, m);
   std::sort(order.rbegin(), order.rend());
@@ -204,7 +214,7 @@ segmentation::RgbImage ViewPicture(const Dataset& d, const MaterialMap& map, int
     const auto mc = MaterialColour(m);
     cv::rectangle(canvas, cv::Rect(lx, y - 14, 18, 18), cv::Scalar(mc[2], mc[1], mc[0]), cv::FILLED);
     cv::rectangle(canvas, cv::Rect(lx, y - 14, 18, 18), cv::Scalar(0, 0, 0), 1);
-    std::snprintf(text, sizeof text, "%-14s %5.1f%%", MaterialName(map, m).c_str(), view_points ? 100.0 * count / view_points : 0.0);
+    std::snprintf(text, sizeof text, "%-14s %5.1f%%", (names.count(m) ? names.at(m) : "material " + std::to_string(m)).c_str(), view_points ? 100.0 * count / view_points : 0.0);
     cv::putText(canvas, text, cv::Point(lx + 26, y), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
     y += row;
   }
@@ -228,7 +238,7 @@ segmentation::RgbImage SegmentationFigure(const std::vector<segmentation::RgbIma
   const RgbImage mean = MeanImage(frames);
   // Display the original gamma-encoded.
   RgbImage original = mean;
-  for (uint8_t& v : original.rgb) v = static_cast<uint8_t>(std::lround(255 * std::pow(v / 255.0, 1 / 2.2)));
+  for (uint8_t& v : original.rgb) v = static_cast<uint8_t>(std::lround(GammaEncoded()[v]));
   auto paint = [&](const StackSegmentation& s) {
     std::vector<Colour> colours(s.num_regions() + 1);
     for (uint32_t r = 1; r <= s.num_regions(); ++r) colours[r] = RandomColour(r);

@@ -7,6 +7,7 @@
 
 #include <array>
 #include <cstdint>
+#include <map>
 #include <string>
 
 #include "analysis.pb.h"
@@ -27,6 +28,9 @@ geometry::PlyCloud CloudOfMap(const Dataset& dataset, const MaterialMap& map);
 
 // Every region's material id per point (0 = unknown).
 std::vector<uint32_t> PointMaterials(const MaterialMap& map);
+
+// The map's material names by id; 0 is "unknown".
+std::map<uint32_t, std::string> MaterialNames(const MaterialMap& map);
 
 // The picture of one view: the view's image (`background`, e.g. the mean of
 // its light frames, brightened for display) with every mapped point's
