@@ -17,3 +17,4 @@ target_link_libraries(matscan-coordinator PRIVATE matscan_coordinator matscan_ar
 add_library(matscan_upload_client upload_client.cc client_connection.cc)
 target_include_directories(matscan_upload_client PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_upload_client PUBLIC matscan_wire PRIVATE matscan_storage)
+install(TARGETS matscan-coordinator RUNTIME DESTINATION bin)

@@ -12,3 +12,4 @@ target_link_libraries(matscan-rig-agent PRIVATE matscan_rig_agent matscan_args m
 
 # The simulated rig the agent is tested against.
 add_subdirectory(sim)
+install(TARGETS matscan-rig-agent RUNTIME DESTINATION bin)

@@ -16,3 +16,4 @@ target_link_libraries(matscan_cli PUBLIC matscan_args matscan_cli_output matscan
 
 add_executable(matscan main.cc)
 target_link_libraries(matscan PRIVATE matscan_cli)
+install(TARGETS matscan RUNTIME DESTINATION bin)

@@ -12,3 +12,4 @@ target_link_libraries(matscan_worker_service PUBLIC matscan_proto PRIVATE matsca
 
 add_executable(matscan-worker main.cc)
 target_link_libraries(matscan-worker PRIVATE matscan_worker_service matscan_args)
+install(TARGETS matscan-worker RUNTIME DESTINATION bin)
