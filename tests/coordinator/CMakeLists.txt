@@ -55,3 +55,13 @@ add_dependencies(matscan_curve_test matscan-coordinator matscan-worker matscan)
 # The task graph's planning over a real JobStore and BlobStore.
 matscan_add_test(matscan_planner_test SOURCES planner_test.cc LIBS matscan_coordinator matscan_storage)
 target_compile_definitions(matscan_planner_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
+
+# The fault suite: bounded rounds of random SIGKILLs, SIGTERMs and SIGSTOPs of
+# workers and SIGKILLs of the coordinator during a batch and its uploads.
+matscan_add_test(matscan_fault_test SOURCES fault_test.cc LIBS matscan_wire matscan_upload_client matscan_storage
+                 SQLite::SQLite3 LABELS "integration;slow;faults")
+target_compile_definitions(matscan_fault_test PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_fault_test matscan-coordinator matscan-worker matscan)

@@ -1,0 +1,239 @@
+// The fault suite (issue 13): bounded rounds of random faults against the
+// real programs on loopback - workers SIGKILLed, SIGTERMed and SIGSTOPped past
+// their liveness, the coordinator SIGKILLed and restarted in the middle of its
+// commits and of uploads - while a batch of tasks runs and captures are
+// uploaded. Nothing acknowledged may be lost and nothing may be stored twice.
+// Ends with one line: rounds, faults, captures and results lost, duplicates.
+//
+// MATSCAN_FAULT_ROUNDS (3) and MATSCAN_FAULT_SEED (1) bound and reproduce it.
+
+#include <gtest/gtest.h>
+#include <signal.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+#include <thread>
+
+#include "jobs.pb.h"
+#include "storage/blob_store.h"
+#include "tests/child_process.h"
+#include "tests/coordinator/coordinator_process.h"
+#include "tests/coordinator/database_query.h"
+#include "tests/coordinator/random_capture.h"
+
+namespace matscan::testing {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using std::chrono::milliseconds;
+
+int EnvInt(const char* name, int fallback) {
+  const char* v = std::getenv(name);
+  return v && *v ? std::atoi(v) : fallback;
+}
+
+struct Tally {
+  int rounds = 0, faults = 0, worker_kills = 0, worker_stops = 0, worker_terms = 0, coordinator_kills = 0;
+  int64_t results_lost = 0, captures_lost = 0, duplicates = 0, tasks = 0, captures = 0;
+};
+
+class Round {
+ public:
+  Round(const std::string& dir, uint32_t seed) : dir_(dir), rng_(seed) {
+    std::filesystem::create_directories(dir_);
+    coordinator_ = std::make_unique<CoordinatorProcess>(data(), kCoordinatorFlags);
+    endpoint_ = coordinator_->endpoint();
+    for (int w = 0; w < 3; ++w) workers_.push_back(StartWorker());
+  }
+  ~Round() {
+    for (auto& w : workers_) w->Signal(SIGCONT);
+  }
+
+  std::string data() const { return dir_ + "/data"; }
+  std::string db() const { return data() + "/matscan.db"; }
+
+  // `n` noop tasks of 0..40 ms, acknowledged (committed) before it returns.
+  int64_t SubmitNoops(int n) {
+    Peer client(endpoint_);
+    Envelope e;
+    SubmitTasks* s = e.mutable_submit_tasks();
+    s->set_request_id(1);
+    s->set_kind("noop");
+    for (int i = 0; i < n; ++i) {
+      NoopInput input;
+      input.set_sleep_ms(rng_() % 41);
+      s->add_inputs(input.SerializeAsString());
+    }
+    std::optional<Envelope> r = client.Request(e, 1);
+    if (!r || !r->has_done()) throw std::runtime_error("SUBMIT_TASKS not acknowledged");
+    return r->done().tasks_changed();
+  }
+
+  // `matscan submit` of one capture, running while the faults go on.
+  void StartUpload(const std::string& name) {
+    const std::string capture = MakeCapture(dir_ + "/captures", name, 6, 200000, rng_());
+    ChildIo io;
+    io.stdout_path = io.stderr_path = dir_ + "/submit-" + name + ".log";
+    uploads_.push_back(std::make_unique<Child>(
+        std::vector<std::string>{MATSCAN_CLI_PATH, "submit", "--coordinator", endpoint_, "--batch", "faults",
+                                 "--timeout-ms", "60000", capture},
+        io));
+    upload_names_.push_back(name);
+  }
+
+  // One random fault.
+  void Fault(Tally* t) {
+    ResumeStopped();
+    const int pick = static_cast<int>(rng_() % 100);
+    const size_t w = rng_() % workers_.size();
+    if (pick < 40) {
+      workers_[w]->Kill();
+      workers_[w] = StartWorker();
+      ++t->worker_kills;
+    } else if (pick < 55) {
+      workers_[w]->Terminate(std::chrono::seconds(10));
+      workers_[w] = StartWorker();
+      ++t->worker_terms;
+    } else if (pick < 75) {
+      // Stopped past its liveness (3 x 200 ms): its tasks go elsewhere; when
+      // it goes on, its late results must be ignored.
+      workers_[w]->Signal(SIGSTOP);
+      stopped_ = workers_[w].get();
+      resume_at_ = Clock::now() + milliseconds(900 + rng_() % 600);
+      ++t->worker_stops;
+    } else {
+      coordinator_->Kill();
+      coordinator_ = std::make_unique<CoordinatorProcess>(data(), kCoordinatorFlags, endpoint_);
+      ++t->coordinator_kills;
+    }
+    ++t->faults;
+  }
+
+  void ResumeStopped() {
+    if (stopped_ && Clock::now() >= resume_at_) {
+      stopped_->Signal(SIGCONT);
+      stopped_ = nullptr;
+    }
+  }
+
+  bool UploadsDone() {
+    for (auto& u : uploads_) {
+      if (u->Alive()) return false;
+    }
+    return true;
+  }
+
+  // Names of the captures `matscan submit` reported acknowledged (exit 0).
+  std::vector<std::string> Acknowledged() {
+    std::vector<std::string> names;
+    for (size_t i = 0; i < uploads_.size(); ++i) {
+      if (uploads_[i]->Wait() == 0) names.push_back(upload_names_[i]);
+    }
+    return names;
+  }
+
+  void Stop() {
+    ResumeStopped();
+    if (stopped_) stopped_->Signal(SIGCONT);
+    for (auto& w : workers_) w->Terminate(std::chrono::seconds(10));
+    coordinator_->Terminate();
+  }
+
+ private:
+  const std::vector<std::string> kCoordinatorFlags = {"--heartbeat-ms", "200", "--lease-ms", "3000",
+                                                      "--backoff-ms",   "20",  "--max-attempts", "1000"};
+
+  std::unique_ptr<Child> StartWorker() {
+    const std::string id = "w" + std::to_string(next_worker_++);
+    ChildIo io;
+    io.stdout_path = io.stderr_path = dir_ + "/" + id + ".log";
+    return std::make_unique<Child>(
+        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", endpoint_, "--id", id, "--slots", "2",
+                                 "--heartbeat-ms", "200", "--cache-dir", dir_ + "/cache-" + id, "--cache-mb", "64"},
+        io);
+  }
+
+  std::string dir_;
+  std::mt19937 rng_;
+  std::unique_ptr<CoordinatorProcess> coordinator_;
+  std::string endpoint_;
+  std::vector<std::unique_ptr<Child>> workers_;
+  std::vector<std::unique_ptr<Child>> uploads_;
+  std::vector<std::string> upload_names_;
+  Child* stopped_ = nullptr;
+  Clock::time_point resume_at_;
+  int next_worker_ = 1;
+};
+
+TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
+  const int rounds = EnvInt("MATSCAN_FAULT_ROUNDS", 3);
+  const uint32_t seed = static_cast<uint32_t>(EnvInt("MATSCAN_FAULT_SEED", 1));
+  const std::string root =
+      (std::filesystem::temp_directory_path() / ("matscan_faults_" + std::to_string(::getpid()))).string();
+  Tally t;
+  for (int r = 0; r < rounds; ++r) {
+    SCOPED_TRACE("round " + std::to_string(r) + " (MATSCAN_FAULT_SEED=" + std::to_string(seed) + ")");
+    Round round(root + "/round" + std::to_string(r), seed * 1000 + r);
+    const int64_t submitted = round.SubmitNoops(400);
+    ASSERT_EQ(submitted, 400);
+    for (int u = 0; u < 3; ++u) round.StartUpload("object-" + std::to_string(r) + "-" + std::to_string(u));
+    std::mt19937 timing(seed * 7 + r);
+    const auto deadline = Clock::now() + std::chrono::seconds(240);
+    int faults_this_round = 0;
+    while (Clock::now() < deadline) {
+      const bool tasks_done =
+          QueryInt(round.db(), "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'") == submitted;
+      if (tasks_done && round.UploadsDone() && faults_this_round >= 8) break;
+      std::this_thread::sleep_for(milliseconds(150 + timing() % 450));
+      if (!tasks_done || faults_this_round < 8 || !round.UploadsDone()) {
+        round.Fault(&t);
+        ++faults_this_round;
+      }
+    }
+    ASSERT_LT(Clock::now(), deadline) << "the round did not finish (hang guard)";
+    const std::vector<std::string> acknowledged = round.Acknowledged();
+    round.Stop();
+    const std::string db = round.db();
+    EXPECT_EQ(QueryText(db, "PRAGMA integrity_check"), "ok");
+    const int64_t noop_rows = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop'");
+    const int64_t noop_done = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'");
+    const int64_t noop_results = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND output IS NOT NULL");
+    t.results_lost += submitted - noop_done;
+    t.duplicates += (noop_rows - submitted) + (noop_results - noop_done);
+    // Every capture acknowledged is stored once, whole: each frame's bytes
+    // hash to its name in the blob store.
+    for (const std::string& name : acknowledged) {
+      const int64_t stored = QueryInt(db, "SELECT count(*) FROM objects o JOIN captures c ON c.object_id = o.id "
+                                          "WHERE o.name = '" + name + "'");
+      if (stored == 0) ++t.captures_lost;
+      if (stored > 1) t.duplicates += stored - 1;
+      const auto files = QueryRows(db, "SELECT f.sha256 FROM capture_files f JOIN captures c ON c.id = f.capture_id "
+                                       "JOIN objects o ON o.id = c.object_id WHERE o.name = '" + name + "'");
+      if (stored > 0 && files.size() != 6) ++t.captures_lost;
+      for (const auto& row : files) {
+        const std::string path = storage::BlobStore::PathIn(round.data(), row[0]);
+        if (!std::filesystem::exists(path) || Sha256Hex(ReadFileToString(path)) != row[0]) ++t.captures_lost;
+      }
+    }
+    EXPECT_EQ(acknowledged.size(), 3u) << "an upload gave up";
+    t.captures += static_cast<int64_t>(acknowledged.size());
+    t.tasks += submitted;
+    ++t.rounds;
+  }
+  std::printf("faults: %d rounds, %d faults injected (%d worker SIGKILLs, %d SIGTERMs, %d SIGSTOPs past liveness, "
+              "%d coordinator SIGKILLs); %lld tasks and %lld captures acknowledged; captures lost %lld, results lost "
+              "%lld, duplicates %lld\n",
+              t.rounds, t.faults, t.worker_kills, t.worker_terms, t.worker_stops, t.coordinator_kills,
+              static_cast<long long>(t.tasks), static_cast<long long>(t.captures),
+              static_cast<long long>(t.captures_lost), static_cast<long long>(t.results_lost),
+              static_cast<long long>(t.duplicates));
+  EXPECT_EQ(t.captures_lost, 0);
+  EXPECT_EQ(t.results_lost, 0);
+  EXPECT_EQ(t.duplicates, 0);
+  EXPECT_GE(t.coordinator_kills, 1) << "no coordinator fault was drawn: the suite proved less than it says";
+  std::filesystem::remove_all(root);
+}
+
+}  // namespace
+}  // namespace matscan::testing
