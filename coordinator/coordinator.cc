@@ -581,18 +581,64 @@ struct Coordinator::Impl {
     Queue(peer, std::move(e));
   }
 
-  void OnCancelOrRetry(const std::string& peer, uint64_t request_id, uint64_t object_id,
-                       bool cancel) {
-    const std::optional<int> n = cancel ? store->CancelObject(static_cast<int64_t>(object_id))
-                                        : store->RetryObject(static_cast<int64_t>(object_id));
-    if (!n)
-      return ReplyError(peer, request_id, Error::NOT_FOUND,
-                        "no object " + std::to_string(object_id));
-    if (!cancel) maybe_runnable = true;
+  void ReplyDone(const std::string& peer, uint64_t request_id, int tasks, int objects) {
     Envelope e;
     e.mutable_done()->set_request_id(request_id);
-    e.mutable_done()->set_tasks_changed(static_cast<uint32_t>(*n));
+    e.mutable_done()->set_tasks_changed(static_cast<uint32_t>(tasks));
+    e.mutable_done()->set_objects_changed(static_cast<uint32_t>(objects));
     Queue(peer, std::move(e));
+  }
+
+  // §8.5: exactly one of object_id and batch.
+  void OnCancel(const std::string& peer, const CancelRequest& c) {
+    const uint64_t id = c.request_id();
+    if (id == 0) return ReplyError(peer, 0, Error::BAD_REQUEST, "request_id must be > 0");
+    if ((c.object_id() != 0) == !c.batch().empty())
+      return ReplyError(peer, id, Error::BAD_REQUEST, "CANCEL: give exactly one of object_id and batch");
+    if (c.batch().size() > 256) return ReplyError(peer, id, Error::BAD_REQUEST, "batch must be 1..256 characters");
+    if (c.object_id() != 0) {
+      const std::optional<int> n = store->CancelObject(static_cast<int64_t>(c.object_id()));
+      if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no object " + std::to_string(c.object_id()));
+      return ReplyDone(peer, id, *n, 1);
+    }
+    const auto n = store->CancelBatch(c.batch());
+    if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no batch '" + c.batch() + "'");
+    ReplyDone(peer, id, n->tasks, n->objects);
+  }
+
+  // §8.5: exactly one of object_id, task_id and dead; batch only with dead.
+  void OnRetry(const std::string& peer, const RetryRequest& r) {
+    const uint64_t id = r.request_id();
+    if (id == 0) return ReplyError(peer, 0, Error::BAD_REQUEST, "request_id must be > 0");
+    if ((r.object_id() != 0) + (r.task_id() != 0) + r.dead() != 1)
+      return ReplyError(peer, id, Error::BAD_REQUEST, "RETRY: give exactly one of object_id, task_id and dead");
+    if (!r.batch().empty() && !r.dead())
+      return ReplyError(peer, id, Error::BAD_REQUEST, "RETRY: batch goes only with dead");
+    if (r.batch().size() > 256) return ReplyError(peer, id, Error::BAD_REQUEST, "batch must be 1..256 characters");
+    if (r.object_id() != 0) {
+      const std::optional<int> n = store->RetryObject(static_cast<int64_t>(r.object_id()));
+      if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no object " + std::to_string(r.object_id()));
+      maybe_runnable = true;
+      return ReplyDone(peer, id, *n, *n > 0 ? 1 : 0);
+    }
+    if (r.task_id() != 0) {
+      const std::string task = "task " + std::to_string(r.task_id());
+      const std::optional<std::string> was = store->RetryTask(static_cast<int64_t>(r.task_id()));
+      if (!was) return ReplyError(peer, id, Error::NOT_FOUND, "no " + task);
+      if (*was == "DONE")
+        return ReplyError(peer, id, Error::WRONG_STATE,
+                          task + " is DONE: its result is stored, and a DONE task is never run again");
+      if (*was != "DEAD" && *was != "CANCELLED")
+        return ReplyError(peer, id, Error::WRONG_STATE,
+                          task + " is " + *was + ": only a DEAD or CANCELLED task can be retried");
+      maybe_runnable = true;
+      const std::optional<storage::TaskInfo> t = store->Task(static_cast<int64_t>(r.task_id()));
+      return ReplyDone(peer, id, 1, t && t->object_id > 0 ? 1 : 0);
+    }
+    const auto n = store->RetryDeadTasks(r.batch());
+    if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no batch '" + r.batch() + "'");
+    maybe_runnable = true;
+    ReplyDone(peer, id, n->tasks, n->objects);
   }
 
   // --- One message -------------------------------------------------------------
@@ -633,9 +679,9 @@ struct Coordinator::Impl {
       case Envelope::kStatus:
         return OnStatus(peer, e.status());
       case Envelope::kCancel:
-        return OnCancelOrRetry(peer, e.cancel().request_id(), e.cancel().object_id(), true);
+        return OnCancel(peer, e.cancel());
       case Envelope::kRetry:
-        return OnCancelOrRetry(peer, e.retry().request_id(), e.retry().object_id(), false);
+        return OnRetry(peer, e.retry());
       default:
         // ASSIGN, BLOB_STATE, SUBMIT_ACK, ...: only the coordinator sends them.
         return Drop(peer, "unknown", "a message the coordinator does not take");

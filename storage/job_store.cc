@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <map>
+#include <set>
 
 #include "storage/sqlite_db.h"
 
@@ -417,19 +418,7 @@ class SqliteJobStore final : public JobStore {
     std::optional<int> changed;
     conn_.InTransaction([&] {
       if (!ObjectState(object_id)) return;
-      {
-        Use s(Prep(
-            "UPDATE tasks SET state = 'CANCELLED', lease_owner = NULL, lease_expires_ms = NULL, "
-            "finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
-            "WHERE object_id = ?1 AND state IN ('WAITING', 'PENDING', 'LEASED')"));
-        s->Bind(1, object_id).Run();
-        changed = sqlite3_changes(db_);
-      }
-      Use s(
-          Prep("UPDATE objects SET state = 'CANCELLED', updated_at = "
-               "strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
-               "WHERE id = ?1"));
-      s->Bind(1, object_id).Run();
+      changed = CancelObjectTasks(object_id);
     });
     return changed;
   }
@@ -439,13 +428,76 @@ class SqliteJobStore final : public JobStore {
     conn_.InTransaction([&] {
       if (!ObjectState(object_id)) return;
       {
-        Use s(
-            Prep("UPDATE tasks SET state = 'PENDING', retry_base = attempt, not_before_ms = 0, "
-                 "finished_at = NULL WHERE object_id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
+        Use s(Prep(std::string(kRetrySet) + "WHERE object_id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
         s->Bind(1, object_id).Run();
         changed = sqlite3_changes(db_);
       }
       UpdateObjectState(object_id);
+    });
+    return changed;
+  }
+
+  std::optional<std::string> RetryTask(int64_t task_id) override {
+    std::optional<std::string> was;
+    conn_.InTransaction([&] {
+      int64_t object_id = 0;
+      {
+        Use s(Prep("SELECT state, coalesce(object_id, 0) FROM tasks WHERE id = ?1"));
+        s->Bind(1, task_id);
+        if (!s->Step()) return;
+        was = s->Text(0);
+        object_id = s->Int(1);
+      }
+      if (*was != "DEAD" && *was != "CANCELLED") return;
+      {
+        Use s(Prep(std::string(kRetrySet) + "WHERE id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
+        s->Bind(1, task_id).Run();
+      }
+      if (object_id > 0) UpdateObjectState(object_id);
+    });
+    return was;
+  }
+
+  std::optional<Changed> RetryDeadTasks(const std::string& batch) override {
+    std::optional<Changed> changed;
+    conn_.InTransaction([&] {
+      std::optional<int64_t> batch_id;
+      if (!batch.empty() && !(batch_id = BatchId(batch))) return;
+      std::set<int64_t> objects;
+      {
+        // With a batch: its objects (objects_by_batch), then their tasks
+        // (tasks_by_object); without: every task row.
+        Use s(Prep(std::string(kRetrySet) +
+                   (batch_id ? "WHERE state = 'DEAD' AND object_id IN (SELECT id FROM objects WHERE batch_id = ?1) "
+                             : "WHERE state = 'DEAD' ") +
+                   "RETURNING coalesce(object_id, 0)"));
+        if (batch_id) s->Bind(1, *batch_id);
+        changed.emplace();
+        while (s->Step()) {
+          ++changed->tasks;
+          if (s->Int(0) > 0) objects.insert(s->Int(0));
+        }
+      }
+      for (int64_t object_id : objects) UpdateObjectState(object_id);
+      changed->objects = static_cast<int>(objects.size());
+    });
+    return changed;
+  }
+
+  std::optional<Changed> CancelBatch(const std::string& batch) override {
+    std::optional<Changed> changed;
+    conn_.InTransaction([&] {
+      const std::optional<int64_t> batch_id = BatchId(batch);
+      if (!batch_id) return;
+      std::vector<int64_t> active;
+      {
+        Use s(Prep("SELECT id FROM objects WHERE batch_id = ?1 AND state = 'ACTIVE' ORDER BY id"));
+        s->Bind(1, *batch_id);
+        while (s->Step()) active.push_back(s->Int(0));
+      }
+      changed.emplace();
+      for (int64_t object_id : active) changed->tasks += CancelObjectTasks(object_id);
+      changed->objects = static_cast<int>(active.size());
     });
     return changed;
   }
@@ -503,6 +555,38 @@ class SqliteJobStore final : public JobStore {
           "  UPDATE task_counts SET n = n - 1 WHERE state = OLD.state; "
           "END;");
     });
+  }
+
+  // A retry: PENDING at once, the attempts counted afresh from here.
+  static constexpr const char* kRetrySet =
+      "UPDATE tasks SET state = 'PENDING', retry_base = attempt, not_before_ms = 0, "
+      "finished_at = NULL ";
+
+  std::optional<int64_t> BatchId(const std::string& name) {
+    Use s(Prep("SELECT id FROM batches WHERE name = ?1"));
+    s->Bind(1, name);
+    if (!s->Step()) return std::nullopt;
+    return s->Int(0);
+  }
+
+  // The object's tasks that are not DONE, then the object, CANCELLED; the
+  // number of tasks changed.
+  int CancelObjectTasks(int64_t object_id) {
+    int changed = 0;
+    {
+      Use s(Prep(
+          "UPDATE tasks SET state = 'CANCELLED', lease_owner = NULL, lease_expires_ms = NULL, "
+          "finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+          "WHERE object_id = ?1 AND state IN ('WAITING', 'PENDING', 'LEASED')"));
+      s->Bind(1, object_id).Run();
+      changed = sqlite3_changes(db_);
+    }
+    Use s(
+        Prep("UPDATE objects SET state = 'CANCELLED', updated_at = "
+             "strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
+             "WHERE id = ?1"));
+    s->Bind(1, object_id).Run();
+    return changed;
   }
 
   static constexpr const char* kTaskSelect =

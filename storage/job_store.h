@@ -194,6 +194,23 @@ class JobStore {
   // attempt before the retry is still stale); the object ACTIVE again.
   // Nothing when there is no such object.
   virtual std::optional<int> RetryObject(int64_t object_id) = 0;
+  // One task back to PENDING with max_attempts more attempts (as RetryObject)
+  // when it is DEAD or CANCELLED; its object ACTIVE again. Returns the state
+  // the task was in (it changed only when that was DEAD or CANCELLED), or
+  // nothing when there is no such task. A DONE task is never changed.
+  virtual std::optional<std::string> RetryTask(int64_t task_id) = 0;
+  struct Changed {
+    int tasks = 0;
+    int objects = 0;
+  };
+  // Every DEAD task back to PENDING as RetryTask, only those of the batch's
+  // objects when `batch` is not empty (then nothing when there is no such
+  // batch); `objects` counts the objects they belong to. Without a batch
+  // every task row is read (no index on DEAD tasks).
+  virtual std::optional<Changed> RetryDeadTasks(const std::string& batch) = 0;
+  // Cancels every ACTIVE object of the batch as CancelObject; nothing when
+  // there is no such batch.
+  virtual std::optional<Changed> CancelBatch(const std::string& batch) = 0;
 
   // --- Workers -------------------------------------------------------------
   virtual void WorkerSeen(const std::string& worker_id, uint64_t incarnation,

@@ -28,17 +28,45 @@ const char kStatusHelp[] =
     "exit status: 0 answered, 1 no answer, no such object or --wait timed out, 2 bad usage\n";
 
 const char kCancelHelp[] =
-    "usage: matscan cancel --coordinator ENDPOINT --object ID [--server-key F.pub --key F.key]\n\n"
-    "Cancels an object: its tasks that are not DONE stop being run (a running one's\n"
-    "result is ignored). `matscan retry` runs them again.\n\n"
+    "usage: matscan cancel --coordinator ENDPOINT (OBJECT | --object ID | --batch B) [--json]\n"
+    "                      [--server-key F.pub --key F.key]\n\n"
+    "Cancels an object (OBJECT or --object: an object id), or every ACTIVE object of\n"
+    "a batch (--batch): their tasks that are not DONE stop being run (a running one's\n"
+    "result is ignored) and the objects are CANCELLED. `matscan retry --object` runs\n"
+    "an object's cancelled tasks again. One transaction on the coordinator, committed\n"
+    "before it answers (proto/PROTOCOL.md §8.5).\n\n"
+    "  --coordinator EP  the coordinator, e.g. tcp://127.0.0.1:5600 (required)\n"
+    "  --object ID       the object (the same as OBJECT)\n"
+    "  --batch B         every ACTIVE object of batch B\n"
+    "  --json            the reply as JSON (tasks_changed, objects_changed)\n"
     MATSCAN_KEY_FLAGS_HELP "\n"
-    "exit status: 0 done, 1 no answer or no such object, 2 bad usage\n";
+    "examples:\n"
+    "  matscan cancel 12 --coordinator tcp://127.0.0.1:5600\n"
+    "  matscan cancel --batch evening --coordinator tcp://127.0.0.1:5600 --json\n\n"
+    "exit status: 0 done, 1 no answer or no such object or batch, 2 bad usage\n";
 
 const char kRetryHelp[] =
-    "usage: matscan retry --coordinator ENDPOINT --object ID [--server-key F.pub --key F.key]\n\n"
-    "Puts an object's DEAD and CANCELLED tasks back to PENDING with fresh attempts.\n\n"
+    "usage: matscan retry --coordinator ENDPOINT (TASK | --object ID | --dead [--batch B]) [--json]\n"
+    "                     [--server-key F.pub --key F.key]\n\n"
+    "Puts tasks back to PENDING with fresh attempts (--max-attempts more; attempt\n"
+    "numbers go on, so a late result from before stays stale): TASK, one DEAD or\n"
+    "CANCELLED task by its id (a DONE task is refused: its result is stored and it\n"
+    "never runs again; a PENDING or LEASED one has nothing to retry); --object, an\n"
+    "object's DEAD and CANCELLED tasks; --dead, every DEAD task (of batch B with\n"
+    "--batch). Their objects are ACTIVE again. One transaction on the coordinator,\n"
+    "committed before it answers (proto/PROTOCOL.md §8.5).\n\n"
+    "  --coordinator EP  the coordinator, e.g. tcp://127.0.0.1:5600 (required)\n"
+    "  --object ID       the object's DEAD and CANCELLED tasks\n"
+    "  --dead            every DEAD task\n"
+    "  --batch B         with --dead: only those of batch B's objects\n"
+    "  --json            the reply as JSON (tasks_changed, objects_changed)\n"
     MATSCAN_KEY_FLAGS_HELP "\n"
-    "exit status: 0 done, 1 no answer or no such object, 2 bad usage\n";
+    "examples:\n"
+    "  matscan retry 4711 --coordinator tcp://127.0.0.1:5600\n"
+    "  matscan retry --object 12 --coordinator tcp://127.0.0.1:5600\n"
+    "  matscan retry --dead --batch evening --coordinator tcp://127.0.0.1:5600\n\n"
+    "exit status: 0 done, 1 no answer, no such task, object or batch, or a task that\n"
+    "cannot be retried (DONE, PENDING, LEASED), 2 bad usage\n";
 
 Envelope Ask(const std::string& endpoint, const jobs::CurveKeys& keys, const Envelope& request) {
   try {
@@ -59,23 +87,30 @@ uint64_t ObjectFlag(Args& args, bool required) {
   return static_cast<uint64_t>(id);
 }
 
-int CancelOrRetry(const std::vector<std::string>& argv, bool cancel) {
-  if (PrintHelpIfAsked(argv, cancel ? kCancelHelp : kRetryHelp)) return 0;
-  Args args(argv);
-  const std::string endpoint = args.Require("--coordinator");
-  const uint64_t object = ObjectFlag(args, true);
-  const jobs::CurveKeys keys = ClientKeyFlags(args);
-  args.Finish();
-  Envelope e;
-  if (cancel) {
-    e.mutable_cancel()->set_object_id(object);
-  } else {
-    e.mutable_retry()->set_object_id(object);
+// An id given as the command's one positional word or as --object.
+uint64_t TargetId(Args& args, const char* what) {
+  const uint64_t flag = ObjectFlag(args, false);
+  const std::vector<std::string> words = args.Positionals();
+  if (words.size() > 1) throw UsageError("give one " + std::string(what) + " (got " + std::to_string(words.size()) + ")");
+  if (words.empty()) return flag;
+  if (flag != 0) throw UsageError(std::string(what) + " and --object are exclusive");
+  const std::string& w = words[0];
+  if (w.empty() || w.size() > 18 || w.find_first_not_of("0123456789") != std::string::npos || std::stoll(w) == 0) {
+    throw UsageError(std::string(what) + " must be an id >= 1 (got '" + w + "')");
   }
-  const Envelope r = Ask(endpoint, keys, e);
-  std::printf("object %llu: %u tasks %s\n", static_cast<unsigned long long>(object),
-              r.done().tasks_changed(), cancel ? "cancelled" : "back to PENDING");
-  return 0;
+  return static_cast<uint64_t>(std::stoll(w));
+}
+
+void PrintDone(const Done& d, bool json, const std::string& text) {
+  if (json) {
+    std::printf("{\"tasks_changed\": %u, \"objects_changed\": %u}\n", d.tasks_changed(), d.objects_changed());
+  } else {
+    std::printf("%s\n", text.c_str());
+  }
+}
+
+std::string Count(uint32_t n, const char* one, const char* many) {
+  return std::to_string(n) + " " + (n == 1 ? one : many);
 }
 
 }  // namespace
@@ -138,7 +173,61 @@ int RunStatus(const std::vector<std::string>& argv) {
   return 0;
 }
 
-int RunCancel(const std::vector<std::string>& argv) { return CancelOrRetry(argv, true); }
-int RunRetry(const std::vector<std::string>& argv) { return CancelOrRetry(argv, false); }
+int RunCancel(const std::vector<std::string>& argv) {
+  if (PrintHelpIfAsked(argv, kCancelHelp)) return 0;
+  Args args(argv);
+  const std::string endpoint = args.Require("--coordinator");
+  const std::string batch = args.Value("--batch", "");
+  const bool json = args.Flag("--json");
+  const jobs::CurveKeys keys = ClientKeyFlags(args);
+  const uint64_t object = TargetId(args, "OBJECT");
+  args.Finish();
+  if ((object != 0) == !batch.empty()) throw UsageError("give OBJECT, --object ID or --batch B (one of them)");
+  Envelope e;
+  e.mutable_cancel()->set_object_id(object);
+  e.mutable_cancel()->set_batch(batch);
+  const Done d = Ask(endpoint, keys, e).done();
+  if (object != 0) {
+    PrintDone(d, json, "object " + std::to_string(object) + ": " + std::to_string(d.tasks_changed()) + " tasks cancelled");
+  } else {
+    PrintDone(d, json, "batch " + batch + ": " + Count(d.objects_changed(), "object", "objects") + " cancelled, " +
+                           std::to_string(d.tasks_changed()) + " tasks cancelled");
+  }
+  return 0;
+}
+
+int RunRetry(const std::vector<std::string>& argv) {
+  if (PrintHelpIfAsked(argv, kRetryHelp)) return 0;
+  Args args(argv);
+  const std::string endpoint = args.Require("--coordinator");
+  const bool dead = args.Flag("--dead");
+  const std::string batch = args.Value("--batch", "");
+  const bool json = args.Flag("--json");
+  const jobs::CurveKeys keys = ClientKeyFlags(args);
+  const bool by_object = args.Has("--object");
+  const uint64_t id = TargetId(args, "TASK");
+  args.Finish();
+  if ((id != 0) + dead != 1) throw UsageError("give TASK, --object ID or --dead (one of them)");
+  if (!batch.empty() && !dead) throw UsageError("--batch goes with --dead");
+  Envelope e;
+  RetryRequest* r = e.mutable_retry();
+  if (by_object) {
+    r->set_object_id(id);
+  } else {
+    r->set_task_id(id);
+  }
+  r->set_dead(dead);
+  r->set_batch(batch);
+  const Done d = Ask(endpoint, keys, e).done();
+  if (by_object) {
+    PrintDone(d, json, "object " + std::to_string(id) + ": " + std::to_string(d.tasks_changed()) + " tasks back to PENDING");
+  } else if (id != 0) {
+    PrintDone(d, json, "task " + std::to_string(id) + ": back to PENDING with fresh attempts");
+  } else {
+    PrintDone(d, json, Count(d.tasks_changed(), "DEAD task", "DEAD tasks") + (batch.empty() ? "" : " of batch " + batch) +
+                           " back to PENDING (" + Count(d.objects_changed(), "object", "objects") + ")");
+  }
+  return 0;
+}
 
 }  // namespace matscan::cli

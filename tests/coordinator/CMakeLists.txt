@@ -55,3 +55,11 @@ add_dependencies(matscan_curve_test matscan-coordinator matscan-worker matscan)
 # The task graph's planning over a real JobStore and BlobStore.
 matscan_add_test(matscan_planner_test SOURCES planner_test.cc LIBS matscan_coordinator matscan_storage)
 target_compile_definitions(matscan_planner_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
+
+# matscan retry, cancel and batch submit against the real coordinator (§8.5).
+matscan_add_test(matscan_retry_cancel_test SOURCES retry_cancel_test.cc LIBS matscan_wire matscan_upload_client matscan_storage SQLite::SQLite3
+  LABELS integration)
+target_compile_definitions(matscan_retry_cancel_test PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_retry_cancel_test matscan-coordinator matscan)
