@@ -130,4 +130,141 @@ std::vector<ResultsReader::StageTiming> ResultsReader::StageTimings(int64_t obje
   return out;
 }
 
+void ObjectFilter::Check() const {
+  if (!state.empty() && state != "ACTIVE" && state != "DONE" && state != "FAILED" && state != "CANCELLED") {
+    throw StorageError("state '" + state + "' is not one of ACTIVE, DONE, FAILED, CANCELLED");
+  }
+  if (!(min_share >= 0 && min_share <= 1)) throw StorageError("min_share must be in 0..1");
+  if (min_share > 0 && material.empty()) throw StorageError("min_share needs a material");
+}
+
+namespace {
+
+// The statement of ResultsReader::Objects: only the filters that are set
+// appear, so the planner picks the index of the one given (a constraint
+// like `?1 = '' OR state = ?1` would make it scan). Parameters: ?1 material,
+// ?2 batch id, ?3 state, ?4 min share.
+//
+// The loop that drives it: a batch's objects (objects_by_batch) when a batch
+// is given, a material's regions (regions_by_material, CROSS JOIN keeps them
+// outside) when a material is given without a batch, else a state's objects
+// (objects_by_state). A material's share is read from regions_by_material
+// either way: summed per object in the driving loop, or looked up per object
+// of the batch (material = ? AND object_id = ?). No plan builds an automatic
+// index or scans a table unless no filter is given
+// (tests/cli/objects_test.cc, FiltersUseTheirIndex).
+std::string ObjectsSql(const ObjectFilter& f) {
+  const bool by_material = !f.material.empty() && f.batch.empty();
+  const std::string share_points =
+      f.material.empty() ? "0"
+      : by_material      ? "m.points"
+                         : "(SELECT sum(points) FROM regions INDEXED BY regions_by_material "
+                           "WHERE material = ?1 AND object_id = o.id)";
+  std::string sql =
+      "SELECT o.id, o.name, b.name, o.state, res.object_id IS NOT NULL, coalesce(res.points, 0), "
+      "coalesce(res.regions, 0), CASE WHEN o.state = 'DONE' THEN o.updated_at ELSE '' END, " +
+      share_points + " FROM ";
+  if (by_material) {
+    sql +=
+        "(SELECT object_id, sum(points) AS points FROM regions WHERE material = ?1 GROUP BY object_id) m "
+        "CROSS JOIN objects o ON o.id = m.object_id ";
+  } else {
+    sql += "objects o ";
+  }
+  sql += "JOIN batches b ON b.id = o.batch_id LEFT JOIN object_results res ON res.object_id = o.id WHERE 1";
+  if (!f.batch.empty()) sql += " AND o.batch_id = ?2";
+  // `+` keeps objects_by_state out when another filter drives the loop.
+  if (!f.state.empty()) sql += f.batch.empty() && f.material.empty() ? " AND o.state = ?3" : " AND +o.state = ?3";
+  if (!f.material.empty() && !by_material) sql += " AND " + share_points + " IS NOT NULL";
+  if (!f.material.empty() && f.min_share > 0) sql += " AND " + share_points + " >= ?4 * res.points";
+  return sql + " ORDER BY o.id";
+}
+
+}  // namespace
+
+std::vector<ObjectSummary> ResultsReader::Objects(const ObjectFilter& f) {
+  f.Check();
+  int64_t batch_id = 0;
+  if (!f.batch.empty()) {
+    Statement b(impl_->db, "SELECT id FROM batches WHERE name = ?1");
+    b.Bind(1, f.batch);
+    if (!b.Step()) throw StorageError(impl_->path + ": no batch '" + f.batch + "'");
+    batch_id = b.Int(0);
+  }
+  Statement s(impl_->db, ObjectsSql(f));
+  if (!f.material.empty()) s.Bind(1, f.material);
+  if (!f.batch.empty()) s.Bind(2, batch_id);
+  if (!f.state.empty()) s.Bind(3, f.state);
+  if (!f.material.empty() && f.min_share > 0) s.Bind(4, f.min_share);
+  // The main material: the object's regions by primary key (object_id, region).
+  Statement main(impl_->db,
+                 "SELECT material, sum(points) FROM regions WHERE object_id = ?1 GROUP BY material "
+                 "ORDER BY 2 DESC, material LIMIT 1");
+  std::vector<ObjectSummary> out;
+  while (s.Step()) {
+    ObjectSummary o;
+    o.id = s.Int(0);
+    o.name = s.Text(1);
+    o.batch = s.Text(2);
+    o.state = s.Text(3);
+    o.has_result = s.Int(4) != 0;
+    o.points = s.Int(5);
+    o.regions = static_cast<int>(s.Int(6));
+    o.done_at = s.Text(7);
+    if (o.has_result && o.points > 0) {
+      o.material_share = static_cast<double>(s.Int(8)) / static_cast<double>(o.points);
+      main.Reset();
+      main.Bind(1, o.id);
+      if (main.Step()) {
+        o.main_material = main.Text(0);
+        o.main_share = static_cast<double>(main.Int(1)) / static_cast<double>(o.points);
+      }
+    }
+    out.push_back(std::move(o));
+  }
+  return out;
+}
+
+std::vector<std::string> ResultsReader::ExplainObjects(const ObjectFilter& f) {
+  f.Check();
+  Statement s(impl_->db, "EXPLAIN QUERY PLAN " + ObjectsSql(f));
+  std::vector<std::string> out;
+  while (s.Step()) out.push_back(s.Text(3));
+  return out;
+}
+
+std::vector<BatchSummary> ResultsReader::Batches() {
+  Statement s(impl_->db,
+              "SELECT b.id, b.name, b.created_at, count(o.id), coalesce(sum(o.state = 'ACTIVE'), 0), "
+              "coalesce(sum(o.state = 'DONE'), 0), coalesce(sum(o.state = 'FAILED'), 0), "
+              "coalesce(sum(o.state = 'CANCELLED'), 0), coalesce(max(o.updated_at), '') "
+              "FROM batches b LEFT JOIN objects o ON o.batch_id = b.id GROUP BY b.id ORDER BY b.id");
+  std::vector<BatchSummary> out;
+  while (s.Step()) {
+    BatchSummary b;
+    b.id = s.Int(0);
+    b.name = s.Text(1);
+    b.created_at = s.Text(2);
+    b.objects = s.Int(3);
+    b.active = s.Int(4);
+    b.done = s.Int(5);
+    b.failed = s.Int(6);
+    b.cancelled = s.Int(7);
+    if (b.objects > 0 && b.active == 0) b.done_at = s.Text(8);
+    out.push_back(std::move(b));
+  }
+  return out;
+}
+
+std::vector<std::string> ResultsReader::ObjectKeys() {
+  std::vector<std::string> out;
+  {
+    Statement s(impl_->db, "SELECT id FROM objects ORDER BY id");
+    while (s.Step()) out.push_back(std::to_string(s.Int(0)));
+  }
+  Statement s(impl_->db, "SELECT DISTINCT name FROM objects ORDER BY name");
+  while (s.Step()) out.push_back(s.Text(0));
+  return out;
+}
+
 }  // namespace matscan::storage

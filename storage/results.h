@@ -28,6 +28,38 @@ struct StoredObject {
   std::vector<std::string> pictures;  // per view
 };
 
+// Which objects `ResultsReader::Objects` lists; every field set narrows it.
+struct ObjectFilter {
+  std::string batch;     // the batch's name ("" any)
+  std::string state;     // ACTIVE, DONE, FAILED or CANCELLED ("" any)
+  std::string material;  // objects with a region answered this material ("" any)
+  double min_share = 0;  // with material: its share of the object's points is >= this
+  // Throws StorageError naming the field: a state that is not one of the
+  // four, min_share outside 0..1 or set without a material.
+  void Check() const;
+};
+
+// One line of `matscan objects`.
+struct ObjectSummary {
+  int64_t id = 0;
+  std::string name, batch, state;
+  bool has_result = false;  // the material map is stored (points .. main_share)
+  int64_t points = 0;
+  int regions = 0;
+  std::string main_material;  // the material of most points ("unknown" too)
+  double main_share = 0;
+  double material_share = 0;  // the filter's material's share (with a material filter)
+  std::string done_at;        // when it became DONE ("" unless DONE)
+};
+
+// One line of `matscan batch list`.
+struct BatchSummary {
+  int64_t id = 0;
+  std::string name, created_at;
+  int64_t objects = 0, active = 0, done = 0, failed = 0, cancelled = 0;
+  std::string done_at;  // when its last object ended ("" while one is ACTIVE, or it has none)
+};
+
 // A map region as it is stored: `material` is the answer (the material, or
 // "unknown"), `nearest` the nearest material compared in any case.
 RegionRow RegionRowOf(const MapRegion& region);
@@ -53,6 +85,21 @@ class ResultsReader {
     double task_seconds = 0, wall_seconds = 0;
   };
   std::vector<StageTiming> StageTimings(int64_t object_id);
+
+  // The objects `filter` selects, by id. Indexed: the material filter reads
+  // regions_by_material, the batch filter objects_by_batch, the state filter
+  // objects_by_state (the plans: ExplainObjects). Throws StorageError for a
+  // filter that fails Check() and, naming it, for a batch that does not exist.
+  std::vector<ObjectSummary> Objects(const ObjectFilter& filter);
+  // EXPLAIN QUERY PLAN of the statement Objects runs for `filter`: one
+  // line per step ("SEARCH o USING INDEX objects_by_state (state=?)").
+  std::vector<std::string> ExplainObjects(const ObjectFilter& filter);
+  // Every batch, by id, with its objects by state.
+  std::vector<BatchSummary> Batches();
+  // Every object's id and name, ids first then the names (each once), for
+  // completing an OBJECT on a command line.
+  std::vector<std::string> ObjectKeys();
+
 
  private:
   struct Impl;

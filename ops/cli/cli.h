@@ -51,5 +51,9 @@ int RunExport(const std::vector<std::string>& args);
 int RunQuery(const std::vector<std::string>& args);
 int RunWorkers(const std::vector<std::string>& args);
 int RunKeys(const std::vector<std::string>& args);
+int RunObjects(const std::vector<std::string>& args);
+int RunBatch(const std::vector<std::string>& args);
+// `matscan batch submit` (cli_submit.cc: matscan submit with --batch required).
+int RunBatchSubmit(const std::vector<std::string>& args);
 
 }  // namespace matscan::cli

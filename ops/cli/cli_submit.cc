@@ -1,4 +1,5 @@
-// matscan submit: upload capture directories on disk to a coordinator.
+// matscan submit | batch submit: upload capture directories on disk to a
+// coordinator (one code path; `batch submit` only requires the batch's name).
 
 #include <cstdio>
 
@@ -38,14 +39,33 @@ const char kHelp[] =
     "exit status: 0 every directory acknowledged, 1 one failed (the rest are still tried), 2 bad "
     "usage\n";
 
-}  // namespace
+const char kBatchSubmitHelp[] =
+    "usage: matscan batch submit --coordinator ENDPOINT --batch NAME [--priority N]\n"
+    "                            [--train MATERIAL [--family F]] [--timeout-ms N]\n"
+    "                            [--server-key F.pub --key F.key] [--json] DIR...\n\n"
+    "Uploads capture directories to a coordinator as the batch NAME, one object per\n"
+    "directory: `matscan submit` with the batch named (see matscan submit --help for\n"
+    "the upload). `matscan batch list` then shows the batch's objects by state.\n\n"
+    "  --coordinator EP   the coordinator, e.g. tcp://127.0.0.1:5600 (required)\n"
+    "  --batch NAME       the batch (required; created on first use)\n"
+    "  --priority N       higher runs first (a rush object) [0]\n"
+    "  --train MATERIAL   training scans of MATERIAL (see matscan submit --help)\n"
+    "  --family F         the new material's family (with --train)\n"
+    "  --timeout-ms N     give up on a directory after this long without success [120000]\n"
+    MATSCAN_KEY_FLAGS_HELP
+    "  --json             one JSON line per directory\n\n"
+    "examples:\n"
+    "  matscan batch submit --coordinator tcp://127.0.0.1:5600 --batch evening scans/shoe-*\n"
+    "  matscan batch list --data /srv/matscan\n\n"
+    "exit status: 0 every directory acknowledged, 1 one failed (the rest are still tried), 2 bad "
+    "usage\n";
 
-int RunSubmit(const std::vector<std::string>& argv) {
-  if (PrintHelpIfAsked(argv, kHelp)) return 0;
+// `program` names the command in the per-directory error lines.
+int Submit(const std::vector<std::string>& argv, bool batch_required, const char* program) {
   Args args(argv);
   jobs::UploadOptions options;
   options.endpoint = args.Require("--coordinator");
-  options.batch = args.Value("--batch", options.batch);
+  options.batch = batch_required ? args.Require("--batch") : args.Value("--batch", options.batch);
   options.priority = static_cast<int>(args.Int("--priority", 0));
   options.train_material = args.Value("--train", "");
   options.train_family = args.Value("--family", "");
@@ -88,12 +108,24 @@ int RunSubmit(const std::vector<std::string>& argv) {
       }
       std::fflush(stdout);
     } catch (const jobs::UploadError& e) {
-      std::fprintf(stderr, "matscan submit: %s\n", e.what());
+      std::fprintf(stderr, "%s: %s\n", program, e.what());
       if (first_error.empty()) first_error = e.what();
     }
   }
   if (!first_error.empty()) throw Failure(first_error);
   return 0;
+}
+
+}  // namespace
+
+int RunSubmit(const std::vector<std::string>& argv) {
+  if (PrintHelpIfAsked(argv, kHelp)) return 0;
+  return Submit(argv, false, "matscan submit");
+}
+
+int RunBatchSubmit(const std::vector<std::string>& argv) {
+  if (PrintHelpIfAsked(argv, kBatchSubmitHelp)) return 0;
+  return Submit(argv, true, "matscan batch submit");
 }
 
 }  // namespace matscan::cli

@@ -27,8 +27,10 @@ const std::vector<Command>& Commands() {
       {"evaluate", "judge a material map against a simulated scene's truth", RunEvaluate},
       {"submit", "upload capture directories to a coordinator (a batch, one object each)", RunSubmit},
       {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
-      {"cancel", "cancel an object's tasks on a coordinator", RunCancel},
-      {"retry", "run an object's DEAD and cancelled tasks again", RunRetry},
+      {"cancel", "cancel an object, or a batch's active objects, on a coordinator", RunCancel},
+      {"retry", "run a DEAD task, an object's DEAD and cancelled tasks, or every DEAD task again", RunRetry},
+      {"batch", "submit a batch of captures; list the batches with their objects by state", RunBatch},
+      {"objects", "the objects, by batch, state and material, from the database", RunObjects},
       {"show", "an object's stored material map: regions, shares, stage times, files", RunShow},
       {"export", "write an object's stored map, PLY, pictures or JSON as files", RunExport},
       {"query", "run one read-only SQL statement against the database", RunQuery},
@@ -54,7 +56,8 @@ void PrintUsage(FILE* out) {
                "  matscan fit --observations region.pb --json\n"
                "  matscan classify --observations region.pb\n"
                "  matscan demo --db /tmp/demo.db\n"
-               "  matscan keys generate --data /var/lib/matscan\n\n"
+               "  matscan keys generate --data /var/lib/matscan\n"
+               "  matscan objects --data /var/lib/matscan --material leather --min-share 0.2\n\n"
                "exit status: 0 success, 2 bad usage, 1 failure\n");
 }
 

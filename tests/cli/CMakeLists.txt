@@ -8,3 +8,6 @@ matscan_add_test(matscan_table_test SOURCES table_test.cc LIBS matscan_cli_outpu
 matscan_add_test(matscan_query_test SOURCES query_test.cc LIBS matscan_storage LABELS integration)
 target_compile_definitions(matscan_query_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_query_test matscan)
+matscan_add_test(matscan_objects_test SOURCES objects_test.cc LIBS matscan_storage SQLite::SQLite3 LABELS integration)
+target_compile_definitions(matscan_objects_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_objects_test matscan)

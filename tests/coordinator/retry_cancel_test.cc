@@ -1,5 +1,5 @@
-// matscan retry TASK | --object | --dead [--batch] and matscan cancel --batch
-// against the real matscan-coordinator on loopback
+// matscan retry TASK | --object | --dead [--batch], matscan cancel --batch and
+// matscan batch submit against the real matscan-coordinator on loopback
 // (proto/PROTOCOL.md §8.5), with this test as the worker so that every
 // attempt's outcome is chosen, not raced.
 
@@ -106,7 +106,7 @@ TEST_F(RetryCancel, RetryDeadTaskDoneRefusalAndCancelBatch) {
   const std::string a = MakeCapture(dir_.path(), "lamp", 2, 3000, 1);
   const std::string b = MakeCapture(dir_.path(), "vase", 2, 3000, 2);
   const std::string c = MakeCapture(dir_.path(), "boot", 2, 3000, 3);
-  ASSERT_EQ(Cli({"submit", "--coordinator", ep(), "--batch", "evening", a, b}), 0) << out_;
+  ASSERT_EQ(Cli({"batch", "submit", "--coordinator", ep(), "--batch", "evening", a, b}), 0) << out_;
   ASSERT_EQ(Cli({"submit", "--coordinator", ep(), "--batch", "morning", c}), 0) << out_;
   EXPECT_EQ(QueryText(db(), "SELECT group_concat(x, ', ') FROM (SELECT o.id || ' ' || o.name || ' ' || b.name AS x "
                             "FROM objects o JOIN batches b ON b.id = o.batch_id ORDER BY o.id)"),
