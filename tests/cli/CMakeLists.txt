@@ -9,5 +9,6 @@ matscan_add_test(matscan_query_test SOURCES query_test.cc LIBS matscan_storage L
 target_compile_definitions(matscan_query_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_query_test matscan)
 matscan_add_test(matscan_objects_test SOURCES objects_test.cc LIBS matscan_storage SQLite::SQLite3 LABELS integration)
-target_compile_definitions(matscan_objects_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>")
+target_compile_definitions(matscan_objects_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>"
+  MATSCAN_COMPLETION="${PROJECT_SOURCE_DIR}/ops/completion/matscan.bash")
 add_dependencies(matscan_objects_test matscan)

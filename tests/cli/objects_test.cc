@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <string>
 #include <vector>
@@ -412,6 +413,38 @@ TEST_F(Objects, ShowAndExportJsonOfAStoredObject) {
   r = Matscan({"show", "42", "--data", data_});
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.err.find("no object '42'"), std::string::npos) << r.err;
+}
+
+// ops/completion/matscan.bash sourced in a real bash: COMPREPLY for a command
+// line of words, the last one being completed.
+std::string Complete(const std::string& dir, const std::vector<std::string>& words) {
+  std::string line = "COMP_WORDS=(";
+  for (const std::string& w : words) line += "'" + w + "' ";
+  line += "); COMP_CWORD=" + std::to_string(words.size() - 1) +
+          "; _matscan; for w in \"${COMPREPLY[@]}\"; do echo \"$w\"; done";
+  const std::string script = dir + "/complete.sh";
+  {
+    std::ofstream f(script);
+    // In `dir`: file names are completed from the working directory.
+    f << "cd '" << dir << "' && source '" << MATSCAN_COMPLETION << "' || exit 9\n" << line << "\n";
+  }
+  const Output r = testing::MatscanArgvOf({"/bin/bash", script}, dir);
+  EXPECT_EQ(r.code, 0) << r.err;
+  return r.out;
+}
+
+TEST_F(Objects, BashCompletionOfCommandsFlagsAndObjects) {
+  const std::string m = MATSCAN_CLI;
+  EXPECT_EQ(Complete(dir_, {m, "obj"}), "objects\n");
+  EXPECT_EQ(Complete(dir_, {m, "ba"}), "batch\n");
+  EXPECT_EQ(Complete(dir_, {m, "batch", ""}), "submit\nlist\n");
+  EXPECT_EQ(Complete(dir_, {m, "objects", "--mat"}), "--material\n");
+  EXPECT_EQ(Complete(dir_, {m, "retry", "--de"}), "--dead\n");
+  EXPECT_EQ(Complete(dir_, {m, "batch", "list", "--"}), "--csv\n--data\n--db\n--json\n");
+  EXPECT_EQ(Complete(dir_, {m, "show", "--data", data_, "s"}), "shoe\n");
+  EXPECT_EQ(Complete(dir_, {m, "export", "--data", data_, "--json", "x.json", ""}), "1\n2\n3\n4\n5\nbag\nmug\nshoe\ntoy\n");
+  EXPECT_EQ(Complete(dir_, {m, "show", "--data", data_, "--min-points", "1"}), "") << "a flag's value is no object";
+  EXPECT_EQ(Complete(dir_, {m, "show", "t"}), "") << "no --data: no objects";
 }
 
 TEST_F(Objects, HelpHasExamplesAndExitCodes) {

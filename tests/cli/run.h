@@ -40,11 +40,9 @@ inline Run Matscan(const std::string& args) {
   return r;
 }
 
-// Runs the binary with `args` as its argv (no shell: SQL and quotes pass as
-// they are); stdout and stderr go through files under `dir`.
-inline Run MatscanArgv(const std::vector<std::string>& args, const std::string& dir) {
-  std::vector<std::string> argv = {MATSCAN_CLI};
-  argv.insert(argv.end(), args.begin(), args.end());
+// Runs the program argv[0] with `argv` (no shell); stdout and stderr go
+// through files under `dir`.
+inline Run MatscanArgvOf(const std::vector<std::string>& argv, const std::string& dir) {
   ChildIo io;
   io.stdout_path = dir + "/matscan.out";
   io.stderr_path = dir + "/matscan.err";
@@ -53,6 +51,14 @@ inline Run MatscanArgv(const std::vector<std::string>& args, const std::string& 
   r.out = Slurp(io.stdout_path);
   r.err = Slurp(io.stderr_path);
   return r;
+}
+
+// Runs the binary with `args` as its argv (no shell: SQL and quotes pass as
+// they are); stdout and stderr go through files under `dir`.
+inline Run MatscanArgv(const std::vector<std::string>& args, const std::string& dir) {
+  std::vector<std::string> argv = {MATSCAN_CLI};
+  argv.insert(argv.end(), args.begin(), args.end());
+  return MatscanArgvOf(argv, dir);
 }
 
 inline int Lines(const std::string& s) {
