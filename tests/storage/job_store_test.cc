@@ -174,6 +174,63 @@ TEST(JobStore, CancelStopsAnObjectsTasks) {
   EXPECT_FALSE(store->CompleteTask(a, 1, "")) << "a cancelled task took a result";
 }
 
+// Retry of one task, of every DEAD task (of a batch), cancel of a batch.
+TEST(JobStore, RetryTaskDeadTasksAndCancelBatch) {
+  auto store = OpenJobStore(":memory:");
+  NewCapture morning = Capture(*store, "boot", std::string(64, 'c'));
+  morning.batch = "morning";
+  const int64_t boot = store->AddCapture(morning).object_id;
+  const int64_t lamp = store->AddCapture(Capture(*store, "lamp", std::string(64, 'd'))).object_id;
+  const int64_t vase = store->AddCapture(Capture(*store, "vase", std::string(64, 'e'))).object_id;
+  const int64_t dead_boot = store->AddTask(boot, "geometry", "", 0);
+  const int64_t dead_none = store->AddTask(0, "noop", "", 0);
+  const int64_t done = store->AddTask(lamp, "geometry", "", 0);
+  const int64_t pending = store->AddTask(vase, "geometry", "", 0);
+  for (int64_t id : {dead_boot, dead_none, done}) {
+    auto t = store->ClaimTask("w/1", 0, 1000, {});
+    ASSERT_TRUE(t && t->id == id);
+    if (id == done) {
+      ASSERT_TRUE(store->CompleteTask(id, t->attempt, "out"));
+    } else {
+      ASSERT_EQ(store->FailTask(id, t->attempt, "poison", false, 0, {}), AfterFailure::kDead);
+    }
+  }
+  EXPECT_EQ(store->RetryTask(done), "DONE");
+  EXPECT_EQ(store->Task(done)->state, "DONE") << "a DONE task is never retried";
+  EXPECT_EQ(store->RetryTask(pending), "PENDING");
+  EXPECT_FALSE(store->RetryTask(999));
+
+  EXPECT_FALSE(store->RetryDeadTasks("nosuch"));
+  const auto in_morning = store->RetryDeadTasks("morning");
+  ASSERT_TRUE(in_morning);
+  EXPECT_EQ(in_morning->tasks, 1);
+  EXPECT_EQ(in_morning->objects, 1);
+  EXPECT_EQ(store->Task(dead_boot)->state, "PENDING");
+  EXPECT_EQ(store->Task(dead_none)->state, "DEAD");
+  EXPECT_EQ(*store->ObjectState(boot), "ACTIVE");
+  const auto all = store->RetryDeadTasks("");
+  ASSERT_TRUE(all);
+  EXPECT_EQ(all->tasks, 1);
+  EXPECT_EQ(all->objects, 0) << "a task of no object";
+  auto again = store->ClaimTask("w/1", 0, 1000, {"noop"});
+  ASSERT_TRUE(again && again->id == dead_none);
+  EXPECT_EQ(again->attempt, 2);
+  ASSERT_EQ(store->FailTask(dead_none, 2, "poison", true, 0, {}), AfterFailure::kRetry)
+      << "fresh attempts: 1 of 3 since the retry";
+  EXPECT_EQ(store->RetryTask(dead_none), "PENDING");
+
+  EXPECT_FALSE(store->CancelBatch("nosuch"));
+  const auto cancelled = store->CancelBatch("evening");
+  ASSERT_TRUE(cancelled);
+  EXPECT_EQ(cancelled->objects, 1) << "only vase is ACTIVE; lamp is DONE";
+  EXPECT_EQ(cancelled->tasks, 1);
+  EXPECT_EQ(*store->ObjectState(vase), "CANCELLED");
+  EXPECT_EQ(*store->ObjectState(lamp), "DONE");
+  EXPECT_EQ(*store->ObjectState(boot), "ACTIVE");
+  EXPECT_EQ(store->RetryTask(pending), "CANCELLED");
+  EXPECT_EQ(store->Task(pending)->state, "PENDING");
+}
+
 TEST(JobStore, CaptureNeedsStoredBlobs) {
   auto store = OpenJobStore(":memory:");
   NewCapture c;
