@@ -9,6 +9,7 @@
 #include <cstdio>
 
 #include "ops/cli/cli.h"
+#include "ops/cli/storage_call.h"
 #include "ops/cli/table.h"
 #include "storage/results.h"
 
@@ -71,15 +72,6 @@ const char kBatchListHelp[] =
     "  matscan batch list --data /srv/matscan --json\n\n"
     "exit status: 0 listed, 1 no such database, 2 bad usage\n";
 
-template <typename F>
-auto Storage(F&& f) {
-  try {
-    return f();
-  } catch (const storage::StorageError& e) {
-    throw Failure(e.what());
-  }
-}
-
 // A share as the table shows it: 4 decimals, as the material_shares view.
 Cell Share(double share) { return Cell::Number(std::round(share * 1e4) / 1e4); }
 
@@ -99,7 +91,7 @@ int BatchList(const std::vector<std::string>& argv) {
   const Format format = OutputFormatFlags(args);
   args.Finish();
   const std::vector<storage::BatchSummary> batches =
-      Storage([&] { return storage::ResultsReader(path).Batches(); });
+      StorageCall([&] { return storage::ResultsReader(path).Batches(); });
   if (batches.empty() && format == Format::kText) {
     std::printf("no batches in %s\n", path.c_str());
     return 0;
@@ -146,13 +138,13 @@ int RunObjects(const std::vector<std::string>& argv) {
   }
   if (names) {
     if (format != Format::kText) throw UsageError("--names and --json/--csv are exclusive");
-    for (const std::string& key : Storage([&] { return storage::ResultsReader(path).ObjectKeys(); })) {
+    for (const std::string& key : StorageCall([&] { return storage::ResultsReader(path).ObjectKeys(); })) {
       std::printf("%s\n", key.c_str());
     }
     return 0;
   }
   const std::vector<storage::ObjectSummary> objects =
-      Storage([&] { return storage::ResultsReader(path).Objects(filter); });
+      StorageCall([&] { return storage::ResultsReader(path).Objects(filter); });
   if (objects.empty() && format == Format::kText) {
     std::printf("no objects in %s match\n", path.c_str());
     return 0;

@@ -6,6 +6,7 @@
 #include <iterator>
 
 #include "ops/cli/cli.h"
+#include "ops/cli/storage_call.h"
 #include "ops/cli/table.h"
 #include "storage/query.h"
 
@@ -60,16 +61,6 @@ Cell ValueCell(const storage::QueryValue& v) {
   return Cell::Null();
 }
 
-// The storage layer's errors are already one line naming what was wrong.
-template <typename F>
-auto Storage(F&& f) {
-  try {
-    return f();
-  } catch (const storage::StorageError& e) {
-    throw Failure(e.what());
-  }
-}
-
 }  // namespace
 
 int RunQuery(const std::vector<std::string>& argv) {
@@ -88,7 +79,7 @@ int RunQuery(const std::vector<std::string>& argv) {
   if (sql == "-") sql.assign(std::istreambuf_iterator<char>(std::cin), {});
   if (sql.find_first_not_of(" \t\r\n") == std::string::npos) throw UsageError("the SQL is empty");
 
-  const storage::QueryResult result = Storage([&] { return storage::RunReadOnlyQuery(path, sql); });
+  const storage::QueryResult result = StorageCall([&] { return storage::RunReadOnlyQuery(path, sql); });
   std::vector<Column> columns;
   for (const storage::QueryColumn& c : result.columns) columns.push_back({c.name});
   Table table(std::move(columns));
@@ -108,7 +99,7 @@ int RunWorkers(const std::vector<std::string>& argv) {
   const Format format = OutputFormatFlags(args);
   args.Finish();
   const std::vector<storage::WorkerRecord> workers =
-      Storage([&] { return storage::ReadWorkers(path); });
+      StorageCall([&] { return storage::ReadWorkers(path); });
   if (workers.empty() && format == Format::kText) {
     std::printf("no workers recorded in %s\n", path.c_str());
     return 0;
