@@ -195,7 +195,9 @@ class JobStore {
   // Nothing when there is no such object.
   virtual std::optional<int> RetryObject(int64_t object_id) = 0;
   // One task back to PENDING with max_attempts more attempts (as RetryObject)
-  // when it is DEAD or CANCELLED; its object ACTIVE again. Returns the state
+  // when it is DEAD or CANCELLED; its object ACTIVE again (a CANCELLED object
+  // stays CANCELLED while another of its tasks is: RetryObject brings them
+  // all back). Returns the state
   // the task was in (it changed only when that was DEAD or CANCELLED), or
   // nothing when there is no such task. A DONE task is never changed.
   virtual std::optional<std::string> RetryTask(int64_t task_id) = 0;
