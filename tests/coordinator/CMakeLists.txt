@@ -65,3 +65,11 @@ target_compile_definitions(matscan_fault_test PRIVATE
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
   MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_fault_test matscan-coordinator matscan-worker matscan)
+
+# matscan retry, cancel and batch submit against the real coordinator (§8.5).
+matscan_add_test(matscan_retry_cancel_test SOURCES retry_cancel_test.cc LIBS matscan_wire matscan_upload_client matscan_storage SQLite::SQLite3
+  LABELS integration)
+target_compile_definitions(matscan_retry_cancel_test PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_retry_cancel_test matscan-coordinator matscan)

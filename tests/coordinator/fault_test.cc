@@ -20,7 +20,7 @@
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 #include "tests/coordinator/database_query.h"
-#include "tests/coordinator/random_capture.h"
+#include "tests/coordinator/fake_capture.h"
 
 namespace matscan::testing {
 namespace {

@@ -1,7 +1,6 @@
 #pragma once
-// Capture directories for tests of the upload path, as the rig agent writes
-// them, with random frame bytes (the coordinator never decodes images; a
-// worker's geometry task refuses them).
+// A capture directory as the rig agent writes it, with random frames: the
+// coordinator never decodes images, so uploads and submissions need no render.
 
 #include <filesystem>
 #include <random>
