@@ -1,6 +1,13 @@
-// matscan: the operator CLI. One binary, one subcommand per job; each lives in
-// its own cli_*.cc file and is listed in Commands().
+// matscan: the operator CLI, one subcommand per job; each lives in its own
+// cli_*.cc file and is listed in Commands(). Built twice: `matscan-tools` has
+// every command; `matscan` (MATSCAN_CLI_JOBS_ONLY) has the job system's and
+// execs `matscan-tools` beside it for the analysis commands, so the commands
+// an operator runs again and again start without loading PCL, OpenCV and VTK.
 
+#include <limits.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <exception>
@@ -9,22 +16,28 @@
 
 #include "ops/cli/cli.h"
 
+#ifdef MATSCAN_CLI_JOBS_ONLY
+#define ANALYSIS(run) nullptr  // run by matscan-tools
+#else
+#define ANALYSIS(run) run
+#endif
+
 namespace matscan::cli {
 
 const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
-      {"fit", "fit one region's observations to the reflectance model", RunFit},
-      {"classify", "name the material of a signature or of a region's observations", RunClassify},
-      {"train", "list, add, remove, import and export the training set", RunTrain},
-      {"demo", "the main job: train on the default swatches, classify held-out ones", RunDemo},
-      {"dataset", "turn a capture directory into the capture Dataset (3D points, observations)", RunDataset},
-      {"export-cloud", "write a Dataset's point cloud as PLY", RunExportCloud},
-      {"observations", "write the observations of a Dataset's points (input of fit)", RunObservations},
-      {"segment", "segment an image stack into likely-same-material regions", RunSegment},
-      {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
-      {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
-      {"analyze", "the material map of one scanned object (segment, fit, classify)", RunAnalyze},
-      {"evaluate", "judge a material map against a simulated scene's truth", RunEvaluate},
+      {"fit", "fit one region's observations to the reflectance model", ANALYSIS(RunFit)},
+      {"classify", "name the material of a signature or of a region's observations", ANALYSIS(RunClassify)},
+      {"train", "list, add, remove, import and export the training set", ANALYSIS(RunTrain)},
+      {"demo", "the main job: train on the default swatches, classify held-out ones", ANALYSIS(RunDemo)},
+      {"dataset", "turn a capture directory into the capture Dataset (3D points, observations)", ANALYSIS(RunDataset)},
+      {"export-cloud", "write a Dataset's point cloud as PLY", ANALYSIS(RunExportCloud)},
+      {"observations", "write the observations of a Dataset's points (input of fit)", ANALYSIS(RunObservations)},
+      {"segment", "segment an image stack into likely-same-material regions", ANALYSIS(RunSegment)},
+      {"cluster", "merge a segmentation's regions by HAC of their intensity strips", ANALYSIS(RunCluster)},
+      {"render", "render one frame of a simulated-rig scene (no server)", ANALYSIS(RunRender)},
+      {"analyze", "the material map of one scanned object (segment, fit, classify)", ANALYSIS(RunAnalyze)},
+      {"evaluate", "judge a material map against a simulated scene's truth", ANALYSIS(RunEvaluate)},
       {"submit", "upload capture directories to a coordinator (a batch, one object each)", RunSubmit},
       {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
       {"cancel", "cancel an object, or a batch's active objects, on a coordinator", RunCancel},
@@ -43,6 +56,24 @@ const std::vector<Command>& Commands() {
 }  // namespace matscan::cli
 
 namespace {
+
+// Runs the command in matscan-tools, in this program's directory, with the
+// same words; returns only if it cannot.
+int RunInTools(const std::string& name, char** argv) {
+  char self[PATH_MAX];
+  const ssize_t n = ::readlink("/proc/self/exe", self, sizeof self - 1);
+  std::string dir = ".";
+  if (n > 0) {
+    const std::string path(self, static_cast<size_t>(n));
+    dir = path.substr(0, path.rfind('/'));
+  }
+  const std::string tools = dir + "/matscan-tools";
+  argv[0] = const_cast<char*>(tools.c_str());
+  ::execv(tools.c_str(), argv);
+  std::fprintf(stderr, "matscan %s: %s: cannot run it (%s); the analysis commands live there, beside matscan\n",
+               name.c_str(), tools.c_str(), std::strerror(errno));
+  return 1;
+}
 
 void PrintUsage(FILE* out) {
   std::fprintf(out,
@@ -79,6 +110,7 @@ int main(int argc, char** argv) {
   }
   for (const auto& command : matscan::cli::Commands()) {
     if (name != command.name) continue;
+    if (command.run == nullptr) return RunInTools(name, argv);
     return matscan::cli::RunProgram(std::string("matscan ") + command.name, command.run,
                                     std::vector<std::string>(argv + 2, argv + argc));
   }
