@@ -177,7 +177,7 @@ std::string ObjectsSql(const ObjectFilter& f) {
   if (!f.state.empty()) sql += f.batch.empty() && f.material.empty() ? " AND o.state = ?3" : " AND +o.state = ?3";
   if (!f.material.empty() && !by_material) sql += " AND " + share_points + " IS NOT NULL";
   if (!f.material.empty() && f.min_share > 0) sql += " AND " + share_points + " >= ?4 * res.points";
-  return sql + " ORDER BY o.id";
+  return sql + " ORDER BY o.id" + (f.limit > 0 ? " LIMIT ?5" : "");
 }
 
 }  // namespace
@@ -196,6 +196,7 @@ std::vector<ObjectSummary> ResultsReader::Objects(const ObjectFilter& f) {
   if (!f.batch.empty()) s.Bind(2, batch_id);
   if (!f.state.empty()) s.Bind(3, f.state);
   if (!f.material.empty() && f.min_share > 0) s.Bind(4, f.min_share);
+  if (f.limit > 0) s.Bind(5, f.limit);
   // The main material: the object's regions by primary key (object_id, region).
   Statement main(impl_->db,
                  "SELECT material, sum(points) FROM regions WHERE object_id = ?1 GROUP BY material "

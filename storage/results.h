@@ -34,6 +34,7 @@ struct ObjectFilter {
   std::string state;     // ACTIVE, DONE, FAILED or CANCELLED ("" any)
   std::string material;  // objects with a region answered this material ("" any)
   double min_share = 0;  // with material: its share of the object's points is >= this
+  int64_t limit = 0;     // the first this many by id (0 = every one)
   // Throws StorageError naming the field: a state that is not one of the
   // four, min_share outside 0..1 or set without a material.
   void Check() const;

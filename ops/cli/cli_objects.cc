@@ -19,7 +19,7 @@ namespace {
 
 const char kObjectsHelp[] =
     "usage: matscan objects [--data DIR | --db FILE] [--batch B] [--status S]\n"
-    "                       [--material M [--min-share X]] [--json | --csv | --names]\n\n"
+    "                       [--material M [--min-share X]] [--limit N] [--json | --csv | --names]\n\n"
     "Lists the scanned objects, by id: id, name, batch, state, and once its material\n"
     "map is stored, its points, regions, the material of most of its points with\n"
     "that share, and when it was done. Filters narrow the list, each one read from\n"
@@ -34,6 +34,8 @@ const char kObjectsHelp[] =
     "  --status S      objects in state S (ACTIVE, DONE, FAILED, CANCELLED; any case)\n"
     "  --material M    objects with a region of material M\n"
     "  --min-share X   with --material: M's share of the object's points >= X (0..1)\n"
+    "  --limit N       the first N objects by id; 0 = all [100 for the table, all for\n"
+    "                  --json and --csv]; the table says when more match\n"
     "  --json          JSON (an array of objects)\n"
     "  --csv           CSV\n"
     "  --names         every object's id and name, one a line (shell completion)\n\n"
@@ -123,7 +125,11 @@ int RunObjects(const std::vector<std::string>& argv) {
   filter.min_share = args.Double("--min-share", 0);
   const bool names = args.Flag("--names");
   const Format format = OutputFormatFlags(args);
+  const long long limit = args.Int("--limit", format == Format::kText ? 100 : 0);
   args.Finish();
+  if (limit < 0) throw UsageError("--limit must be >= 0 (0 = all)");
+  // One more than shown: whether more match, without counting them all.
+  filter.limit = limit > 0 ? limit + 1 : 0;
   std::transform(filter.state.begin(), filter.state.end(), filter.state.begin(),
                  [](unsigned char c) { return static_cast<char>(std::toupper(c)); });
   if (args.Has("--batch") && filter.batch.empty()) throw UsageError("--batch: the batch name is empty");
@@ -143,8 +149,10 @@ int RunObjects(const std::vector<std::string>& argv) {
     }
     return 0;
   }
-  const std::vector<storage::ObjectSummary> objects =
+  std::vector<storage::ObjectSummary> objects =
       StorageCall([&] { return storage::ResultsReader(path).Objects(filter); });
+  const bool more = limit > 0 && objects.size() > static_cast<size_t>(limit);
+  if (more) objects.pop_back();
   if (objects.empty() && format == Format::kText) {
     std::printf("no objects in %s match\n", path.c_str());
     return 0;
@@ -168,6 +176,9 @@ int RunObjects(const std::vector<std::string>& argv) {
     table.AddRow(std::move(row));
   }
   PrintTable(table, format);
+  if (more && format == Format::kText) {
+    std::printf("(more objects match: the first %lld are shown; --limit 0 lists them all)\n", limit);
+  }
   return 0;
 }
 

@@ -153,6 +153,28 @@ TEST_F(Objects, TableOfEveryObject) {
             " 5  shoe    morning  DONE       500        1  leather               1.0  2026-12-18T21:05:00.000Z\n");
 }
 
+// The table stops at --limit and says so; --limit 0 and --json list all.
+TEST_F(Objects, LimitShowsTheFirstAndSaysMoreMatch) {
+  Output r = List({"--limit", "2"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.out,
+            "id  object  batch    state  points  regions  main_material  main_share  done_at\n"
+            " 1  shoe    evening  DONE     1000        4  leather               0.6  2026-12-18T21:01:00.000Z\n"
+            " 2  mug     evening  DONE     1000        2  ceramic               0.8  2026-12-18T21:02:00.000Z\n"
+            "(more objects match: the first 2 are shown; --limit 0 lists them all)\n");
+  r = List({"--limit", "5"});
+  EXPECT_EQ(r.out.find("more objects match"), std::string::npos) << "exactly 5 match: no more";
+  EXPECT_EQ(Lines(r.out), 6);
+  r = List({"--limit", "0"});
+  EXPECT_EQ(Lines(r.out), 6);
+  r = List({"--json", "--limit", "1"});
+  EXPECT_EQ(r.out.find("\"id\": 2"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find("more objects"), std::string::npos) << "JSON stays JSON";
+  r = List({"--limit", "-1"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--limit must be >= 0"), std::string::npos) << r.err;
+}
+
 TEST_F(Objects, EachFilterTableAndJson) {
   const auto ids = [](const Output& r) {
     std::string s;
