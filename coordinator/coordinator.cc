@@ -117,6 +117,7 @@ struct Coordinator::Impl {
   // Blobs stored but not yet durable nor recorded (MakeBlobsDurable).
   std::map<std::string, uint64_t> unrecorded;
   Clock::time_point oldest_unrecorded;
+  bool recorded_in_turn = false;
 
   void Count(const std::string& name, uint64_t n = 1) { counters[name] += n; }
 
@@ -338,8 +339,9 @@ struct Coordinator::Impl {
   // The planner's check of a blob an output names: held, and then durable
   // and recorded in the open transaction.
   bool MakeBlobDurable(const std::string& sha) {
+    if (store->BlobSize(sha)) return true;
     if (!Held(sha)) return false;
-    if (unrecorded.count(sha)) MakeBlobsDurable();
+    MakeBlobsDurable();
     return true;
   }
 
@@ -354,12 +356,33 @@ struct Coordinator::Impl {
   // open transaction. Called before anything that refers to blobs commits (a
   // capture's acknowledgement, a result) and at most a second after a blob
   // arrived, so a crash costs at most that second's uploads, resent then.
+  // They stay in `unrecorded` until the turn's commit has them (a savepoint
+  // rolled back may take a record with it: it is written again). When the
+  // sync fails the store removes them (they are sent again) and so are they
+  // from here; BlobError is thrown.
   void MakeBlobsDurable() {
     if (unrecorded.empty()) return;
-    blobs->Sync();
+    try {
+      blobs->Sync();
+    } catch (const storage::BlobError&) {
+      Count("blob_syncs_failed");
+      for (auto it = unrecorded.begin(); it != unrecorded.end();) {
+        it = store->BlobSize(it->first) ? std::next(it) : unrecorded.erase(it);
+      }
+      throw;
+    }
     for (const auto& [sha, size] : unrecorded) store->RecordBlob(sha, size);
     Count("blob_syncs");
-    unrecorded.clear();
+    recorded_in_turn = true;
+  }
+
+  // After the turn's commit: the blobs it recorded leave `unrecorded`.
+  void ForgetRecordedBlobs() {
+    if (!recorded_in_turn) return;
+    recorded_in_turn = false;
+    for (auto it = unrecorded.begin(); it != unrecorded.end();) {
+      it = store->BlobSize(it->first) ? unrecorded.erase(it) : std::next(it);
+    }
   }
 
   void QueueBlobState(const std::string& peer, uint64_t request_id, const std::string& sha,
@@ -536,7 +559,12 @@ struct Coordinator::Impl {
     }
     const std::string manifest_sha = blobs->Put(s.manifest(), storage::Durability::kAtSync);
     Arrived(manifest_sha, s.manifest().size());
-    MakeBlobsDurable();  // every byte of the capture, before it is acknowledged
+    try {
+      MakeBlobsDurable();  // every byte of the capture, before it is acknowledged
+    } catch (const storage::BlobError& e) {
+      // They were removed: the uploader sends them again (§8.1).
+      return ReplyError(peer, id, Error::MISSING_BLOBS, std::string("the blob store lost them: ") + e.what());
+    }
     storage::NewCapture capture;
     capture.batch = s.batch();
     capture.object = object;
@@ -808,8 +836,7 @@ struct Coordinator::Impl {
     if (!unrecorded.empty() && now - oldest_unrecorded >= std::chrono::seconds(1)) {
       try {
         MakeBlobsDurable();
-      } catch (const storage::BlobError& e) {  // they stay pending: tried again in a second
-        Count("blob_syncs_failed");
+      } catch (const storage::BlobError& e) {  // removed: their uploaders send them again
         std::fprintf(stderr, "matscan-coordinator: %s\n", e.what());
         oldest_unrecorded = now;
       }
@@ -939,6 +966,7 @@ struct Coordinator::Impl {
       Timers();
       Dispatch();
       store->Commit();
+      ForgetRecordedBlobs();
     } catch (const std::exception& e) {
       store->Rollback();
       throw CoordinatorError(

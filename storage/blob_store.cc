@@ -102,10 +102,20 @@ BlobStore::BlobStore(const std::string& root) : root_(root) {
   MakeDir(root_);
   MakeDir(root_ + "/blobs");
   MakeDir(root_ + "/incoming");
+  struct stat blobs, incoming;
+  if (::stat((root_ + "/blobs").c_str(), &blobs) != 0 || ::stat((root_ + "/incoming").c_str(), &incoming) != 0) {
+    throw BlobError(root_ + ": cannot stat blobs/ or incoming/ (" + Errno() + ")");
+  }
+  if (blobs.st_dev != incoming.st_dev) {
+    throw BlobError(root_ + ": blobs/ and incoming/ are on different filesystems (a blob is renamed from one to the other)");
+  }
+  blobs_fd_ = ::open((root_ + "/blobs").c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (blobs_fd_ < 0) throw BlobError(root_ + "/blobs: cannot open directory (" + Errno() + ")");
 }
 
 BlobStore::~BlobStore() {
   for (const auto& [sha, u] : uploads_) ::close(u.fd);
+  if (blobs_fd_ >= 0) ::close(blobs_fd_);
 }
 
 BlobStore::Upload* BlobStore::OpenUpload(const std::string& sha256, bool create) {
@@ -158,7 +168,17 @@ std::string BlobStore::Put(const std::string& bytes, Durability durability) {
   const std::string path = PathOf(sha);
   // An existing file is trusted only if it holds these bytes: one left by a
   // power loss before its Sync may be short or torn.
-  if (FileSize(path) == bytes.size() && ReadFileRange(path, 0, bytes.size()) == bytes) return sha;
+  if (FileSize(path) == bytes.size() && ReadFileRange(path, 0, bytes.size()) == bytes) {
+    if (durability == Durability::kNow) {
+      // It may be an upload's, not yet synced: durable now, as promised.
+      Fd f{::open(path.c_str(), O_RDONLY | O_CLOEXEC)};
+      if (f.fd < 0 || ::fsync(f.fd) != 0) throw BlobError(path + ": fsync failed (" + Errno() + ")");
+      FsyncDir(root_ + "/blobs/" + sha.substr(0, 2));
+    } else {
+      unsynced_.push_back(sha);
+    }
+    return sha;
+  }
   const std::string dir = root_ + "/blobs/" + sha.substr(0, 2);
   MakeFanoutDir(root_ + "/blobs", dir);
   const std::string tmp = root_ + "/incoming/" + sha + ".put." + std::to_string(::getpid());
@@ -265,20 +285,39 @@ bool BlobStore::Finish(const std::string& sha256, uint64_t size, Durability dura
 
 void BlobStore::Sync() {
   if (unsynced_.empty()) return;
-  Fd root{::open(root_.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC)};
-  if (root.fd < 0) throw BlobError(root_ + ": cannot open directory (" + Errno() + ")");
-  if (::syncfs(root.fd) != 0) {
-    if (errno != ENOSYS) throw BlobError(root_ + ": syncfs failed (" + Errno() + ")");
-    // No syncfs: each file, then the directories that name them.
-    std::vector<std::string> dirs = {root_ + "/incoming"};
-    for (const std::string& sha : unsynced_) {
-      Fd f{::open(PathOf(sha).c_str(), O_RDONLY | O_CLOEXEC)};
-      if (f.fd < 0 || ::fsync(f.fd) != 0) throw BlobError(PathOf(sha) + ": fsync failed (" + Errno() + ")");
-      dirs.push_back(root_ + "/blobs/" + sha.substr(0, 2));
+  std::string failure;
+  if (::syncfs(blobs_fd_) != 0) {
+    if (errno != ENOSYS) {
+      failure = root_ + "/blobs: syncfs failed (" + Errno() + ")";
+    } else {
+      // No syncfs: each file, then the directories that name them.
+      std::vector<std::string> dirs = {root_ + "/incoming"};
+      for (const std::string& sha : unsynced_) {
+        Fd f{::open(PathOf(sha).c_str(), O_RDONLY | O_CLOEXEC)};
+        if (f.fd < 0 || ::fsync(f.fd) != 0) {
+          failure = PathOf(sha) + ": fsync failed (" + Errno() + ")";
+          break;
+        }
+        dirs.push_back(root_ + "/blobs/" + sha.substr(0, 2));
+      }
+      std::sort(dirs.begin(), dirs.end());
+      dirs.erase(std::unique(dirs.begin(), dirs.end()), dirs.end());
+      for (size_t i = 0; failure.empty() && i < dirs.size(); ++i) {
+        try {
+          FsyncDir(dirs[i]);
+        } catch (const BlobError& e) {
+          failure = e.what();
+        }
+      }
     }
-    std::sort(dirs.begin(), dirs.end());
-    dirs.erase(std::unique(dirs.begin(), dirs.end()), dirs.end());
-    for (const std::string& d : dirs) FsyncDir(d);
+  }
+  if (!failure.empty()) {
+    // A failed write's pages may be gone and the error reported once: asking
+    // again would say all is well. What was pending is not kept.
+    for (const std::string& sha : unsynced_) ::unlink(PathOf(sha).c_str());
+    const size_t lost = unsynced_.size();
+    unsynced_.clear();
+    throw BlobError(failure + "; " + std::to_string(lost) + " blob(s) not yet durable removed, to be sent again");
   }
   unsynced_.clear();
 }

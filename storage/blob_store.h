@@ -85,8 +85,11 @@ class BlobStore {
   // the bytes do not hash to `sha256` or their count is not `size`.
   bool Finish(const std::string& sha256, uint64_t size, Durability durability = Durability::kNow);
   // Makes every blob stored with kAtSync since the last Sync() durable (their
-  // bytes and their names), then forgets them. Throws BlobError when the
-  // filesystem reports a write error; they stay pending then.
+  // bytes and their names): one syncfs of the filesystem of blobs/, on a
+  // descriptor open since the store was, so that a write error of any time
+  // since is reported. On an error the pending blobs cannot be trusted (the
+  // kernel may have dropped the failed pages): they are removed, to be sent
+  // again, and BlobError is thrown.
   void Sync();
   // Blobs stored with kAtSync and not yet made durable by Sync().
   size_t unsynced() const { return unsynced_.size(); }
@@ -120,6 +123,7 @@ class BlobStore {
   void CloseUpload(const std::string& sha256);
 
   std::string root_;
+  int blobs_fd_ = -1;  // ROOT/blobs, for syncfs
   std::unordered_map<std::string, Upload> uploads_;
   std::vector<std::string> unsynced_;
   mutable IoCounts io_;

@@ -36,6 +36,7 @@
 #include "analysis.pb.h"
 #include "proto/message_io.h"
 #include "rig_agent/sim/dataset_truth.h"
+#include "tests/bench/goal.h"
 #include "tests/rig_agent/scan_fixture.h"
 #include "worker/analysis/evaluation.h"
 #include "worker/geometry/dataset_views.h"
@@ -231,6 +232,12 @@ int main(int argc, char** argv) {
   std::printf("\ntotal: per-point accuracy %.1f%% (goal >= 95%%), over-merged regions %zu (goal 0), every material "
               "outside the training set unknown: %s\n",
               100.0 * correct / std::max<size_t>(1, points), over, outside_unknown ? "yes" : "no");
+  const double accuracy = 100.0 * correct / std::max<size_t>(1, points);
+  matscan::bench::Goal("analysis", "per-point accuracy over the catalogue", matscan::bench::Fmt("%.1f%%", accuracy),
+                       "-", "-", ">= 95%", accuracy >= 95);
+  matscan::bench::Goal("analysis", "over-merged regions", std::to_string(over), "-", "-", "0", over == 0);
+  matscan::bench::Goal("analysis", "every material outside the training set unknown", outside_unknown ? "yes" : "no",
+                       "-", "-", "yes", outside_unknown);
   if (keep.empty()) fs::remove_all(root);
   return 0;
 }

@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "tests/bench/goal.h"
 #include "tests/rig_agent/rendered_regions.h"
 #include "worker/geometry/dataset_views.h"
 #include "worker/reflectance/classify.h"
@@ -189,5 +190,8 @@ int main(int argc, char** argv) {
               wo, mo <= 5 ? "" : "**missed**");
   std::printf("| brdf metric (peer), 13 materials | - | %.2f | ratio %.1fx |\n", mb, mo / std::max(mb, 1e-6));
   std::printf("| the region's fit (for scale, wall) | %d | %.1f | |\n", obs.observations_size(), fit.report.seconds() * 1000);
+  matscan::bench::Goal("classify", "one region by the observations metric, 13 materials (CPU)",
+                       matscan::bench::Fmt("%.2f ms", mo), "brdf metric " + matscan::bench::Fmt("%.2f ms", mb),
+                       matscan::bench::Fmt("%.1fx", mo / std::max(mb, 1e-6)), "<= 5 ms", mo <= 5);
   return 0;
 }

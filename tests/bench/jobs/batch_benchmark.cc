@@ -18,6 +18,7 @@
 #include <exception>
 #include <thread>
 
+#include "tests/bench/goal.h"
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 #include "tests/coordinator/database_query.h"
@@ -149,6 +150,10 @@ int main(int argc, char** argv) {
   std::printf("\n2 workers vs 1: %.2fx faster (goal >= 1.8x)%s\n", speedup, speedup >= 1.8 ? "" : "  MISSED");
   std::printf("this machine's own scaling for two processes on this work (the peer): %.2fx; "
               "the job system reaches %.0f%% of it\n", machine, 100 * speedup / machine);
+  using matscan::bench::Fmt;
+  matscan::bench::Goal("batch", "2 workers vs 1 on a catalogue batch", Fmt("%.2fx", speedup),
+                       "two 1-worker batches side by side: " + Fmt("%.2fx", machine), Fmt("%.0f%% of it", 100 * speedup / machine),
+                       ">= 1.8x", speedup >= 1.8);
   fs::remove_all(root);
   for (const BatchRun* r : std::initializer_list<const BatchRun*>{&one, &two, &pair_a, &pair_b}) {
     if (r->objects != static_cast<int64_t>(captures.size()) || r->done != r->objects) return 1;

@@ -25,6 +25,7 @@
 
 #include "coordinator/client_connection.h"
 #include "storage/checksum.h"
+#include "tests/bench/goal.h"
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 
@@ -284,6 +285,9 @@ int main(int argc, char** argv) {
         "%.2fx\n",
         tasks, two.seconds, tasks / two.seconds, 1e3 * two.coordinator_cpu / tasks,
         one.seconds / two.seconds);
+    const double per_task = 1e3 * two.coordinator_cpu / tasks;
+    matscan::bench::Goal("jobs", "coordinator CPU per no-op task (2 workers)", matscan::bench::Fmt("%.3f ms", per_task),
+                         "-", "-", "<= 0.2 ms", per_task <= 0.2);
   }
 
   // The peers, in the same run (tests/bench/jobs/peers.py, Debian's packages).
@@ -300,8 +304,13 @@ int main(int argc, char** argv) {
       if (eq != std::string::npos && l.find("tasks/s") != std::string::npos) {
         const double rate = std::atof(l.c_str() + eq + 2);
         if (rate > 0) {
-          std::printf("  matscan (2 workers, every transition durable) vs %s: %.1fx\n",
-                      l.substr(0, l.find(' ')).c_str(), ours / rate);
+          const std::string peer = l.substr(0, l.find(' '));
+          std::printf("  matscan (2 workers, every transition durable) vs %s: %.1fx\n", peer.c_str(), ours / rate);
+          const bool celery = peer.find("elery") != std::string::npos;
+          matscan::bench::Goal("jobs", "no-op tasks/s, 2 workers, every transition durable",
+                               matscan::bench::Fmt("%.0f", ours), peer + " " + matscan::bench::Fmt("%.0f", rate),
+                               matscan::bench::Fmt("%.1fx", ours / rate), celery ? ">= 5x" : "-",
+                               !celery || ours / rate >= 5);
         }
       }
     }
@@ -338,6 +347,8 @@ int main(int argc, char** argv) {
         "a dead worker's task re-issued %.2f s after its last message (heartbeat 1 s, liveness "
         "3)\n",
         reissued);
+    matscan::bench::Goal("jobs", "a dead worker's task re-issued after", matscan::bench::Fmt("%.2f s", reissued), "-",
+                         "-", "<= 5 s", reissued >= 0 && reissued <= 5);
     coordinator.Terminate();
   }
 
@@ -367,9 +378,11 @@ int main(int argc, char** argv) {
     ready.mutable_ready()->set_slots(1);
     w.Send(ready);
     std::optional<Envelope> a = w.ReceiveUntil([](const Envelope& e) { return e.has_assign(); });
-    std::printf(
-        "restart with %d task rows (after SIGKILL): first ASSIGN %.3f s after the spawn%s\n", rows,
-        std::chrono::duration<double>(Clock::now() - t0).count(), a ? "" : " (NONE)");
+    const double resumed = std::chrono::duration<double>(Clock::now() - t0).count();
+    std::printf("restart with %d task rows (after SIGKILL): first ASSIGN %.3f s after the spawn%s\n", rows, resumed,
+                a ? "" : " (NONE)");
+    matscan::bench::Goal("jobs", "restart with " + std::to_string(rows) + " task rows: first ASSIGN",
+                         matscan::bench::Fmt("%.3f s", resumed), "-", "-", "<= 5 s", a && resumed <= 5);
     coordinator.Terminate();
   }
   return 0;

@@ -27,6 +27,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/ximgproc/segmentation.hpp>
 
+#include "tests/bench/goal.h"
 #include "worker/segmentation/hac.h"
 #include "worker/segmentation/image_segmentation.h"
 #include "worker/segmentation/synthetic.h"
@@ -286,6 +287,12 @@ int main(int argc, char** argv) {
       if (!g_seconds.count(label) || one == 0) continue;
       std::printf("%3d images, %-6s  %8.1f ms  = %5.2fx one image (%.1f ms)\n", n, m, g_seconds[label] * 1e3,
                   g_seconds[label] / one, one * 1e3);
+      if (n == 6) {
+        matscan::bench::Goal("segmentation", std::string("stack of 6 images, ") + m + ", vs one image",
+                             matscan::bench::Fmt("%.1f ms", g_seconds[label] * 1e3),
+                             "one image " + matscan::bench::Fmt("%.1f ms", one * 1e3),
+                             matscan::bench::Fmt("%.2fx", g_seconds[label] / one), "<= 2x", g_seconds[label] / one <= 2);
+      }
     }
   }
   std::printf("\n== HAC: ours vs scipy.cluster.hierarchy.linkage (pdist + linkage + fcluster), similarity %.2f\n",
@@ -301,6 +308,9 @@ int main(int argc, char** argv) {
     } else {
       std::printf("%-34s %10.3f %10.3f %7.2fx %9u  %s\n", c.name().c_str(), h.ours, h.scipy, h.scipy / h.ours,
                   h.clusters, h.agreement.c_str());
+      matscan::bench::Goal("segmentation", "HAC " + c.name(), matscan::bench::Fmt("%.3f s", h.ours),
+                           "scipy " + matscan::bench::Fmt("%.3f s", h.scipy), matscan::bench::Fmt("%.2fx", h.scipy / h.ours),
+                           ">= 2x", h.scipy / h.ours >= 2);
     }
   }
   return 0;
