@@ -5,9 +5,15 @@ add_library(matscan_wire wire.cc curve.cc)
 target_include_directories(matscan_wire PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_wire PUBLIC matscan_proto PkgConfig::ZMQ)
 
+# The operator's dashboard (storage/dashboard.h) as the STATUS reply's
+# message: the coordinator's reply and `matscan status --data` share it.
+add_library(matscan_dashboard_proto dashboard_proto.cc)
+target_include_directories(matscan_dashboard_proto PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_dashboard_proto PUBLIC matscan_proto matscan_storage)
+
 add_library(matscan_coordinator coordinator.cc planner.cc zap_handler.cc)
 target_include_directories(matscan_coordinator PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_storage)
+target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_storage matscan_dashboard_proto)
 
 add_executable(matscan-coordinator main.cc)
 target_link_libraries(matscan-coordinator PRIVATE matscan_coordinator matscan_args)

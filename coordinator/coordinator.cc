@@ -12,6 +12,7 @@
 #include <zmq.hpp>
 
 #include "capture.pb.h"
+#include "coordinator/dashboard_proto.h"
 #include "coordinator/curve.h"
 #include "coordinator/planner.h"
 #include "coordinator/wire.h"
@@ -65,8 +66,16 @@ struct Worker {
   // running in READY. A slot is freed only by that task's RESULT.
   std::map<int64_t, int> in_flight;
   Clock::time_point last_recv, last_send;
+  // Its last message on the wall clock, and whether workers.last_seen has
+  // it yet (persisted every kLastSeenEveryMs, not per message).
+  int64_t last_recv_ms = 0;
+  bool last_seen_stored = true;
   int Credit() const { return slots - static_cast<int>(in_flight.size()); }
 };
+
+// How often workers.last_seen is brought up to date (one statement per
+// worker heard since, inside that turn's group commit).
+constexpr int64_t kLastSeenEveryMs = 2000;
 
 struct Outgoing {
   std::string peer;
@@ -113,7 +122,7 @@ struct Coordinator::Impl {
   std::map<int64_t, storage::LeasedTask> recovering;
   Clock::time_point recovery_deadline;
   bool maybe_runnable = true;
-  Clock::time_point next_runnable_check, next_lease_check;
+  Clock::time_point next_runnable_check, next_lease_check, next_last_seen;
 
   void Count(const std::string& name, uint64_t n = 1) { counters[name] += n; }
 
@@ -236,7 +245,7 @@ struct Coordinator::Impl {
       // The result and what it plans next commit together, or neither does.
       store->Savepoint();
       try {
-        if (store->CompleteTask(task, attempt, r.output())) {
+        if (store->CompleteTask(task, attempt, r.output(), WallMs())) {
           Count("results_accepted");
           const std::optional<storage::TaskInfo> info = store->Task(task);
           if (info && planner->After(info->object_id, task, info->kind, info->input, r.output()) > 0) {
@@ -538,7 +547,12 @@ struct Coordinator::Impl {
       return ReplyError(peer, 0, Error::BAD_REQUEST, "request_id must be > 0");
     if (s.kind() != "noop")
       return ReplyError(peer, s.request_id(), Error::BAD_REQUEST, "kind must be noop");
-    for (const std::string& input : s.inputs()) store->AddTask(0, s.kind(), input, s.priority());
+    if (s.object().size() > 256 || s.batch().size() > 256 || s.object().empty() != s.batch().empty()) {
+      return ReplyError(peer, s.request_id(), Error::BAD_REQUEST,
+                        "object and batch: both or neither, 1..256 characters each");
+    }
+    const int64_t object_id = s.object().empty() ? 0 : store->AddObject(s.batch(), s.object(), s.priority());
+    for (const std::string& input : s.inputs()) store->AddTask(object_id, s.kind(), input, s.priority());
     maybe_runnable = true;
     Envelope e;
     e.mutable_done()->set_request_id(s.request_id());
@@ -561,6 +575,19 @@ struct Coordinator::Impl {
       c->set_value(static_cast<uint64_t>(n));
     }
     r->set_workers(static_cast<uint32_t>(workers.size()));
+    if (s.dashboard()) {
+      storage::DashboardOptions options;
+      options.batch = s.batch();
+      options.now_ms = WallMs();
+      try {
+        jobs::ToProto(store->ReadDashboard(options), r->mutable_dashboard());
+      } catch (const storage::StorageError& e) {
+        if (!s.batch().empty() && std::string(e.what()).rfind("no batch", 0) == 0) {
+          return ReplyError(peer, s.request_id(), Error::NOT_FOUND, e.what());
+        }
+        throw;
+      }
+    }
     if (s.object_id() != 0) {
       const auto state = store->ObjectState(static_cast<int64_t>(s.object_id()));
       if (!state) {
@@ -600,7 +627,11 @@ struct Coordinator::Impl {
   void Handle(const std::string& peer, const Envelope& e) {
     auto wit = workers.find(peer);
     Worker* worker = wit == workers.end() ? nullptr : &wit->second;
-    if (worker) worker->last_recv = Clock::now();  // any message counts
+    if (worker) {  // any message counts
+      worker->last_recv = Clock::now();
+      worker->last_recv_ms = WallMs();
+      worker->last_seen_stored = false;
+    }
     switch (e.body_case()) {
       case Envelope::kReady:
         return OnReady(peer, e.ready());
@@ -708,6 +739,16 @@ struct Coordinator::Impl {
       }
     }
     lost.clear();
+    if (now >= next_last_seen) {
+      next_last_seen = now + std::chrono::milliseconds(kLastSeenEveryMs);
+      std::vector<std::pair<std::string, int64_t>> heard;
+      for (auto& [peer, w] : workers) {
+        if (w.last_seen_stored) continue;
+        heard.emplace_back(w.worker_id, w.last_recv_ms);
+        w.last_seen_stored = true;
+      }
+      store->WorkersHeard(heard);
+    }
     const int64_t wall = WallMs();
     if (!recovering.empty() && now >= recovery_deadline) {
       storage::RetryPolicy at_once = policy;

@@ -26,9 +26,7 @@ class Use {
 class SqliteJobStore final : public JobStore {
  public:
   explicit SqliteJobStore(const std::string& path)
-      : conn_(path), db_(conn_.get()), training_(internal::DatabaseOn(conn_)) {
-    CountTasksWithTriggers();
-  }
+      : conn_(path), db_(conn_.get()), training_(internal::DatabaseOn(conn_)) {}
 
   void Begin() override {
     if (conn_.InOpenTransaction()) throw StorageError("Begin: a transaction is already open");
@@ -83,30 +81,7 @@ class SqliteJobStore final : public JobStore {
         if (!BlobSize(f.sha256))
           throw StorageError("file " + f.name + ": blob " + f.sha256 + " is not stored");
       }
-      {
-        Use s(Prep("INSERT INTO batches (name) VALUES (?1) ON CONFLICT(name) DO NOTHING"));
-        s->Bind(1, c.batch).Run();
-      }
-      int64_t batch_id;
-      {
-        Use s(Prep("SELECT id FROM batches WHERE name = ?1"));
-        s->Bind(1, c.batch);
-        s->Step();
-        batch_id = s->Int(0);
-      }
-      {
-        Use s(Prep(
-            "INSERT INTO objects (batch_id, name, priority, train_material, train_family) "
-            "VALUES (?1, ?2, ?3, ?4, ?5)"));
-        s->Bind(1, batch_id).Bind(2, c.object).Bind(3, static_cast<int64_t>(c.priority));
-        if (c.train_material.empty()) {
-          s->BindNull(4);
-        } else {
-          s->Bind(4, c.train_material);
-        }
-        s->Bind(5, c.train_family).Run();
-        ids.object_id = sqlite3_last_insert_rowid(db_);
-      }
+      ids.object_id = InsertObject(c.batch, c.object, c.priority, c.train_material, c.train_family);
       {
         Use s(Prep("INSERT INTO captures (object_id, manifest_sha256) VALUES (?1, ?2)"));
         s->Bind(1, ids.object_id).Bind(2, c.manifest_sha256).Run();
@@ -119,6 +94,14 @@ class SqliteJobStore final : public JobStore {
       }
     });
     return ids;
+  }
+
+  int64_t AddObject(const std::string& batch, const std::string& object, int priority) override {
+    if (batch.empty()) throw StorageError("an object needs a batch name");
+    if (object.empty()) throw StorageError("an object needs a name");
+    int64_t id = 0;
+    conn_.InTransaction([&] { id = InsertObject(batch, object, priority, "", ""); });
+    return id;
   }
 
   std::optional<std::string> ObjectState(int64_t object_id) override {
@@ -226,7 +209,7 @@ class SqliteJobStore final : public JobStore {
       if (object_id > 0) s->Bind(1, object_id);
       s->Bind(2, kind).BindBlob(3, input).Bind(4, static_cast<int64_t>(priority)).Run();
       id = sqlite3_last_insert_rowid(db_);
-      if (object_id > 0) UpdateObjectState(object_id);  // a new stage: ACTIVE again
+      if (object_id > 0) UpdateObjectState(object_id, std::nullopt);  // a new stage: ACTIVE again
     });
     return id;
   }
@@ -261,6 +244,11 @@ class SqliteJobStore final : public JobStore {
       t.attempt = static_cast<int>(s->Int(3));
       t.input = s->Blob(4);
       s->Run();
+      if (t.object_id > 0) {
+        // The object's first lease: it is running from now (matscan status).
+        Use o(Prep("UPDATE objects SET started_ms = ?2 WHERE id = ?1 AND started_ms IS NULL"));
+        o->Bind(1, t.object_id).Bind(2, now_ms).Run();
+      }
       claimed = std::move(t);
     });
     return claimed;
@@ -283,7 +271,8 @@ class SqliteJobStore final : public JobStore {
     return renewed;
   }
 
-  bool CompleteTask(int64_t task_id, int attempt, const std::string& output) override {
+  bool CompleteTask(int64_t task_id, int attempt, const std::string& output,
+                    int64_t now_ms) override {
     bool done = false;
     conn_.InTransaction([&] {
       int64_t object_id = 0;
@@ -291,17 +280,17 @@ class SqliteJobStore final : public JobStore {
         Use s(
             Prep("UPDATE tasks SET state = 'DONE', output = ?3, lease_owner = NULL, "
                  "lease_expires_ms = NULL, last_error = '', "
-                 "finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), "
-                 "finished_ms = CAST((julianday('now') - 2440587.5) * 86400000 AS INTEGER) "
+                 "finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', ?4 / 1000.0, 'unixepoch'), "
+                 "finished_ms = ?4 "
                  "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING "
                  "coalesce(object_id, 0)"));
-        s->Bind(1, task_id).Bind(2, static_cast<int64_t>(attempt)).BindBlob(3, output);
+        s->Bind(1, task_id).Bind(2, static_cast<int64_t>(attempt)).BindBlob(3, output).Bind(4, now_ms);
         if (!s->Step()) return;
         object_id = s->Int(0);
         s->Run();
       }
       done = true;
-      if (object_id > 0) UpdateObjectState(object_id);
+      if (object_id > 0) UpdateObjectState(object_id, now_ms);
     });
     return done;
   }
@@ -328,7 +317,7 @@ class SqliteJobStore final : public JobStore {
         Use s(Prep(
             "UPDATE tasks SET state = ?3, not_before_ms = ?4, last_error = ?5, lease_owner = NULL, "
             "lease_expires_ms = NULL, finished_at = CASE WHEN ?3 = 'DEAD' "
-            "THEN strftime('%Y-%m-%dT%H:%M:%fZ', 'now') END, "
+            "THEN strftime('%Y-%m-%dT%H:%M:%fZ', ?6 / 1000.0, 'unixepoch') END, "
             "finished_ms = CASE WHEN ?3 = 'DEAD' THEN ?6 END "
             "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING coalesce(object_id, "
             "0)"));
@@ -343,7 +332,7 @@ class SqliteJobStore final : public JobStore {
         s->Run();
       }
       after = dead ? AfterFailure::kDead : AfterFailure::kRetry;
-      if (object_id > 0 && dead) UpdateObjectState(object_id);
+      if (object_id > 0 && dead) UpdateObjectState(object_id, now_ms);
     });
     return after;
   }
@@ -392,22 +381,8 @@ class SqliteJobStore final : public JobStore {
   }
 
   std::vector<std::pair<std::string, int64_t>> CountTasksByState() override {
-    bool valid = false;
-    {
-      Use v(Prep("SELECT count(*) FROM temp.task_counts_valid"));
-      valid = v->Step() && v->Int(0) > 0;
-    }
-    // Counted once, at the first STATUS rather than at open: a restart with
-    // many rows dispatches without waiting for the scan.
-    if (!valid) {
-      conn_.InTransaction([&] {
-        conn_.Exec(
-            "DELETE FROM temp.task_counts;"
-            "INSERT INTO temp.task_counts SELECT state, count(*) FROM main.tasks GROUP BY state;"
-            "INSERT INTO temp.task_counts_valid VALUES (1);");
-      });
-    }
-    Use s(Prep("SELECT state, n FROM temp.task_counts WHERE n > 0 ORDER BY state"));
+    // task_counts is kept by the schema's triggers (version 5): no scan.
+    Use s(Prep("SELECT state, sum(n) FROM task_counts GROUP BY state HAVING sum(n) > 0 ORDER BY state"));
     std::vector<std::pair<std::string, int64_t>> out;
     while (s->Step()) out.emplace_back(s->Text(0), s->Int(1));
     return out;
@@ -426,7 +401,7 @@ class SqliteJobStore final : public JobStore {
         changed = sqlite3_changes(db_);
       }
       Use s(
-          Prep("UPDATE objects SET state = 'CANCELLED', updated_at = "
+          Prep("UPDATE objects SET state = 'CANCELLED', finished_ms = NULL, updated_at = "
                "strftime('%Y-%m-%dT%H:%M:%fZ', 'now') "
                "WHERE id = ?1"));
       s->Bind(1, object_id).Run();
@@ -445,7 +420,7 @@ class SqliteJobStore final : public JobStore {
         s->Bind(1, object_id).Run();
         changed = sqlite3_changes(db_);
       }
-      UpdateObjectState(object_id);
+      UpdateObjectState(object_id, std::nullopt);
     });
     return changed;
   }
@@ -465,6 +440,23 @@ class SqliteJobStore final : public JobStore {
     });
   }
 
+  void WorkersHeard(const std::vector<std::pair<std::string, int64_t>>& heard) override {
+    if (heard.empty()) return;
+    conn_.InTransaction([&] {
+      Use s(Prep(
+          "UPDATE workers SET last_seen = strftime('%Y-%m-%dT%H:%M:%fZ', ?2 / 1000.0, 'unixepoch') "
+          "WHERE worker_id = ?1 AND state = 'CONNECTED'"));
+      for (const auto& [worker_id, ms] : heard) {
+        s->Bind(1, worker_id).Bind(2, ms).Run();
+        s->Reset();
+      }
+    });
+  }
+
+  Dashboard ReadDashboard(const DashboardOptions& options) override {
+    return internal::ReadDashboard(db_, options);
+  }
+
   void WorkerGone(const std::string& worker_id) override {
     conn_.InTransaction([&] {
       Use s(Prep(
@@ -475,36 +467,6 @@ class SqliteJobStore final : public JobStore {
   }
 
  private:
-  // The tasks per state, kept by triggers of this connection on every change
-  // of tasks.state (so every transition, present or future, and every
-  // rollback is counted without a scan) and counted once here at open. TEMP:
-  // not part of the schema, no migration; the coordinator is the only writer.
-  void CountTasksWithTriggers() {
-    // In memory: the temp table and its statement journals stay off the disk.
-    conn_.Exec("PRAGMA temp_store = MEMORY");
-    conn_.InTransaction([&] {
-      conn_.Exec(
-          "CREATE TEMP TABLE task_counts (state TEXT PRIMARY KEY, n INTEGER NOT NULL);"
-          // A row once task_counts was counted from the table: until then it
-          // holds only the changes since the open. Transactional like the
-          // rest, so a rolled-back count is counted again.
-          "CREATE TEMP TABLE task_counts_valid (one INTEGER);"
-          "CREATE TEMP TRIGGER task_counts_insert AFTER INSERT ON main.tasks BEGIN "
-          "  INSERT INTO task_counts (state, n) VALUES (NEW.state, 1) "
-          "    ON CONFLICT(state) DO UPDATE SET n = n + 1; "
-          "END;"
-          "CREATE TEMP TRIGGER task_counts_update AFTER UPDATE OF state ON main.tasks "
-          "WHEN OLD.state IS NOT NEW.state BEGIN "
-          "  UPDATE task_counts SET n = n - 1 WHERE state = OLD.state; "
-          "  INSERT INTO task_counts (state, n) VALUES (NEW.state, 1) "
-          "    ON CONFLICT(state) DO UPDATE SET n = n + 1; "
-          "END;"
-          "CREATE TEMP TRIGGER task_counts_delete AFTER DELETE ON main.tasks BEGIN "
-          "  UPDATE task_counts SET n = n - 1 WHERE state = OLD.state; "
-          "END;");
-    });
-  }
-
   static constexpr const char* kTaskSelect =
       "SELECT id, coalesce(object_id, 0), kind, state, attempt, last_error, coalesce(output, x''), "
       "input FROM tasks";
@@ -524,15 +486,47 @@ class SqliteJobStore final : public JobStore {
 
   // ACTIVE while any task can still run, FAILED once one is DEAD and none
   // can run, DONE when every task is DONE. A CANCELLED object stays so.
-  void UpdateObjectState(int64_t object_id) {
+  // finished_ms: when it became DONE or FAILED (`now_ms`), NULL while ACTIVE.
+  void UpdateObjectState(int64_t object_id, std::optional<int64_t> now_ms) {
     Use s(
-        Prep("UPDATE objects SET updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), state = "
-             "(SELECT CASE WHEN sum(state IN ('WAITING', 'PENDING', 'LEASED')) > 0 THEN 'ACTIVE' "
-             "WHEN sum(state = 'DEAD') > 0 THEN 'FAILED' ELSE 'DONE' END FROM tasks WHERE "
-             "object_id = ?1) "
-             "WHERE id = ?1 AND (state != 'CANCELLED' OR "
+        Prep("UPDATE objects SET updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), state = n.state, "
+             "finished_ms = CASE WHEN n.state = 'ACTIVE' THEN NULL "
+             "WHEN objects.state = n.state THEN objects.finished_ms ELSE ?2 END "
+             "FROM (SELECT CASE WHEN sum(state IN ('WAITING', 'PENDING', 'LEASED')) > 0 THEN 'ACTIVE' "
+             "WHEN sum(state = 'DEAD') > 0 THEN 'FAILED' ELSE 'DONE' END AS state FROM tasks WHERE "
+             "object_id = ?1) AS n "
+             "WHERE objects.id = ?1 AND (objects.state != 'CANCELLED' OR "
              "(SELECT count(*) FROM tasks WHERE object_id = ?1 AND state = 'CANCELLED') = 0)"));
-    s->Bind(1, object_id).Run();
+    s->Bind(1, object_id);
+    if (now_ms) s->Bind(2, *now_ms);
+    s->Run();
+  }
+
+  // The batch (created if new) and a new object in it; its id.
+  int64_t InsertObject(const std::string& batch, const std::string& object, int priority,
+                       const std::string& train_material, const std::string& train_family) {
+    {
+      Use s(Prep("INSERT INTO batches (name) VALUES (?1) ON CONFLICT(name) DO NOTHING"));
+      s->Bind(1, batch).Run();
+    }
+    int64_t batch_id;
+    {
+      Use s(Prep("SELECT id FROM batches WHERE name = ?1"));
+      s->Bind(1, batch);
+      s->Step();
+      batch_id = s->Int(0);
+    }
+    Use s(Prep(
+        "INSERT INTO objects (batch_id, name, priority, train_material, train_family) "
+        "VALUES (?1, ?2, ?3, ?4, ?5)"));
+    s->Bind(1, batch_id).Bind(2, object).Bind(3, static_cast<int64_t>(priority));
+    if (train_material.empty()) {
+      s->BindNull(4);
+    } else {
+      s->Bind(4, train_material);
+    }
+    s->Bind(5, train_family).Run();
+    return sqlite3_last_insert_rowid(db_);
   }
 
   Statement& Prep(const std::string& sql) {

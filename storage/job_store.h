@@ -22,6 +22,7 @@
 #include <utility>
 #include <vector>
 
+#include "storage/dashboard.h"
 #include "storage/database.h"
 
 namespace matscan::storage {
@@ -142,6 +143,10 @@ class JobStore {
   // manifest exists, which is returned with duplicate = true. Throws
   // StorageError when a blob is not recorded or a name is empty.
   virtual CaptureIds AddCapture(const NewCapture& capture) = 0;
+  // A new object of no capture (its tasks are added with AddTask) in
+  // `batch`, created on first use; its id. Throws StorageError for an empty
+  // batch or object name.
+  virtual int64_t AddObject(const std::string& batch, const std::string& object, int priority) = 0;
   // The object's state (ACTIVE, DONE, FAILED, CANCELLED), or nothing.
   virtual std::optional<std::string> ObjectState(int64_t object_id) = 0;
   // The object with its batch, training-scan material and capture, or nothing.
@@ -168,9 +173,11 @@ class JobStore {
   // false when the task is not LEASED at that attempt.
   virtual bool RenewLease(int64_t task_id, int attempt, const std::string& owner,
                           int64_t expires_ms) = 0;
-  // DONE with `output` when LEASED at `attempt`; false (nothing changed) when
-  // the result is stale (another attempt, or no longer leased).
-  virtual bool CompleteTask(int64_t task_id, int attempt, const std::string& output) = 0;
+  // DONE with `output` when LEASED at `attempt`, finished at `now_ms` (the
+  // same clock as the lease's start: ClaimTask's now_ms); false (nothing
+  // changed) when the result is stale (another attempt, or no longer leased).
+  virtual bool CompleteTask(int64_t task_id, int attempt, const std::string& output,
+                            int64_t now_ms) = 0;
   // A failed attempt: PENDING again after a backoff, DEAD when attempts are
   // exhausted or `retryable` is false; kStale when not LEASED at `attempt`.
   virtual AfterFailure FailTask(int64_t task_id, int attempt, const std::string& error,
@@ -199,6 +206,15 @@ class JobStore {
   virtual void WorkerSeen(const std::string& worker_id, uint64_t incarnation,
                           const std::string& host, int slots) = 0;
   virtual void WorkerGone(const std::string& worker_id) = 0;
+  // The time each CONNECTED worker was last heard from (wall-clock ms), as
+  // `workers.last_seen`: one statement per worker, joining the open
+  // transaction (the coordinator calls it every few seconds, not per message).
+  virtual void WorkersHeard(const std::vector<std::pair<std::string, int64_t>>& heard) = 0;
+
+  // --- The operator's dashboard ----------------------------------------------
+  // storage/dashboard.h's reads on this store's connection (inside an open
+  // transaction they see its writes).
+  virtual Dashboard ReadDashboard(const DashboardOptions& options) = 0;
 };
 
 // Opens (creating and migrating) the database at `path` (":memory:" too).

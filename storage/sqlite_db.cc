@@ -181,6 +181,49 @@ CREATE VIEW failures AS
   SELECT t.id AS task, t.object_id, o.name AS object, t.kind, t.attempt, t.last_error
   FROM tasks t LEFT JOIN objects o ON o.id = t.object_id WHERE t.state = 'DEAD';
 )sql"},
+    {5, "the operator's dashboard: objects.started_ms, objects.finished_ms, task_counts kept by triggers, indices for matscan status",
+     R"sql(
+ALTER TABLE objects ADD COLUMN started_ms INTEGER;
+ALTER TABLE objects ADD COLUMN finished_ms INTEGER;
+UPDATE objects SET started_ms = (SELECT min(t.started_ms) FROM tasks t WHERE t.object_id = objects.id);
+UPDATE objects SET finished_ms = (SELECT max(t.finished_ms) FROM tasks t WHERE t.object_id = objects.id)
+  WHERE state IN ('DONE', 'FAILED');
+CREATE INDEX objects_by_batch_state ON objects(batch_id, state, started_ms);
+CREATE INDEX objects_running ON objects(state, started_ms);
+CREATE INDEX objects_finished ON objects(finished_ms, batch_id) WHERE finished_ms IS NOT NULL;
+DROP INDEX tasks_by_object;
+CREATE INDEX tasks_by_object_kind ON tasks(object_id, kind, state);
+CREATE INDEX tasks_finished ON tasks(finished_ms, object_id) WHERE finished_ms IS NOT NULL;
+CREATE INDEX tasks_failing ON tasks(state, id) WHERE last_error <> '';
+CREATE TABLE task_counts (
+  batch_id INTEGER NOT NULL,
+  kind     TEXT NOT NULL,
+  state    TEXT NOT NULL,
+  n        INTEGER NOT NULL,
+  PRIMARY KEY (batch_id, kind, state)
+) WITHOUT ROWID;
+INSERT INTO task_counts (batch_id, kind, state, n)
+  SELECT coalesce(o.batch_id, 0), t.kind, t.state, count(*)
+  FROM tasks t LEFT JOIN objects o ON o.id = t.object_id GROUP BY 1, 2, 3;
+CREATE TRIGGER task_counts_insert AFTER INSERT ON tasks BEGIN
+  INSERT INTO task_counts (batch_id, kind, state, n)
+    VALUES (coalesce((SELECT batch_id FROM objects WHERE id = NEW.object_id), 0), NEW.kind, NEW.state, 1)
+    ON CONFLICT (batch_id, kind, state) DO UPDATE SET n = n + 1;
+END;
+CREATE TRIGGER task_counts_update AFTER UPDATE OF state ON tasks WHEN OLD.state IS NOT NEW.state BEGIN
+  UPDATE task_counts SET n = n - 1
+    WHERE batch_id = coalesce((SELECT batch_id FROM objects WHERE id = OLD.object_id), 0)
+      AND kind = OLD.kind AND state = OLD.state;
+  INSERT INTO task_counts (batch_id, kind, state, n)
+    VALUES (coalesce((SELECT batch_id FROM objects WHERE id = NEW.object_id), 0), NEW.kind, NEW.state, 1)
+    ON CONFLICT (batch_id, kind, state) DO UPDATE SET n = n + 1;
+END;
+CREATE TRIGGER task_counts_delete AFTER DELETE ON tasks BEGIN
+  UPDATE task_counts SET n = n - 1
+    WHERE batch_id = coalesce((SELECT batch_id FROM objects WHERE id = OLD.object_id), 0)
+      AND kind = OLD.kind AND state = OLD.state;
+END;
+)sql"},
 };
 
 constexpr int kLatestVersion = sizeof(kMigrations) / sizeof(kMigrations[0]);

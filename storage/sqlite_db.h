@@ -11,6 +11,7 @@
 #include <memory>
 #include <string>
 
+#include "storage/dashboard.h"
 #include "storage/database.h"
 
 namespace matscan::storage::internal {
@@ -127,6 +128,10 @@ int LatestVersion();
 // created; busy timeout 5 s). Throws StorageError naming the path: missing,
 // a directory, not openable. The caller closes it.
 sqlite3* OpenReadOnlyFile(const std::string& path);
+
+// The dashboard's reads (storage/dashboard.h) on any connection: the
+// coordinator's own (inside its turn) or a read-only one.
+Dashboard ReadDashboard(sqlite3* db, const DashboardOptions& options);
 
 // The training set's store over `connection` (which must outlive it).
 std::unique_ptr<Database> DatabaseOn(Connection& connection);

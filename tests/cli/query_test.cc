@@ -72,7 +72,7 @@ class Query : public ::testing::Test {
     auto second = store_->ClaimTask("w1/1", 1000, 60000, {});
     ASSERT_TRUE(first && second);
     ASSERT_EQ(first->id, geometry);
-    ASSERT_TRUE(store_->CompleteTask(geometry, first->attempt, "out"));
+    ASSERT_TRUE(store_->CompleteTask(geometry, first->attempt, "out", 1000));
     ASSERT_EQ(store_->FailTask(fit, second->attempt, "worker crashed: exit 9", false, 1000, {}),
               storage::AfterFailure::kDead);
     pending_ = store_->AddTask(0, "noop", "x", 0);

@@ -61,7 +61,7 @@ class PlannerTest : public ::testing::Test {
     EXPECT_EQ(t->object_id, object);
     if (input) *input = t->input;
     const std::string bytes = output.SerializeAsString();
-    EXPECT_TRUE(store_->CompleteTask(t->id, t->attempt, bytes));
+    EXPECT_TRUE(store_->CompleteTask(t->id, t->attempt, bytes, 1));
     return planner_->After(object, t->id, kind, t->input, bytes);
   }
 
@@ -88,7 +88,7 @@ class PlannerTest : public ::testing::Test {
       EXPECT_TRUE(t);
       // Claimed in id order: the task of view v.
       EXPECT_EQ(Parse<SegmentViewInput>(t->input).view(), v);
-      EXPECT_TRUE(store_->CompleteTask(t->id, t->attempt, out.SerializeAsString()));
+      EXPECT_TRUE(store_->CompleteTask(t->id, t->attempt, out.SerializeAsString(), 1));
       EXPECT_EQ(planner_->After(object, t->id, "segment-view", t->input, out.SerializeAsString()), v == 1 ? 1 : 0);
     }
     return g.dataset_sha256();

@@ -89,6 +89,24 @@ class Workers : public ::testing::Test {
   std::vector<std::unique_ptr<Child>> workers_;
 };
 
+// workers.last_seen follows an idle worker's heartbeats (persisted every
+// 2 s, not per heartbeat), so `matscan status --data` can tell how fresh a
+// worker is while the coordinator is down.
+TEST_F(Workers, LastSeenFollowsAnIdleWorkersHeartbeats) {
+  StartWorker("idle", 1);
+  ASSERT_TRUE(WaitFor([](const StatusReply& s) { return s.workers() == 1; }));
+  const std::string since =
+      "SELECT CAST(round((julianday(last_seen) - julianday(first_seen)) * 86400000) AS INTEGER) "
+      "FROM workers WHERE worker_id = 'idle'";
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  int64_t ms = 0;
+  while ((ms = QueryInt(db(), since)) < 2500 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(milliseconds(100));
+  }
+  EXPECT_GE(ms, 2500) << "last_seen did not move past the worker's READY";
+  EXPECT_EQ(QueryText(db(), "SELECT state FROM workers WHERE worker_id = 'idle'"), "CONNECTED");
+}
+
 TEST_F(Workers, TwoWorkersRunEveryTaskOnce) {
   // Both workers are connected before the tasks exist: otherwise the first
   // can run all 300 before the second's READY arrives (seen under load).

@@ -92,10 +92,10 @@ TEST(JobStore, OneResultPerTaskAndLateAttemptsIgnored) {
   auto second = store->ClaimTask("w/2", 150, 10, {});
   ASSERT_TRUE(second);
   EXPECT_EQ(second->attempt, 2);
-  EXPECT_FALSE(store->CompleteTask(id, 1, "late")) << "a late result of attempt 1 was accepted";
+  EXPECT_FALSE(store->CompleteTask(id, 1, "late", 0)) << "a late result of attempt 1 was accepted";
   EXPECT_EQ(store->FailTask(id, 1, "late failure", true, 0, policy), AfterFailure::kStale);
-  EXPECT_TRUE(store->CompleteTask(id, 2, "out"));
-  EXPECT_FALSE(store->CompleteTask(id, 2, "again"));
+  EXPECT_TRUE(store->CompleteTask(id, 2, "out", 0));
+  EXPECT_FALSE(store->CompleteTask(id, 2, "again", 0));
   const auto info = store->Task(id);
   ASSERT_TRUE(info);
   EXPECT_EQ(info->state, "DONE");
@@ -147,7 +147,7 @@ TEST(JobStore, CaptureStoredOnceAndObjectStateFollowsTasks) {
   auto claimed = store->ClaimTask("w/1", 0, 10, {});
   ASSERT_TRUE(claimed);
   EXPECT_EQ(claimed->attempt, 2) << "attempt numbers go on after a retry";
-  EXPECT_FALSE(store->CompleteTask(t, 1, "late")) << "a result from before the retry was taken";
+  EXPECT_FALSE(store->CompleteTask(t, 1, "late", 0)) << "a result from before the retry was taken";
   // A retry gives max_attempts more: the second attempt failing is not the end.
   EXPECT_EQ(store->FailTask(t, 2, "again", true, 0, RetryPolicy{2, 0, 0}), AfterFailure::kRetry);
   claimed = store->ClaimTask("w/1", 0, 10, {});
@@ -156,7 +156,7 @@ TEST(JobStore, CaptureStoredOnceAndObjectStateFollowsTasks) {
   EXPECT_EQ(store->RetryObject(first.object_id), 1);
   claimed = store->ClaimTask("w/1", 0, 10, {});
   ASSERT_TRUE(claimed);
-  EXPECT_TRUE(store->CompleteTask(t, 4, ""));
+  EXPECT_TRUE(store->CompleteTask(t, 4, "", 0));
   EXPECT_EQ(*store->ObjectState(first.object_id), "DONE");
   EXPECT_FALSE(store->ObjectState(12345));
   EXPECT_FALSE(store->CancelObject(12345));
@@ -171,7 +171,7 @@ TEST(JobStore, CancelStopsAnObjectsTasks) {
   EXPECT_EQ(store->CancelObject(ids.object_id), 2);
   EXPECT_EQ(*store->ObjectState(ids.object_id), "CANCELLED");
   EXPECT_FALSE(store->ClaimTask("w/1", 0, 10, {}));
-  EXPECT_FALSE(store->CompleteTask(a, 1, "")) << "a cancelled task took a result";
+  EXPECT_FALSE(store->CompleteTask(a, 1, "", 0)) << "a cancelled task took a result";
 }
 
 TEST(JobStore, CaptureNeedsStoredBlobs) {
@@ -229,6 +229,31 @@ std::vector<std::pair<std::string, int64_t>> CountByScan(const std::string& path
   return out;
 }
 
+// task_counts (per batch, kind and state; the dashboard's) against the
+// same counts by a full scan, both as text rows.
+std::pair<std::string, std::string> PerBatchCounts(const std::string& path) {
+  sqlite3* db = nullptr;
+  std::pair<std::string, std::string> out;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) return out;
+  const auto rows = [&](const char* sql) {
+    std::string text;
+    sqlite3_stmt* s = nullptr;
+    sqlite3_prepare_v2(db, sql, -1, &s, nullptr);
+    while (sqlite3_step(s) == SQLITE_ROW) {
+      for (int i = 0; i < 4; ++i) text += std::string(reinterpret_cast<const char*>(sqlite3_column_text(s, i))) + " ";
+      text += "\n";
+    }
+    sqlite3_finalize(s);
+    return text;
+  };
+  out.first = rows("SELECT batch_id, kind, state, n FROM task_counts WHERE n > 0 ORDER BY 1, 2, 3");
+  out.second = rows(
+      "SELECT coalesce(o.batch_id, 0), t.kind, t.state, count(*) FROM tasks t LEFT JOIN objects o "
+      "ON o.id = t.object_id GROUP BY 1, 2, 3 ORDER BY 1, 2, 3");
+  sqlite3_close(db);
+  return out;
+}
+
 TEST(JobStore, TaskCountsStayInStepWithTheTableThroughRandomTransitions) {
   TempDir dir;
   const std::string path = dir.path() + "/c.db";
@@ -252,7 +277,9 @@ TEST(JobStore, TaskCountsStayInStepWithTheTableThroughRandomTransitions) {
         switch (rng() % 7) {
           case 0: {
             const std::string sha = Sha256Hex(std::to_string(round * 10000 + turn * 100 + op));
-            const int64_t object = store->AddCapture(Capture(*store, "o", sha)).object_id;
+            NewCapture c = Capture(*store, "o", sha);
+            if (rng() % 2) c.batch = "rush";  // task_counts per batch
+            const int64_t object = store->AddCapture(c).object_id;
             if (!undo) objects.push_back(object);
             [[fallthrough]];
           }
@@ -263,7 +290,7 @@ TEST(JobStore, TaskCountsStayInStepWithTheTableThroughRandomTransitions) {
           case 2:
           case 3: {
             const auto t = store->ClaimTask("w/1", 0, 1000, {});
-            if (t && rng() % 2) store->CompleteTask(t->id, t->attempt, "out");
+            if (t && rng() % 2) store->CompleteTask(t->id, t->attempt, "out", 0);
             break;
           }
           case 4: {
@@ -295,6 +322,8 @@ TEST(JobStore, TaskCountsStayInStepWithTheTableThroughRandomTransitions) {
       }
       ASSERT_EQ(store->CountTasksByState(), CountByScan(path))
           << "round " << round << " turn " << turn;
+      const auto [kept, scanned] = PerBatchCounts(path);
+      ASSERT_EQ(kept, scanned) << "round " << round << " turn " << turn;
     }
   }
   EXPECT_GT(CountByScan(path).size(), 3u) << "the mix reached too few states to mean much";
