@@ -10,9 +10,9 @@ target_link_libraries(matscan_cli_output PUBLIC matscan_args)
 
 add_library(matscan_cli STATIC database_path.cc reflectance_flags.cc cli_fit.cc cli_classify.cc cli_train.cc cli_demo.cc
   cli_dataset.cc cli_segment.cc cli_cluster.cc segmentation_flags.cc cli_render.cc cli_analyze.cc cli_evaluate.cc
-  cli_submit.cc cli_jobs.cc cli_results.cc region_table.cc cli_query.cc cli_keys.cc)
+  cli_submit.cc ask.cc dashboard_view.cc cli_jobs.cc cli_watch.cc cli_results.cc region_table.cc cli_query.cc cli_keys.cc)
 target_include_directories(matscan_cli PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(matscan_cli PUBLIC matscan_args matscan_cli_output matscan_worker matscan_storage matscan_render matscan_upload_client)
+target_link_libraries(matscan_cli PUBLIC matscan_args matscan_cli_output matscan_worker matscan_storage matscan_render matscan_upload_client matscan_dashboard_proto)
 
 add_executable(matscan main.cc)
 target_link_libraries(matscan PRIVATE matscan_cli)

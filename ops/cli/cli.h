@@ -44,6 +44,7 @@ int RunAnalyze(const std::vector<std::string>& args);
 int RunEvaluate(const std::vector<std::string>& args);
 int RunSubmit(const std::vector<std::string>& args);
 int RunStatus(const std::vector<std::string>& args);
+int RunWatch(const std::vector<std::string>& args);
 int RunCancel(const std::vector<std::string>& args);
 int RunRetry(const std::vector<std::string>& args);
 int RunShow(const std::vector<std::string>& args);

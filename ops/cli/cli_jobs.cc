@@ -1,11 +1,14 @@
-// matscan status | cancel | retry: ask a coordinator (proto/PROTOCOL.md §8.4, §8.5).
+// matscan status | cancel | retry: ask a coordinator (proto/PROTOCOL.md §8.4, §8.5);
+// status also reads its database directly (ops/cli/dashboard_view.h).
 
 #include <chrono>
 #include <cstdio>
 #include <thread>
 
-#include "coordinator/client_connection.h"
+#include "ops/cli/ask.h"
 #include "ops/cli/cli.h"
+#include "ops/cli/dashboard_view.h"
+#include "ops/cli/table.h"
 #include "ops/cli/key_flags.h"
 #include "proto/message_io.h"
 
@@ -13,19 +16,35 @@ namespace matscan::cli {
 namespace {
 
 const char kStatusHelp[] =
-    "usage: matscan status --coordinator ENDPOINT [--object ID] [--json] [--wait [--timeout-s N]]\n"
+    "usage: matscan status (--coordinator ENDPOINT | --data DIR) [--batch B] [--json]\n"
+    "       matscan status --coordinator ENDPOINT [--object ID] [--wait [--timeout-s N]] [--json]\n"
     "                      [--server-key F.pub --key F.key]\n\n"
-    "Prints the coordinator's tasks by state, its workers and counters (peers\n"
-    "dropped by reason, results accepted and stale, ...), and with --object that\n"
-    "object's state and tasks (kind, state, attempt, last error). With --wait it\n"
-    "first waits until no task is PENDING or LEASED (every object submitted so far\n"
-    "is DONE, FAILED or cancelled; with --object: that object is), printing the\n"
-    "tasks by state every few seconds on stderr.\n\n"
+    "The operator's dashboard, per batch and overall: objects by state (uploaded:\n"
+    "ACTIVE but no task started yet; running; done; failed; cancelled), tasks by kind\n"
+    "and state, the connected workers (host, slots, current tasks, last heartbeat),\n"
+    "what finished in the last 5 minutes (tasks and objects), each batch's estimated\n"
+    "end (its unfinished objects / its objects finished per minute over those 5\n"
+    "minutes; unknown without a rate), the running objects' progress (tasks done of\n"
+    "those planned so far, stage), and the DEAD tasks and those being retried with\n"
+    "their last error. From a live coordinator (--coordinator, with its counters:\n"
+    "peers dropped by reason, results accepted and stale, ...) or from its database\n"
+    "while it is down (--data DIR, read-only; the same reads, the same output).\n"
+    "With --object: that object's state and tasks (kind, state, attempt, last error)\n"
+    "instead. With --wait it first waits until no task is PENDING or LEASED (every\n"
+    "object submitted so far is DONE, FAILED or cancelled; with --object: that object\n"
+    "is), printing the tasks by state every few seconds on stderr.\n\n"
+    "  --coordinator ENDPOINT  ask a running coordinator\n"
+    "  --data DIR   read DIR/matscan.db directly (read-only; --db FILE: any file)\n"
+    "  --batch B    only batch B\n"
+    "  --json       the STATUS reply as JSON (proto/PROTOCOL.md §8.4; --data: its dashboard)\n"
     MATSCAN_KEY_FLAGS_HELP "\n"
     "examples:\n"
+    "  matscan status --coordinator tcp://127.0.0.1:5600\n"
+    "  matscan status --data /var/lib/matscan --batch evening --json\n"
     "  matscan status --coordinator tcp://127.0.0.1:5600 --object 3\n"
     "  matscan status --coordinator tcp://127.0.0.1:5600 --wait --timeout-s 3600\n\n"
-    "exit status: 0 answered, 1 no answer, no such object or --wait timed out, 2 bad usage\n";
+    "exit status: 0 answered, 1 no answer, no such database, batch or object, or --wait timed out,\n"
+    "2 bad usage\n";
 
 const char kCancelHelp[] =
     "usage: matscan cancel --coordinator ENDPOINT --object ID [--server-key F.pub --key F.key]\n\n"
@@ -39,19 +58,6 @@ const char kRetryHelp[] =
     "Puts an object's DEAD and CANCELLED tasks back to PENDING with fresh attempts.\n\n"
     MATSCAN_KEY_FLAGS_HELP "\n"
     "exit status: 0 done, 1 no answer or no such object, 2 bad usage\n";
-
-Envelope Ask(const std::string& endpoint, const jobs::CurveKeys& keys, const Envelope& request) {
-  try {
-    jobs::ClientConnection c(endpoint, std::chrono::seconds(5), std::chrono::seconds(15), keys);
-    Envelope reply = c.Call(request);
-    if (reply.has_error()) {
-      throw Failure(Error::Code_Name(reply.error().code()) + ": " + reply.error().message());
-    }
-    return reply;
-  } catch (const jobs::ClientError& e) {
-    throw Failure(e.what());
-  }
-}
 
 uint64_t ObjectFlag(Args& args, bool required) {
   const long long id = args.Int("--object", 0);
@@ -83,21 +89,20 @@ int CancelOrRetry(const std::vector<std::string>& argv, bool cancel) {
 int RunStatus(const std::vector<std::string>& argv) {
   if (PrintHelpIfAsked(argv, kStatusHelp)) return 0;
   Args args(argv);
-  const std::string endpoint = args.Require("--coordinator");
+  const DashboardSource source = DashboardSource::FromFlags(args);
   const uint64_t object = ObjectFlag(args, false);
-  const jobs::CurveKeys keys = ClientKeyFlags(args);
   const bool json = args.Flag("--json");
   const bool wait = args.Flag("--wait");
   const long long timeout_s = args.Int("--timeout-s", 86400);
   args.Finish();
   if (timeout_s < 1) throw UsageError("--timeout-s must be >= 1");
-  Envelope e;
-  e.mutable_status()->set_object_id(object);
-  Envelope r = Ask(endpoint, keys, e);
+  if (!source.live() && (object != 0 || wait)) throw UsageError("--object and --wait need --coordinator");
+  // With --object the object's tasks, else the dashboard (read once, at the end of a --wait).
+  const bool dashboard = object == 0;
+  StatusReply s = source.Fetch(object, dashboard && !wait);
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
   auto last_print = std::chrono::steady_clock::now();
-  for (; wait; r = Ask(endpoint, keys, e)) {
-    const StatusReply& s = r.status_reply();
+  while (wait) {
     uint64_t runnable = 0;
     std::string line;
     for (const Counter& c : s.tasks_by_state()) {
@@ -112,10 +117,25 @@ int RunStatus(const std::vector<std::string>& argv) {
       last_print = now;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    s = source.Fetch(object, false);
   }
-  const StatusReply& s = r.status_reply();
+  if (wait && dashboard) s = source.Fetch(object, true);
   if (json) {
     std::printf("%s\n", ToJson(s, false).c_str());
+    return 0;
+  }
+  if (dashboard) {
+    ViewOptions view;
+    view.colour = ColourEnabled(stdout);
+    view.title = "matscan status";
+    view.source = source.Describe();
+    std::string text = DashboardText(s.dashboard(), view);
+    if (source.live()) {
+      text += "\ncoordinator counters:";
+      for (const Counter& c : s.counters()) text += " " + c.name() + "=" + std::to_string(c.value());
+      text += "\n";
+    }
+    std::fputs(text.c_str(), stdout);
     return 0;
   }
   std::printf("workers: %u\ntasks:", s.workers());
@@ -125,15 +145,11 @@ int RunStatus(const std::vector<std::string>& argv) {
   for (const Counter& c : s.counters())
     std::printf(" %s=%llu", c.name().c_str(), static_cast<unsigned long long>(c.value()));
   std::printf("\n");
-  if (object != 0) {
-    std::printf("object %llu: %s\n", static_cast<unsigned long long>(object),
-                s.object_state().c_str());
-    for (const TaskStatus& t : s.tasks()) {
-      std::printf("  task %llu %-10s %-9s attempt %u%s%s\n",
-                  static_cast<unsigned long long>(t.task_id()), t.kind().c_str(), t.state().c_str(),
-                  t.attempt(),
-                  t.last_error().empty() ? "" : "  last error: ", t.last_error().c_str());
-    }
+  std::printf("object %llu: %s\n", static_cast<unsigned long long>(object), s.object_state().c_str());
+  for (const TaskStatus& t : s.tasks()) {
+    std::printf("  task %llu %-10s %-9s attempt %u%s%s\n", static_cast<unsigned long long>(t.task_id()),
+                t.kind().c_str(), t.state().c_str(), t.attempt(), t.last_error().empty() ? "" : "  last error: ",
+                t.last_error().c_str());
   }
   return 0;
 }

@@ -8,3 +8,10 @@ matscan_add_test(matscan_table_test SOURCES table_test.cc LIBS matscan_cli_outpu
 matscan_add_test(matscan_query_test SOURCES query_test.cc LIBS matscan_storage LABELS integration)
 target_compile_definitions(matscan_query_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_query_test matscan)
+# matscan status and watch on a database of known content, directly and
+# through a live coordinator on it.
+matscan_add_test(matscan_status_test SOURCES status_test.cc
+  LIBS matscan_storage matscan_wire matscan_upload_client SQLite::SQLite3 LABELS integration)
+target_compile_definitions(matscan_status_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>"
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
+add_dependencies(matscan_status_test matscan matscan-coordinator)
