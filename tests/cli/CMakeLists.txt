@@ -15,3 +15,8 @@ matscan_add_test(matscan_status_test SOURCES status_test.cc
 target_compile_definitions(matscan_status_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>"
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
 add_dependencies(matscan_status_test matscan matscan-coordinator)
+# matscan watch against a live batch (coordinator, worker), in tmux and into a file.
+matscan_add_test(matscan_watch_test SOURCES watch_test.cc LIBS matscan_wire matscan_upload_client LABELS slow)
+target_compile_definitions(matscan_watch_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>"
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>" MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>")
+add_dependencies(matscan_watch_test matscan matscan-coordinator matscan-worker)
