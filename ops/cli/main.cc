@@ -1,8 +1,16 @@
-// matscan: the operator CLI. One binary, one subcommand per job; each lives in
-// its own cli_*.cc file and is listed in Commands().
+// matscan: the operator CLI. One subcommand per job; each lives in its own
+// cli_*.cc file and is listed in Commands(). The job system's commands run in
+// this binary, which links no vision library, so they start in milliseconds;
+// the image and reflectance commands (run == nullptr) are in matscan-vision
+// beside it (vision_main.cc), which this one executes with the same words:
+// loading OpenCV, PCL, VTK and Ceres alone takes ~0.3 s.
 
+#include <unistd.h>
+
+#include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <exception>
 #include <string>
 #include <vector>
@@ -13,18 +21,18 @@ namespace matscan::cli {
 
 const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
-      {"fit", "fit one region's observations to the reflectance model", RunFit},
-      {"classify", "name the material of a signature or of a region's observations", RunClassify},
-      {"train", "list, add, remove, import and export the training set", RunTrain},
-      {"demo", "the main job: train on the default swatches, classify held-out ones", RunDemo},
-      {"dataset", "turn a capture directory into the capture Dataset (3D points, observations)", RunDataset},
-      {"export-cloud", "write a Dataset's point cloud as PLY", RunExportCloud},
-      {"observations", "write the observations of a Dataset's points (input of fit)", RunObservations},
-      {"segment", "segment an image stack into likely-same-material regions", RunSegment},
-      {"cluster", "merge a segmentation's regions by HAC of their intensity strips", RunCluster},
-      {"render", "render one frame of a simulated-rig scene (no server)", RunRender},
-      {"analyze", "the material map of one scanned object (segment, fit, classify)", RunAnalyze},
-      {"evaluate", "judge a material map against a simulated scene's truth", RunEvaluate},
+      {"fit", "fit one region's observations to the reflectance model", nullptr},
+      {"classify", "name the material of a signature or of a region's observations", nullptr},
+      {"train", "list, add, remove, import and export the training set", nullptr},
+      {"demo", "the main job: train on the default swatches, classify held-out ones", nullptr},
+      {"dataset", "turn a capture directory into the capture Dataset (3D points, observations)", nullptr},
+      {"export-cloud", "write a Dataset's point cloud as PLY", nullptr},
+      {"observations", "write the observations of a Dataset's points (input of fit)", nullptr},
+      {"segment", "segment an image stack into likely-same-material regions", nullptr},
+      {"cluster", "merge a segmentation's regions by HAC of their intensity strips", nullptr},
+      {"render", "render one frame of a simulated-rig scene (no server)", nullptr},
+      {"analyze", "the material map of one scanned object (segment, fit, classify)", nullptr},
+      {"evaluate", "judge a material map against a simulated scene's truth", nullptr},
       {"submit", "upload capture directories to a coordinator (a batch, one object each)", RunSubmit},
       {"status", "the dashboard: batches, tasks, workers, progress, failures; an object's tasks", RunStatus},
       {"watch", "the dashboard live, redrawn in place, until the batch ends", RunWatch},
@@ -59,6 +67,19 @@ void PrintUsage(FILE* out) {
                "exit status: 0 success, 2 bad usage, 1 failure\n");
 }
 
+// Replaces this process with matscan-vision beside it (same argv after the
+// program name); returns only when that fails.
+int RunVision(char** argv) {
+  std::error_code error;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", error);
+  const std::string vision = (error ? std::filesystem::path(argv[0]) : self).parent_path() / "matscan-vision";
+  argv[0] = const_cast<char*>(vision.c_str());
+  ::execv(vision.c_str(), argv);
+  std::fprintf(stderr, "matscan %s: cannot run %s (the image and reflectance commands): %s\n", argv[1],
+               vision.c_str(), std::strerror(errno));
+  return 1;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -77,6 +98,7 @@ int main(int argc, char** argv) {
   }
   for (const auto& command : matscan::cli::Commands()) {
     if (name != command.name) continue;
+    if (command.run == nullptr) return RunVision(argv);
     return matscan::cli::RunProgram(std::string("matscan ") + command.name, command.run,
                                     std::vector<std::string>(argv + 2, argv + argc));
   }
