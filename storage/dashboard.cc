@@ -155,7 +155,9 @@ Dashboard ReadDashboard(sqlite3* db, const DashboardOptions& o) {
     }
   }
   {
-    Statement s(db, "SELECT batch_id, count(*) FROM objects WHERE finished_ms >= ?1" +
+    // INDEXED BY: grouping by batch_id tempts the planner into scanning all
+    // of objects_by_batch instead of the window's range.
+    Statement s(db, "SELECT batch_id, count(*) FROM objects INDEXED BY objects_finished WHERE finished_ms >= ?1" +
                         BatchFilter(batch_id, "batch_id", 2) + " GROUP BY batch_id");
     s.Bind(1, since);
     if (batch_id) s.Bind(2, batch_id);
@@ -201,8 +203,8 @@ Dashboard ReadDashboard(sqlite3* db, const DashboardOptions& o) {
   {
     Statement s(db,
                 "SELECT t.id, t.kind, coalesce(t.object_id, 0), coalesce(o.name, ''), t.attempt, "
-                "coalesce(t.started_ms, 0), t.lease_owner FROM tasks t LEFT JOIN objects o ON o.id = t.object_id "
-                "WHERE t.state = 'LEASED' ORDER BY t.id");
+                "coalesce(t.started_ms, 0), t.lease_owner FROM tasks t INDEXED BY tasks_leased "
+                "LEFT JOIN objects o ON o.id = t.object_id WHERE t.state = 'LEASED' ORDER BY t.id");
     while (s.Step()) {
       auto it = by_owner.find(s.Text(6));
       if (it == by_owner.end()) continue;  // a lease of a worker no longer connected

@@ -20,3 +20,17 @@ target_compile_definitions(matscan_batch_benchmark PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>")
 add_dependencies(matscan_batch_benchmark matscan-coordinator matscan-worker)
+
+# The operator's dashboard at catalogue scale: matscan status (and the SQL of
+# objects --material) on 100,000 objects and 10^6 tasks while a real
+# coordinator commits results; the query plans. Not in ctest.
+add_executable(matscan_status_benchmark status_benchmark.cc)
+target_include_directories(matscan_status_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_status_benchmark PRIVATE matscan_wire matscan_upload_client matscan_storage SQLite::SQLite3
+  Threads::Threads)
+set_target_properties(matscan_status_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+target_compile_definitions(matscan_status_benchmark PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
+  MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
+add_dependencies(matscan_status_benchmark matscan-coordinator matscan-worker matscan)
