@@ -196,7 +196,9 @@ Dashboard ReadDashboard(sqlite3* db, const DashboardOptions& o) {
       w.state = s.Text(3);
       w.last_seen = s.Text(4);
       w.last_seen_ms = s.Int(5);
-      by_owner[w.worker_id + "/" + std::to_string(s.Int(6))] = d.workers.size();
+      // The lease owner is worker_id/incarnation with the incarnation as the
+      // worker sent it (uint64; stored as its int64 bits).
+      by_owner[w.worker_id + "/" + std::to_string(static_cast<uint64_t>(s.Int(6)))] = d.workers.size();
       d.workers.push_back(std::move(w));
     }
   }
