@@ -55,9 +55,13 @@ class Status : public ::testing::Test {
     run(shoe, "material-map", now_ - 2 * kMinute, now_ - kMinute);
     const int64_t mug = store->AddObject("evening", "mug", 0);
     run(mug, "geometry", now_ - 5 * kMinute, now_ - 3 * kMinute);
-    store->WorkerSeen("w1", 1, "scan1", 2);
+    // An incarnation past INT64_MAX, as real workers' random ones can be: the
+    // lease owner spells it as the worker sent it.
+    const uint64_t incarnation = 0x8000000000000005ull;
+    store->WorkerSeen("w1", incarnation, "scan1", 2);
     store->AddTask(mug, "segment-view", "in", 0);
-    const auto leased = store->ClaimTask("w1/1", now_ - 2 * kMinute, 60 * kMinute, {"segment-view"});
+    const auto leased =
+        store->ClaimTask("w1/" + std::to_string(incarnation), now_ - 2 * kMinute, 60 * kMinute, {"segment-view"});
     EXPECT_TRUE(leased);
     const int64_t vase = store->AddObject("evening", "vase", 0);
     const int64_t dead = store->AddTask(vase, "geometry", "in", 0);
