@@ -123,6 +123,9 @@ struct Coordinator::Impl {
   Clock::time_point recovery_deadline;
   bool maybe_runnable = true;
   Clock::time_point next_runnable_check, next_lease_check, next_last_seen;
+  // Blobs stored but not yet durable nor recorded (MakeBlobsDurable).
+  std::map<std::string, uint64_t> unrecorded;
+  Clock::time_point oldest_unrecorded;
 
   void Count(const std::string& name, uint64_t n = 1) { counters[name] += n; }
 
@@ -325,16 +328,47 @@ struct Coordinator::Impl {
     return true;
   }
 
-  // Stored = recorded; a blob whose file made it but whose record did not
-  // (a crash between the two) is recorded now.
-  bool Stored(const std::string& sha, uint64_t size) {
-    if (const auto recorded = store->BlobSize(sha)) return *recorded == size;
+  // The size of a blob the coordinator holds: recorded, or arrived and
+  // waiting for the next MakeBlobsDurable. A file in the store that neither
+  // names (a crash came between its rename and its record, maybe before it
+  // was durable) is checked against its name first, and then counts as arrived.
+  std::optional<uint64_t> Held(const std::string& sha) {
+    if (const auto recorded = store->BlobSize(sha)) return recorded;
+    if (auto it = unrecorded.find(sha); it != unrecorded.end()) return it->second;
     const auto on_disk = blobs->StoredSize(sha);
-    if (on_disk && *on_disk == size) {
-      store->RecordBlob(sha, size);
-      return true;
-    }
-    return false;
+    if (!on_disk || !blobs->VerifyOrRemove(sha)) return std::nullopt;
+    blobs->MarkUnsynced(sha);
+    Arrived(sha, *on_disk);
+    return on_disk;
+  }
+
+  bool Stored(const std::string& sha, uint64_t size) { return Held(sha) == size; }
+
+  // The planner's check of a blob an output names: held, and then durable
+  // and recorded in the open transaction.
+  bool MakeBlobDurable(const std::string& sha) {
+    if (!Held(sha)) return false;
+    if (unrecorded.count(sha)) MakeBlobsDurable();
+    return true;
+  }
+
+  // A blob verified and renamed into the store (Durability::kAtSync): stored
+  // for the uploader, durable and recorded at the next MakeBlobsDurable.
+  void Arrived(const std::string& sha, uint64_t size) {
+    if (unrecorded.empty()) oldest_unrecorded = Clock::now();
+    unrecorded.emplace(sha, size);
+  }
+
+  // Every arrived blob made durable (one syncfs for all) and recorded in the
+  // open transaction. Called before anything that refers to blobs commits (a
+  // capture's acknowledgement, a result) and at most a second after a blob
+  // arrived, so a crash costs at most that second's uploads, resent then.
+  void MakeBlobsDurable() {
+    if (unrecorded.empty()) return;
+    blobs->Sync();
+    for (const auto& [sha, size] : unrecorded) store->RecordBlob(sha, size);
+    Count("blob_syncs");
+    unrecorded.clear();
   }
 
   void QueueBlobState(const std::string& peer, uint64_t request_id, const std::string& sha,
@@ -372,8 +406,8 @@ struct Coordinator::Impl {
         received = 0;
       } else if (received == size && size > 0) {
         // Every byte arrived but the coordinator stopped before storing it.
-        if (blobs->Finish(sha, size)) {
-          store->RecordBlob(sha, size);
+        if (blobs->Finish(sha, size, storage::Durability::kAtSync)) {
+          Arrived(sha, size);
           Count("blobs_stored");
           s->set_stored(true);
         } else {
@@ -411,15 +445,16 @@ struct Coordinator::Impl {
     const uint64_t received = c.offset() + c.data().size();
     if (received < c.size())
       return QueueBlobState(peer, c.request_id(), c.sha256(), received, false);
-    if (!blobs->Finish(c.sha256(), c.size())) {
+    if (!blobs->Finish(c.sha256(), c.size(), storage::Durability::kAtSync)) {
       Count("blobs_bad_checksum");
       return ReplyError(
           peer, c.request_id(), Error::BAD_CHECKSUM,
           "blob " + c.sha256() + ": the bytes received do not hash to it; send it again");
     }
-    store->RecordBlob(c.sha256(), c.size());
+    Arrived(c.sha256(), c.size());
     Count("blobs_stored");
-    // Acknowledged as stored after the turn's commit (replies wait for it).
+    // "Stored" lets the uploader go on to its next file; what is acknowledged
+    // (a capture, a result) is made durable first (MakeBlobsDurable).
     QueueBlobState(peer, c.request_id(), c.sha256(), c.size(), true);
   }
 
@@ -428,7 +463,8 @@ struct Coordinator::Impl {
     if (f.length() < 1 || f.length() > jobs::kMaxChunkBytes) {
       return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "length must be in 1..1048576");
     }
-    const std::optional<uint64_t> size = store->BlobSize(f.sha256());
+    std::optional<uint64_t> size = store->BlobSize(f.sha256());
+    if (auto it = unrecorded.find(f.sha256()); !size && it != unrecorded.end()) size = it->second;
     if (!size) return ReplyError(peer, f.request_id(), Error::NOT_FOUND, "no blob " + f.sha256());
     if (f.offset() > *size)
       return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "offset beyond the blob");
@@ -507,8 +543,9 @@ struct Coordinator::Impl {
                         std::to_string(num_missing) + " file(s) not stored yet: " + missing +
                             (num_missing > 3 ? ", ..." : ""));
     }
-    const std::string manifest_sha = blobs->Put(s.manifest());
-    store->RecordBlob(manifest_sha, s.manifest().size());
+    const std::string manifest_sha = blobs->Put(s.manifest(), storage::Durability::kAtSync);
+    Arrived(manifest_sha, s.manifest().size());
+    MakeBlobsDurable();  // every byte of the capture, before it is acknowledged
     storage::NewCapture capture;
     capture.batch = s.batch();
     capture.object = object;
@@ -518,6 +555,20 @@ struct Coordinator::Impl {
     capture.train_family = s.train_family();
     for (const auto& [name, f] : files) capture.files.push_back({name, f->sha256()});
     const storage::CaptureIds ids = store->AddCapture(capture);
+    if (ids.duplicate) {
+      // The same bytes as an earlier scan: only a resend of that same
+      // submission is answered with its ids; another purpose is refused.
+      const std::optional<storage::ObjectInfo> first = store->Object(ids.object_id);
+      if (first && (first->train_material != s.train_material() || first->train_family != s.train_family())) {
+        return ReplyError(peer, id, Error::BAD_REQUEST,
+                          "this capture is already stored as object " + std::to_string(ids.object_id) + " (" +
+                              (first->train_material.empty() ? std::string("a catalogue scan")
+                                                             : "a training scan of " + first->train_material) +
+                              "); scan the swatch again to submit it as " +
+                              (s.train_material().empty() ? std::string("a catalogue scan")
+                                                          : "a training scan of " + s.train_material()));
+      }
+    }
     uint32_t planned = 0;
     if (!ids.duplicate) {
       // The task graph's first stage; each next one is planned when the one
@@ -608,18 +659,64 @@ struct Coordinator::Impl {
     Queue(peer, std::move(e));
   }
 
-  void OnCancelOrRetry(const std::string& peer, uint64_t request_id, uint64_t object_id,
-                       bool cancel) {
-    const std::optional<int> n = cancel ? store->CancelObject(static_cast<int64_t>(object_id))
-                                        : store->RetryObject(static_cast<int64_t>(object_id));
-    if (!n)
-      return ReplyError(peer, request_id, Error::NOT_FOUND,
-                        "no object " + std::to_string(object_id));
-    if (!cancel) maybe_runnable = true;
+  void ReplyDone(const std::string& peer, uint64_t request_id, int tasks, int objects) {
     Envelope e;
     e.mutable_done()->set_request_id(request_id);
-    e.mutable_done()->set_tasks_changed(static_cast<uint32_t>(*n));
+    e.mutable_done()->set_tasks_changed(static_cast<uint32_t>(tasks));
+    e.mutable_done()->set_objects_changed(static_cast<uint32_t>(objects));
     Queue(peer, std::move(e));
+  }
+
+  // §8.5: exactly one of object_id and batch.
+  void OnCancel(const std::string& peer, const CancelRequest& c) {
+    const uint64_t id = c.request_id();
+    if (id == 0) return ReplyError(peer, 0, Error::BAD_REQUEST, "request_id must be > 0");
+    if ((c.object_id() != 0) == !c.batch().empty())
+      return ReplyError(peer, id, Error::BAD_REQUEST, "CANCEL: give exactly one of object_id and batch");
+    if (c.batch().size() > 256) return ReplyError(peer, id, Error::BAD_REQUEST, "batch must be 1..256 characters");
+    if (c.object_id() != 0) {
+      const std::optional<int> n = store->CancelObject(static_cast<int64_t>(c.object_id()));
+      if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no object " + std::to_string(c.object_id()));
+      return ReplyDone(peer, id, *n, 1);
+    }
+    const auto n = store->CancelBatch(c.batch());
+    if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no batch '" + c.batch() + "'");
+    ReplyDone(peer, id, n->tasks, n->objects);
+  }
+
+  // §8.5: exactly one of object_id, task_id and dead; batch only with dead.
+  void OnRetry(const std::string& peer, const RetryRequest& r) {
+    const uint64_t id = r.request_id();
+    if (id == 0) return ReplyError(peer, 0, Error::BAD_REQUEST, "request_id must be > 0");
+    if ((r.object_id() != 0) + (r.task_id() != 0) + r.dead() != 1)
+      return ReplyError(peer, id, Error::BAD_REQUEST, "RETRY: give exactly one of object_id, task_id and dead");
+    if (!r.batch().empty() && !r.dead())
+      return ReplyError(peer, id, Error::BAD_REQUEST, "RETRY: batch goes only with dead");
+    if (r.batch().size() > 256) return ReplyError(peer, id, Error::BAD_REQUEST, "batch must be 1..256 characters");
+    if (r.object_id() != 0) {
+      const std::optional<int> n = store->RetryObject(static_cast<int64_t>(r.object_id()));
+      if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no object " + std::to_string(r.object_id()));
+      maybe_runnable = true;
+      return ReplyDone(peer, id, *n, *n > 0 ? 1 : 0);
+    }
+    if (r.task_id() != 0) {
+      const std::string task = "task " + std::to_string(r.task_id());
+      const std::optional<std::string> was = store->RetryTask(static_cast<int64_t>(r.task_id()));
+      if (!was) return ReplyError(peer, id, Error::NOT_FOUND, "no " + task);
+      if (*was == "DONE")
+        return ReplyError(peer, id, Error::WRONG_STATE,
+                          task + " is DONE: its result is stored, and a DONE task is never run again");
+      if (*was != "DEAD" && *was != "CANCELLED")
+        return ReplyError(peer, id, Error::WRONG_STATE,
+                          task + " is " + *was + ": only a DEAD or CANCELLED task can be retried");
+      maybe_runnable = true;
+      const std::optional<storage::TaskInfo> t = store->Task(static_cast<int64_t>(r.task_id()));
+      return ReplyDone(peer, id, 1, t && t->object_id > 0 ? 1 : 0);
+    }
+    const auto n = store->RetryDeadTasks(r.batch());
+    if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no batch '" + r.batch() + "'");
+    maybe_runnable = true;
+    ReplyDone(peer, id, n->tasks, n->objects);
   }
 
   // --- One message -------------------------------------------------------------
@@ -664,9 +761,9 @@ struct Coordinator::Impl {
       case Envelope::kStatus:
         return OnStatus(peer, e.status());
       case Envelope::kCancel:
-        return OnCancelOrRetry(peer, e.cancel().request_id(), e.cancel().object_id(), true);
+        return OnCancel(peer, e.cancel());
       case Envelope::kRetry:
-        return OnCancelOrRetry(peer, e.retry().request_id(), e.retry().object_id(), false);
+        return OnRetry(peer, e.retry());
       default:
         // ASSIGN, BLOB_STATE, SUBMIT_ACK, ...: only the coordinator sends them.
         return Drop(peer, "unknown", "a message the coordinator does not take");
@@ -748,6 +845,15 @@ struct Coordinator::Impl {
         w.last_seen_stored = true;
       }
       store->WorkersHeard(heard);
+    }
+    if (!unrecorded.empty() && now - oldest_unrecorded >= std::chrono::seconds(1)) {
+      try {
+        MakeBlobsDurable();
+      } catch (const storage::BlobError& e) {  // they stay pending: tried again in a second
+        Count("blob_syncs_failed");
+        std::fprintf(stderr, "matscan-coordinator: %s\n", e.what());
+        oldest_unrecorded = now;
+      }
     }
     const int64_t wall = WallMs();
     if (!recovering.empty() && now >= recovery_deadline) {
@@ -917,7 +1023,8 @@ Coordinator::Coordinator(const CoordinatorOptions& options)
   try {
     m.blobs = std::make_unique<storage::BlobStore>(options.data_dir);
     m.store = storage::OpenJobStore(options.data_dir + "/matscan.db");
-    m.planner = std::make_unique<Planner>(*m.store, *m.blobs, DefaultAnalysisSettings());
+    m.planner = std::make_unique<Planner>(*m.store, *m.blobs, DefaultAnalysisSettings(),
+                                        [&m](const std::string& sha) { return m.MakeBlobDurable(sha); });
   } catch (const std::exception& e) {
     throw CoordinatorError(e.what());
   }

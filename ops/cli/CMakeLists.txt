@@ -11,7 +11,7 @@ target_link_libraries(matscan_cli_output PUBLIC matscan_args)
 # The job system's commands (submit, status, watch, show, query, keys, ...):
 # no vision library, so `matscan` starts in milliseconds.
 add_library(matscan_cli_jobs STATIC database_path.cc cli_submit.cc ask.cc dashboard_view.cc cli_jobs.cc cli_watch.cc
-  cli_results.cc region_table.cc cli_query.cc cli_keys.cc)
+  cli_results.cc region_table.cc cli_query.cc cli_keys.cc cli_objects.cc)
 target_include_directories(matscan_cli_jobs PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_cli_jobs PUBLIC matscan_args matscan_cli_output matscan_storage matscan_upload_client
   matscan_dashboard_proto)
@@ -29,3 +29,4 @@ target_link_libraries(matscan-vision PRIVATE matscan_cli)
 add_executable(matscan main.cc)
 target_link_libraries(matscan PRIVATE matscan_cli_jobs)
 add_dependencies(matscan matscan-vision)
+install(TARGETS matscan matscan-vision RUNTIME DESTINATION bin)

@@ -20,3 +20,7 @@ matscan_add_test(matscan_watch_test SOURCES watch_test.cc LIBS matscan_wire mats
 target_compile_definitions(matscan_watch_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>"
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>" MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>")
 add_dependencies(matscan_watch_test matscan matscan-coordinator matscan-worker)
+matscan_add_test(matscan_objects_test SOURCES objects_test.cc LIBS matscan_storage SQLite::SQLite3 LABELS integration)
+target_compile_definitions(matscan_objects_test PRIVATE MATSCAN_CLI="$<TARGET_FILE:matscan>"
+  MATSCAN_COMPLETION="${PROJECT_SOURCE_DIR}/ops/completion/matscan.bash")
+add_dependencies(matscan_objects_test matscan)

@@ -5,13 +5,16 @@
 #include <stdlib.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <filesystem>
+#include <map>
 #include <random>
 #include <string>
 
 #include "storage/blob_store.h"
 #include "storage/checksum.h"
 #include "storage/database.h"
+#include "storage/sqlite_db.h"  // internal: an older schema
 
 namespace matscan::storage {
 namespace {
@@ -28,6 +31,13 @@ class TempDir {
  private:
   std::string path_;
 };
+
+void WriteAll(const std::string& path, const std::string& bytes) {
+  FILE* f = std::fopen(path.c_str(), "wb");
+  ASSERT_TRUE(f != nullptr) << path;
+  std::fwrite(bytes.data(), 1, bytes.size(), f);
+  std::fclose(f);
+}
 
 NewCapture Capture(JobStore& store, const std::string& object, const std::string& manifest_sha) {
   store.RecordBlob(manifest_sha, 10);
@@ -47,6 +57,53 @@ TEST(JobStore, MigratesBesideTheTrainingSet) {
   EXPECT_GE(LatestSchemaVersion(), 3);
   auto store = OpenJobStore(path);
   EXPECT_TRUE(store->CountTasksByState().empty());
+}
+
+// A coordinator's database as matscan of schema 3 left it (a night under
+// way: a task DONE, one LEASED, one PENDING) is migrated on open and goes on:
+// nothing lost, the new columns empty, the leased task still leased.
+TEST(JobStore, MigratesANightUnderWayFromSchemaThree) {
+  TempDir dir;
+  const std::string path = dir.path() + "/v3.db";
+  const std::string m = std::string(64, 'a'), f = std::string(64, 'b');
+  {
+    internal::Connection v3(path, 3);
+    ASSERT_EQ(v3.SchemaVersion(), 3);
+    v3.Exec("INSERT INTO blobs (sha256, size) VALUES ('" + m + "', 10), ('" + f + "', 20);"
+            "INSERT INTO batches (name) VALUES ('evening');"
+            "INSERT INTO objects (batch_id, name, priority) VALUES (1, 'shoe-1', 3);"
+            "INSERT INTO captures (object_id, manifest_sha256) VALUES (1, '" + m + "');"
+            "INSERT INTO capture_files (capture_id, name, sha256) VALUES (1, 'v00_light0.png', '" + f + "');"
+            "INSERT INTO tasks (object_id, kind, state, attempt, input, output) VALUES "
+            "  (1, 'geometry', 'DONE', 1, x'01', x'02');"
+            "INSERT INTO tasks (object_id, kind, state, attempt, lease_owner, lease_expires_ms, input) VALUES "
+            "  (1, 'segment-view', 'LEASED', 1, 'w/1', 4102444800000, x'03');"
+            "INSERT INTO tasks (object_id, kind, input) VALUES (1, 'segment-view', x'04');"
+            "INSERT INTO workers (worker_id, incarnation, host, slots) VALUES ('w', 1, 'render-1', 2);");
+  }
+  auto store = OpenJobStore(path);
+  EXPECT_EQ(OpenDatabase(path)->SchemaVersion(), LatestSchemaVersion());
+  std::map<std::string, int64_t> by_state;
+  for (const auto& [state, n] : store->CountTasksByState()) by_state[state] = n;
+  EXPECT_EQ(by_state, (std::map<std::string, int64_t>{{"DONE", 1}, {"LEASED", 1}, {"PENDING", 1}}));
+  const std::optional<ObjectInfo> object = store->Object(1);
+  ASSERT_TRUE(object);
+  EXPECT_EQ(object->name, "shoe-1");
+  EXPECT_EQ(object->batch, "evening");
+  EXPECT_EQ(object->state, "ACTIVE");
+  EXPECT_EQ(object->train_material, "") << "a schema-3 object is no training scan";
+  ASSERT_EQ(object->files.size(), 1u);
+  EXPECT_EQ(object->files[0].sha256, f);
+  const std::vector<LeasedTask> leased = store->LeasedTasks();
+  ASSERT_EQ(leased.size(), 1u);
+  EXPECT_EQ(leased[0].owner, "w/1");
+  // The pending one runs and completes on the new schema, with its timings.
+  std::optional<ClaimedTask> t = store->ClaimTask("w/2", 1000, 60000, {"segment-view"});
+  ASSERT_TRUE(t);
+  EXPECT_EQ(t->input, "\x04");
+  EXPECT_TRUE(store->CompleteTask(t->id, t->attempt, "out", 0));
+  EXPECT_EQ(store->CountObjectTasks(1, "segment-view", false), 2);
+  EXPECT_EQ(store->CountObjectTasks(1, "segment-view", true), 1) << "the leased one is not DONE";
 }
 
 TEST(JobStore, ClaimsByPriorityThenAgeAndCountsAttempts) {
@@ -172,6 +229,63 @@ TEST(JobStore, CancelStopsAnObjectsTasks) {
   EXPECT_EQ(*store->ObjectState(ids.object_id), "CANCELLED");
   EXPECT_FALSE(store->ClaimTask("w/1", 0, 10, {}));
   EXPECT_FALSE(store->CompleteTask(a, 1, "", 0)) << "a cancelled task took a result";
+}
+
+// Retry of one task, of every DEAD task (of a batch), cancel of a batch.
+TEST(JobStore, RetryTaskDeadTasksAndCancelBatch) {
+  auto store = OpenJobStore(":memory:");
+  NewCapture morning = Capture(*store, "boot", std::string(64, 'c'));
+  morning.batch = "morning";
+  const int64_t boot = store->AddCapture(morning).object_id;
+  const int64_t lamp = store->AddCapture(Capture(*store, "lamp", std::string(64, 'd'))).object_id;
+  const int64_t vase = store->AddCapture(Capture(*store, "vase", std::string(64, 'e'))).object_id;
+  const int64_t dead_boot = store->AddTask(boot, "geometry", "", 0);
+  const int64_t dead_none = store->AddTask(0, "noop", "", 0);
+  const int64_t done = store->AddTask(lamp, "geometry", "", 0);
+  const int64_t pending = store->AddTask(vase, "geometry", "", 0);
+  for (int64_t id : {dead_boot, dead_none, done}) {
+    auto t = store->ClaimTask("w/1", 0, 1000, {});
+    ASSERT_TRUE(t && t->id == id);
+    if (id == done) {
+      ASSERT_TRUE(store->CompleteTask(id, t->attempt, "out", 0));
+    } else {
+      ASSERT_EQ(store->FailTask(id, t->attempt, "poison", false, 0, {}), AfterFailure::kDead);
+    }
+  }
+  EXPECT_EQ(store->RetryTask(done), "DONE");
+  EXPECT_EQ(store->Task(done)->state, "DONE") << "a DONE task is never retried";
+  EXPECT_EQ(store->RetryTask(pending), "PENDING");
+  EXPECT_FALSE(store->RetryTask(999));
+
+  EXPECT_FALSE(store->RetryDeadTasks("nosuch"));
+  const auto in_morning = store->RetryDeadTasks("morning");
+  ASSERT_TRUE(in_morning);
+  EXPECT_EQ(in_morning->tasks, 1);
+  EXPECT_EQ(in_morning->objects, 1);
+  EXPECT_EQ(store->Task(dead_boot)->state, "PENDING");
+  EXPECT_EQ(store->Task(dead_none)->state, "DEAD");
+  EXPECT_EQ(*store->ObjectState(boot), "ACTIVE");
+  const auto all = store->RetryDeadTasks("");
+  ASSERT_TRUE(all);
+  EXPECT_EQ(all->tasks, 1);
+  EXPECT_EQ(all->objects, 0) << "a task of no object";
+  auto again = store->ClaimTask("w/1", 0, 1000, {"noop"});
+  ASSERT_TRUE(again && again->id == dead_none);
+  EXPECT_EQ(again->attempt, 2);
+  ASSERT_EQ(store->FailTask(dead_none, 2, "poison", true, 0, {}), AfterFailure::kRetry)
+      << "fresh attempts: 1 of 3 since the retry";
+  EXPECT_EQ(store->RetryTask(dead_none), "PENDING");
+
+  EXPECT_FALSE(store->CancelBatch("nosuch"));
+  const auto cancelled = store->CancelBatch("evening");
+  ASSERT_TRUE(cancelled);
+  EXPECT_EQ(cancelled->objects, 1) << "only vase is ACTIVE; lamp is DONE";
+  EXPECT_EQ(cancelled->tasks, 1);
+  EXPECT_EQ(*store->ObjectState(vase), "CANCELLED");
+  EXPECT_EQ(*store->ObjectState(lamp), "DONE");
+  EXPECT_EQ(*store->ObjectState(boot), "ACTIVE");
+  EXPECT_EQ(store->RetryTask(pending), "CANCELLED");
+  EXPECT_EQ(store->Task(pending)->state, "PENDING");
 }
 
 TEST(JobStore, CaptureNeedsStoredBlobs) {
@@ -398,6 +512,41 @@ TEST(BlobStore, ChunksOfAnUploadInProgressCostOneWriteEach) {
   ASSERT_TRUE(blobs.Append(other, 6, 0, "abc"));
   ASSERT_TRUE(blobs.Append(other, 6, 3, "def"));
   EXPECT_TRUE(blobs.Finish(other, 6));
+}
+
+
+TEST(BlobStore, AtSyncBlobsAreVisibleAtOnceAndDurableAtTheNextSync) {
+  TempDir dir;
+  BlobStore blobs(dir.path());
+  std::string bytes(5000, 'x');
+  const std::string sha = Sha256Hex(bytes);
+  ASSERT_TRUE(blobs.Append(sha, bytes.size(), 0, bytes));
+  ASSERT_TRUE(blobs.Finish(sha, bytes.size(), Durability::kAtSync));
+  EXPECT_EQ(blobs.Read(sha), bytes) << "stored at once, durable later";
+  const std::string put = blobs.Put("manifest", Durability::kAtSync);
+  EXPECT_EQ(blobs.unsynced(), 2u);
+  EXPECT_TRUE(blobs.Finish(sha, bytes.size()) == false) << "no upload is open any more";
+  blobs.Sync();
+  EXPECT_EQ(blobs.unsynced(), 0u);
+  blobs.Sync();  // nothing pending: nothing to do
+  EXPECT_TRUE(blobs.Put("durable") == Sha256Hex("durable"));
+  EXPECT_EQ(blobs.unsynced(), 0u) << "kNow is durable when Put returns";
+  EXPECT_EQ(blobs.Read(put), "manifest");
+}
+
+TEST(BlobStore, ATornFileIsNotTrustedNorKept) {
+  TempDir dir;
+  BlobStore blobs(dir.path());
+  const std::string sha = blobs.Put("the real bytes");
+  EXPECT_TRUE(blobs.VerifyOrRemove(sha));
+  // What a power loss before its Sync can leave: the name, other bytes of the same size.
+  WriteAll(blobs.PathOf(sha), "the fake bytes");
+  EXPECT_FALSE(blobs.VerifyOrRemove(sha));
+  EXPECT_FALSE(blobs.StoredSize(sha)) << "a torn file is removed";
+  EXPECT_FALSE(blobs.VerifyOrRemove(sha)) << "a missing one is not stored either";
+  WriteAll(blobs.PathOf(sha), "torn");
+  EXPECT_EQ(blobs.Put("the real bytes"), sha) << "Put replaces a file that differs";
+  EXPECT_EQ(blobs.Read(sha), "the real bytes");
 }
 
 }  // namespace
