@@ -12,10 +12,11 @@ target_link_libraries(matscan_cli_output PUBLIC matscan_args)
 # storage, protocol and output only, so that `matscan` starts in milliseconds
 # (an operator's dashboard is run again and again; PCL, OpenCV and VTK cost
 # 0.4 s of shared-library loading per start).
-add_library(matscan_cli_jobs STATIC database_path.cc cli_submit.cc cli_jobs.cc cli_results.cc region_table.cc
-  cli_query.cc cli_keys.cc cli_objects.cc)
+add_library(matscan_cli_jobs STATIC database_path.cc cli_submit.cc ask.cc dashboard_view.cc cli_jobs.cc cli_watch.cc
+  cli_results.cc region_table.cc cli_query.cc cli_keys.cc cli_objects.cc)
 target_include_directories(matscan_cli_jobs PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(matscan_cli_jobs PUBLIC matscan_args matscan_cli_output matscan_storage matscan_upload_client)
+target_link_libraries(matscan_cli_jobs PUBLIC matscan_args matscan_cli_output matscan_storage matscan_upload_client
+  matscan_dashboard_proto)
 
 # The analysis commands (fit, classify, train, dataset, segment, analyze, ...).
 add_library(matscan_cli STATIC reflectance_flags.cc cli_fit.cc cli_classify.cc cli_train.cc cli_demo.cc

@@ -4,13 +4,13 @@
 // execs `matscan-tools` beside it for the analysis commands, so the commands
 // an operator runs again and again start without loading PCL, OpenCV and VTK.
 
-#include <limits.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <exception>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -39,7 +39,8 @@ const std::vector<Command>& Commands() {
       {"analyze", "the material map of one scanned object (segment, fit, classify)", ANALYSIS(RunAnalyze)},
       {"evaluate", "judge a material map against a simulated scene's truth", ANALYSIS(RunEvaluate)},
       {"submit", "upload capture directories to a coordinator (a batch, one object each)", RunSubmit},
-      {"status", "a coordinator's tasks, workers and counters; an object's tasks", RunStatus},
+      {"status", "the dashboard: batches, tasks, workers, progress, failures; an object's tasks", RunStatus},
+      {"watch", "the dashboard live, redrawn in place, until the batch ends", RunWatch},
       {"cancel", "cancel an object, or a batch's active objects, on a coordinator", RunCancel},
       {"retry", "run a DEAD task, an object's DEAD and cancelled tasks, or every DEAD task again", RunRetry},
       {"batch", "submit a batch of captures; list the batches with their objects by state", RunBatch},
@@ -58,18 +59,27 @@ const std::vector<Command>& Commands() {
 namespace {
 
 // Runs the command in matscan-tools, in this program's directory, with the
-// same words; returns only if it cannot.
+// same words; returns only if it cannot. The directory is /proc/self/exe's,
+// else argv[0]'s when it names one, else matscan-tools is looked up on PATH
+// (never the working directory's).
 int RunInTools(const std::string& name, char** argv) {
-  char self[PATH_MAX];
-  const ssize_t n = ::readlink("/proc/self/exe", self, sizeof self - 1);
-  std::string dir = ".";
-  if (n > 0) {
-    const std::string path(self, static_cast<size_t>(n));
-    dir = path.substr(0, path.rfind('/'));
+  std::error_code error;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", error);
+  const std::string program = argv[0];
+  std::string tools;
+  if (!error) {
+    tools = (self.parent_path() / "matscan-tools").string();
+  } else if (program.find('/') != std::string::npos) {
+    tools = (std::filesystem::path(program).parent_path() / "matscan-tools").string();
   }
-  const std::string tools = dir + "/matscan-tools";
-  argv[0] = const_cast<char*>(tools.c_str());
-  ::execv(tools.c_str(), argv);
+  if (tools.empty()) {
+    argv[0] = const_cast<char*>("matscan-tools");
+    ::execvp("matscan-tools", argv);
+    tools = "matscan-tools (on PATH)";
+  } else {
+    argv[0] = const_cast<char*>(tools.c_str());
+    ::execv(tools.c_str(), argv);
+  }
   std::fprintf(stderr, "matscan %s: %s: cannot run it (%s); the analysis commands live there, beside matscan\n",
                name.c_str(), tools.c_str(), std::strerror(errno));
   return 1;

@@ -76,7 +76,7 @@ class Objects : public ::testing::Test {
         for (size_t i = 0; i < kinds.size(); ++i) {
           auto t = store->ClaimTask("w1/1", 1000, 60000, {kinds[i]});
           ASSERT_TRUE(t);
-          ASSERT_TRUE(store->CompleteTask(t->id, t->attempt, "out"));
+          ASSERT_TRUE(store->CompleteTask(t->id, t->attempt, "out", 2000));
         }
       };
       const auto store_map = [&](int64_t object, int64_t points, std::vector<storage::RegionRow> regions) {
