@@ -48,7 +48,14 @@ _matscan() {
     takes_value=1
   fi
   if [[ -n $data && ($prev == --object || ($takes_value == 0 && $(printf '%s\n' "$help" | head -n 1) == *OBJECT*)) ]]; then
-    COMPREPLY=($(compgen -W "$("$prog" objects --data "$data" --names 2>/dev/null)" -- "$cur"))
+    # Names are data (whoever submitted a capture chose them): never through
+    # compgen -W, which would expand $(...) in them; matched by prefix as
+    # plain text and quoted for the line.
+    local -a keys
+    local key
+    mapfile -t keys < <("$prog" objects --data "$data" --names 2>/dev/null |
+      awk -v p="$cur" 'index($0, p) == 1' | head -n 500)
+    for key in "${keys[@]}"; do COMPREPLY+=("$(printf '%q' "$key")"); done
     return 0
   fi
   COMPREPLY=($(compgen -f -- "$cur"))

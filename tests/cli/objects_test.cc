@@ -469,6 +469,22 @@ TEST_F(Objects, BashCompletionOfCommandsFlagsAndObjects) {
   EXPECT_EQ(Complete(dir_, {m, "show", "t"}), "") << "no --data: no objects";
 }
 
+// Object names are data: one with shell syntax in it is offered quoted and
+// never run.
+TEST_F(Objects, CompletionNeverRunsWhatAnObjectNameHolds) {
+  const std::string marker = dir_ + "/ran";
+  {
+    auto store = storage::OpenJobStore(db_);
+    store->AddObject("evening", "x$(touch " + marker + ")y", 0);
+    store->AddObject("evening", "two words", 0);
+  }
+  const std::string m = MATSCAN_CLI;
+  const std::string offered = Complete(dir_, {m, "show", "--data", data_, "x"});
+  EXPECT_FALSE(std::filesystem::exists(marker)) << "completion ran a command from an object's name";
+  EXPECT_EQ(offered, "x\\$\\(touch\\ " + marker + "\\)y\n") << offered;
+  EXPECT_EQ(Complete(dir_, {m, "show", "--data", data_, "tw"}), "two\\ words\n");
+}
+
 TEST_F(Objects, HelpHasExamplesAndExitCodes) {
   for (const std::vector<std::string>& command : std::vector<std::vector<std::string>>{
            {"objects"}, {"batch"}, {"batch", "list"}, {"batch", "submit"}, {"retry"}, {"cancel"}}) {

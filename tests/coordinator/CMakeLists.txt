@@ -59,7 +59,7 @@ target_compile_definitions(matscan_planner_test PRIVATE MATSCAN_COORDINATOR_PATH
 # The fault suite: bounded rounds of random SIGKILLs, SIGTERMs and SIGSTOPs of
 # workers and SIGKILLs of the coordinator during a batch and its uploads.
 matscan_add_test(matscan_fault_test SOURCES fault_test.cc LIBS matscan_wire matscan_upload_client matscan_storage
-                 SQLite::SQLite3 LABELS "integration;slow;faults")
+                 SQLite::SQLite3 LABELS faults)
 target_compile_definitions(matscan_fault_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
