@@ -703,6 +703,11 @@ struct Coordinator::Impl {
       return ReplyError(peer, id, Error::BAD_REQUEST, "CANCEL: give exactly one of object_id and batch");
     if (c.batch().size() > 256) return ReplyError(peer, id, Error::BAD_REQUEST, "batch must be 1..256 characters");
     if (c.object_id() != 0) {
+      const std::optional<storage::ObjectInfo> object = store->Object(static_cast<int64_t>(c.object_id()));
+      if (object && object->state == "DONE") {
+        return ReplyError(peer, id, Error::WRONG_STATE,
+                          "object " + std::to_string(c.object_id()) + " is DONE: its results are stored, nothing to cancel");
+      }
       const std::optional<int> n = store->CancelObject(static_cast<int64_t>(c.object_id()));
       if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no object " + std::to_string(c.object_id()));
       return ReplyDone(peer, id, *n, 1);

@@ -443,8 +443,10 @@ class SqliteJobStore final : public JobStore {
         // With a batch: its objects (objects_by_batch), then their tasks
         // (tasks_by_object_kind); without: every task row.
         Use s(Prep(std::string(kRetrySet) +
-                   (batch_id ? "WHERE state = 'DEAD' AND object_id IN (SELECT id FROM objects WHERE batch_id = ?1) "
-                             : "WHERE state = 'DEAD' ") +
+                   (batch_id ? "WHERE state = 'DEAD' AND object_id IN (SELECT id FROM objects WHERE batch_id = ?1 "
+                               "AND state != 'CANCELLED') "
+                             : "WHERE state = 'DEAD' AND (object_id IS NULL OR object_id NOT IN "
+                               "(SELECT id FROM objects WHERE state = 'CANCELLED')) ") +
                    "RETURNING coalesce(object_id, 0)"));
         if (batch_id) s->Bind(1, *batch_id);
         changed.emplace();

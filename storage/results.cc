@@ -176,7 +176,8 @@ std::string ObjectsSql(const ObjectFilter& f) {
   // `+` keeps objects_by_state out when another filter drives the loop.
   if (!f.state.empty()) sql += f.batch.empty() && f.material.empty() ? " AND o.state = ?3" : " AND +o.state = ?3";
   if (!f.material.empty() && !by_material) sql += " AND " + share_points + " IS NOT NULL";
-  if (!f.material.empty() && f.min_share > 0) sql += " AND " + share_points + " >= ?4 * res.points";
+  // A rounding's slack: 7 of 100 points is a share of 0.07, though 0.07 * 100 is 7.000000000000001.
+  if (!f.material.empty() && f.min_share > 0) sql += " AND " + share_points + " >= ?4 * res.points - 1e-9";
   return sql + " ORDER BY o.id" + (f.limit > 0 ? " LIMIT ?5" : "");
 }
 

@@ -56,6 +56,12 @@ std::string Args::Value(const std::string& flag, const std::string& fallback) {
   return Value(flag).value_or(fallback);
 }
 
+std::string Args::Optional(const std::string& flag) {
+  std::optional<std::string> v = Value(flag);
+  if (v && v->empty()) throw UsageError(flag + ": the value is empty");
+  return v.value_or("");
+}
+
 std::string Args::Require(const std::string& flag) {
   std::optional<std::string> v = Value(flag);
   if (!v) throw UsageError(flag + " is required");

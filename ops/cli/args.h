@@ -40,6 +40,9 @@ class Args {
   std::optional<std::string> Value(const std::string& flag);
   std::string Value(const std::string& flag, const std::string& fallback);
   std::string Require(const std::string& flag);
+  // The flag's value, "" when the flag is absent; given but empty (an unset
+  // shell variable: `--batch "$B"`) is a UsageError, not "any".
+  std::string Optional(const std::string& flag);
   // Every value after the flag up to the next flag.
   std::vector<std::string> Values(const std::string& flag);
   double Double(const std::string& flag, double fallback);

@@ -194,7 +194,7 @@ int RunCancel(const std::vector<std::string>& argv) {
   if (PrintHelpIfAsked(argv, kCancelHelp)) return 0;
   Args args(argv);
   const std::string endpoint = args.Require("--coordinator");
-  const std::string batch = args.Value("--batch", "");
+  const std::string batch = args.Optional("--batch");
   const bool json = args.Flag("--json");
   const jobs::CurveKeys keys = ClientKeyFlags(args);
   const uint64_t object = TargetId(args, "OBJECT");
@@ -218,7 +218,7 @@ int RunRetry(const std::vector<std::string>& argv) {
   Args args(argv);
   const std::string endpoint = args.Require("--coordinator");
   const bool dead = args.Flag("--dead");
-  const std::string batch = args.Value("--batch", "");
+  const std::string batch = args.Optional("--batch");
   const bool json = args.Flag("--json");
   const jobs::CurveKeys keys = ClientKeyFlags(args);
   const bool by_object = args.Has("--object");

@@ -118,9 +118,9 @@ int RunObjects(const std::vector<std::string>& argv) {
   Args args(argv);
   const std::string path = ReadDatabasePath(args);
   storage::ObjectFilter filter;
-  filter.batch = args.Value("--batch", "");
-  filter.state = args.Value("--status", "");
-  filter.material = args.Value("--material", "");
+  filter.batch = args.Optional("--batch");
+  filter.state = args.Optional("--status");
+  filter.material = args.Optional("--material");
   const bool has_min_share = args.Has("--min-share");
   filter.min_share = args.Double("--min-share", 0);
   const bool names = args.Flag("--names");
@@ -132,8 +132,6 @@ int RunObjects(const std::vector<std::string>& argv) {
   filter.limit = limit > 0 ? limit + 1 : 0;
   std::transform(filter.state.begin(), filter.state.end(), filter.state.begin(),
                  [](unsigned char c) { return static_cast<char>(std::toupper(c)); });
-  if (args.Has("--batch") && filter.batch.empty()) throw UsageError("--batch: the batch name is empty");
-  if (args.Has("--material") && filter.material.empty()) throw UsageError("--material: the material is empty");
   if (has_min_share && filter.material.empty()) throw UsageError("--min-share needs --material");
   try {
     filter.Check();
