@@ -56,6 +56,8 @@ class Child {
   void Signal(int sig) {
     if (pid_ > 0) ::kill(pid_, sig);
   }
+  // Its pid while it runs (not reaped yet), else -1.
+  pid_t pid() const { return pid_; }
 
   // Blocks until it exits: its exit code, or 128 + the signal that ended it.
   int Wait() {
