@@ -174,23 +174,35 @@ class Hosts {
   std::vector<std::string> made_;
 };
 
-// Namespaces ms<PID>-... left by a run of this test that was SIGKILLed (its
-// pid no longer running): removed, so they cannot pile up.
-void RemoveAbandoned(const std::string& ip, const std::string& log) {
-  const std::string list = fs::temp_directory_path() / ("matscan_netns_list_" + std::to_string(::getpid()));
+// The lines `ip ARGS` prints.
+std::vector<std::string> IpLines(const std::string& ip, std::vector<std::string> args) {
+  const std::string out = fs::temp_directory_path() / ("matscan_multihost_ip_" + std::to_string(::getpid()));
   ChildIo io;
-  io.stdout_path = list;
-  Child({ip, "netns", "list"}, io).Wait();
-  std::istringstream lines(ReadAll(list));
-  fs::remove(list);
-  const std::regex ours(R"(^ms([0-9]+)-(br|coord|w1|w2|rig|probe)\b.*)");
-  std::string line;
-  while (std::getline(lines, line)) {
+  io.stdout_path = out;
+  args.insert(args.begin(), ip);
+  Child(args, io).Wait();
+  std::istringstream text(ReadAll(out));
+  fs::remove(out);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(text, line);) lines.push_back(line);
+  return lines;
+}
+
+// What a run of this test that was SIGKILLed left (its pid no longer
+// running): the programs in its namespaces ms<PID>-... (started by it),
+// the namespaces and its folder. Removed, so they cannot pile up.
+void RemoveAbandoned(const std::string& ip, const std::string& log) {
+  const std::regex ours(R"(^(ms([0-9]+)-(br|coord|w1|w2|rig|probe))\b.*)");
+  for (const std::string& line : IpLines(ip, {"netns", "list"})) {
     std::smatch m;
     if (!std::regex_match(line, m, ours)) continue;
-    const pid_t pid = static_cast<pid_t>(std::stol(m[1]));
-    if (pid == ::getpid() || ::kill(pid, 0) == 0 || errno != ESRCH) continue;
-    RunToExit({ip, "netns", "del", line.substr(0, line.find(' '))}, log);
+    const pid_t run = static_cast<pid_t>(std::stol(m[2]));
+    if (run == ::getpid() || ::kill(run, 0) == 0 || errno != ESRCH) continue;
+    for (const std::string& pid : IpLines(ip, {"netns", "pids", m[1]})) {
+      if (!pid.empty()) ::kill(static_cast<pid_t>(std::stol(pid)), SIGKILL);
+    }
+    RunToExit({ip, "netns", "del", m[1]}, log);
+    fs::remove_all(fs::temp_directory_path() / ("matscan_multihost_" + std::to_string(run)));
   }
 }
 
