@@ -470,12 +470,12 @@ TEST_F(MultiHost, BatchSurvivesPartitionsALostHostAndACoordinatorRestart) {
   // Keys: the coordinator's pair in its data dir; one pair per client host,
   // each public key allowed by name.
   fs::create_directories(data());
-  Cli({"keys", "generate", "--data", data()});
+  ASSERT_NO_FATAL_FAILURE(Cli({"keys", "generate", "--data", data()}));
   for (const std::string name : {"w1", "w2", "agent", "operator"}) {
-    Cli({"keys", "generate", "--out", dir_ + "/" + name});
-    Cli({"keys", "allow", "--data", data(), "--pub", dir_ + "/" + name + ".pub", "--name", name});
+    ASSERT_NO_FATAL_FAILURE(Cli({"keys", "generate", "--out", dir_ + "/" + name}));
+    ASSERT_NO_FATAL_FAILURE(Cli({"keys", "allow", "--data", data(), "--pub", dir_ + "/" + name + ".pub", "--name", name}));
   }
-  Cli({"train", "import", "--default", "--db", db()});
+  ASSERT_NO_FATAL_FAILURE(Cli({"train", "import", "--default", "--db", db()}));
   // A small plan: four angles, two lights, the gray code.
   std::ofstream(dir_ + "/plan.txtpb") << "angles_deg: [0, 90, 180, 270]\nlights { light: 1 level: 1000 }\n"
                                          "lights { light: 4 level: 1000 }\n";
