@@ -30,6 +30,8 @@ spec:
       # SIGTERM: a worker hands its running tasks back (re-issued at once by
       # the coordinator) and exits well within this.
       terminationGracePeriodSeconds: 60
+      # The key files are readable by the pod's group (defaultMode 0440).
+      securityContext: {runAsUser: 1000, runAsGroup: 1000, fsGroup: 1000}
       containers:
         - name: worker
           image: matscan:0.1.0
@@ -64,6 +66,6 @@ spec:
         - name: keys
           secret:
             secretName: matscan-worker-keys
-            defaultMode: 0400
+            defaultMode: 0440
         - name: cache
           emptyDir: {sizeLimit: 3Gi}

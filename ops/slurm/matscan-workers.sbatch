@@ -27,15 +27,19 @@ cache=${TMPDIR:-/tmp}/matscan-worker-${SLURM_JOB_ID:-$$}
 mkdir -p "$cache"
 trap 'rm -rf "$cache"' EXIT
 # Not exec: the shell keeps its EXIT trap; it forwards SIGTERM to the worker
-# and waits for it to hand its tasks back.
+# and waits for it to hand its tasks back. The trap is set before the worker
+# starts, so a signal in between is not lost.
+pid=""
+trap '[ -n "$pid" ] && kill -TERM "$pid" 2>/dev/null' TERM INT
 "$worker" --coordinator "$MATSCAN_COORDINATOR" --slots "$slots" --cache-mb "${MATSCAN_CACHE_MB:-4096}" \
   --cache-dir "$cache" --id "${SLURMD_NODENAME:-$(hostname)}:${SLURM_ARRAY_JOB_ID:-0}_${SLURM_ARRAY_TASK_ID:-0}" &
 pid=$!
-trap 'kill -TERM "$pid" 2>/dev/null' TERM INT
 status=0
 wait "$pid" || status=$?
-# A signal interrupted the wait (status > 128): wait for the worker itself.
-if [ "$status" -gt 128 ] && kill -0 "$pid" 2>/dev/null; then
-  wait "$pid" && status=0 || status=$?
+# A signal interrupted the wait (status > 128): wait for the worker itself
+# (bash remembers its status if it has already been reaped).
+if [ "$status" -gt 128 ]; then
+  status=0
+  wait "$pid" || status=$?
 fi
 exit "$status"

@@ -5,7 +5,7 @@
 // uploaded. Nothing acknowledged may be lost and nothing may be stored twice.
 // Ends with one line: rounds, faults, captures and results lost, duplicates.
 //
-// MATSCAN_FAULT_ROUNDS (3) and MATSCAN_FAULT_SEED (1) bound and reproduce it.
+// MATSCAN_FAULT_ROUNDS (8) and MATSCAN_FAULT_SEED (1) bound and reproduce it.
 
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -13,6 +13,8 @@
 #include <cstdlib>
 #include <filesystem>
 #include <random>
+#include <set>
+#include <sstream>
 #include <thread>
 
 #include "jobs.pb.h"
@@ -85,8 +87,13 @@ class Round {
   // One random fault.
   void Fault(Tally* t) {
     ResumeStopped();
-    const int pick = static_cast<int>(rng_() % 100);
+    int pick = static_cast<int>(rng_() % 100);
     const size_t w = rng_() % workers_.size();
+    if (pick >= 55 && pick < 75 && stopped_ >= 0) pick = 0;  // one stopped worker at a time
+    if (static_cast<int>(w) == stopped_) {  // about to be killed or ended: let it go on first
+      workers_[w]->Signal(SIGCONT);
+      stopped_ = -1;
+    }
     if (pick < 40) {
       workers_[w]->Kill();
       workers_[w] = StartWorker();
@@ -99,10 +106,13 @@ class Round {
       // Stopped past its liveness (3 x 200 ms): its tasks go elsewhere; when
       // it goes on, its late results must be ignored.
       workers_[w]->Signal(SIGSTOP);
-      stopped_ = workers_[w].get();
+      stopped_ = static_cast<int>(w);
       resume_at_ = Clock::now() + milliseconds(900 + rng_() % 600);
       ++t->worker_stops;
     } else {
+      // What the coordinator has made DONE must stay DONE, at the same
+      // attempt, through its death: a lost commit would run a task again.
+      done_before_kills_.push_back(QueryText(db(), kDoneSql));
       coordinator_->Kill();
       coordinator_ = std::make_unique<CoordinatorProcess>(data(), kCoordinatorFlags, endpoint_);
       ++t->coordinator_kills;
@@ -111,10 +121,26 @@ class Round {
   }
 
   void ResumeStopped() {
-    if (stopped_ && Clock::now() >= resume_at_) {
-      stopped_->Signal(SIGCONT);
-      stopped_ = nullptr;
+    if (stopped_ >= 0 && Clock::now() >= resume_at_) {
+      workers_[stopped_]->Signal(SIGCONT);
+      stopped_ = -1;
     }
+  }
+
+  // Tasks DONE before a coordinator kill that are not DONE now at the same
+  // attempt: results lost (run again).
+  int64_t RerunAfterKills() {
+    std::set<std::string> now;
+    std::stringstream in(QueryText(db(), kDoneSql));
+    for (std::string t; std::getline(in, t, ',');) now.insert(t);
+    std::set<std::string> lost;
+    for (const std::string& before : done_before_kills_) {
+      std::stringstream was(before);
+      for (std::string t; std::getline(was, t, ',');) {
+        if (!now.count(t)) lost.insert(t);
+      }
+    }
+    return static_cast<int64_t>(lost.size());
   }
 
   bool UploadsDone() {
@@ -134,13 +160,17 @@ class Round {
   }
 
   void Stop() {
-    ResumeStopped();
-    if (stopped_) stopped_->Signal(SIGCONT);
+    if (stopped_ >= 0) workers_[stopped_]->Signal(SIGCONT);
+    stopped_ = -1;
     for (auto& w : workers_) w->Terminate(std::chrono::seconds(10));
     coordinator_->Terminate();
   }
 
  private:
+  // The DONE no-op tasks as id:attempt, by id.
+  static constexpr const char* kDoneSql =
+      "SELECT group_concat(id || ':' || attempt) FROM (SELECT id, attempt FROM tasks WHERE kind = 'noop' AND "
+      "state = 'DONE' ORDER BY id)";
   const std::vector<std::string> kCoordinatorFlags = {"--heartbeat-ms", "200", "--lease-ms", "3000",
                                                       "--backoff-ms",   "20",  "--max-attempts", "1000"};
 
@@ -161,13 +191,14 @@ class Round {
   std::vector<std::unique_ptr<Child>> workers_;
   std::vector<std::unique_ptr<Child>> uploads_;
   std::vector<std::string> upload_names_;
-  Child* stopped_ = nullptr;
+  int stopped_ = -1;  // the worker SIGSTOPped, by index
   Clock::time_point resume_at_;
+  std::vector<std::string> done_before_kills_;
   int next_worker_ = 1;
 };
 
 TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
-  const int rounds = EnvInt("MATSCAN_FAULT_ROUNDS", 3);
+  const int rounds = EnvInt("MATSCAN_FAULT_ROUNDS", 8);
   const uint32_t seed = static_cast<uint32_t>(EnvInt("MATSCAN_FAULT_SEED", 1));
   const std::string root =
       (std::filesystem::temp_directory_path() / ("matscan_faults_" + std::to_string(::getpid()))).string();
@@ -186,14 +217,19 @@ TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
           QueryInt(round.db(), "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'") == submitted;
       if (tasks_done && round.UploadsDone() && faults_this_round >= 8) break;
       std::this_thread::sleep_for(milliseconds(150 + timing() % 450));
-      if (!tasks_done || faults_this_round < 8 || !round.UploadsDone()) {
+      // At most 30 faults a round, then it drains: a loaded machine must not
+      // be kept from finishing by faults drawn for as long as it is unfinished.
+      if ((!tasks_done || faults_this_round < 8 || !round.UploadsDone()) && faults_this_round < 30) {
         round.Fault(&t);
         ++faults_this_round;
+      } else {
+        round.ResumeStopped();
       }
     }
     ASSERT_LT(Clock::now(), deadline) << "the round did not finish (hang guard)";
     const std::vector<std::string> acknowledged = round.Acknowledged();
     round.Stop();
+    t.results_lost += round.RerunAfterKills();
     const std::string db = round.db();
     EXPECT_EQ(QueryText(db, "PRAGMA integrity_check"), "ok");
     const int64_t noop_rows = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop'");

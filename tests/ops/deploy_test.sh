@@ -15,7 +15,8 @@ tmp=$(mktemp -d /tmp/matscan_deploy_XXXXXX)
 pids=()
 cleanup() {
   local p
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+  # Each started in its own process group (setsid): the group goes, children too.
+  for p in "${pids[@]}"; do kill -KILL -- "-$p" 2>/dev/null || kill -KILL "$p" 2>/dev/null || true; done
   rm -rf "$tmp"
 }
 trap cleanup EXIT
@@ -59,7 +60,7 @@ case $check in
   slurm)
     script=$src/ops/slurm/matscan-workers.sbatch
     bash -n "$script" || fail "$script: syntax"
-    "$coordinator" --data "$tmp/data" --bind tcp://127.0.0.1:0 > "$tmp/coordinator.log" 2>&1 &
+    setsid "$coordinator" --data "$tmp/data" --bind tcp://127.0.0.1:0 > "$tmp/coordinator.log" 2>&1 &
     pids+=($!)
     for _ in $(seq 100); do grep -q "^coordinator tcp://" "$tmp/coordinator.log" && break; sleep 0.1; done
     endpoint=$(sed -n 's/^coordinator //p' "$tmp/coordinator.log" | head -1)
@@ -67,7 +68,7 @@ case $check in
     # As Slurm would run it: its environment, the script as the batch shell.
     TMPDIR=$tmp SLURM_JOB_ID=4242 SLURM_ARRAY_JOB_ID=4242 SLURM_ARRAY_TASK_ID=3 SLURM_CPUS_PER_TASK=2 \
       SLURMD_NODENAME=node7 MATSCAN_COORDINATOR=$endpoint MATSCAN_WORKER=$worker MATSCAN_CACHE_MB=64 \
-      bash "$script" > "$tmp/job.log" 2>&1 &
+      setsid bash "$script" > "$tmp/job.log" 2>&1 &
     job=$!
     pids+=($job)
     seen=""
