@@ -195,6 +195,8 @@ DROP INDEX tasks_by_object;
 CREATE INDEX tasks_by_object_kind ON tasks(object_id, kind, state);
 CREATE INDEX tasks_finished ON tasks(finished_ms, object_id) WHERE finished_ms IS NOT NULL;
 CREATE INDEX tasks_failing ON tasks(state, id) WHERE last_error <> '';
+DROP INDEX regions_by_material;
+CREATE INDEX regions_by_material ON regions(material, object_id, points);
 CREATE TABLE task_counts (
   batch_id INTEGER NOT NULL,
   kind     TEXT NOT NULL,

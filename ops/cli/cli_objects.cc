@@ -127,7 +127,7 @@ int RunObjects(const std::vector<std::string>& argv) {
   const Format format = OutputFormatFlags(args);
   const long long limit = args.Int("--limit", format == Format::kText ? 100 : 0);
   args.Finish();
-  if (limit < 0) throw UsageError("--limit must be >= 0 (0 = all)");
+  if (limit < 0 || limit > 1000000000) throw UsageError("--limit must be in 0..1000000000 (0 = all)");
   // One more than shown: whether more match, without counting them all.
   filter.limit = limit > 0 ? limit + 1 : 0;
   std::transform(filter.state.begin(), filter.state.end(), filter.state.begin(),

@@ -168,11 +168,13 @@ TEST_F(Objects, LimitShowsTheFirstAndSaysMoreMatch) {
   r = List({"--limit", "0"});
   EXPECT_EQ(Lines(r.out), 6);
   r = List({"--json", "--limit", "1"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("\"id\": 1"), std::string::npos) << r.out;
   EXPECT_EQ(r.out.find("\"id\": 2"), std::string::npos) << r.out;
   EXPECT_EQ(r.out.find("more objects"), std::string::npos) << "JSON stays JSON";
   r = List({"--limit", "-1"});
   EXPECT_EQ(r.code, 2);
-  EXPECT_NE(r.err.find("--limit must be >= 0"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("--limit must be in 0..1000000000"), std::string::npos) << r.err;
 }
 
 TEST_F(Objects, EachFilterTableAndJson) {
@@ -304,10 +306,10 @@ TEST_F(Objects, FiltersUseTheirIndex) {
     f.min_share = share;
     return f;
   };
-  const std::string by_material = "SEARCH regions USING INDEX regions_by_material (material=?)\n";
+  const std::string by_material = "SEARCH regions USING COVERING INDEX regions_by_material (material=?)\n";
   const std::string by_batch = "SEARCH o USING INDEX objects_by_batch (batch_id=?)\n";
   const std::string object_by_id = "SEARCH o USING INTEGER PRIMARY KEY (rowid=?)\n";
-  const std::string share_of_object = "SEARCH regions USING INDEX regions_by_material (material=? AND object_id=?)\n";
+  const std::string share_of_object = "SEARCH regions USING COVERING INDEX regions_by_material (material=? AND object_id=?)\n";
   for (const Case& c : std::vector<Case>{
            {filter("evening", "", "", 0), {by_batch}},
            {filter("", "DONE", "", 0), {"SEARCH o USING INDEX objects_by_state (state=?)\n"}},
