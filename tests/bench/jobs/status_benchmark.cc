@@ -34,6 +34,7 @@
 #include <set>
 #include <thread>
 
+#include "tests/bench/goal.h"
 #include "storage/dashboard.h"
 #include "storage/job_store.h"
 #include "tests/child_process.h"
@@ -450,10 +451,15 @@ int main(int argc, char** argv) {
   std::printf("\n");
   row("status: storage::ReadDashboard (open + every read)", sql_ms);
   row("status: the `matscan status --data DIR` process", cli_ms);
+  using matscan::bench::Fmt;
+  matscan::bench::Goal("status", "`matscan status --data` on 100,000 objects, 10^6 tasks, while committing",
+                       Fmt("%.1f ms", Median(cli_ms)), "-", "-", "<= 100 ms", Median(cli_ms) <= kGoalMs);
   row("objects --material leather: the SQL, JOIN as written", leather_ms);
   row("objects --material leather: the SQL, regions first", leather_cross_ms);
   if (have_objects) {
     row("objects --material leather: the `matscan objects` process", objects_cli_ms);
+    matscan::bench::Goal("status", "`matscan objects --material leather` (the table, first 100)",
+                         Fmt("%.1f ms", Median(objects_cli_ms)), "-", "-", "<= 100 ms", Median(objects_cli_ms) <= kGoalMs);
   } else {
     std::printf("objects --material leather: the `matscan objects` process: skipped, this build has no `matscan "
                 "objects` command yet\n");
