@@ -16,12 +16,13 @@
 #include "ops/cli/dashboard_view.h"
 #include "ops/cli/key_flags.h"
 #include "ops/cli/table.h"
+#include "proto/message_io.h"
 
 namespace matscan::cli {
 namespace {
 
 const char kWatchHelp[] =
-    "usage: matscan watch (--coordinator ENDPOINT | --data DIR) [--batch B] [--forever]\n"
+    "usage: matscan watch (--coordinator ENDPOINT | --data DIR) [--batch B] [--forever] [--json]\n"
     "                     [--interval-ms N] [--server-key F.pub --key F.key]\n\n"
     "What `matscan status` shows, live: on a terminal the screen is redrawn in place\n"
     "every interval, with a progress bar for the batch (objects ended of all) and one\n"
@@ -34,6 +35,7 @@ const char kWatchHelp[] =
     "  --data DIR       read DIR/matscan.db directly (read-only; --db FILE: any file)\n"
     "  --batch B        only batch B\n"
     "  --forever        keep watching after the batch ends\n"
+    "  --json           one JSON object a line per refresh (as `matscan status --json`)\n"
     "  --interval-ms N  between refreshes [1000]\n"
     MATSCAN_KEY_FLAGS_HELP "\n"
     "examples:\n"
@@ -127,6 +129,7 @@ int RunWatch(const std::vector<std::string>& argv) {
   Args args(argv);
   const DashboardSource source = DashboardSource::FromFlags(args);
   const bool forever = args.Flag("--forever");
+  const bool json = args.Flag("--json");
   const long long interval_ms = args.Int("--interval-ms", 1000);
   args.Finish();
   if (interval_ms < 100 || interval_ms > 3600000) throw UsageError("--interval-ms must be in 100..3600000");
@@ -142,14 +145,18 @@ int RunWatch(const std::vector<std::string>& argv) {
   view.colour = ColourEnabled(stdout);
   view.title = "matscan watch";
   view.source = source.Describe();
-  HiddenCursor cursor(tty);
+  HiddenCursor cursor(tty && !json);
   int drawn = 0;
   std::string last;  // the last line appended, without its time
   for (;;) {
     const StatusReply reply = source.Fetch();
     const Dashboard& d = reply.dashboard();
     const bool ended = BatchEnded(d);
-    if (tty) {
+    if (json) {
+      // One JSON object a line per refresh (what `matscan status --json` prints).
+      std::printf("%s\n", ToJson(reply, false).c_str());
+      std::fflush(stdout);
+    } else if (tty) {
       Redraw(DashboardText(d, view) + (ended && !forever ? "\nthe batch ended\n" : ""), &drawn);
     } else {
       const std::string line = DashboardLine(d) + (ended && !forever ? "; the batch ended" : "");

@@ -489,6 +489,16 @@ TEST_F(Objects, CompletionNeverRunsWhatAnObjectNameHolds) {
   EXPECT_EQ(Complete(dir_, {m, "show", "--data", data_, "tw"}), "two\\ words\n");
 }
 
+// watch --json: one JSON object a line; a batch that has ended: one line, exit 0.
+TEST_F(Objects, WatchJsonOfAnEndedBatchIsOneLine) {
+  const Output r = Matscan({"watch", "--data", data_, "--batch", "evening", "--json"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(Lines(r.out), 1) << r.out;
+  EXPECT_EQ(r.out.rfind("{", 0), 0u) << r.out;
+  EXPECT_EQ(r.out.substr(r.out.size() - 2), "}\n") << r.out;
+  EXPECT_NE(r.out.find("\"evening\""), std::string::npos) << r.out;
+}
+
 TEST_F(Objects, HelpHasExamplesAndExitCodes) {
   for (const std::vector<std::string>& command : std::vector<std::vector<std::string>>{
            {"objects"}, {"batch"}, {"batch", "list"}, {"batch", "submit"}, {"retry"}, {"cancel"}}) {
