@@ -258,14 +258,18 @@ std::vector<BatchSummary> ResultsReader::Batches() {
   return out;
 }
 
-std::vector<std::string> ResultsReader::ObjectKeys() {
+std::vector<std::string> ResultsReader::ObjectKeys(const std::string& prefix, int64_t limit) {
   std::vector<std::string> out;
-  {
-    Statement s(impl_->db, "SELECT id FROM objects ORDER BY id");
-    while (s.Step()) out.push_back(std::to_string(s.Int(0)));
+  const std::string bound = limit > 0 ? " LIMIT ?2" : "";
+  for (const std::string& sql : {std::string("SELECT id FROM objects WHERE substr(CAST(id AS TEXT), 1, length(?1)) = ?1 "
+                                             "ORDER BY id"),
+                                 std::string("SELECT DISTINCT name FROM objects WHERE substr(name, 1, length(?1)) = ?1 "
+                                             "ORDER BY name")}) {
+    Statement s(impl_->db, sql + bound);
+    s.Bind(1, prefix);
+    if (limit > 0) s.Bind(2, limit);
+    while (s.Step()) out.push_back(s.Text(0));
   }
-  Statement s(impl_->db, "SELECT DISTINCT name FROM objects ORDER BY name");
-  while (s.Step()) out.push_back(s.Text(0));
   return out;
 }
 

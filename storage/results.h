@@ -97,9 +97,10 @@ class ResultsReader {
   std::vector<std::string> ExplainObjects(const ObjectFilter& filter);
   // Every batch, by id, with its objects by state.
   std::vector<BatchSummary> Batches();
-  // Every object's id and name, ids first then the names (each once), for
-  // completing an OBJECT on a command line.
-  std::vector<std::string> ObjectKeys();
+  // The objects' ids and names that begin with `prefix` (plain text, no
+  // wildcards), ids first then the names (each once), at most `limit` of
+  // each (0: all): for completing an OBJECT on a command line.
+  std::vector<std::string> ObjectKeys(const std::string& prefix = "", int64_t limit = 0);
 
 
  private:

@@ -38,7 +38,8 @@ const char kObjectsHelp[] =
     "                  --json and --csv]; the table says when more match\n"
     "  --json          JSON (an array of objects)\n"
     "  --csv           CSV\n"
-    "  --names         every object's id and name, one a line (shell completion)\n\n"
+    "  --names         every object's id and name, one a line (shell completion);\n"
+    "                  --prefix P: only those that begin with P; --limit N: N of each\n\n"
     "examples:\n"
     "  matscan objects --data /srv/matscan --batch evening --status FAILED\n"
     "  matscan objects --data /srv/matscan --material leather --min-share 0.2 --json\n"
@@ -124,6 +125,8 @@ int RunObjects(const std::vector<std::string>& argv) {
   const bool has_min_share = args.Has("--min-share");
   filter.min_share = args.Double("--min-share", 0);
   const bool names = args.Flag("--names");
+  const std::string prefix = args.Value("--prefix", "");
+  const bool limit_given = args.Has("--limit");
   const Format format = OutputFormatFlags(args);
   const long long limit = args.Int("--limit", format == Format::kText ? 100 : 0);
   args.Finish();
@@ -140,9 +143,11 @@ int RunObjects(const std::vector<std::string>& argv) {
     if (what.rfind("state", 0) == 0) throw UsageError("--status: " + what);
     throw UsageError("--min-share must be a share in 0..1");
   }
+  if (!names && !prefix.empty()) throw UsageError("--prefix goes with --names");
   if (names) {
     if (format != Format::kText) throw UsageError("--names and --json/--csv are exclusive");
-    for (const std::string& key : StorageCall([&] { return storage::ResultsReader(path).ObjectKeys(); })) {
+    for (const std::string& key :
+         StorageCall([&] { return storage::ResultsReader(path).ObjectKeys(prefix, limit_given ? limit : 0); })) {
       std::printf("%s\n", key.c_str());
     }
     return 0;

@@ -4,8 +4,8 @@
 #   subcommands   from the first line of `matscan CMD --help`, "usage: matscan CMD <a|b>"
 #   flags         from `matscan CMD [SUB] --help` (every --flag it names); a flag
 #                 written there with an upper-case value (--data DIR) takes a value
-#   objects       where the usage names OBJECT, or after --object, when --data DIR
-#                 is on the line: `matscan objects --data DIR --names` (ids and names)
+#   objects       where the usage names OBJECT, when --data DIR is on the line:
+#                 `matscan objects --data DIR --names --prefix CUR` (ids and names)
 # Install: source it from ~/.bashrc, or copy it to
 # /usr/share/bash-completion/completions/matscan.
 
@@ -53,8 +53,7 @@ _matscan() {
     # plain text and quoted for the line.
     local -a keys
     local key
-    mapfile -t keys < <("$prog" objects --data "$data" --names 2>/dev/null |
-      awk -v p="$cur" 'index($0, p) == 1' | head -n 500)
+    mapfile -t keys < <("$prog" objects --data "$data" --names --prefix "$cur" --limit 500 2>/dev/null)
     for key in "${keys[@]}"; do COMPREPLY+=("$(printf '%q' "$key")"); done
     return 0
   fi

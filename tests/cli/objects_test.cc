@@ -499,6 +499,16 @@ TEST_F(Objects, WatchJsonOfAnEndedBatchIsOneLine) {
   EXPECT_NE(r.out.find("\"evening\""), std::string::npos) << r.out;
 }
 
+TEST_F(Objects, NamesByPrefixForCompletion) {
+  EXPECT_EQ(List({"--names"}).out, "1\n2\n3\n4\n5\nbag\nmug\nshoe\ntoy\n");
+  EXPECT_EQ(List({"--names", "--prefix", "s"}).out, "shoe\n");
+  EXPECT_EQ(List({"--names", "--prefix", "%"}).out, "") << "the prefix is plain text, no LIKE wildcard";
+  EXPECT_EQ(List({"--names", "--prefix", "", "--limit", "2"}).out, "1\n2\nbag\nmug\n");
+  const Output r = List({"--prefix", "s"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--prefix goes with --names"), std::string::npos) << r.err;
+}
+
 TEST_F(Objects, HelpHasExamplesAndExitCodes) {
   for (const std::vector<std::string>& command : std::vector<std::vector<std::string>>{
            {"objects"}, {"batch"}, {"batch", "list"}, {"batch", "submit"}, {"retry"}, {"cancel"}}) {
