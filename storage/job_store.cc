@@ -407,7 +407,8 @@ class SqliteJobStore final : public JobStore {
         s->Bind(1, object_id).Run();
         changed = sqlite3_changes(db_);
       }
-      UpdateObjectState(object_id, std::nullopt);
+      // Nothing to retry (e.g. a DONE object): its state and times stay.
+      if (*changed > 0) UpdateObjectState(object_id, std::nullopt);
     });
     return changed;
   }

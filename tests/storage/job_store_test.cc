@@ -5,16 +5,19 @@
 #include <stdlib.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <map>
 #include <random>
 #include <string>
+#include <thread>
 
 #include "storage/blob_store.h"
 #include "storage/checksum.h"
 #include "storage/database.h"
 #include "storage/sqlite_db.h"  // internal: an older schema
+#include "tests/coordinator/database_query.h"
 
 namespace matscan::storage {
 namespace {
@@ -229,6 +232,26 @@ TEST(JobStore, CancelStopsAnObjectsTasks) {
   EXPECT_EQ(*store->ObjectState(ids.object_id), "CANCELLED");
   EXPECT_FALSE(store->ClaimTask("w/1", 0, 10, {}));
   EXPECT_FALSE(store->CompleteTask(a, 1, "", 0)) << "a cancelled task took a result";
+}
+
+// A retry with nothing to retry changes nothing: a DONE object keeps its
+// state and its done time.
+TEST(JobStore, RetryOfADoneObjectLeavesItAsItWas) {
+  TempDir dir;
+  const std::string path = dir.path() + "/r.db";
+  auto store = OpenJobStore(path);
+  const CaptureIds ids = store->AddCapture(Capture(*store, "cup", std::string(64, 'd')));
+  const int64_t t = store->AddTask(ids.object_id, "noop", "", 0);
+  const std::optional<ClaimedTask> claimed = store->ClaimTask("w/1", 0, 10000, {});
+  ASSERT_TRUE(claimed && claimed->id == t);
+  ASSERT_TRUE(store->CompleteTask(t, claimed->attempt, "out", 5));
+  ASSERT_EQ(*store->ObjectState(ids.object_id), "DONE");
+  const std::string done_at = testing::QueryText(path, "SELECT updated_at FROM objects WHERE id = 1");
+  ASSERT_FALSE(done_at.empty());
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  EXPECT_EQ(store->RetryObject(ids.object_id), 0);
+  EXPECT_EQ(*store->ObjectState(ids.object_id), "DONE");
+  EXPECT_EQ(testing::QueryText(path, "SELECT updated_at FROM objects WHERE id = 1"), done_at);
 }
 
 // Retry of one task, of every DEAD task (of a batch), cancel of a batch.
