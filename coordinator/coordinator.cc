@@ -486,8 +486,7 @@ struct Coordinator::Impl {
     if (f.length() < 1 || f.length() > jobs::kMaxChunkBytes) {
       return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "length must be in 1..1048576");
     }
-    std::optional<uint64_t> size = store->BlobSize(f.sha256());
-    if (auto it = unrecorded.find(f.sha256()); !size && it != unrecorded.end()) size = it->second;
+    const std::optional<uint64_t> size = Held(f.sha256());
     if (!size) return ReplyError(peer, f.request_id(), Error::NOT_FOUND, "no blob " + f.sha256());
     if (f.offset() > *size)
       return ReplyError(peer, f.request_id(), Error::BAD_REQUEST, "offset beyond the blob");
@@ -703,8 +702,7 @@ struct Coordinator::Impl {
       return ReplyError(peer, id, Error::BAD_REQUEST, "CANCEL: give exactly one of object_id and batch");
     if (c.batch().size() > 256) return ReplyError(peer, id, Error::BAD_REQUEST, "batch must be 1..256 characters");
     if (c.object_id() != 0) {
-      const std::optional<storage::ObjectInfo> object = store->Object(static_cast<int64_t>(c.object_id()));
-      if (object && object->state == "DONE") {
+      if (store->ObjectState(static_cast<int64_t>(c.object_id())) == "DONE") {
         return ReplyError(peer, id, Error::WRONG_STATE,
                           "object " + std::to_string(c.object_id()) + " is DONE: its results are stored, nothing to cancel");
       }
@@ -734,17 +732,17 @@ struct Coordinator::Impl {
     }
     if (r.task_id() != 0) {
       const std::string task = "task " + std::to_string(r.task_id());
-      const std::optional<std::string> was = store->RetryTask(static_cast<int64_t>(r.task_id()));
-      if (!was) return ReplyError(peer, id, Error::NOT_FOUND, "no " + task);
-      if (*was == "DONE")
+      const std::optional<storage::JobStore::RetriedTask> retried = store->RetryTask(static_cast<int64_t>(r.task_id()));
+      if (!retried) return ReplyError(peer, id, Error::NOT_FOUND, "no " + task);
+      const std::string& was = retried->was;
+      if (was == "DONE")
         return ReplyError(peer, id, Error::WRONG_STATE,
                           task + " is DONE: its result is stored, and a DONE task is never run again");
-      if (*was != "DEAD" && *was != "CANCELLED")
+      if (was != "DEAD" && was != "CANCELLED")
         return ReplyError(peer, id, Error::WRONG_STATE,
-                          task + " is " + *was + ": only a DEAD or CANCELLED task can be retried");
+                          task + " is " + was + ": only a DEAD or CANCELLED task can be retried");
       maybe_runnable = true;
-      const std::optional<storage::TaskInfo> t = store->Task(static_cast<int64_t>(r.task_id()));
-      return ReplyDone(peer, id, 1, t && t->object_id > 0 ? 1 : 0);
+      return ReplyDone(peer, id, 1, retried->object_id > 0 ? 1 : 0);
     }
     const auto n = store->RetryDeadTasks(r.batch());
     if (!n) return ReplyError(peer, id, Error::NOT_FOUND, "no batch '" + r.batch() + "'");

@@ -78,10 +78,9 @@ Dashboard ReadDashboard(sqlite3* db, const DashboardOptions& o) {
 
   int64_t batch_id = 0;
   if (!o.batch.empty()) {
-    Statement s(db, "SELECT id FROM batches WHERE name = ?1");
-    s.Bind(1, o.batch);
-    if (!s.Step()) throw StorageError("no batch '" + o.batch + "'");
-    batch_id = s.Int(0);
+    const std::optional<int64_t> id = BatchIdOf(db, o.batch);
+    if (!id) throw StorageError("no batch '" + o.batch + "'");
+    batch_id = *id;
   }
   std::map<int64_t, BatchStatus> batches;
   {

@@ -413,25 +413,23 @@ class SqliteJobStore final : public JobStore {
     return changed;
   }
 
-  std::optional<std::string> RetryTask(int64_t task_id) override {
-    std::optional<std::string> was;
+  std::optional<RetriedTask> RetryTask(int64_t task_id) override {
+    std::optional<RetriedTask> out;
     conn_.InTransaction([&] {
-      int64_t object_id = 0;
       {
         Use s(Prep("SELECT state, coalesce(object_id, 0) FROM tasks WHERE id = ?1"));
         s->Bind(1, task_id);
         if (!s->Step()) return;
-        was = s->Text(0);
-        object_id = s->Int(1);
+        out = RetriedTask{s->Text(0), s->Int(1)};
       }
-      if (*was != "DEAD" && *was != "CANCELLED") return;
+      if (out->was != "DEAD" && out->was != "CANCELLED") return;
       {
         Use s(Prep(std::string(kRetrySet) + "WHERE id = ?1 AND state IN ('DEAD', 'CANCELLED')"));
         s->Bind(1, task_id).Run();
       }
-      if (object_id > 0) UpdateObjectState(object_id, std::nullopt);
+      if (out->object_id > 0) UpdateObjectState(out->object_id, std::nullopt);
     });
-    return was;
+    return out;
   }
 
   std::optional<Changed> RetryDeadTasks(const std::string& batch) override {
@@ -527,12 +525,7 @@ class SqliteJobStore final : public JobStore {
       "UPDATE tasks SET state = 'PENDING', retry_base = attempt, not_before_ms = 0, "
       "finished_at = NULL ";
 
-  std::optional<int64_t> BatchId(const std::string& name) {
-    Use s(Prep("SELECT id FROM batches WHERE name = ?1"));
-    s->Bind(1, name);
-    if (!s->Step()) return std::nullopt;
-    return s->Int(0);
-  }
+  std::optional<int64_t> BatchId(const std::string& name) { return internal::BatchIdOf(db_, name); }
 
   // The object's tasks that are not DONE, then the object, CANCELLED; the
   // number of tasks changed.
@@ -596,13 +589,7 @@ class SqliteJobStore final : public JobStore {
       Use s(Prep("INSERT INTO batches (name) VALUES (?1) ON CONFLICT(name) DO NOTHING"));
       s->Bind(1, batch).Run();
     }
-    int64_t batch_id;
-    {
-      Use s(Prep("SELECT id FROM batches WHERE name = ?1"));
-      s->Bind(1, batch);
-      s->Step();
-      batch_id = s->Int(0);
-    }
+    const int64_t batch_id = *BatchId(batch);
     Use s(Prep(
         "INSERT INTO objects (batch_id, name, priority, train_material, train_family) "
         "VALUES (?1, ?2, ?3, ?4, ?5)"));

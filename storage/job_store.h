@@ -205,9 +205,14 @@ class JobStore {
   // when it is DEAD or CANCELLED; its object ACTIVE again (a CANCELLED object
   // stays CANCELLED while another of its tasks is: RetryObject brings them
   // all back). Returns the state
-  // the task was in (it changed only when that was DEAD or CANCELLED), or
-  // nothing when there is no such task. A DONE task is never changed.
-  virtual std::optional<std::string> RetryTask(int64_t task_id) = 0;
+  // the task was in (it changed only when that was DEAD or CANCELLED) and its
+  // object (0: none), or nothing when there is no such task. A DONE task is
+  // never changed.
+  struct RetriedTask {
+    std::string was;
+    int64_t object_id = 0;
+  };
+  virtual std::optional<RetriedTask> RetryTask(int64_t task_id) = 0;
   struct Changed {
     int tasks = 0;
     int objects = 0;

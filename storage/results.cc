@@ -187,10 +187,9 @@ std::vector<ObjectSummary> ResultsReader::Objects(const ObjectFilter& f) {
   f.Check();
   int64_t batch_id = 0;
   if (!f.batch.empty()) {
-    Statement b(impl_->db, "SELECT id FROM batches WHERE name = ?1");
-    b.Bind(1, f.batch);
-    if (!b.Step()) throw StorageError(impl_->path + ": no batch '" + f.batch + "'");
-    batch_id = b.Int(0);
+    const std::optional<int64_t> id = internal::BatchIdOf(impl_->db, f.batch);
+    if (!id) throw StorageError(impl_->path + ": no batch '" + f.batch + "'");
+    batch_id = *id;
   }
   Statement s(impl_->db, ObjectsSql(f));
   if (!f.material.empty()) s.Bind(1, f.material);

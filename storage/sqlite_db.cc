@@ -331,4 +331,11 @@ void Connection::Migrate(int up_to_version) {
 
 int LatestVersion() { return kLatestVersion; }
 
+std::optional<int64_t> BatchIdOf(sqlite3* db, const std::string& name) {
+  Statement s(db, "SELECT id FROM batches WHERE name = ?1");
+  s.Bind(1, name);
+  if (!s.Step()) return std::nullopt;
+  return s.Int(0);
+}
+
 }  // namespace matscan::storage::internal

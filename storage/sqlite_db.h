@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "storage/dashboard.h"
@@ -135,6 +136,9 @@ sqlite3* OpenReadOnlyFile(const std::string& path);
 // The dashboard's reads (storage/dashboard.h) on any connection: the
 // coordinator's own (inside its turn) or a read-only one.
 Dashboard ReadDashboard(sqlite3* db, const DashboardOptions& options);
+
+// The id of the batch named `name` in `db`, or nothing.
+std::optional<int64_t> BatchIdOf(sqlite3* db, const std::string& name);
 
 // The training set's store over `connection` (which must outlive it).
 std::unique_ptr<Database> DatabaseOn(Connection& connection);

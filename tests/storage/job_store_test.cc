@@ -275,9 +275,9 @@ TEST(JobStore, RetryTaskDeadTasksAndCancelBatch) {
       ASSERT_EQ(store->FailTask(id, t->attempt, "poison", false, 0, {}), AfterFailure::kDead);
     }
   }
-  EXPECT_EQ(store->RetryTask(done), "DONE");
+  EXPECT_EQ(store->RetryTask(done).value().was, "DONE");
   EXPECT_EQ(store->Task(done)->state, "DONE") << "a DONE task is never retried";
-  EXPECT_EQ(store->RetryTask(pending), "PENDING");
+  EXPECT_EQ(store->RetryTask(pending).value().was, "PENDING");
   EXPECT_FALSE(store->RetryTask(999));
 
   EXPECT_FALSE(store->RetryDeadTasks("nosuch"));
@@ -297,7 +297,7 @@ TEST(JobStore, RetryTaskDeadTasksAndCancelBatch) {
   EXPECT_EQ(again->attempt, 2);
   ASSERT_EQ(store->FailTask(dead_none, 2, "poison", true, 0, {}), AfterFailure::kRetry)
       << "fresh attempts: 1 of 3 since the retry";
-  EXPECT_EQ(store->RetryTask(dead_none), "PENDING");
+  EXPECT_EQ(store->RetryTask(dead_none).value().was, "PENDING");
 
   EXPECT_FALSE(store->CancelBatch("nosuch"));
   const auto cancelled = store->CancelBatch("evening");
@@ -307,7 +307,7 @@ TEST(JobStore, RetryTaskDeadTasksAndCancelBatch) {
   EXPECT_EQ(*store->ObjectState(vase), "CANCELLED");
   EXPECT_EQ(*store->ObjectState(lamp), "DONE");
   EXPECT_EQ(*store->ObjectState(boot), "ACTIVE");
-  EXPECT_EQ(store->RetryTask(pending), "CANCELLED");
+  EXPECT_EQ(store->RetryTask(pending).value().was, "CANCELLED");
   EXPECT_EQ(store->Task(pending)->state, "PENDING");
 }
 
