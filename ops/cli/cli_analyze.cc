@@ -12,6 +12,7 @@
 
 #include "ops/cli/cli.h"
 #include "ops/cli/region_table.h"
+#include "ops/cli/storage_call.h"
 #include "proto/message_io.h"
 #include "storage/database.h"
 #include "storage/results.h"
@@ -33,7 +34,8 @@ double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::
 
 const char kHelp[] =
     "usage: matscan analyze --capture DIR --db TRAINING.db --out OUTDIR [--dataset F] [--method 1|2]\n"
-    "                       [--min-region-points N] [--figures] [--threads N] [--json]\n\n"
+    "                       [--min-region-points N] [--figures] [--threads N] [--json]\n"
+    "       matscan analyze --capture DIR --db TRAINING.db --out OUTDIR --train MATERIAL [--family F]\n\n"
     "The whole analysis of one scanned object (thesis ch. 8, 9): the geometry (the\n"
     "capture Dataset, unless --dataset gives it), every view's light frames segmented\n"
     "as an image stack on the object's pixels, the point cloud segmented (Method 1:\n"
@@ -60,11 +62,19 @@ const char kHelp[] =
     "  --figures       also segmentation_view_K.png: original, single-image, mean,\n"
     "                  median and max stack segmentations (thesis Figs. 8-4 - 8-6)\n"
     "  --threads N     threads (default: one per core)\n"
-    "  --json          print the regions, shares and timings as JSON\n\n"
+    "  --json          print the regions, shares and timings as JSON\n"
+    "  --train M       a training scan instead (what `matscan submit --train M` runs on\n"
+    "                  the job system): the capture shows a sample of material M - a\n"
+    "                  swatch, or better a ball, which shows every orientation - and\n"
+    "                  the largest region is fitted and added to the database as a\n"
+    "                  sample of M (the material is created when new); nothing is\n"
+    "                  classified\n"
+    "  --family F      with --train: the family of a new material\n\n"
     "examples:\n"
     "  matscan train import --default --db training.db\n"
     "  matscan analyze --capture scans/shoe-0001 --db training.db --out shoe_analysis\n"
-    "  matscan analyze --capture scans/shoe-0001 --dataset shoe.pb --db training.db --out a2 --method 2 --json\n\n"
+    "  matscan analyze --capture scans/shoe-0001 --dataset shoe.pb --db training.db --out a2 --method 2 --json\n"
+    "  matscan analyze --capture scans/ball-wood --db training.db --out wood_scan --train wood --family tile\n\n"
     "exit status: 0 analysed, 1 bad input (capture, Dataset, training set) or unwritable output, 2 bad usage\n";
 
 // Stage progress on stderr: a bar redrawn in place on a terminal, plain
@@ -130,7 +140,10 @@ int RunAnalyze(const std::vector<std::string>& argv) {
   hac_options.hac.threshold = args.Double("--hac-threshold", hac_options.hac.threshold);
   const long long max_fit = args.Int("--max-fit-observations", 50000);
   const bool json = args.Flag("--json");
+  const std::string train = args.Optional("--train");
+  const std::string family = args.Optional("--family");
   args.Finish();
+  if (!family.empty() && train.empty()) throw UsageError("--family goes with --train");
   if (method != 1 && method != 2) throw UsageError("--method must be 1 or 2");
   if (min_points < 1) throw UsageError("--min-region-points must be >= 1");
   if (threads < 0) throw UsageError("--threads must be >= 0");
@@ -149,14 +162,18 @@ int RunAnalyze(const std::vector<std::string>& argv) {
   Progress progress;
 
   // Inputs first, so a bad one fails before the work.
-  if (!fs::exists(db_path)) throw Failure(db_path + ": no such training database (matscan train import --default --db " + db_path + ")");
+  if (train.empty() && !fs::exists(db_path)) {
+    throw Failure(db_path + ": no such training database (matscan train import --default --db " + db_path + ")");
+  }
   TrainingSet training;
+  std::unique_ptr<storage::Database> db;
   try {
-    training = storage::OpenDatabase(db_path)->LoadTrainingSet();
+    db = storage::OpenDatabase(db_path);  // a training scan creates it
+    training = db->LoadTrainingSet();
   } catch (const std::exception& e) {
     throw Failure(db_path + ": " + e.what());
   }
-  if (training.materials_size() == 0) {
+  if (train.empty() && training.materials_size() == 0) {
     throw Failure(db_path + ": the training set has no materials (matscan train import --default --db " + db_path + ")");
   }
   CaptureManifest manifest;
@@ -252,6 +269,44 @@ int RunAnalyze(const std::vector<std::string>& argv) {
   }
   seconds["hac"] = progress.Finish(std::to_string(segments.num_segments()) + " segments -> " +
                                    std::to_string(merged.num_segments()));
+
+  if (!train.empty()) {
+    // 5'. A training scan: the largest region is the sample.
+    progress.Start("fit the sample", 1);
+    const analysis::RegionPlan plan = analysis::PlanRegions(dataset, merged);
+    std::vector<uint64_t> totals;
+    const std::vector<RegionObservations> observations =
+        analysis::ObservationsOfPlan(dataset, plan, region_options, &totals);
+    MapRegion region;
+    TrainingSample sample;
+    try {
+      sample = analysis::FitTrainingSample(observations[0], plan.points[0], region_options, &region);
+    } catch (const std::invalid_argument& e) {
+      throw Failure(capture + ": " + e.what());
+    }
+    sample.set_source("scan of " + manifest.object() + " (" + capture + ")");
+    seconds["fit the sample"] = progress.Finish(std::to_string(plan.points[0]) + " points");
+    StorageCall([&] {
+      if (!db->FindMaterial(train)) db->AddMaterial(train, family, "training scans");
+      db->AddSample(train, sample);
+    });
+    const TrainingSet now = db->LoadTrainingSet();
+    int samples = 0;
+    for (const Material& m : now.materials()) samples += m.name() == train ? m.samples_size() : 0;
+    if (json) {
+      std::printf("{\"material\": %s, \"points\": %u, \"observations\": %llu, \"rmse\": %.6f, \"samples\": %d, "
+                  "\"seconds\": %.3f}\n",
+                  JsonString(train).c_str(), plan.points[0], static_cast<unsigned long long>(sample.observations()),
+                  sample.rmse(), samples, Since(t_all));
+    } else {
+      std::printf("%s: a sample of '%s' from the largest region (%u of %d points, %llu observations fitted, rmse %.4f);"
+                  " %s has %d sample%s of it\nwrote %s/dataset.pb\n",
+                  manifest.object().c_str(), train.c_str(), plan.points[0], dataset.points_size() / 3,
+                  static_cast<unsigned long long>(sample.observations()), sample.rmse(), db_path.c_str(), samples,
+                  samples == 1 ? "" : "s", out_dir.c_str());
+    }
+    return 0;
+  }
 
   // 5. Per-region fit and classification.
   progress.Start("fit and classify", 1);

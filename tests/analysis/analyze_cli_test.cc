@@ -208,8 +208,55 @@ TEST_F(AnalyzeTest, RefusesBadInputNamingIt) {
   manifest.set_state(CaptureManifest::IN_PROGRESS);
   WriteMessage(broken + "/capture.txtpb", manifest);
   expect_refusal({"--capture", broken, "--db", d + "/train.db", "--out", d + "/x"}, "IN_PROGRESS");
+  // A training scan of a capture whose largest region is below the size rule.
+  expect_refusal({"--capture", d + "/capture", "--dataset", d + "/base.pb", "--db", d + "/never.db", "--out", d + "/x",
+                  "--train", "wood", "--min-region-points", "1000000"},
+                 "below the size rule (1000000): the capture does not show a sample");
   // Bad usage: exit 2.
   EXPECT_EQ(Analyze({"--capture", d + "/capture", "--db", d + "/train.db", "--out", d + "/x", "--method", "3"}).code, 2);
+  EXPECT_EQ(Analyze({"--capture", d + "/capture", "--db", d + "/train.db", "--out", d + "/x", "--family", "tile"}).code, 2);
+}
+
+// The single-process training scan (what `matscan submit --train` runs on
+// the job system): a ball of wood, captured by the real rig programs, is
+// added as the sample of wood to a training set whose wood was removed; the
+// ball's capture is then classified as wood against the other twelve default
+// materials, and a second scan adds a second sample.
+TEST_F(AnalyzeTest, ATrainingScanOfABallAddsItsSample) {
+  const std::string d = *dir_ + "/ball";
+  fs::create_directories(d);
+  testing::Capture("ball_wood.txtpb", 160, 120, d, false);
+  const std::string db = d + "/train.db", log = d + "/log.txt";
+  ASSERT_EQ(testing::RunToExit({MATSCAN_CLI_PATH, "train", "import", "--default", "--db", db}, log), 0);
+  ASSERT_EQ(testing::RunToExit({MATSCAN_CLI_PATH, "train", "remove", "--name", "wood", "--db", db}, log), 0);
+  CliRun r = Analyze({"--capture", d + "/capture", "--db", db, "--out", d + "/scan", "--train", "wood", "--family", "tile"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("a sample of 'wood' from the largest region"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("has 1 sample of it"), std::string::npos) << r.out;
+  EXPECT_TRUE(fs::exists(d + "/scan/dataset.pb"));
+  EXPECT_FALSE(fs::exists(d + "/scan/material_map.pb"));  // nothing is classified
+
+  testing::ChildIo io;
+  io.stdout_path = d + "/list.out";
+  io.stderr_path = log;
+  ASSERT_EQ(testing::Child({MATSCAN_CLI_PATH, "train", "list", "--db", db}, io).Wait(), 0);
+  EXPECT_TRUE(std::regex_search(ReadFileToString(io.stdout_path), std::regex("wood +tile +1 +training scans")))
+      << ReadFileToString(io.stdout_path);
+
+  // The ball is wood against the twelve other materials: the largest region.
+  r = Analyze({"--capture", d + "/capture", "--dataset", d + "/scan/dataset.pb", "--db", db, "--out", d + "/map"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  MaterialMap map;
+  ReadMessage(d + "/map/material_map.pb", &map);
+  ASSERT_GT(map.regions_size(), 0);
+  EXPECT_EQ(map.regions(0).classification().status(), "known") << map.regions(0).classification().reason();
+  EXPECT_EQ(map.regions(0).classification().material(), "wood");
+
+  r = Analyze({"--capture", d + "/capture", "--dataset", d + "/scan/dataset.pb", "--db", db, "--out", d + "/scan2",
+               "--train", "wood", "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("\"material\": \"wood\""), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("\"samples\": 2"), std::string::npos) << r.out;
 }
 
 }  // namespace

@@ -384,7 +384,9 @@ TEST(MeshTest, RevolutionIsClosedAndSmooth) {
 // Every scene of the library loads, renders, and shows its object.
 TEST(SceneLibraryTest, EveryScenesLoadsAndShowsItsObject) {
   const fs::path dir = fs::path(MATSCAN_SOURCE_DIR) / "rig_agent/sim/scenes";
-  std::set<std::string> swatch_materials;
+  // The flat swatches (the thesis's) and the balls (the training samples of
+  // ops/demo) each cover the default materials, one scene per material.
+  std::set<std::string> swatch_materials, ball_materials;
   int scenes = 0;
   for (const auto& entry : fs::directory_iterator(dir)) {
     const std::string name = entry.path().filename().string();
@@ -406,16 +408,18 @@ TEST(SceneLibraryTest, EveryScenesLoadsAndShowsItsObject) {
     }
     EXPECT_GT(object, 0.01 * 160 * 120);
     EXPECT_GT(lit, 0.5 * object);
-    if (name.rfind("swatch_", 0) == 0) {
+    for (auto [prefix, materials] : {std::pair{"swatch_", &swatch_materials}, std::pair{"ball_", &ball_materials}}) {
+      if (name.rfind(prefix, 0) != 0) continue;
       for (const SceneObject& o : s.objects()) {
-        if (o.name() == "swatch") swatch_materials.insert(o.parts(0).material());
+        if (o.name() == "swatch") EXPECT_TRUE(materials->insert(o.parts(0).material()).second) << "twice";
       }
     }
   }
-  EXPECT_GE(scenes, 20);
+  EXPECT_GE(scenes, 33);
   std::set<std::string> defaults;
   for (const Material& m : DefaultTrainingSet().materials()) defaults.insert(m.name());
   EXPECT_EQ(swatch_materials, defaults);
+  EXPECT_EQ(ball_materials, defaults);
 }
 
 TEST(ImageIoTest, PngsKeepChannelOrderAndDepth) {

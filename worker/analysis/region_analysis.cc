@@ -43,6 +43,32 @@ MapRegion UnfittedRegion(uint32_t points, const RegionAnalysisOptions& options) 
   return r;
 }
 
+TrainingSample FitTrainingSample(const RegionObservations& observations, uint32_t points,
+                                 const RegionAnalysisOptions& options, MapRegion* region) {
+  if (points < static_cast<uint32_t>(options.min_region_points) || observations.observations_size() == 0) {
+    throw std::invalid_argument("training scan: the largest region has " + std::to_string(points) +
+                                " points, below the size rule (" + std::to_string(options.min_region_points) +
+                                "): the capture does not show a sample");
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  const FitResult fit = FitRegion(observations, options.fit);
+  if (!fit.ok()) throw std::invalid_argument("training scan: the fit of the sample failed: " + fit.report.message());
+  TrainingSample sample;
+  sample.set_model(options.fit.model);
+  *sample.mutable_signature() = fit.signature;
+  sample.set_observations(fit.report.observations_used());
+  sample.set_rmse(fit.report.rmse());
+  *sample.mutable_observed() =
+      SummariseObservations(observations, fit.signature, options.fit.model, ObservationMatchOptions{});
+  *region = MapRegion();
+  region->set_points(points);
+  region->set_fitted(true);
+  *region->mutable_signature() = fit.signature;
+  *region->mutable_fit_report() = fit.report;
+  region->set_fit_ms(1000 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  return sample;
+}
+
 MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points, const TrainingIndex& index,
                         const std::vector<MapMaterial>& materials, const RegionAnalysisOptions& options) {
   if (std::string e = options.Check(); !e.empty()) throw std::invalid_argument("region analysis options: " + e);

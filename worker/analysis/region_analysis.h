@@ -45,6 +45,17 @@ struct RegionAnalysisOptions {
 MapRegion AnalyzeRegion(const RegionObservations& observations, uint32_t points, const TrainingIndex& index,
                         const std::vector<MapMaterial>& materials, const RegionAnalysisOptions& options);
 
+// A training scan's sample (the swatch or ball is the capture's largest
+// region): the region's observations fitted, kept with the summary of the
+// directions they saw (SummariseObservations). `region` gets the fitted
+// region (signature, fit report, fit ms; id 0). Throws std::invalid_argument
+// naming what is wrong: a region below the size rule (the capture does not
+// show a sample), invalid observations, a failed fit. The one place a
+// training scan is fitted: the job system's fit-region task and `matscan
+// analyze --train` both come through here.
+TrainingSample FitTrainingSample(const RegionObservations& observations, uint32_t points,
+                                 const RegionAnalysisOptions& options, MapRegion* region);
+
 // A region below the size rule: `unknown`, not fitted, no observations.
 MapRegion UnfittedRegion(uint32_t points, const RegionAnalysisOptions& options);
 

@@ -244,38 +244,14 @@ TaskOutcome FitRegionTask(const std::string& input, BlobAccess& blobs) {
   }
   FitRegionOutput out;
   if (in.train()) {
-    if (in.region().points() < static_cast<uint32_t>(options.min_region_points) || observations.observations_size() == 0) {
-      throw BadInput("training scan: the largest region has " + std::to_string(in.region().points()) +
-                     " points, below the size rule (" + std::to_string(options.min_region_points) +
-                     "): the capture does not show a swatch");
-    }
-    const auto t0 = std::chrono::steady_clock::now();
-    FitResult fit;
-    try {
-      fit = FitRegion(observations, options.fit);
-    } catch (const std::invalid_argument& e) {
-      throw BadInput(e.what());
-    }
-    if (!fit.ok()) throw BadInput("training scan: the fit of the swatch failed: " + fit.report.message());
-    TrainingSample* sample = out.mutable_sample();
-    sample->set_model(options.fit.model);
-    *sample->mutable_signature() = fit.signature;
-    sample->set_observations(fit.report.observations_used());
-    sample->set_rmse(fit.report.rmse());
-    try {
-      *sample->mutable_observed() =
-          SummariseObservations(observations, fit.signature, options.fit.model, ObservationMatchOptions{});
-    } catch (const std::invalid_argument& e) {
-      throw BadInput(e.what());
-    }
     MapRegion* r = out.mutable_region();
+    try {
+      *out.mutable_sample() = analysis::FitTrainingSample(observations, in.region().points(), options, r);
+    } catch (const std::invalid_argument& e) {
+      throw BadInput(e.what());  // no sample, invalid observations, a failed fit: the same every time
+    }
     r->set_id(in.region().id());
-    r->set_points(in.region().points());
     r->set_observations(in.region().observations());
-    r->set_fitted(true);
-    *r->mutable_signature() = fit.signature;
-    *r->mutable_fit_report() = fit.report;
-    r->set_fit_ms(1000 * Since(t0));
     return Done(out);
   }
   TrainingSet training;

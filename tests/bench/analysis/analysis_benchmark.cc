@@ -1,15 +1,17 @@
 // Issue 10's goals over the catalogue of scenes: every scene captured by the
 // real matscan-rig-sim and matscan-rig-agent at the sim's default noise,
 // its Dataset built (matscan dataset), then analysed with `matscan analyze`
-// by Method 1 and Method 2 against a training set fitted from simulated
-// swatches as ops/demo does (`matscan demo --db`), and judged against the
+// by Method 1 and Method 2 against a training set scanned as ops/demo does:
+// a ball of each default material captured by the same rig and added with
+// `matscan analyze --train` (or, with --training demo, the synthetic
+// swatches of `matscan demo --db`), and judged against the
 // renderer's truth: per-point accuracy, over-merged regions, regions,
 // whether every material outside the training set is `unknown`, time per
 // stage; and the segmentations of Method 1, Method 2 and a peer on the same
 // clouds - PCL's RegionGrowingRGB - by adjusted Rand index with the truth
 // and by time.
 //
-// Usage: matscan_analysis_benchmark [--size WxH] [--scenes a,b,...] [--keep DIR]
+// Usage: matscan_analysis_benchmark [--size WxH] [--scenes a,b,...] [--keep DIR] [--training balls|demo]
 // (default 640x480, the eight scenes below; Google Benchmark flags are
 // accepted and ignored). --keep DIR keeps the captures and outputs there and
 // uses the captures already there again (same size assumed). Renders take most of the time: minutes per scene
@@ -24,6 +26,7 @@
 #include <pcl/segmentation/impl/region_growing.hpp>
 #include <pcl/segmentation/impl/region_growing_rgb.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -46,6 +49,9 @@ namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+const std::vector<std::string> kBalls = {"ceramic", "cotton", "faux_suede", "glass",  "leather", "metal", "polyester",
+                                         "sandstone", "slate", "velvet",  "vinyl", "wood", "wool"};
 
 const std::vector<std::string> kCatalogue = {"shoe",    "bowl_and_pepper_shaker", "robot_toy",  "orange",
                                              "handbag", "mug",                    "wooden_toy", "cushion"};
@@ -120,7 +126,7 @@ int main(int argc, char** argv) {
   using namespace matscan;
   int width = 640, height = 480;
   std::vector<std::string> scenes = kCatalogue;
-  std::string keep;
+  std::string keep, training = "balls";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--size" && i + 1 < argc) {
@@ -131,8 +137,10 @@ int main(int argc, char** argv) {
       for (std::string item; std::getline(s, item, ',');) scenes.push_back(item);
     } else if (a == "--keep" && i + 1 < argc) {
       keep = argv[++i];
+    } else if (a == "--training" && i + 1 < argc && (std::string(argv[i + 1]) == "balls" || std::string(argv[i + 1]) == "demo")) {
+      training = argv[++i];
     } else if (a.rfind("--benchmark", 0) != 0) {
-      std::fprintf(stderr, "usage: %s [--size WxH] [--scenes a,b,...] [--keep DIR]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--size WxH] [--scenes a,b,...] [--keep DIR] [--training balls|demo]\n", argv[0]);
       return 2;
     }
   }
@@ -141,18 +149,36 @@ int main(int argc, char** argv) {
   fs::create_directories(root);
   const std::string log = root + "/log.txt";
   std::vector<SceneResult> results;
+  // With --keep, a capture already in DIR is used again (the renders are
+  // most of the time). Returns the scene's path.
+  auto capture = [&](const std::string& scene, const std::string& dir) {
+    fs::create_directories(dir);
+    std::string scene_path = dir + "/scene.txtpb";
+    if (keep.empty() || !fs::exists(dir + "/capture/capture.txtpb") || !fs::exists(scene_path)) {
+      std::fprintf(stderr, "%s: capturing at %dx%d...\n", scene.c_str(), width, height);
+      scene_path = matscan::testing::Capture(scene + ".txtpb", width, height, dir, false, /*noise_free=*/false);
+    }
+    return scene_path;
+  };
+  const std::string db = root + "/training.db";
   try {
-    Run({MATSCAN_CLI_PATH, "demo", "--db", root + "/demo.db"}, log, "the training set (matscan demo)");
+    fs::remove(db);
+    if (training == "demo") {
+      Run({MATSCAN_CLI_PATH, "demo", "--db", db}, log, "the training set (matscan demo)");
+    } else {
+      for (const std::string& ball : kBalls) {
+        const std::string dir = root + "/ball_" + ball;
+        capture("ball_" + ball, dir);
+        std::string material = ball;
+        std::replace(material.begin(), material.end(), '_', ' ');
+        Run({MATSCAN_CLI_PATH, "analyze", "--capture", dir + "/capture", "--db", db, "--out", dir + "/scan", "--train",
+             material},
+            log, "the training scan of ball_" + ball);
+      }
+    }
     for (const std::string& scene : scenes) {
       const std::string dir = root + "/" + scene;
-      fs::create_directories(dir);
-      // With --keep, a capture already in DIR is used again (the renders
-      // are most of the time).
-      std::string scene_path = dir + "/scene.txtpb";
-      if (keep.empty() || !fs::exists(dir + "/capture/capture.txtpb") || !fs::exists(scene_path)) {
-        std::fprintf(stderr, "%s: capturing at %dx%d...\n", scene.c_str(), width, height);
-        scene_path = matscan::testing::Capture(scene + ".txtpb", width, height, dir, false, /*noise_free=*/false);
-      }
+      const std::string scene_path = capture(scene, dir);
       SceneResult r;
       r.scene = scene;
       auto t0 = Clock::now();
@@ -172,7 +198,7 @@ int main(int argc, char** argv) {
         io.stderr_path = log;
         io.append = false;
         if (matscan::testing::Child({MATSCAN_CLI_PATH, "analyze", "--capture", dir + "/capture", "--dataset", dir + "/dataset.pb",
-                            "--db", root + "/demo.db", "--out", out, "--method", std::to_string(method), "--json"},
+                            "--db", db, "--out", out, "--method", std::to_string(method), "--json"},
                            io)
                 .Wait() != 0) {
           throw std::runtime_error(scene + ": matscan analyze failed: " + ReadFileToString(log));
@@ -207,7 +233,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "analysis benchmark: %s\n", e.what());
     return 1;
   }
-  std::printf("analysis over the catalogue at %dx%d, sim default noise, training set of matscan demo\n\n", width, height);
+  std::printf("analysis over the catalogue at %dx%d, sim default noise, training set %s\n\n", width, height,
+              training == "demo" ? "of matscan demo (synthetic swatches)" : "scanned from the 13 balls");
   std::printf("%-24s %7s %8s %6s %7s %6s %8s  %-22s %6s %6s %6s %7s %7s %7s %7s\n", "scene", "points", "accuracy",
               "m2 acc", "regions", "overm", "out=unk", "outside the set", "ARI m1", "ARI m2", "ARIpcl", "geom s",
               "m1 s", "m2 s", "pcl s");
