@@ -1,5 +1,5 @@
-// The main job end to end, as ops/demo runs it: 100% of the held-out samples
-// of the 13 materials classified correctly at 2% noise.
+// matscan demo, the one-process main job: 100% of the held-out samples of the
+// 13 materials classified correctly at 2% noise.
 
 #include <gtest/gtest.h>
 #include <unistd.h>
