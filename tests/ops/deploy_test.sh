@@ -11,16 +11,8 @@
 # Exit 0 pass, 1 fail, 77 skipped (a tool this check needs is missing).
 set -euo pipefail
 check=$1 src=$2 coordinator=$3 worker=$4 agent=$5 matscan=$6
-tmp=$(mktemp -d /tmp/matscan_deploy_XXXXXX)
-pids=()
-cleanup() {
-  local p
-  # Each started in its own process group (setsid): the group goes, children too.
-  for p in "${pids[@]}"; do kill -KILL -- "-$p" 2>/dev/null || kill -KILL "$p" 2>/dev/null || true; done
-  rm -rf "$tmp"
-}
-trap cleanup EXIT
-fail() { echo "FAIL: $*" >&2; exit 1; }
+source "$(dirname "$0")/lib.sh"
+ops_init matscan_deploy
 
 # Every --flag in the words after `prog` on the command lines of FILE must be
 # one the program's --help lists.
@@ -35,7 +27,7 @@ check_flags() {
 
 case $check in
   systemd)
-    command -v systemd-analyze >/dev/null || { echo "skipped: no systemd-analyze (Debian's systemd)"; exit 77; }
+    command -v systemd-analyze >/dev/null || skip "no systemd-analyze (Debian's systemd)"
     for unit in "$src"/ops/systemd/*.service; do
       name=$(basename "$unit")
       sed -e "s|/usr/local/bin/matscan-coordinator|$coordinator|" -e "s|/usr/local/bin/matscan-worker|$worker|" \
@@ -60,17 +52,12 @@ case $check in
   slurm)
     script=$src/ops/slurm/matscan-workers.sbatch
     bash -n "$script" || fail "$script: syntax"
-    setsid "$coordinator" --data "$tmp/data" --bind tcp://127.0.0.1:0 > "$tmp/coordinator.log" 2>&1 &
-    pids+=($!)
-    for _ in $(seq 100); do grep -q "^coordinator tcp://" "$tmp/coordinator.log" && break; sleep 0.1; done
-    endpoint=$(sed -n 's/^coordinator //p' "$tmp/coordinator.log" | head -1)
-    [ -n "$endpoint" ] || fail "the coordinator did not start: $(cat "$tmp/coordinator.log")"
+    start_coordinator "$coordinator" "$tmp/data"
     # As Slurm would run it: its environment, the script as the batch shell.
-    TMPDIR=$tmp SLURM_JOB_ID=4242 SLURM_ARRAY_JOB_ID=4242 SLURM_ARRAY_TASK_ID=3 SLURM_CPUS_PER_TASK=2 \
-      SLURMD_NODENAME=node7 MATSCAN_COORDINATOR=$endpoint MATSCAN_WORKER=$worker MATSCAN_CACHE_MB=64 \
-      setsid bash "$script" > "$tmp/job.log" 2>&1 &
-    job=$!
-    pids+=($job)
+    start "$tmp/job.log" env TMPDIR="$tmp" SLURM_JOB_ID=4242 SLURM_ARRAY_JOB_ID=4242 SLURM_ARRAY_TASK_ID=3 \
+      SLURM_CPUS_PER_TASK=2 SLURMD_NODENAME=node7 MATSCAN_COORDINATOR="$endpoint" MATSCAN_WORKER="$worker" \
+      MATSCAN_CACHE_MB=64 bash "$script"
+    job=$started
     seen=""
     for _ in $(seq 100); do
       seen=$("$matscan" workers --data "$tmp/data" 2>/dev/null | grep "node7:4242_3" || true)
@@ -95,7 +82,7 @@ case $check in
     ;;
   k8s)
     file=$src/ops/k8s/matscan-workers.yaml
-    /usr/bin/python3 -c "import yaml" 2>/dev/null || { echo "skipped: no python3-yaml"; exit 77; }
+    /usr/bin/python3 -c "import yaml" 2>/dev/null || skip "no python3-yaml"
     /usr/bin/python3 - "$file" > "$tmp/args" <<'PY' || fail "$file: does not parse as a Deployment"
 import sys, yaml
 docs = [d for d in yaml.safe_load_all(open(sys.argv[1])) if d]
