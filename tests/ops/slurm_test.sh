@@ -10,9 +10,11 @@
 #   - every object is DONE, every task DONE at its first attempt, and the
 #     workers' own counts of the tasks they ran add up to them: every task ran
 #     on a worker Slurm started;
-#   - on scancel each worker hands back and says DISCONNECT (the coordinator
-#     counts workers_disconnected, not workers_lost), its cache is removed,
-#     and every array task ends CANCELLED.
+#   - SIGTERM to one array task's batch shell only (what --signal=B:TERM@120
+#     sends before the time limit) ends it COMPLETED, exit 0; scancel ends
+#     the others CANCELLED; each worker hands back and says DISCONNECT (the
+#     coordinator counts workers_disconnected, not workers_lost) and its
+#     cache is removed.
 # Slurm's daemons are stopped by their pids on every exit path, after any job
 # left is cancelled.
 # usage: slurm_test.sh SOURCE_DIR COORDINATOR WORKER RIG_SIM RIG_AGENT MATSCAN
@@ -247,13 +249,34 @@ others=$(query "SELECT count(*) AS n FROM tasks WHERE state <> 'DONE' OR attempt
   fail "tasks: $done_tasks DONE, $others not DONE or not at their first attempt"
 echo "batch: ${objects[*]} DONE, $done_tasks tasks, $((t_batch - t_join)) s from submit to the last map"
 
-# --- scancel: the workers hand back, say DISCONNECT and leave; the tasks end CANCELLED.
+# Waits until Slurm has ended job $1 (an array, or one of its tasks).
+ended() {
+  local _
+  for _ in $(seq 600); do [ -z "$(squeue -h -j "$1" 2>/dev/null)" ] && return 0; sleep 0.1; done
+  fail_logs "$1 still runs 60 s after $2: $(squeue -h -j "$1")"
+}
+# --- the time limit's --signal=B:TERM@120, without waiting for a limit: SIGTERM
+# to the batch shell of array task 1 only (its worker is not signalled by
+# Slurm); the script passes it on, the worker hands back and the task ends
+# COMPLETED with exit 0.
+completed=0
+if [ "$tasks" -ge 2 ]; then
+  scancel --batch --signal=TERM "${job}_1" 2> "$tmp/scancel.log" ||
+    fail_logs "scancel --batch --signal=TERM ${job}_1: $(cat "$tmp/scancel.log")"
+  ended "${job}_1" "SIGTERM to its batch shell"
+  scontrol show job "${job}_1" | grep -q "JobState=COMPLETED .*" ||
+    fail_logs "${job}_1 after SIGTERM to its batch shell: $(scontrol show job "${job}_1" | grep -E 'JobState|ExitCode')"
+  scontrol show job "${job}_1" | grep -q "ExitCode=0:0" ||
+    fail_logs "${job}_1 exit: $(scontrol show job "${job}_1" | grep -E 'ExitCode')"
+  completed=1
+fi
+# --- scancel: the workers left hand back, say DISCONNECT and leave; their tasks end CANCELLED.
 scancel "$job" 2> "$tmp/scancel.log" || fail_logs "scancel $job: $(cat "$tmp/scancel.log")"
-for _ in $(seq 600); do [ -z "$(squeue -h -j "$job" 2>/dev/null)" ] && break; sleep 0.1; done
-[ -z "$(squeue -h -j "$job" 2>/dev/null)" ] || fail_logs "the array still runs 60 s after scancel: $(squeue -h -j "$job")"
+ended "$job" scancel
 t_cancel=$SECONDS
 cancelled=$(scontrol show job "$job" | grep -c "JobState=CANCELLED" || true)
-[ "$cancelled" -eq "$tasks" ] || fail_logs "array tasks CANCELLED: $cancelled of $tasks: $(scontrol show job "$job" | grep JobState)"
+[ "$cancelled" -eq $((tasks - completed)) ] ||
+  fail_logs "array tasks CANCELLED: $cancelled of $((tasks - completed)): $(scontrol show job "$job" | grep JobState)"
 ran=0
 for i in $(seq "$tasks"); do
   log=$tmp/jobs/matscan-worker-${job}_$i.log
@@ -276,5 +299,6 @@ disconnected=$(counter workers_disconnected) lost=$(counter workers_lost)
 [ "${disconnected:-0}" -eq "$tasks" ] && [ "${lost:-0}" -eq 0 ] ||
   fail "counters: workers_disconnected ${disconnected:-0}, workers_lost ${lost:-0} (expected $tasks and 0)"
 [ -z "$(ls "$tmp/jobtmp")" ] || fail "caches left behind: $(ls "$tmp/jobtmp")"
-echo "scancel: $tasks array tasks CANCELLED, $disconnected DISCONNECTs, 0 lost, $ran tasks run by them, caches removed, $((t_cancel - t_batch)) s"
+echo "scancel: $completed array task COMPLETED on SIGTERM to its batch shell, $cancelled CANCELLED by scancel;" \
+  "$disconnected DISCONNECTs, 0 lost, $ran tasks run by them, caches removed, $((t_cancel - t_batch)) s"
 echo "ok: $((SECONDS - t0)) s"
