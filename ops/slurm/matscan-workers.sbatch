@@ -1,6 +1,7 @@
 #!/bin/bash
 # matscan workers as a Slurm array job: each array task is one worker with as
-# many slots as the CPUs Slurm gives it (README "Running on many machines").
+# many slots as the CPUs Slurm gives it (README "Running on many machines";
+# the guide: ops/slurm/README.md).
 #
 #   export MATSCAN_COORDINATOR=tcp://10.0.0.5:5600
 #   export MATSCAN_SERVER_KEY=$HOME/matscan/coordinator.pub   # the coordinator's public key
