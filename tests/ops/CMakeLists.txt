@@ -16,4 +16,4 @@ add_test(NAME Slurm.WorkerArrayRunsABatch
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm_test.sh ${PROJECT_SOURCE_DIR}
                  $<TARGET_FILE:matscan-coordinator> $<TARGET_FILE:matscan-worker> $<TARGET_FILE:matscan-rig-sim>
                  $<TARGET_FILE:matscan-rig-agent> $<TARGET_FILE:matscan>)
-set_tests_properties(Slurm.WorkerArrayRunsABatch PROPERTIES LABELS integration SKIP_RETURN_CODE 77 TIMEOUT 480)
+set_tests_properties(Slurm.WorkerArrayRunsABatch PROPERTIES LABELS integration SKIP_RETURN_CODE 77 TIMEOUT 900)

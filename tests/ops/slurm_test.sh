@@ -209,6 +209,8 @@ for o in "${objects[@]}"; do
   agents+=("$started")
 done
 for i in "${!objects[@]}"; do
+  for _ in $(seq 900); do kill -0 "${agents[$i]}" 2>/dev/null || break; sleep 0.1; done
+  kill -0 "${agents[$i]}" 2>/dev/null && fail "the capture of ${objects[$i]} still runs after 90 s"
   wait "${agents[$i]}" || fail "the capture of ${objects[$i]} failed: $(tail -5 "$tmp/${objects[$i]}.agent.log")"
   kill -TERM "${sims[$i]}" 2>/dev/null || true
   wait "${sims[$i]}" 2>/dev/null || true
@@ -235,7 +237,8 @@ t_join=$SECONDS
 echo "slurm: workers ${expected[*]} connected"
 
 # --- the batch, run to its end by the array's workers.
-"$matscan" submit --coordinator "$endpoint" "${op[@]}" --batch slurm "${objects[@]/#/$tmp/caps/}" > "$tmp/submit.log" 2>&1 ||
+"$matscan" submit --coordinator "$endpoint" "${op[@]}" --timeout-ms 30000 --batch slurm "${objects[@]/#/$tmp/caps/}" \
+  > "$tmp/submit.log" 2>&1 ||
   fail "matscan submit: $(cat "$tmp/submit.log")"
 "$matscan" status --coordinator "$endpoint" "${op[@]}" --wait --timeout-s 120 > "$tmp/status.txt" 2> "$tmp/wait.log" ||
   fail_logs "the batch did not finish: $(tail -5 "$tmp/wait.log")"
