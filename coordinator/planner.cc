@@ -187,7 +187,7 @@ int Planner::AfterSegmentCloud(int64_t object_id, const std::string& output) {
   if (!object) throw PlanError("no object " + std::to_string(object_id));
   if (store_.CountObjectTasks(object_id, kFitRegion, false) > 0) return 0;
   if (!object->train_material.empty()) {
-    // A training scan: the swatch is the largest region.
+    // A training scan: the sample is the largest region.
     if (out.regions_size() == 0) throw PlanError("segment-cloud output: no regions");
     FitRegionInput in;
     *in.mutable_region() = out.regions(0);

@@ -6,6 +6,13 @@
 
 #include "ops/cli/args.h"
 
+namespace matscan {
+class TrainingSample;
+namespace storage {
+class Database;
+}
+}  // namespace matscan
+
 namespace matscan::cli {
 
 // The database path: --db, else $MATSCAN_DB, else ./matscan.db.
@@ -15,6 +22,13 @@ std::string DatabasePath(Args& args);
 // coordinator's data directory: DIR/matscan.db), else as DatabasePath.
 // Both flags: UsageError.
 std::string ReadDatabasePath(Args& args);
+
+// Adds `sample` (canonicalised) to the material `name` of `db` in one
+// transaction, creating the material with `family` and `source` when it is
+// new (an existing material keeps its own); returns the material's samples
+// now. Throws Failure naming the database on a storage error.
+long long AddTrainingSample(storage::Database& db, const std::string& db_path, const std::string& name,
+                            const std::string& family, const std::string& source, const TrainingSample& sample);
 
 // `s` as a JSON string literal: quoted, with quotes, backslashes and control
 // characters escaped.

@@ -14,6 +14,7 @@
 #include "ops/cli/region_table.h"
 #include "ops/cli/storage_call.h"
 #include "proto/message_io.h"
+#include "storage/checksum.h"
 #include "storage/database.h"
 #include "storage/results.h"
 #include "worker/analysis/cloud_segmentation.h"
@@ -35,7 +36,8 @@ double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::
 const char kHelp[] =
     "usage: matscan analyze --capture DIR --db TRAINING.db --out OUTDIR [--dataset F] [--method 1|2]\n"
     "                       [--min-region-points N] [--figures] [--threads N] [--json]\n"
-    "       matscan analyze --capture DIR --db TRAINING.db --out OUTDIR --train MATERIAL [--family F]\n\n"
+    "       matscan analyze --capture DIR --db TRAINING.db --out OUTDIR --train MATERIAL [--family F]\n"
+    "                       [--dataset F] [--json]\n\n"
     "The whole analysis of one scanned object (thesis ch. 8, 9): the geometry (the\n"
     "capture Dataset, unless --dataset gives it), every view's light frames segmented\n"
     "as an image stack on the object's pixels, the point cloud segmented (Method 1:\n"
@@ -67,9 +69,12 @@ const char kHelp[] =
     "                  the job system): the capture shows a sample of material M - a\n"
     "                  swatch, or better a ball, which shows every orientation - and\n"
     "                  the largest region is fitted and added to the database as a\n"
-    "                  sample of M (the material is created when new); nothing is\n"
-    "                  classified\n"
-    "  --family F      with --train: the family of a new material\n\n"
+    "                  sample of M (the material is created when new; the database\n"
+    "                  too); nothing is classified. A capture already a sample of M is\n"
+    "                  refused. --json prints {material, points, observations, rmse,\n"
+    "                  samples, seconds}\n"
+    "  --family F      with --train: the family of a new material (an existing one\n"
+    "                  keeps its own)\n\n"
     "examples:\n"
     "  matscan train import --default --db training.db\n"
     "  matscan analyze --capture scans/shoe-0001 --db training.db --out shoe_analysis\n"
@@ -143,7 +148,7 @@ int RunAnalyze(const std::vector<std::string>& argv) {
   const std::string train = args.Optional("--train");
   const std::string family = args.Optional("--family");
   args.Finish();
-  if (!family.empty() && train.empty()) throw UsageError("--family goes with --train");
+  if (!family.empty() && train.empty()) throw UsageError("--family needs --train");
   if (method != 1 && method != 2) throw UsageError("--method must be 1 or 2");
   if (min_points < 1) throw UsageError("--min-region-points must be >= 1");
   if (threads < 0) throw UsageError("--threads must be >= 0");
@@ -165,13 +170,18 @@ int RunAnalyze(const std::vector<std::string>& argv) {
   if (train.empty() && !fs::exists(db_path)) {
     throw Failure(db_path + ": no such training database (matscan train import --default --db " + db_path + ")");
   }
+  // A training scan creates its database only when it stores the sample.
   TrainingSet training;
   std::unique_ptr<storage::Database> db;
-  try {
-    db = storage::OpenDatabase(db_path);  // a training scan creates it
-    training = db->LoadTrainingSet();
-  } catch (const std::exception& e) {
-    throw Failure(db_path + ": " + e.what());
+  if (train.empty() || fs::exists(db_path)) {
+    try {
+      db = storage::OpenDatabase(db_path);
+      training = db->LoadTrainingSet();
+    } catch (const storage::StorageError& e) {
+      throw Failure(e.what());
+    } catch (const std::exception& e) {
+      throw Failure(db_path + ": " + e.what());
+    }
   }
   if (train.empty() && training.materials_size() == 0) {
     throw Failure(db_path + ": the training set has no materials (matscan train import --default --db " + db_path + ")");
@@ -284,23 +294,28 @@ int RunAnalyze(const std::vector<std::string>& argv) {
     } catch (const std::invalid_argument& e) {
       throw Failure(capture + ": " + e.what());
     }
-    sample.set_source("scan of " + manifest.object() + " (" + capture + ")");
-    seconds["fit the sample"] = progress.Finish(std::to_string(plan.points[0]) + " points");
-    StorageCall([&] {
-      if (!db->FindMaterial(train)) db->AddMaterial(train, family, "training scans");
-      db->AddSample(train, sample);
-    });
-    const TrainingSet now = db->LoadTrainingSet();
-    int samples = 0;
-    for (const Material& m : now.materials()) samples += m.name() == train ? m.samples_size() : 0;
+    // Named by the capture's manifest, as the job system names its samples:
+    // the same capture is one sample, however often it is scanned.
+    sample.set_source("scan of object " + manifest.object() + " (capture " +
+                      Sha256Hex(ReadFileToString(capture + "/capture.txtpb")).substr(0, 12) + ")");
+    progress.Finish(std::to_string(plan.points[0]) + " points");
+    for (const Material& m : training.materials()) {
+      for (const TrainingSample& s : m.samples()) {
+        if (m.name() == train && s.source() == sample.source()) {
+          throw Failure(db_path + ": '" + train + "' already has the sample of this capture (" + s.source() + ")");
+        }
+      }
+    }
+    if (!db) db = StorageCall([&] { return storage::OpenDatabase(db_path); });
+    const long long samples = AddTrainingSample(*db, db_path, train, family, "training scans", sample);
     if (json) {
-      std::printf("{\"material\": %s, \"points\": %u, \"observations\": %llu, \"rmse\": %.6f, \"samples\": %d, "
+      std::printf("{\"material\": %s, \"points\": %u, \"observations\": %llu, \"rmse\": %.6f, \"samples\": %lld, "
                   "\"seconds\": %.3f}\n",
                   JsonString(train).c_str(), plan.points[0], static_cast<unsigned long long>(sample.observations()),
                   sample.rmse(), samples, Since(t_all));
     } else {
       std::printf("%s: a sample of '%s' from the largest region (%u of %d points, %llu observations fitted, rmse %.4f);"
-                  " %s has %d sample%s of it\nwrote %s/dataset.pb\n",
+                  " %s has %lld sample%s of it\nwrote %s/dataset.pb\n",
                   manifest.object().c_str(), train.c_str(), plan.points[0], dataset.points_size() / 3,
                   static_cast<unsigned long long>(sample.observations()), sample.rmse(), db_path.c_str(), samples,
                   samples == 1 ? "" : "s", out_dir.c_str());

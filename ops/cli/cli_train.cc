@@ -2,7 +2,9 @@
 
 #include <cstdio>
 
+#include "ops/cli/cli.h"
 #include "ops/cli/reflectance_flags.h"
+#include "ops/cli/storage_call.h"
 #include "proto/message_io.h"
 #include "storage/database.h"
 #include "worker/training/training_set.h"
@@ -65,6 +67,27 @@ int List(Args& args) {
   return 0;
 }
 
+}  // namespace
+
+long long AddTrainingSample(storage::Database& db, const std::string& db_path, const std::string& name,
+                            const std::string& family, const std::string& source, const TrainingSample& sample) {
+  TrainingSet one;
+  Material* m = one.add_materials();
+  m->set_name(name);
+  m->set_family(family);
+  m->set_source(source);
+  *m->add_samples() = sample;
+  one = Canonical(one, "sample");
+  return StorageCall([&] {
+    db.ImportTrainingSet(one, storage::ImportMode::kAddSamples);
+    const auto info = db.FindMaterial(name);
+    if (!info) throw Failure(db_path + ": the material '" + name + "' is not there after adding its sample");
+    return static_cast<long long>(info->num_samples);
+  });
+}
+
+namespace {
+
 int Add(Args& args) {
   const std::string name = args.Require("--name");
   const std::string family = args.Value("--family", "");
@@ -89,18 +112,9 @@ int Add(Args& args) {
     // What the swatch saw, so that classification can compare where it was seen.
     *sample.mutable_observed() = SummariseObservations(observations, fit.signature, model, ObservationMatchOptions{});
   }
-  TrainingSet one;
-  Material* m = one.add_materials();
-  m->set_name(name);
-  m->set_family(family);
-  m->set_source(source);
-  *m->add_samples() = sample;
-  one = Canonical(one, "sample");
   const auto db = storage::OpenDatabase(db_path);
-  db->ImportTrainingSet(one, storage::ImportMode::kAddSamples);
-  const auto info = db->FindMaterial(name);
-  std::printf("added a sample to '%s' (%lld samples)\n", name.c_str(),
-              info ? static_cast<long long>(info->num_samples) : 0LL);
+  const long long samples = AddTrainingSample(*db, db_path, name, family, source, sample);
+  std::printf("added a sample to '%s' (%lld samples)\n", name.c_str(), samples);
   return 0;
 }
 

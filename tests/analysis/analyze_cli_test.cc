@@ -212,6 +212,7 @@ TEST_F(AnalyzeTest, RefusesBadInputNamingIt) {
   expect_refusal({"--capture", d + "/capture", "--dataset", d + "/base.pb", "--db", d + "/never.db", "--out", d + "/x",
                   "--train", "wood", "--min-region-points", "1000000"},
                  "below the size rule (1000000): the capture does not show a sample");
+  EXPECT_FALSE(fs::exists(d + "/never.db"));  // a failed training scan leaves no database behind
   // Bad usage: exit 2.
   EXPECT_EQ(Analyze({"--capture", d + "/capture", "--db", d + "/train.db", "--out", d + "/x", "--method", "3"}).code, 2);
   EXPECT_EQ(Analyze({"--capture", d + "/capture", "--db", d + "/train.db", "--out", d + "/x", "--family", "tile"}).code, 2);
@@ -219,13 +220,15 @@ TEST_F(AnalyzeTest, RefusesBadInputNamingIt) {
 
 // The single-process training scan (what `matscan submit --train` runs on
 // the job system): a ball of wood, captured by the real rig programs, is
-// added as the sample of wood to a training set whose wood was removed; the
-// ball's capture is then classified as wood against the other twelve default
-// materials, and a second scan adds a second sample.
+// added as the sample of wood to a training set whose wood was removed; a
+// second capture of the ball (camera noise on, which the first has not) is
+// then classified as wood against the other twelve default materials. The
+// same capture again is refused; the second one becomes a second sample.
 TEST_F(AnalyzeTest, ATrainingScanOfABallAddsItsSample) {
   const std::string d = *dir_ + "/ball";
-  fs::create_directories(d);
+  fs::create_directories(d + "/other");
   testing::Capture("ball_wood.txtpb", 160, 120, d, false);
+  testing::Capture("ball_wood.txtpb", 160, 120, d + "/other", false, /*noise_free=*/false);
   const std::string db = d + "/train.db", log = d + "/log.txt";
   ASSERT_EQ(testing::RunToExit({MATSCAN_CLI_PATH, "train", "import", "--default", "--db", db}, log), 0);
   ASSERT_EQ(testing::RunToExit({MATSCAN_CLI_PATH, "train", "remove", "--name", "wood", "--db", db}, log), 0);
@@ -243,8 +246,9 @@ TEST_F(AnalyzeTest, ATrainingScanOfABallAddsItsSample) {
   EXPECT_TRUE(std::regex_search(ReadFileToString(io.stdout_path), std::regex("wood +tile +1 +training scans")))
       << ReadFileToString(io.stdout_path);
 
-  // The ball is wood against the twelve other materials: the largest region.
-  r = Analyze({"--capture", d + "/capture", "--dataset", d + "/scan/dataset.pb", "--db", db, "--out", d + "/map"});
+  // The other capture of the ball is wood against the twelve other
+  // materials: its largest region.
+  r = Analyze({"--capture", d + "/other/capture", "--db", db, "--out", d + "/map"});
   ASSERT_EQ(r.code, 0) << r.err;
   MaterialMap map;
   ReadMessage(d + "/map/material_map.pb", &map);
@@ -252,7 +256,13 @@ TEST_F(AnalyzeTest, ATrainingScanOfABallAddsItsSample) {
   EXPECT_EQ(map.regions(0).classification().status(), "known") << map.regions(0).classification().reason();
   EXPECT_EQ(map.regions(0).classification().material(), "wood");
 
-  r = Analyze({"--capture", d + "/capture", "--dataset", d + "/scan/dataset.pb", "--db", db, "--out", d + "/scan2",
+  // The same capture again: refused, the training set as it was.
+  r = Analyze({"--capture", d + "/capture", "--dataset", d + "/scan/dataset.pb", "--db", db, "--out", d + "/again",
+               "--train", "wood"});
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_NE(r.err.find("already has the sample of this capture"), std::string::npos) << r.err;
+  // The other capture: a second sample.
+  r = Analyze({"--capture", d + "/other/capture", "--dataset", d + "/map/dataset.pb", "--db", db, "--out", d + "/scan2",
                "--train", "wood", "--json"});
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.out.find("\"material\": \"wood\""), std::string::npos) << r.out;

@@ -45,10 +45,14 @@ MapRegion UnfittedRegion(uint32_t points, const RegionAnalysisOptions& options) 
 
 TrainingSample FitTrainingSample(const RegionObservations& observations, uint32_t points,
                                  const RegionAnalysisOptions& options, MapRegion* region) {
-  if (points < static_cast<uint32_t>(options.min_region_points) || observations.observations_size() == 0) {
+  if (points < static_cast<uint32_t>(options.min_region_points)) {
     throw std::invalid_argument("training scan: the largest region has " + std::to_string(points) +
                                 " points, below the size rule (" + std::to_string(options.min_region_points) +
                                 "): the capture does not show a sample");
+  }
+  if (observations.observations_size() == 0) {
+    throw std::invalid_argument("training scan: the largest region (" + std::to_string(points) +
+                                " points) has no observations: no light saw it");
   }
   const auto t0 = std::chrono::steady_clock::now();
   const FitResult fit = FitRegion(observations, options.fit);

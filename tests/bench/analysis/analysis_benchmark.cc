@@ -43,15 +43,13 @@
 #include "tests/rig_agent/scan_fixture.h"
 #include "worker/analysis/evaluation.h"
 #include "worker/geometry/dataset_views.h"
+#include "worker/training/training_set.h"
 
 namespace matscan {
 namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
-
-const std::vector<std::string> kBalls = {"ceramic", "cotton", "faux_suede", "glass",  "leather", "metal", "polyester",
-                                         "sandstone", "slate", "velvet",  "vinyl", "wood", "wool"};
 
 const std::vector<std::string> kCatalogue = {"shoe",    "bowl_and_pepper_shaker", "robot_toy",  "orange",
                                              "handbag", "mug",                    "wooden_toy", "cushion"};
@@ -162,15 +160,17 @@ int main(int argc, char** argv) {
   };
   const std::string db = root + "/training.db";
   try {
-    fs::remove(db);
+    for (const char* suffix : {"", "-wal", "-shm"}) fs::remove(db + suffix);
     if (training == "demo") {
       Run({MATSCAN_CLI_PATH, "demo", "--db", db}, log, "the training set (matscan demo)");
     } else {
-      for (const std::string& ball : kBalls) {
+      // A ball per default material (rig_agent/sim/scenes/ball_<name>, spaces as _).
+      for (const Material& m : DefaultTrainingSet().materials()) {
+        const std::string material = m.name();
+        std::string ball = material;
+        std::replace(ball.begin(), ball.end(), ' ', '_');
         const std::string dir = root + "/ball_" + ball;
         capture("ball_" + ball, dir);
-        std::string material = ball;
-        std::replace(material.begin(), material.end(), '_', ' ');
         Run({MATSCAN_CLI_PATH, "analyze", "--capture", dir + "/capture", "--db", db, "--out", dir + "/scan", "--train",
              material},
             log, "the training scan of ball_" + ball);
