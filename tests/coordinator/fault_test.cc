@@ -1,11 +1,13 @@
 // The fault suite (issue 13): bounded rounds of random faults against the
 // real programs on loopback - workers SIGKILLed, SIGTERMed and SIGSTOPped past
-// their liveness, the coordinator SIGKILLed and restarted in the middle of its
-// commits and of uploads - while a batch of tasks runs and captures are
+// their liveness, short-lived workers SIGKILLed 20..300 ms after their READY
+// (mostly mid-task), the coordinator SIGKILLed and restarted in the middle of
+// its commits and of uploads - while a batch of tasks runs and captures are
 // uploaded. Nothing acknowledged may be lost and nothing may be stored twice.
 // Ends with one line: rounds, faults, captures and results lost, duplicates.
 //
-// MATSCAN_FAULT_ROUNDS (8) and MATSCAN_FAULT_SEED (1) bound and reproduce it.
+// MATSCAN_FAULT_ROUNDS (8), MATSCAN_FAULT_FLASH_KILLS (26 a round) and
+// MATSCAN_FAULT_SEED (1) bound and reproduce it.
 
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -37,6 +39,7 @@ int EnvInt(const char* name, int fallback) {
 
 struct Tally {
   int rounds = 0, faults = 0, worker_kills = 0, worker_stops = 0, worker_terms = 0, coordinator_kills = 0;
+  int flash_kills = 0, flash_kills_leased = 0;  // the fast phase's SIGKILLs, and those of a worker holding a lease
   int64_t results_lost = 0, captures_lost = 0, duplicates = 0, tasks = 0, captures = 0;
 };
 
@@ -55,8 +58,8 @@ class Round {
   std::string data() const { return dir_ + "/data"; }
   std::string db() const { return data() + "/matscan.db"; }
 
-  // `n` noop tasks of 0..40 ms, acknowledged (committed) before it returns.
-  int64_t SubmitNoops(int n) {
+  // `n` noop tasks of min_ms..max_ms, acknowledged (committed) before it returns.
+  int64_t SubmitNoops(int n, int min_ms = 0, int max_ms = 40) {
     Peer client(endpoint_);
     Envelope e;
     SubmitTasks* s = e.mutable_submit_tasks();
@@ -64,7 +67,7 @@ class Round {
     s->set_kind("noop");
     for (int i = 0; i < n; ++i) {
       NoopInput input;
-      input.set_sleep_ms(rng_() % 41);
+      input.set_sleep_ms(min_ms + rng_() % (max_ms - min_ms + 1));
       s->add_inputs(input.SerializeAsString());
     }
     std::optional<Envelope> r = client.Request(e, 1);
@@ -120,6 +123,63 @@ class Round {
     ++t->faults;
   }
 
+  // The fast phase, beside the other faults: three short-lived workers at a
+  // time, each SIGKILLed a random 20..300 ms after it is READY (the
+  // coordinator has recorded it; a worker takes longer than that to load its
+  // libraries), `kills` times in all, while tasks of 100..300 ms flow (more
+  // are submitted whenever fewer than 8 wait). Before each kill the database
+  // says whether the worker held a lease (committed before its ASSIGN is
+  // sent): killed mid-task. Call often (every few ms).
+  void FlashTick(int kills, Tally* t) {
+    const auto now = Clock::now();
+    if (flash_killed_ < kills && now >= next_refill_) {
+      next_refill_ = now + milliseconds(200);
+      if (QueryInt(db(), "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'PENDING'") < 8) {
+        submitted_ += SubmitNoops(12, 100, 300);
+      }
+    }
+    for (Flash& f : flashes_) {
+      if (!f.child) {
+        if (flash_started_ >= kills) continue;
+        f.id = "f" + std::to_string(++flash_started_);
+        f.child = StartWorker(f.id);
+        f.die_at = {};
+        f.ready_by = now + std::chrono::seconds(30);  // a hang guard
+        continue;
+      }
+      if (f.die_at == Clock::time_point{}) {
+        if (QueryInt(db(), "SELECT count(*) FROM workers WHERE worker_id = '" + f.id + "' AND state = 'CONNECTED'") > 0) {
+          f.die_at = now + milliseconds(20 + rng_() % 281);
+        } else if (now < f.ready_by) {
+          continue;
+        } else {
+          f.die_at = now;
+        }
+      }
+      if (now < f.die_at) continue;
+      const int64_t leased =
+          QueryInt(db(), "SELECT count(*) FROM tasks WHERE state = 'LEASED' AND lease_owner LIKE '" + f.id + "/%'");
+      f.child->Kill();
+      f.child.reset();
+      ++flash_killed_;
+      ++t->flash_kills;
+      ++t->faults;
+      if (leased > 0) ++t->flash_kills_leased;
+    }
+  }
+  int flash_killed() const { return flash_killed_; }
+  // Sleeps `d` while the fast phase goes on.
+  void Idle(milliseconds d, int kills, Tally* t) {
+    const auto until = Clock::now() + d;
+    while (Clock::now() < until) {
+      FlashTick(kills, t);
+      std::this_thread::sleep_for(milliseconds(5));
+    }
+  }
+  // Every noop task acknowledged so far.
+  int64_t submitted() const { return submitted_; }
+  void AddSubmitted(int64_t n) { submitted_ += n; }
+
   void ResumeStopped() {
     if (stopped_ >= 0 && Clock::now() >= resume_at_) {
       workers_[stopped_]->Signal(SIGCONT);
@@ -174,8 +234,8 @@ class Round {
   const std::vector<std::string> kCoordinatorFlags = {"--heartbeat-ms", "200", "--lease-ms", "3000",
                                                       "--backoff-ms",   "20",  "--max-attempts", "1000"};
 
-  std::unique_ptr<Child> StartWorker() {
-    const std::string id = "w" + std::to_string(next_worker_++);
+  std::unique_ptr<Child> StartWorker(std::string id = "") {
+    if (id.empty()) id = "w" + std::to_string(next_worker_++);
     ChildIo io;
     io.stdout_path = io.stderr_path = dir_ + "/" + id + ".log";
     return std::make_unique<Child>(
@@ -195,28 +255,39 @@ class Round {
   Clock::time_point resume_at_;
   std::vector<std::string> done_before_kills_;
   int next_worker_ = 1;
+  struct Flash {
+    std::unique_ptr<Child> child;
+    std::string id;
+    Clock::time_point ready_by, die_at;
+  };
+  std::vector<Flash> flashes_ = std::vector<Flash>(3);
+  int flash_started_ = 0, flash_killed_ = 0;
+  Clock::time_point next_refill_;
+  int64_t submitted_ = 0;
 };
 
 TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
   const int rounds = EnvInt("MATSCAN_FAULT_ROUNDS", 8);
   const uint32_t seed = static_cast<uint32_t>(EnvInt("MATSCAN_FAULT_SEED", 1));
+  // SIGKILLs of short-lived workers per round (MATSCAN_FAULT_FLASH_KILLS): 8 x 26 = 208 in CI.
+  const int flash_kills = EnvInt("MATSCAN_FAULT_FLASH_KILLS", 26);
   const std::string root =
       (std::filesystem::temp_directory_path() / ("matscan_faults_" + std::to_string(::getpid()))).string();
   Tally t;
   for (int r = 0; r < rounds; ++r) {
     SCOPED_TRACE("round " + std::to_string(r) + " (MATSCAN_FAULT_SEED=" + std::to_string(seed) + ")");
     Round round(root + "/round" + std::to_string(r), seed * 1000 + r);
-    const int64_t submitted = round.SubmitNoops(400);
-    ASSERT_EQ(submitted, 400);
+    ASSERT_EQ(round.SubmitNoops(400), 400);
+    round.AddSubmitted(400);
     for (int u = 0; u < 3; ++u) round.StartUpload("object-" + std::to_string(r) + "-" + std::to_string(u));
     std::mt19937 timing(seed * 7 + r);
     const auto deadline = Clock::now() + std::chrono::seconds(240);
     int faults_this_round = 0;
     while (Clock::now() < deadline) {
-      const bool tasks_done =
-          QueryInt(round.db(), "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'") == submitted;
-      if (tasks_done && round.UploadsDone() && faults_this_round >= 8) break;
-      std::this_thread::sleep_for(milliseconds(150 + timing() % 450));
+      const bool tasks_done = QueryInt(round.db(), "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'") ==
+                              round.submitted();
+      if (tasks_done && round.UploadsDone() && faults_this_round >= 8 && round.flash_killed() >= flash_kills) break;
+      round.Idle(milliseconds(150 + timing() % 450), flash_kills, &t);
       // At most 30 faults a round, then it drains: a loaded machine must not
       // be kept from finishing by faults drawn for as long as it is unfinished.
       if ((!tasks_done || faults_this_round < 8 || !round.UploadsDone()) && faults_this_round < 30) {
@@ -228,6 +299,7 @@ TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
     }
     ASSERT_LT(Clock::now(), deadline) << "the round did not finish (hang guard)";
     const std::vector<std::string> acknowledged = round.Acknowledged();
+    const int64_t submitted = round.submitted();
     round.Stop();
     t.results_lost += round.RerunAfterKills();
     const std::string db = round.db();
@@ -257,16 +329,18 @@ TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
     t.tasks += submitted;
     ++t.rounds;
   }
-  std::printf("faults: %d rounds, %d faults injected (%d worker SIGKILLs, %d SIGTERMs, %d SIGSTOPs past liveness, "
-              "%d coordinator SIGKILLs); %lld tasks and %lld captures acknowledged; captures lost %lld, results lost "
+  std::printf("faults: %d rounds, %d faults injected (%d short-lived worker SIGKILLs, %d of them holding a lease; "
+              "%d worker SIGKILLs, %d SIGTERMs, %d SIGSTOPs past liveness, %d coordinator SIGKILLs); %lld tasks and %lld captures acknowledged; captures lost %lld, results lost "
               "%lld, duplicates %lld\n",
-              t.rounds, t.faults, t.worker_kills, t.worker_terms, t.worker_stops, t.coordinator_kills,
+              t.rounds, t.faults, t.flash_kills, t.flash_kills_leased, t.worker_kills, t.worker_terms, t.worker_stops, t.coordinator_kills,
               static_cast<long long>(t.tasks), static_cast<long long>(t.captures),
               static_cast<long long>(t.captures_lost), static_cast<long long>(t.results_lost),
               static_cast<long long>(t.duplicates));
   EXPECT_EQ(t.captures_lost, 0);
   EXPECT_EQ(t.results_lost, 0);
   EXPECT_EQ(t.duplicates, 0);
+  EXPECT_GE(t.flash_kills, rounds * flash_kills);
+  EXPECT_GT(t.flash_kills_leased, 0) << "no short-lived worker was killed holding a lease: the fast phase killed idle workers only";
   EXPECT_GE(t.coordinator_kills, 1) << "no coordinator fault was drawn: the suite proved less than it says";
   std::filesystem::remove_all(root);
 }
