@@ -6,8 +6,12 @@
 // uploaded. Nothing acknowledged may be lost and nothing may be stored twice.
 // Ends with one line: rounds, faults, captures and results lost, duplicates.
 //
-// MATSCAN_FAULT_ROUNDS (8), MATSCAN_FAULT_FLASH_KILLS (26 a round) and
-// MATSCAN_FAULT_SEED (1) bound and reproduce it.
+// A second test runs workers and uploads through a TCP proxy that pauses,
+// drops and truncates (tests/coordinator/fault_proxy.h).
+//
+// MATSCAN_FAULT_ROUNDS (8), MATSCAN_FAULT_FLASH_KILLS (26 a round),
+// MATSCAN_FAULT_PROXY_ROUNDS (3) and MATSCAN_FAULT_SEED (1) bound and
+// reproduce it.
 
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -25,6 +29,7 @@
 #include "tests/coordinator/coordinator_process.h"
 #include "tests/coordinator/database_query.h"
 #include "tests/coordinator/fake_capture.h"
+#include "tests/coordinator/fault_proxy.h"
 
 namespace matscan::testing {
 namespace {
@@ -38,17 +43,26 @@ int EnvInt(const char* name, int fallback) {
 }
 
 struct Tally {
-  int rounds = 0, faults = 0, worker_kills = 0, worker_stops = 0, worker_terms = 0, coordinator_kills = 0;
-  int flash_kills = 0, flash_kills_leased = 0;  // the fast phase's SIGKILLs, and those of a worker holding a lease
+  int rounds = 0, faults = 0, worker_kills = 0, worker_stops = 0, worker_terms = 0,
+      coordinator_kills = 0;
+  int flash_kills = 0,
+      flash_kills_leased = 0;  // the fast phase's SIGKILLs, and those of a worker holding a lease
+  int short_pauses = 0, long_pauses = 0, drops = 0, truncations = 0;  // the proxy's
   int64_t results_lost = 0, captures_lost = 0, duplicates = 0, tasks = 0, captures = 0;
 };
 
 class Round {
  public:
-  Round(const std::string& dir, uint32_t seed) : dir_(dir), rng_(seed) {
+  // With `proxied`, workers and uploads reach the coordinator through a
+  // FaultProxy (ProxyFault); the test's own requests go to it directly.
+  Round(const std::string& dir, uint32_t seed, bool proxied = false) : dir_(dir), rng_(seed) {
     std::filesystem::create_directories(dir_);
     coordinator_ = std::make_unique<CoordinatorProcess>(data(), kCoordinatorFlags);
-    endpoint_ = coordinator_->endpoint();
+    endpoint_ = peer_endpoint_ = coordinator_->endpoint();
+    if (proxied) {
+      proxy_ = std::make_unique<FaultProxy>(std::stoi(endpoint_.substr(endpoint_.rfind(':') + 1)));
+      peer_endpoint_ = proxy_->endpoint();
+    }
     for (int w = 0; w < 3; ++w) workers_.push_back(StartWorker());
   }
   ~Round() {
@@ -81,8 +95,8 @@ class Round {
     ChildIo io;
     io.stdout_path = io.stderr_path = dir_ + "/submit-" + name + ".log";
     uploads_.push_back(std::make_unique<Child>(
-        std::vector<std::string>{MATSCAN_CLI_PATH, "submit", "--coordinator", endpoint_, "--batch", "faults",
-                                 "--timeout-ms", "60000", capture},
+        std::vector<std::string>{MATSCAN_CLI_PATH, "submit", "--coordinator", peer_endpoint_,
+                                 "--batch", "faults", "--timeout-ms", "60000", capture},
         io));
     upload_names_.push_back(name);
   }
@@ -134,7 +148,8 @@ class Round {
     const auto now = Clock::now();
     if (flash_killed_ < kills && now >= next_refill_) {
       next_refill_ = now + milliseconds(200);
-      if (QueryInt(db(), "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'PENDING'") < 8) {
+      if (QueryInt(db(), "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'PENDING'") <
+          8) {
         submitted_ += SubmitNoops(12, 100, 300);
       }
     }
@@ -148,7 +163,8 @@ class Round {
         continue;
       }
       if (f.die_at == Clock::time_point{}) {
-        if (QueryInt(db(), "SELECT count(*) FROM workers WHERE worker_id = '" + f.id + "' AND state = 'CONNECTED'") > 0) {
+        if (QueryInt(db(), "SELECT count(*) FROM workers WHERE worker_id = '" + f.id +
+                               "' AND state = 'CONNECTED'") > 0) {
           f.die_at = now + milliseconds(20 + rng_() % 281);
         } else if (now < f.ready_by) {
           continue;
@@ -157,8 +173,9 @@ class Round {
         }
       }
       if (now < f.die_at) continue;
-      const int64_t leased =
-          QueryInt(db(), "SELECT count(*) FROM tasks WHERE state = 'LEASED' AND lease_owner LIKE '" + f.id + "/%'");
+      const int64_t leased = QueryInt(
+          db(), "SELECT count(*) FROM tasks WHERE state = 'LEASED' AND lease_owner LIKE '" + f.id +
+                    "/%'");
       f.child->Kill();
       f.child.reset();
       ++flash_killed_;
@@ -179,6 +196,32 @@ class Round {
   // Every noop task acknowledged so far.
   int64_t submitted() const { return submitted_; }
   void AddSubmitted(int64_t n) { submitted_ += n; }
+
+  // One fault of the link between the workers (and uploads) and the
+  // coordinator: a pause shorter than the liveness (3 x 200 ms), a few
+  // longer ones (at most 2 a round, to keep the time bounded), a drop of
+  // every connection, or a truncation mid-frame. Waits for a pause to end
+  // first, so that each fault is one of its own.
+  void ProxyFault(Tally* t) {
+    while (proxy_->Paused()) std::this_thread::sleep_for(milliseconds(5));
+    const int pick = static_cast<int>(rng_() % 100);
+    if (pick < 40 || (pick < 50 && long_pauses_ >= 2)) {
+      proxy_->Pause(milliseconds(100 + rng_() % 301));
+      ++t->short_pauses;
+    } else if (pick < 50) {
+      proxy_->Pause(milliseconds(900 + rng_() % 601));
+      ++long_pauses_;
+      ++t->long_pauses;
+    } else if (pick < 75) {
+      proxy_->DropAll();
+      ++t->drops;
+    } else {
+      proxy_->TruncateNext();
+      ++t->truncations;
+    }
+    ++t->faults;
+  }
+  FaultProxy::Stats proxy_stats() { return proxy_->stats(); }
 
   void ResumeStopped() {
     if (stopped_ >= 0 && Clock::now() >= resume_at_) {
@@ -224,30 +267,36 @@ class Round {
     stopped_ = -1;
     for (auto& w : workers_) w->Terminate(std::chrono::seconds(10));
     coordinator_->Terminate();
+    proxy_.reset();
   }
 
  private:
   // The DONE no-op tasks as id:attempt, by id.
   static constexpr const char* kDoneSql =
-      "SELECT group_concat(id || ':' || attempt) FROM (SELECT id, attempt FROM tasks WHERE kind = 'noop' AND "
+      "SELECT group_concat(id || ':' || attempt) FROM (SELECT id, attempt FROM tasks WHERE kind = "
+      "'noop' AND "
       "state = 'DONE' ORDER BY id)";
-  const std::vector<std::string> kCoordinatorFlags = {"--heartbeat-ms", "200", "--lease-ms", "3000",
-                                                      "--backoff-ms",   "20",  "--max-attempts", "1000"};
+  const std::vector<std::string> kCoordinatorFlags = {
+      "--heartbeat-ms", "200", "--lease-ms",     "3000",
+      "--backoff-ms",   "20",  "--max-attempts", "1000"};
 
   std::unique_ptr<Child> StartWorker(std::string id = "") {
     if (id.empty()) id = "w" + std::to_string(next_worker_++);
     ChildIo io;
     io.stdout_path = io.stderr_path = dir_ + "/" + id + ".log";
     return std::make_unique<Child>(
-        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", endpoint_, "--id", id, "--slots", "2",
-                                 "--heartbeat-ms", "200", "--cache-dir", dir_ + "/cache-" + id, "--cache-mb", "64"},
+        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", peer_endpoint_, "--id", id,
+                                 "--slots", "2", "--heartbeat-ms", "200", "--cache-dir",
+                                 dir_ + "/cache-" + id, "--cache-mb", "64"},
         io);
   }
 
   std::string dir_;
   std::mt19937 rng_;
   std::unique_ptr<CoordinatorProcess> coordinator_;
-  std::string endpoint_;
+  std::string endpoint_, peer_endpoint_;
+  std::unique_ptr<FaultProxy> proxy_;
+  int long_pauses_ = 0;
   std::vector<std::unique_ptr<Child>> workers_;
   std::vector<std::unique_ptr<Child>> uploads_;
   std::vector<std::string> upload_names_;
@@ -266,31 +315,82 @@ class Round {
   int64_t submitted_ = 0;
 };
 
+// After a round has stopped: every noop task DONE exactly once with one
+// stored result (a task DONE before a coordinator kill still DONE at that
+// attempt), every acknowledged capture stored once and whole.
+void CheckRound(Round& round, const std::vector<std::string>& acknowledged, size_t uploads,
+                int64_t submitted, Tally* tally) {
+  Tally& t = *tally;
+  t.results_lost += round.RerunAfterKills();
+  const std::string db = round.db();
+  EXPECT_EQ(QueryText(db, "PRAGMA integrity_check"), "ok");
+  const int64_t noop_rows = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop'");
+  const int64_t noop_done =
+      QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'");
+  const int64_t noop_results =
+      QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND output IS NOT NULL");
+  t.results_lost += submitted - noop_done;
+  t.duplicates += (noop_rows - submitted) + (noop_results - noop_done);
+  // Every capture acknowledged is stored once, whole: each frame's bytes
+  // hash to its name in the blob store.
+  for (const std::string& name : acknowledged) {
+    const int64_t stored =
+        QueryInt(db,
+                 "SELECT count(*) FROM objects o JOIN captures c ON c.object_id = o.id "
+                 "WHERE o.name = '" +
+                     name + "'");
+    if (stored == 0) ++t.captures_lost;
+    if (stored > 1) t.duplicates += stored - 1;
+    const auto files =
+        QueryRows(db,
+                  "SELECT f.sha256 FROM capture_files f JOIN captures c ON c.id = f.capture_id "
+                  "JOIN objects o ON o.id = c.object_id WHERE o.name = '" +
+                      name + "'");
+    if (stored > 0 && files.size() != 6) ++t.captures_lost;
+    for (const auto& row : files) {
+      const std::string path = storage::BlobStore::PathIn(round.data(), row[0]);
+      if (!std::filesystem::exists(path) || Sha256Hex(ReadFileToString(path)) != row[0])
+        ++t.captures_lost;
+    }
+  }
+  EXPECT_EQ(acknowledged.size(), uploads) << "an upload gave up";
+  t.captures += static_cast<int64_t>(acknowledged.size());
+  t.tasks += submitted;
+}
+
 TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
   const int rounds = EnvInt("MATSCAN_FAULT_ROUNDS", 8);
   const uint32_t seed = static_cast<uint32_t>(EnvInt("MATSCAN_FAULT_SEED", 1));
   // SIGKILLs of short-lived workers per round (MATSCAN_FAULT_FLASH_KILLS): 8 x 26 = 208 in CI.
   const int flash_kills = EnvInt("MATSCAN_FAULT_FLASH_KILLS", 26);
   const std::string root =
-      (std::filesystem::temp_directory_path() / ("matscan_faults_" + std::to_string(::getpid()))).string();
+      (std::filesystem::temp_directory_path() / ("matscan_faults_" + std::to_string(::getpid())))
+          .string();
   Tally t;
   for (int r = 0; r < rounds; ++r) {
-    SCOPED_TRACE("round " + std::to_string(r) + " (MATSCAN_FAULT_SEED=" + std::to_string(seed) + ")");
+    SCOPED_TRACE("round " + std::to_string(r) + " (MATSCAN_FAULT_SEED=" + std::to_string(seed) +
+                 ")");
     Round round(root + "/round" + std::to_string(r), seed * 1000 + r);
     ASSERT_EQ(round.SubmitNoops(400), 400);
     round.AddSubmitted(400);
-    for (int u = 0; u < 3; ++u) round.StartUpload("object-" + std::to_string(r) + "-" + std::to_string(u));
+    for (int u = 0; u < 3; ++u)
+      round.StartUpload("object-" + std::to_string(r) + "-" + std::to_string(u));
     std::mt19937 timing(seed * 7 + r);
     const auto deadline = Clock::now() + std::chrono::seconds(240);
     int faults_this_round = 0;
     while (Clock::now() < deadline) {
-      const bool tasks_done = QueryInt(round.db(), "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'") ==
-                              round.submitted();
-      if (tasks_done && round.UploadsDone() && faults_this_round >= 8 && round.flash_killed() >= flash_kills) break;
+      const bool tasks_done =
+          QueryInt(round.db(),
+                   "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'") ==
+          round.submitted();
+      if (tasks_done && round.UploadsDone() && faults_this_round >= 8 &&
+          round.flash_killed() >= flash_kills)
+        break;
       round.Idle(milliseconds(150 + timing() % 450), flash_kills, &t);
       // At most 30 faults a round, then it drains: a loaded machine must not
       // be kept from finishing by faults drawn for as long as it is unfinished.
-      if ((!tasks_done || faults_this_round < 8 || !round.UploadsDone()) && faults_this_round < 30) {
+      if ((!tasks_done || faults_this_round < 8 || !round.UploadsDone()) &&
+          faults_this_round < 30) {
         round.Fault(&t);
         ++faults_this_round;
       } else {
@@ -301,47 +401,95 @@ TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
     const std::vector<std::string> acknowledged = round.Acknowledged();
     const int64_t submitted = round.submitted();
     round.Stop();
-    t.results_lost += round.RerunAfterKills();
-    const std::string db = round.db();
-    EXPECT_EQ(QueryText(db, "PRAGMA integrity_check"), "ok");
-    const int64_t noop_rows = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop'");
-    const int64_t noop_done = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'");
-    const int64_t noop_results = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND output IS NOT NULL");
-    t.results_lost += submitted - noop_done;
-    t.duplicates += (noop_rows - submitted) + (noop_results - noop_done);
-    // Every capture acknowledged is stored once, whole: each frame's bytes
-    // hash to its name in the blob store.
-    for (const std::string& name : acknowledged) {
-      const int64_t stored = QueryInt(db, "SELECT count(*) FROM objects o JOIN captures c ON c.object_id = o.id "
-                                          "WHERE o.name = '" + name + "'");
-      if (stored == 0) ++t.captures_lost;
-      if (stored > 1) t.duplicates += stored - 1;
-      const auto files = QueryRows(db, "SELECT f.sha256 FROM capture_files f JOIN captures c ON c.id = f.capture_id "
-                                       "JOIN objects o ON o.id = c.object_id WHERE o.name = '" + name + "'");
-      if (stored > 0 && files.size() != 6) ++t.captures_lost;
-      for (const auto& row : files) {
-        const std::string path = storage::BlobStore::PathIn(round.data(), row[0]);
-        if (!std::filesystem::exists(path) || Sha256Hex(ReadFileToString(path)) != row[0]) ++t.captures_lost;
-      }
-    }
-    EXPECT_EQ(acknowledged.size(), 3u) << "an upload gave up";
-    t.captures += static_cast<int64_t>(acknowledged.size());
-    t.tasks += submitted;
+    CheckRound(round, acknowledged, 3, submitted, &t);
     ++t.rounds;
   }
-  std::printf("faults: %d rounds, %d faults injected (%d short-lived worker SIGKILLs, %d of them holding a lease; "
-              "%d worker SIGKILLs, %d SIGTERMs, %d SIGSTOPs past liveness, %d coordinator SIGKILLs); %lld tasks and %lld captures acknowledged; captures lost %lld, results lost "
-              "%lld, duplicates %lld\n",
-              t.rounds, t.faults, t.flash_kills, t.flash_kills_leased, t.worker_kills, t.worker_terms, t.worker_stops, t.coordinator_kills,
-              static_cast<long long>(t.tasks), static_cast<long long>(t.captures),
-              static_cast<long long>(t.captures_lost), static_cast<long long>(t.results_lost),
-              static_cast<long long>(t.duplicates));
+  std::printf(
+      "faults: %d rounds, %d faults injected (%d short-lived worker SIGKILLs, %d of them holding a "
+      "lease; "
+      "%d worker SIGKILLs, %d SIGTERMs, %d SIGSTOPs past liveness, %d coordinator SIGKILLs); %lld "
+      "tasks and %lld captures acknowledged; captures lost %lld, results lost "
+      "%lld, duplicates %lld\n",
+      t.rounds, t.faults, t.flash_kills, t.flash_kills_leased, t.worker_kills, t.worker_terms,
+      t.worker_stops, t.coordinator_kills, static_cast<long long>(t.tasks),
+      static_cast<long long>(t.captures), static_cast<long long>(t.captures_lost),
+      static_cast<long long>(t.results_lost), static_cast<long long>(t.duplicates));
   EXPECT_EQ(t.captures_lost, 0);
   EXPECT_EQ(t.results_lost, 0);
   EXPECT_EQ(t.duplicates, 0);
   EXPECT_GE(t.flash_kills, rounds * flash_kills);
-  EXPECT_GT(t.flash_kills_leased, 0) << "no short-lived worker was killed holding a lease: the fast phase killed idle workers only";
-  EXPECT_GE(t.coordinator_kills, 1) << "no coordinator fault was drawn: the suite proved less than it says";
+  EXPECT_GT(t.flash_kills_leased, 0) << "no short-lived worker was killed holding a lease: the "
+                                        "fast phase killed idle workers only";
+  EXPECT_GE(t.coordinator_kills, 1)
+      << "no coordinator fault was drawn: the suite proved less than it says";
+  std::filesystem::remove_all(root);
+}
+
+// Workers and uploads through a TCP proxy that pauses (shorter and, a few
+// times, longer than the liveness), drops every connection and cuts frames
+// in the middle; the coordinator serves on, workers reconnect and uploads
+// resume, and nothing is lost or stored twice.
+TEST(Faults, AProxyThatPausesDropsAndTruncatesLosesNothing) {
+  const int rounds = EnvInt("MATSCAN_FAULT_PROXY_ROUNDS", 3);
+  const uint32_t seed = static_cast<uint32_t>(EnvInt("MATSCAN_FAULT_SEED", 1));
+  const std::string root = (std::filesystem::temp_directory_path() /
+                            ("matscan_faults_proxy_" + std::to_string(::getpid())))
+                               .string();
+  Tally t;
+  FaultProxy::Stats seen;
+  for (int r = 0; r < rounds; ++r) {
+    SCOPED_TRACE("proxy round " + std::to_string(r) +
+                 " (MATSCAN_FAULT_SEED=" + std::to_string(seed) + ")");
+    Round round(root + "/round" + std::to_string(r), seed * 1000 + 500 + r, /*proxied=*/true);
+    ASSERT_EQ(round.SubmitNoops(300, 0, 60), 300);
+    round.AddSubmitted(300);
+    for (int u = 0; u < 2; ++u)
+      round.StartUpload("proxied-" + std::to_string(r) + "-" + std::to_string(u));
+    std::mt19937 timing(seed * 11 + r);
+    const auto deadline = Clock::now() + std::chrono::seconds(240);
+    int faults_this_round = 0;
+    while (Clock::now() < deadline) {
+      const bool tasks_done =
+          QueryInt(round.db(),
+                   "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'") ==
+          round.submitted();
+      if (tasks_done && round.UploadsDone() && faults_this_round >= 10) break;
+      std::this_thread::sleep_for(milliseconds(100 + timing() % 300));
+      // At most 40 faults a round, then it drains (a hang guard for a loaded machine).
+      if (faults_this_round < 40) {
+        round.ProxyFault(&t);
+        ++faults_this_round;
+      }
+    }
+    ASSERT_LT(Clock::now(), deadline) << "the round did not finish (hang guard)";
+    const std::vector<std::string> acknowledged = round.Acknowledged();
+    const int64_t submitted = round.submitted();
+    const FaultProxy::Stats s = round.proxy_stats();
+    seen.connections += s.connections;
+    seen.truncations += s.truncations;
+    seen.drops += s.drops;
+    round.Stop();
+    CheckRound(round, acknowledged, 2, submitted, &t);
+    ++t.rounds;
+  }
+  std::printf(
+      "faults (proxy): %d rounds, %d faults injected (%d pauses shorter than the liveness, %d "
+      "longer, %d drops "
+      "of every connection (%llu connections closed), %d truncations (%llu frames cut)); %llu "
+      "connections; %lld "
+      "tasks and %lld captures acknowledged; captures lost %lld, results lost %lld, duplicates "
+      "%lld\n",
+      t.rounds, t.faults, t.short_pauses, t.long_pauses, t.drops,
+      static_cast<unsigned long long>(seen.drops), t.truncations,
+      static_cast<unsigned long long>(seen.truncations),
+      static_cast<unsigned long long>(seen.connections), static_cast<long long>(t.tasks),
+      static_cast<long long>(t.captures), static_cast<long long>(t.captures_lost),
+      static_cast<long long>(t.results_lost), static_cast<long long>(t.duplicates));
+  EXPECT_EQ(t.captures_lost, 0);
+  EXPECT_EQ(t.results_lost, 0);
+  EXPECT_EQ(t.duplicates, 0);
+  EXPECT_GT(seen.truncations, 0u) << "no frame was cut: the suite proved less than it says";
+  EXPECT_GT(t.long_pauses, 0) << "no pause past the liveness was drawn";
   std::filesystem::remove_all(root);
 }
 
