@@ -137,6 +137,15 @@ void ModbusServer::DropAllConnections() {
   }
 }
 
+namespace {
+int64_t SteadyUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+}  // namespace
+
+void ModbusServer::PauseFor(double ms) { paused_until_us_ = SteadyUs() + static_cast<int64_t>(ms * 1000); }
+
 ModbusServerStats ModbusServer::stats() const {
   ModbusServerStats s;
   s.connections = stats_.connections;
@@ -258,6 +267,9 @@ void ModbusServer::Serve(std::shared_ptr<Connection> connection) {
         continue;
       }
       ++stats_.requests;
+      while (!stopping_ && SteadyUs() < paused_until_us_.load()) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      }
       model_->Touch();
       if (Roll(rng, options_.faults.drop_probability)) {
         ++stats_.dropped;

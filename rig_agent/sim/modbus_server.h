@@ -76,6 +76,10 @@ class ModbusServer {
   int port() const { return port_; }
   // Closes every open connection (the console's "drop").
   void DropAllConnections();
+  // The controller hangs for `ms` real ms from now (the console's "pause"):
+  // requests are read but answered only when it is over, and they do not
+  // feed the watchdog meanwhile.
+  void PauseFor(double ms);
   ModbusServerStats stats() const;
   void Stop();
 
@@ -91,6 +95,7 @@ class ModbusServer {
   int listen_fd_ = -1;
   int port_ = 0;
   std::atomic<bool> stopping_{false};
+  std::atomic<int64_t> paused_until_us_{0};  // steady clock
   std::thread acceptor_;
   mutable std::mutex mutex_;
   std::vector<std::shared_ptr<Connection>> connections_;

@@ -54,7 +54,7 @@ const char kHelp[] =
     "  --estop-after S        press the emergency stop S real seconds after start\n"
     "  --fault-clear-ms MS    a slow controller: CLEAR_FAULT takes effect MS physical ms later\n"
     "  --camera-delay-ms MS   a slow camera: each reply comes MS real ms after its trigger\n"
-    "console (stdin): estop on | estop off | stall | drop | status | quit\n\n"
+    "console (stdin): estop on | estop off | stall | drop | pause MS | status | quit\n\n"
     "examples:\n"
     "  matscan-rig-sim --scene rig_agent/sim/scenes/shoe.txtpb\n"
     "  matscan-rig-sim --scene rig_agent/sim/scenes/robot_toy.txtpb --modbus 127.0.0.1:1502 \\\n"
@@ -206,6 +206,10 @@ int RunRigSim(const std::vector<std::string>& argv) {
       } else if (word == "stall") {
         rig.StallNow();
         std::printf("ok stall\n");
+      } else if (word == "pause" && !arg.empty() && std::strtod(arg.c_str(), nullptr) > 0 &&
+                 std::strtod(arg.c_str(), nullptr) <= 600000) {
+        modbus.PauseFor(std::strtod(arg.c_str(), nullptr));
+        std::printf("ok pause %s\n", arg.c_str());
       } else if (word == "drop") {
         modbus.DropAllConnections();
         std::printf("ok drop\n");
@@ -221,7 +225,7 @@ int RunRigSim(const std::vector<std::string>& argv) {
             static_cast<unsigned long long>(s.delayed), static_cast<unsigned long long>(s.busy_injected),
             static_cast<unsigned long long>(camera.captures()));
       } else {
-        std::printf("error unknown command '%s' (estop on|off, stall, drop, status, quit)\n", word.c_str());
+        std::printf("error unknown command '%s' (estop on|off, stall, drop, pause MS (1..600000), status, quit)\n", word.c_str());
       }
       std::fflush(stdout);
     }

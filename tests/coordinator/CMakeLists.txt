@@ -73,3 +73,11 @@ target_compile_definitions(matscan_retry_cancel_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_retry_cancel_test matscan-coordinator matscan)
+
+# The fault suite's rig part: emergency stops, controller hangs and dropped
+# Modbus connections mid-capture on matscan-rig-sim, the agent uploading.
+matscan_add_test(matscan_rig_fault_test SOURCES rig_fault_test.cc
+  LIBS matscan_wire matscan_upload_client matscan_proto matscan_storage PkgConfig::MODBUS SQLite::SQLite3 LABELS faults)
+matscan_uses_rig_programs(matscan_rig_fault_test)
+target_compile_definitions(matscan_rig_fault_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
+add_dependencies(matscan_rig_fault_test matscan-coordinator)
