@@ -101,6 +101,21 @@ Envelope ClientConnection::Call(Envelope request) {
   }
 }
 
+StorageFullWait::StorageFullWait(std::chrono::milliseconds give_up_after) : give_up_after_(give_up_after) {}
+
+bool StorageFullWait::Wait() {
+  const auto now = std::chrono::steady_clock::now();
+  if (!waiting_) {
+    waiting_ = true;
+    since_ = now;
+  }
+  if (now - since_ >= give_up_after_) return false;
+  std::this_thread::sleep_for(std::min(pause_, std::chrono::duration_cast<std::chrono::milliseconds>(
+                                                   give_up_after_ - (now - since_))));
+  pause_ = std::min(pause_ * 2, std::chrono::milliseconds(2000));
+  return true;
+}
+
 ClientConnection::BlobUpload ClientConnection::UploadBlob(
     const std::string& sha256, uint64_t size,
     const std::function<std::string(uint64_t, uint64_t)>& read, size_t chunk_bytes,
@@ -111,10 +126,15 @@ ClientConnection::BlobUpload ClientConnection::UploadBlob(
   query.mutable_blob_query()->set_size(size);
   Envelope state = Call(query);
   bool first = true;
+  StorageFullWait full(give_up_after_);
   for (int bad_checksums = 0;;) {
     if (state.has_error()) {
       if (state.error().code() == Error::BAD_CHECKSUM && ++bad_checksums < 3) {
         state = Call(query);
+        continue;
+      }
+      if (state.error().code() == Error::STORAGE_FULL && full.Wait()) {
+        state = Call(query);  // where to resume: what was written before the refusal is kept
         continue;
       }
       throw ClientError(what + ": the coordinator refused it (" +

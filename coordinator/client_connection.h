@@ -75,6 +75,21 @@ class ClientConnection {
   int reconnects_ = 0;
 };
 
+// ERROR STORAGE_FULL (proto/PROTOCOL.md §7.4) is a wait, not a refusal:
+// Wait() sleeps (250 ms, doubling to 2 s) and says whether to send again,
+// until `give_up_after` has passed since the first refusal.
+class StorageFullWait {
+ public:
+  explicit StorageFullWait(std::chrono::milliseconds give_up_after);
+  bool Wait();
+
+ private:
+  std::chrono::milliseconds give_up_after_;
+  std::chrono::milliseconds pause_{250};
+  bool waiting_ = false;
+  std::chrono::steady_clock::time_point since_;
+};
+
 // The request id of a client request or reply (0 for other messages).
 uint64_t RequestIdOf(const Envelope& e);
 

@@ -77,6 +77,11 @@ struct Worker {
 // worker heard since, inside that turn's group commit).
 constexpr int64_t kLastSeenEveryMs = 2000;
 
+// SQLite rolled the whole turn back (SQLITE_FULL can do that): Turn starts over.
+struct TurnLost : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
 struct Outgoing {
   std::string peer;
   Envelope envelope;
@@ -127,6 +132,7 @@ struct Coordinator::Impl {
   std::map<std::string, uint64_t> unrecorded;
   Clock::time_point oldest_unrecorded;
   bool recorded_in_turn = false;
+  Clock::time_point next_full_log;
 
   void Count(const std::string& name, uint64_t n = 1) { counters[name] += n; }
 
@@ -259,6 +265,12 @@ struct Coordinator::Impl {
           Count("results_stale");
         }
         store->ReleaseSavepoint();
+      } catch (const storage::StorageFull&) {
+        // Not the result's fault: nothing of it is stored, the attempt stays
+        // leased and runs out (§6.4), and the task runs again once there is
+        // room (§7.4).
+        if (store->InTransaction()) store->RollbackToSavepoint();
+        throw;
       } catch (const PlanError& e) {
         // The worker's output does not fit the graph: that attempt failed.
         store->RollbackToSavepoint();
@@ -824,6 +836,24 @@ struct Coordinator::Impl {
     }
   }
 
+  // The database or the blob store is full: logged at most once a second.
+  void NoteFull(const std::string& what) {
+    Count("storage_full");
+    const auto now = Clock::now();
+    if (now < next_full_log) return;
+    next_full_log = now + std::chrono::seconds(1);
+    std::fprintf(stderr, "matscan-coordinator: storage full, refusing what needs room: %s\n", what.c_str());
+  }
+
+  std::string FullMessage(const std::exception& e, bool database) const {
+    if (database) {
+      return options.data_dir + "/matscan.db is full" +
+             (options.max_db_bytes ? " (--max-db-mb " + std::to_string(options.max_db_bytes >> 20) + ")" : "") +
+             "; nothing was changed, send it again later: " + e.what();
+    }
+    return "the blob store " + options.data_dir + " is full; nothing was stored, send it again later: " + e.what();
+  }
+
   // One message, its writes inside a savepoint: a failure undoes only them.
   void HandleSafely(const std::string& peer, const Envelope& e) {
     const size_t queued = outgoing.size();
@@ -831,6 +861,18 @@ struct Coordinator::Impl {
     try {
       Handle(peer, e);
       store->ReleaseSavepoint();
+    } catch (const storage::StorageFull& ex) {
+      // SQLite undid the statement; if it undid the whole turn, Turn starts over.
+      if (!store->InTransaction()) throw TurnLost(ex.what());
+      store->RollbackToSavepoint();
+      outgoing.resize(queued);
+      NoteFull(ex.what());
+      if (const uint64_t id = RequestIdOf(e)) ReplyError(peer, id, Error::STORAGE_FULL, FullMessage(ex, true));
+    } catch (const storage::BlobStoreFull& ex) {
+      store->RollbackToSavepoint();
+      outgoing.resize(queued);
+      NoteFull(ex.what());
+      if (const uint64_t id = RequestIdOf(e)) ReplyError(peer, id, Error::STORAGE_FULL, FullMessage(ex, false));
     } catch (const std::exception& ex) {
       store->RollbackToSavepoint();
       outgoing.resize(queued);
@@ -838,6 +880,58 @@ struct Coordinator::Impl {
       std::fprintf(stderr, "matscan-coordinator: %s\n", ex.what());
       if (const uint64_t id = RequestIdOf(e)) ReplyError(peer, id, Error::INTERNAL, ex.what());
     }
+  }
+
+  // --- A full database -------------------------------------------------------------
+
+  // `body` (writes of the coordinator's own: timers, dispatch) in a savepoint.
+  // When the database is full it is undone and false returned: it is tried
+  // again in a later turn. `body` changes memory only after its writes.
+  template <typename F>
+  bool Guarded(F&& body) {
+    const size_t queued = outgoing.size();
+    store->Savepoint();
+    try {
+      body();
+      store->ReleaseSavepoint();
+      return true;
+    } catch (const storage::StorageFull& e) {
+      if (!store->InTransaction()) throw TurnLost(e.what());
+      store->RollbackToSavepoint();
+      outgoing.resize(queued);
+      NoteFull(e.what());
+      return false;
+    } catch (...) {
+      if (store->InTransaction()) store->RollbackToSavepoint();
+      outgoing.resize(queued);
+      throw;
+    }
+  }
+
+  // The turn's transaction is gone (SQLite rolled it back whole on
+  // SQLITE_FULL, or its commit found no room): nothing of the turn happened,
+  // and what memory says of it cannot be trusted. The coordinator starts over
+  // as after a restart (§9.2): every worker is told DISCONNECT (it comes back
+  // with READY and its running tasks), leases are recovered, blobs not yet
+  // recorded are checked again when asked for; no reply of the turn is sent.
+  void StartOver(const std::string& why) {
+    store->Rollback();
+    outgoing.clear();
+    for (const auto& [peer, w] : workers) {
+      Envelope e;
+      e.mutable_disconnect()->set_reason("the coordinator's storage is full; connect again");
+      Queue(peer, std::move(e));
+    }
+    workers.clear();
+    lost.clear();
+    unrecorded.clear();
+    recorded_in_turn = false;
+    recovering.clear();
+    for (const storage::LeasedTask& t : store->LeasedTasks()) recovering[t.id] = t;
+    recovery_deadline = Clock::now() + 2 * Liveness();
+    maybe_runnable = true;
+    Count("turns_lost");
+    NoteFull(why);
   }
 
   // --- Timers and dispatch ---------------------------------------------------------
@@ -848,25 +942,31 @@ struct Coordinator::Impl {
       const std::string peer = (it++)->first;
       Worker& w = workers.at(peer);
       if (now - w.last_recv > Liveness()) {
-        Count("workers_lost");
-        Envelope e;
-        e.mutable_disconnect()->set_reason("no message for " + std::to_string(Liveness().count()) +
-                                           " ms");
-        Queue(peer, std::move(e));
-        ForgetWorker(peer, "lost (no message for " + std::to_string(Liveness().count()) + " ms)");
+        Guarded([&] {
+          Envelope e;
+          e.mutable_disconnect()->set_reason("no message for " + std::to_string(Liveness().count()) +
+                                             " ms");
+          Queue(peer, std::move(e));
+          ForgetWorker(peer, "lost (no message for " + std::to_string(Liveness().count()) + " ms)");
+          Count("workers_lost");
+        });
       } else if (now - w.last_send >= std::chrono::milliseconds(options.heartbeat_ms)) {
         Envelope e;
         e.mutable_heartbeat();
         Queue(peer, std::move(e));
       }
     }
-    for (const std::string& peer : lost) {
+    for (auto it = lost.begin(); it != lost.end();) {
+      const std::string peer = *it;
       if (workers.count(peer)) {
+        if (!Guarded([&] { ForgetWorker(peer, "unreachable"); })) {
+          ++it;  // again next turn
+          continue;
+        }
         Count("workers_unreachable");
-        ForgetWorker(peer, "unreachable");
       }
+      it = lost.erase(it);
     }
-    lost.clear();
     if (now >= next_last_seen) {
       next_last_seen = now + std::chrono::milliseconds(kLastSeenEveryMs);
       std::vector<std::pair<std::string, int64_t>> heard;
@@ -875,11 +975,13 @@ struct Coordinator::Impl {
         heard.emplace_back(w.worker_id, w.last_recv_ms);
         w.last_seen_stored = true;
       }
-      store->WorkersHeard(heard);
+      if (!Guarded([&] { store->WorkersHeard(heard); })) {
+        for (auto& [peer, w] : workers) w.last_seen_stored = false;
+      }
     }
     if (!unrecorded.empty() && now - oldest_unrecorded >= std::chrono::seconds(1)) {
       try {
-        MakeBlobsDurable();
+        Guarded([&] { MakeBlobsDurable(); });
       } catch (const storage::BlobError& e) {  // removed: their uploaders send them again
         std::fprintf(stderr, "matscan-coordinator: %s\n", e.what());
         oldest_unrecorded = now;
@@ -889,24 +991,34 @@ struct Coordinator::Impl {
     if (!recovering.empty() && now >= recovery_deadline) {
       storage::RetryPolicy at_once = policy;
       at_once.backoff_ms = 0;
-      for (const auto& [task, lease] : recovering) {
-        if (store->FailTask(task, lease.attempt,
-                            "worker " + lease.owner + " did not return after a coordinator restart",
-                            true, wall, at_once) != storage::AfterFailure::kStale) {
-          Count("leases_lost");
-        }
+      int failed = 0;
+      if (Guarded([&] {
+            failed = 0;
+            for (const auto& [task, lease] : recovering) {
+              if (store->FailTask(task, lease.attempt,
+                                  "worker " + lease.owner + " did not return after a coordinator restart",
+                                  true, wall, at_once) != storage::AfterFailure::kStale) {
+                ++failed;
+              }
+            }
+          })) {
+        Count("leases_lost", failed);
+        recovering.clear();
+        maybe_runnable = true;
       }
-      recovering.clear();
-      maybe_runnable = true;
     }
     if (now >= next_lease_check) {
       next_lease_check = now + std::chrono::milliseconds(100);
       for (const storage::LeasedTask& t : store->ExpiredLeases(wall, 256)) {
         if (recovering.count(t.id)) continue;
-        store->FailTask(
-            t.id, t.attempt,
-            "lease expired (no result within " + std::to_string(options.lease_ms) + " ms)", true,
-            wall, policy);
+        if (!Guarded([&] {
+              store->FailTask(
+                  t.id, t.attempt,
+                  "lease expired (no result within " + std::to_string(options.lease_ms) + " ms)", true,
+                  wall, policy);
+            })) {
+          break;
+        }
         Count("leases_expired");
         maybe_runnable = true;
       }
@@ -926,8 +1038,10 @@ struct Coordinator::Impl {
       for (auto& [peer, w] : workers) {
         if (w.Credit() <= 0) continue;
         tried = true;
-        std::optional<storage::ClaimedTask> t =
-            store->ClaimTask(w.owner, wall, options.lease_ms, w.kinds);
+        std::optional<storage::ClaimedTask> t;
+        if (!Guarded([&] { t = store->ClaimTask(w.owner, wall, options.lease_ms, w.kinds); })) {
+          return;  // no room for a lease: again in a later turn
+        }
         if (!t) continue;
         claimed_any = true;
         w.in_flight[t->id] = t->attempt;
@@ -991,18 +1105,16 @@ struct Coordinator::Impl {
         if (zap && !FromAllowedKey(frames.back())) {
           // Revoked after its handshake: it gets nothing more, as an unknown key.
           Count("dropped_revoked");
-          store->Savepoint();
-          ForgetWorker(peer, "revoked");
-          store->ReleaseSavepoint();
+          Guarded([&] { ForgetWorker(peer, "revoked"); });
           continue;
         }
         Envelope e;
         const Refusal refusal = jobs::Decode(frames, 1, &e);
         if (refusal != Refusal::kNone) {
-          store->Savepoint();
-          Drop(peer, jobs::RefusalName(refusal),
-               std::string("refused a ") + jobs::RefusalName(refusal) + " message");
-          store->ReleaseSavepoint();
+          Guarded([&] {
+            Drop(peer, jobs::RefusalName(refusal),
+                 std::string("refused a ") + jobs::RefusalName(refusal) + " message");
+          });
           continue;
         }
         HandleSafely(peer, e);
@@ -1011,6 +1123,11 @@ struct Coordinator::Impl {
       Dispatch();
       store->Commit();
       ForgetRecordedBlobs();
+    } catch (const TurnLost& e) {
+      StartOver(e.what());
+    } catch (const storage::StorageFull& e) {
+      // The commit found no room (a disk full under the WAL).
+      StartOver(e.what());
     } catch (const std::exception& e) {
       store->Rollback();
       throw CoordinatorError(
@@ -1053,7 +1170,9 @@ Coordinator::Coordinator(const CoordinatorOptions& options)
   }
   try {
     m.blobs = std::make_unique<storage::BlobStore>(options.data_dir);
-    m.store = storage::OpenJobStore(options.data_dir + "/matscan.db");
+    storage::JobStoreOptions store_options;
+    store_options.max_bytes = options.max_db_bytes;
+    m.store = storage::OpenJobStore(options.data_dir + "/matscan.db", store_options);
     m.planner = std::make_unique<Planner>(*m.store, *m.blobs, DefaultAnalysisSettings(),
                                         [&m](const std::string& sha) { return m.MakeBlobDurable(sha); });
   } catch (const std::exception& e) {

@@ -41,6 +41,10 @@ struct CoordinatorOptions {
   int max_attempts = 3;
   int backoff_ms = 1000;
   int max_backoff_ms = 60000;
+  // When > 0, the database file may not grow beyond this (PRAGMA
+  // max_page_count): a request that needs more is refused with ERROR
+  // STORAGE_FULL and changes nothing (proto/PROTOCOL.md §7.4).
+  uint64_t max_db_bytes = 0;
   // A blob (one file of a capture) may not exceed this.
   uint64_t max_blob_bytes = 1ull << 30;
   // Most messages handled in one turn (one commit).

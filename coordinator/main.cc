@@ -13,7 +13,8 @@ void OnSignal(int) { g_stop.store(true); }
 
 const char kHelp[] =
     "usage: matscan-coordinator --data DIR [--bind tcp://HOST:PORT] [--curve] [--heartbeat-ms N]\n"
-    "                           [--liveness N] [--lease-ms N] [--max-attempts N] [--backoff-ms N]\n\n"
+    "                           [--liveness N] [--lease-ms N] [--max-attempts N] [--backoff-ms N]\n"
+    "                           [--max-db-mb N]\n\n"
     "The job system's coordinator: one ZeroMQ ROUTER (proto/PROTOCOL.md), one SQLite\n"
     "file DIR/matscan.db and a content-addressed blob store under DIR\n"
     "(storage/SCHEMA.md). Takes uploads and captures from rig agents and `matscan\n"
@@ -34,7 +35,12 @@ const char kHelp[] =
     "  --liveness N       heartbeats a worker may miss before it is dead [3]\n"
     "  --lease-ms N       a task's lease, renewed by PROGRESS: the per-task time limit [30000]\n"
     "  --max-attempts N   attempts before a task is DEAD [3]\n"
-    "  --backoff-ms N     wait before attempt 2, doubled per attempt [1000]\n\n"
+    "  --backoff-ms N     wait before attempt 2, doubled per attempt [1000]\n"
+    "  --max-db-mb N      the database file may not grow beyond N MiB (PRAGMA max_page_count;\n"
+    "                     a file already larger keeps its size): what needs more is refused\n"
+    "                     with ERROR STORAGE_FULL, nothing is lost, and the coordinator serves\n"
+    "                     on; restart it with a larger N (or free space) and peers send the\n"
+    "                     refused work again [0 = no limit but the disk's]\n\n"
     "example:\n"
     "  matscan-coordinator --data /var/lib/matscan --bind tcp://127.0.0.1:5600\n"
     "  matscan keys generate --data /var/lib/matscan\n"
@@ -54,6 +60,9 @@ int Run(const std::vector<std::string>& argv) {
   options.lease_ms = static_cast<int>(args.Int("--lease-ms", options.lease_ms));
   options.max_attempts = static_cast<int>(args.Int("--max-attempts", options.max_attempts));
   options.backoff_ms = static_cast<int>(args.Int("--backoff-ms", options.backoff_ms));
+  const long long max_db_mb = args.Int("--max-db-mb", 0);
+  if (max_db_mb < 0 || max_db_mb > (1ll << 20)) throw cli::UsageError("--max-db-mb must be in 0..1048576");
+  options.max_db_bytes = static_cast<uint64_t>(max_db_mb) << 20;
   args.Finish();
   if (const std::string e = options.Check(); !e.empty()) throw cli::UsageError(e);
 

@@ -112,6 +112,7 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
     cf->set_sha256(f.sha256);
     cf->set_size(f.size);
   }
+  StorageFullWait full(options.give_up_after);
   for (int missing_rounds = 0;; ++missing_rounds) {
     Envelope reply;
     try {
@@ -124,6 +125,10 @@ UploadReport UploadCapture(const std::string& dir, const UploadOptions& options)
       // acknowledged, but may lack what it never acknowledged: send again.
       if (reply.error().code() == Error::MISSING_BLOBS && missing_rounds < 2) {
         for (const File& f : files) UploadFile(c, f, options, &report);
+        continue;
+      }
+      if (reply.error().code() == Error::STORAGE_FULL && full.Wait()) {
+        --missing_rounds;
         continue;
       }
       throw UploadError(dir + ": the coordinator refused it (" +

@@ -44,6 +44,7 @@ void WriteAll(int fd, const char* data, size_t size, const std::string& path) {
   while (done < size) {
     const ssize_t n = ::write(fd, data + done, size - done);
     if (n < 0 && errno == EINTR) continue;
+    if (n < 0 && (errno == ENOSPC || errno == EDQUOT)) throw BlobStoreFull(path + ": write failed (" + Errno() + ")");
     if (n <= 0) throw BlobError(path + ": write failed (" + Errno() + ")");
     done += static_cast<size_t>(n);
   }

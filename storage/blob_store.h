@@ -41,6 +41,13 @@ class BlobError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// A write failed for lack of space (ENOSPC, EDQUOT). What was written of an
+// upload stays a valid prefix of its .part: it resumes from there.
+class BlobStoreFull : public BlobError {
+ public:
+  using BlobError::BlobError;
+};
+
 // True for 64 lowercase hex digits.
 bool IsSha256Hex(const std::string& s);
 

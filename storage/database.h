@@ -23,6 +23,15 @@ class StorageError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// SQLITE_FULL: the file reached its size limit (PRAGMA max_page_count) or the
+// disk is full. The statement that failed changed nothing; the transaction
+// around it is normally still open (SQLite may roll it back whole: check
+// before going on).
+class StorageFull : public StorageError {
+ public:
+  using StorageError::StorageError;
+};
+
 struct MaterialInfo {
   int64_t id = 0;
   std::string name;

@@ -26,8 +26,15 @@ class Use {
 
 class SqliteJobStore final : public JobStore {
  public:
-  explicit SqliteJobStore(const std::string& path)
-      : conn_(path), db_(conn_.get()), training_(internal::DatabaseOn(conn_)) {}
+  SqliteJobStore(const std::string& path, const JobStoreOptions& options)
+      : conn_(path), db_(conn_.get()), training_(internal::DatabaseOn(conn_)) {
+    if (options.max_bytes > 0) {
+      internal::Statement page_size(db_, "PRAGMA page_size");
+      page_size.Step();
+      const int64_t pages = static_cast<int64_t>(options.max_bytes / static_cast<uint64_t>(std::max<int64_t>(1, page_size.Int(0))));
+      conn_.Exec("PRAGMA max_page_count = " + std::to_string(std::max<int64_t>(1, pages)));
+    }
+  }
 
   void Begin() override {
     if (conn_.InOpenTransaction()) throw StorageError("Begin: a transaction is already open");
@@ -617,8 +624,8 @@ class SqliteJobStore final : public JobStore {
 
 }  // namespace
 
-std::unique_ptr<JobStore> OpenJobStore(const std::string& path) {
-  return std::make_unique<SqliteJobStore>(path);
+std::unique_ptr<JobStore> OpenJobStore(const std::string& path, const JobStoreOptions& options) {
+  return std::make_unique<SqliteJobStore>(path, options);
 }
 
 }  // namespace matscan::storage

@@ -241,7 +241,15 @@ class JobStore {
   virtual Dashboard ReadDashboard(const DashboardOptions& options) = 0;
 };
 
+struct JobStoreOptions {
+  // When > 0, PRAGMA max_page_count on the connection after its migrations:
+  // the file may not grow beyond this many bytes (rounded down to pages; a
+  // file already larger keeps its size as the limit). A write that needs
+  // more fails with StorageFull and changes nothing.
+  uint64_t max_bytes = 0;
+};
+
 // Opens (creating and migrating) the database at `path` (":memory:" too).
-std::unique_ptr<JobStore> OpenJobStore(const std::string& path);
+std::unique_ptr<JobStore> OpenJobStore(const std::string& path, const JobStoreOptions& options = {});
 
 }  // namespace matscan::storage

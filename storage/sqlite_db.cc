@@ -285,9 +285,10 @@ int Connection::SchemaVersion() {
 
 void Connection::Exec(const std::string& sql) {
   char* error = nullptr;
-  if (sqlite3_exec(db_, sql.c_str(), nullptr, nullptr, &error) != SQLITE_OK) {
+  if (const int rc = sqlite3_exec(db_, sql.c_str(), nullptr, nullptr, &error); rc != SQLITE_OK) {
     const std::string message = error ? error : sqlite3_errmsg(db_);
     sqlite3_free(error);
+    if ((rc & 0xff) == SQLITE_FULL) throw StorageFull("sqlite exec failed: " + message + " (in: " + sql.substr(0, 200) + ")");
     throw StorageError("sqlite exec failed: " + message + " (in: " + sql.substr(0, 200) + ")");
   }
 }

@@ -82,6 +82,9 @@ class Statement {
     if (rc != SQLITE_OK) Fail(what);
   }
   [[noreturn]] void Fail(const char* what) {
+    if ((sqlite3_errcode(db_) & 0xff) == SQLITE_FULL) {
+      throw StorageFull(std::string("sqlite ") + what + " failed: " + sqlite3_errmsg(db_) + " (in: " + OneLine(sql_) + ")");
+    }
     throw StorageError(std::string("sqlite ") + what + " failed: " + sqlite3_errmsg(db_) +
                        " (in: " + OneLine(sql_) + ")");
   }

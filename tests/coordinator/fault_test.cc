@@ -18,6 +18,8 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <functional>
 #include <random>
 #include <set>
 #include <sstream>
@@ -48,6 +50,7 @@ struct Tally {
   int flash_kills = 0,
       flash_kills_leased = 0;  // the fast phase's SIGKILLs, and those of a worker holding a lease
   int short_pauses = 0, long_pauses = 0, drops = 0, truncations = 0;  // the proxy's
+  int db_full = 0, blob_full = 0;
   int64_t results_lost = 0, captures_lost = 0, duplicates = 0, tasks = 0, captures = 0;
 };
 
@@ -490,6 +493,272 @@ TEST(Faults, AProxyThatPausesDropsAndTruncatesLosesNothing) {
   EXPECT_EQ(t.duplicates, 0);
   EXPECT_GT(seen.truncations, 0u) << "no frame was cut: the suite proved less than it says";
   EXPECT_GT(t.long_pauses, 0) << "no pause past the liveness was drawn";
+  std::filesystem::remove_all(root);
+}
+
+// A coordinator counter from STATUS (0 when absent, -1 when no reply).
+int64_t Counter(const std::string& endpoint, const std::string& name) {
+  Peer client(endpoint);
+  Envelope e;
+  e.mutable_status()->set_request_id(7);
+  std::optional<Envelope> r = client.Request(e, 7);
+  if (!r || !r->has_status_reply()) return -1;
+  for (const auto& c : r->status_reply().counters()) {
+    if (c.name() == name) return static_cast<int64_t>(c.value());
+  }
+  return 0;
+}
+
+// A noop input of about `pad` bytes: NoopInput and an unknown bytes field
+// (15) that the worker's parser keeps and ignores.
+std::string PaddedNoop(size_t pad) {
+  NoopInput input;
+  std::string s = input.SerializeAsString();
+  s += static_cast<char>((15 << 3) | 2);
+  for (size_t n = pad;; n >>= 7) {
+    if (n < 0x80) {
+      s += static_cast<char>(n);
+      break;
+    }
+    s += static_cast<char>((n & 0x7f) | 0x80);
+  }
+  return s + std::string(pad, 'x');
+}
+
+bool WaitUntil(const std::function<bool()>& done, std::chrono::seconds guard) {
+  const auto deadline = Clock::now() + guard;
+  while (Clock::now() < deadline) {
+    if (done()) return true;
+    std::this_thread::sleep_for(milliseconds(20));
+  }
+  return done();
+}
+
+// A tmpfs mounted for the test, unmounted on every exit path.
+class TmpfsMount {
+ public:
+  TmpfsMount(const std::string& dir, const std::string& size, const std::string& log) : dir_(dir) {
+    std::filesystem::create_directories(dir);
+    mounted_ =
+        ::geteuid() == 0 &&
+        RunToExit({"/bin/mount", "-t", "tmpfs", "-o", "size=" + size, "tmpfs", dir}, log) == 0;
+  }
+  ~TmpfsMount() {
+    if (mounted_) RunToExit({"/bin/umount", "-l", dir_}, "/dev/null");
+  }
+  bool mounted() const { return mounted_; }
+
+ private:
+  std::string dir_;
+  bool mounted_ = false;
+};
+
+// Checks what a storage round left: every noop task DONE once, every capture
+// once and whole, every recorded blob's bytes hashing to its name.
+void CheckStored(const std::string& data, int64_t tasks, const std::vector<std::string>& captures,
+                 Tally* t) {
+  const std::string db = data + "/matscan.db";
+  EXPECT_EQ(QueryText(db, "PRAGMA integrity_check"), "ok");
+  const int64_t rows = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop'");
+  const int64_t done =
+      QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'");
+  const int64_t results =
+      QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND output IS NOT NULL");
+  t->results_lost += tasks - done;
+  t->duplicates += (rows - tasks) + (results - done);
+  t->tasks += tasks;
+  for (const std::string& name : captures) {
+    const int64_t stored =
+        QueryInt(db,
+                 "SELECT count(*) FROM objects o JOIN captures c ON c.object_id = o.id "
+                 "WHERE o.name = '" +
+                     name + "'");
+    if (stored == 0) ++t->captures_lost;
+    if (stored > 1) t->duplicates += stored - 1;
+    const auto files =
+        QueryRows(db,
+                  "SELECT f.sha256 FROM capture_files f JOIN captures c ON c.id = f.capture_id "
+                  "JOIN objects o ON o.id = c.object_id WHERE o.name = '" +
+                      name + "'");
+    if (stored > 0 && files.size() != 6) ++t->captures_lost;
+    ++t->captures;
+  }
+  for (const auto& row : QueryRows(db, "SELECT sha256 FROM blobs")) {
+    const std::string path = storage::BlobStore::PathIn(data, row[0]);
+    if (!std::filesystem::exists(path) || Sha256Hex(ReadFileToString(path)) != row[0])
+      ++t->captures_lost;
+  }
+}
+
+// The disk full, twice: (a) the database at its size limit (--max-db-mb,
+// PRAGMA max_page_count), (b) a real full filesystem under the blob store (a
+// tmpfs, as root). Each is refused with ERROR STORAGE_FULL naming what is
+// full, the coordinator serves on, nothing stored is lost; when there is room
+// again (a restart with a larger limit, the filler removed) the peers send
+// the refused work again and it completes, once.
+TEST(Faults, AFullDatabaseAndAFullBlobStoreRefuseAndResume) {
+  const std::string root = (std::filesystem::temp_directory_path() /
+                            ("matscan_faults_full_" + std::to_string(::getpid())))
+                               .string();
+  std::filesystem::create_directories(root);
+  Tally t;
+  int refusals = 0;
+  const std::vector<std::string> flags = {"--heartbeat-ms", "200", "--lease-ms",     "3000",
+                                          "--backoff-ms",   "20",  "--max-attempts", "1000"};
+  auto start_worker = [&](const std::string& endpoint, const std::string& id) {
+    ChildIo io;
+    io.stdout_path = io.stderr_path = root + "/" + id + ".log";
+    return std::make_unique<Child>(
+        std::vector<std::string>{MATSCAN_WORKER_PATH, "--coordinator", endpoint, "--id", id,
+                                 "--slots", "2", "--heartbeat-ms", "200", "--cache-dir",
+                                 root + "/cache-" + id, "--cache-mb", "64"},
+        io);
+  };
+  auto start_upload = [&](const std::string& endpoint, const std::string& name) {
+    const std::string capture = MakeCapture(root + "/captures", name, 6, 200000, 77);
+    ChildIo io;
+    io.stdout_path = io.stderr_path = root + "/submit-" + name + ".log";
+    return std::make_unique<Child>(
+        std::vector<std::string>{MATSCAN_CLI_PATH, "submit", "--coordinator", endpoint, "--batch",
+                                 "full", "--timeout-ms", "120000", capture},
+        io);
+  };
+
+  // (a) The database.
+  {
+    const std::string data = root + "/db-data";
+    std::vector<std::string> capped = flags;
+    capped.insert(capped.end(), {"--max-db-mb", "1"});
+    auto coordinator = std::make_unique<CoordinatorProcess>(data, capped);
+    const std::string endpoint = coordinator->endpoint();
+    Peer client(endpoint);
+    int64_t acknowledged = 0;
+    std::optional<Envelope> refused;
+    // Filled with tasks of 160 KB a request until one is refused, then
+    // packed with single small ones until even a 10-byte task is: nothing
+    // else writes meanwhile (the worker comes later), so the file's pages are
+    // the same from run to run.
+    uint64_t id = 0;
+    for (const auto& [count, pad] :
+         std::vector<std::pair<int, size_t>>{{20, 8000}, {1, 2000}, {1, 200}, {1, 10}}) {
+      for (bool full = false; !full && id < 2000;) {
+        Envelope e;
+        SubmitTasks* s = e.mutable_submit_tasks();
+        s->set_request_id(++id);
+        s->set_kind("noop");
+        for (int i = 0; i < count; ++i) s->add_inputs(PaddedNoop(pad));
+        std::optional<Envelope> r = client.Request(e, id);
+        ASSERT_TRUE(r) << "no reply to SUBMIT_TASKS: " << ReadFileToString(data + ".stderr");
+        if (r->has_done()) {
+          acknowledged += r->done().tasks_changed();
+        } else {
+          ASSERT_TRUE(r->has_error()) << r->DebugString();
+          ASSERT_EQ(r->error().code(), Error::STORAGE_FULL) << r->DebugString();
+          EXPECT_NE(r->error().message().find("matscan.db is full (--max-db-mb 1)"),
+                    std::string::npos)
+              << r->error().message();
+          if (!refused) refused = e;
+          full = true;
+        }
+      }
+    }
+    ASSERT_TRUE(refused) << "the database never filled up";
+    const int64_t refusals_before = Counter(endpoint, "storage_full");
+    ++t.faults;
+    ++t.db_full;
+    // An upload into the full database: its frames arrive (the blob store has
+    // room), its SUBMIT is refused, and `matscan submit` waits.
+    auto upload = start_upload(endpoint, "db-full-capture");
+    ASSERT_TRUE(WaitUntil([&] { return Counter(endpoint, "storage_full") >= refusals_before + 3; },
+                          std::chrono::seconds(120)));
+    EXPECT_TRUE(coordinator->Alive()) << ReadFileToString(data + ".stderr");
+    EXPECT_TRUE(upload->Alive()) << "the upload gave up: "
+                                 << ReadFileToString(root + "/submit-db-full-capture.log");
+    EXPECT_EQ(QueryInt(data + "/matscan.db", "SELECT count(*) FROM captures"), 0);
+    // What was acknowledged is there; the refused requests changed nothing.
+    EXPECT_EQ(QueryInt(data + "/matscan.db", "SELECT count(*) FROM tasks WHERE kind = 'noop'"),
+              acknowledged);
+    refusals = static_cast<int>(Counter(endpoint, "storage_full"));
+    EXPECT_EQ(coordinator->Terminate(), 0)
+        << "the coordinator did not stop cleanly on a full database";
+    // Room again: a larger limit. The peers send again what was refused.
+    std::vector<std::string> larger = flags;
+    larger.insert(larger.end(), {"--max-db-mb", "256"});
+    coordinator = std::make_unique<CoordinatorProcess>(data, larger, endpoint);
+    auto worker = start_worker(endpoint, "db-worker");
+    std::optional<Envelope> r = client.Request(*refused, refused->submit_tasks().request_id());
+    ASSERT_TRUE(r && r->has_done()) << (r ? r->DebugString() : "no reply");
+    acknowledged += r->done().tasks_changed();
+    EXPECT_EQ(upload->Wait(), 0) << ReadFileToString(root + "/submit-db-full-capture.log");
+    ASSERT_TRUE(WaitUntil(
+        [&] {
+          return QueryInt(data + "/matscan.db",
+                          "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'") ==
+                 acknowledged;
+        },
+        std::chrono::seconds(240)))
+        << "the tasks did not finish";
+    worker->Terminate(std::chrono::seconds(10));
+    EXPECT_EQ(coordinator->Terminate(), 0);
+    CheckStored(data, acknowledged, {"db-full-capture"}, &t);
+  }
+
+  // (b) The blob store on a full filesystem.
+  {
+    TmpfsMount mount(root + "/mnt", "4m", root + "/mount.log");
+    if (!mount.mounted()) {
+      std::printf(
+          "faults (storage): the full blob store part skipped: cannot mount a tmpfs (needs root): "
+          "%s\n",
+          ReadFileToString(root + "/mount.log").c_str());
+    } else {
+      const std::string data = root + "/blob-data";
+      std::filesystem::create_directories(data);
+      // blobs/ and incoming/ on the tmpfs (one filesystem: a blob is renamed
+      // from one to the other), the database beside them on the disk.
+      for (const char* d : {"blobs", "incoming"}) {
+        std::filesystem::create_directories(root + "/mnt/" + d);
+        std::filesystem::create_directory_symlink(root + "/mnt/" + d, data + "/" + d);
+      }
+      auto coordinator = std::make_unique<CoordinatorProcess>(data, flags);
+      const std::string endpoint = coordinator->endpoint();
+      {
+        std::ofstream filler(root + "/mnt/filler", std::ios::binary);
+        const std::string block(1 << 16, 'f');
+        while (filler.write(block.data(), block.size())) {
+        }
+      }
+      auto upload = start_upload(endpoint, "blob-full-capture");
+      ASSERT_TRUE(WaitUntil([&] { return Counter(endpoint, "storage_full") >= 2; },
+                            std::chrono::seconds(120)))
+          << ReadFileToString(data + ".stderr");
+      ++t.faults;
+      ++t.blob_full;
+      EXPECT_TRUE(coordinator->Alive()) << ReadFileToString(data + ".stderr");
+      EXPECT_TRUE(upload->Alive())
+          << "the upload gave up: " << ReadFileToString(root + "/submit-blob-full-capture.log");
+      EXPECT_EQ(QueryInt(data + "/matscan.db", "SELECT count(*) FROM blobs"), 0)
+          << "a partial blob was recorded";
+      refusals += static_cast<int>(Counter(endpoint, "storage_full"));
+      std::filesystem::remove(root + "/mnt/filler");
+      EXPECT_EQ(upload->Wait(), 0) << ReadFileToString(root + "/submit-blob-full-capture.log");
+      EXPECT_EQ(coordinator->Terminate(), 0);
+      CheckStored(data, 0, {"blob-full-capture"}, &t);
+    }
+  }
+  std::printf(
+      "faults (storage): %d faults injected (%d database full at --max-db-mb, %d blob store on a "
+      "full "
+      "filesystem; %d refused requests and undone writes (storage_full)); %lld tasks and %lld "
+      "captures acknowledged; captures lost "
+      "%lld, results "
+      "lost %lld, duplicates %lld\n",
+      t.faults, t.db_full, t.blob_full, refusals, static_cast<long long>(t.tasks),
+      static_cast<long long>(t.captures), static_cast<long long>(t.captures_lost),
+      static_cast<long long>(t.results_lost), static_cast<long long>(t.duplicates));
+  EXPECT_EQ(t.captures_lost, 0);
+  EXPECT_EQ(t.results_lost, 0);
+  EXPECT_EQ(t.duplicates, 0);
   std::filesystem::remove_all(root);
 }
 

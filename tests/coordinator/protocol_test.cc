@@ -7,6 +7,7 @@
 #include <random>
 #include <set>
 
+#include "proto/message_io.h"
 #include "tests/coordinator/coordinator_process.h"
 
 namespace matscan::testing {
@@ -243,15 +244,18 @@ TEST_F(Protocol, ASilentWorkersTaskIsReissuedToAnother) {
   // The dead worker's late result is ignored (its session is over): it is
   // dropped (or counted stale) before the live worker answers, so the one
   // result accepted below can only be the live worker's.
-  const uint64_t refused_before = CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale");
+  const uint64_t refused_before =
+      CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale");
   silent.Send(ResultMessage(first->assign(), true));
-  for (int i = 0; i < 500 && CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale") ==
-                                 refused_before;
+  for (int i = 0;
+       i < 500 && CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale") ==
+                      refused_before;
        ++i) {
     other.Send(HeartbeatMessage());
     std::this_thread::sleep_for(milliseconds(20));
   }
-  ASSERT_EQ(CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale"), refused_before + 1)
+  ASSERT_EQ(CounterOf(client, "dropped_out_of_order") + CounterOf(client, "results_stale"),
+            refused_before + 1)
       << "the dead worker's late result was not refused";
   EXPECT_EQ(CounterOf(client, "results_accepted"), 0u);
   other.Send(ResultMessage(second->assign(), true));
@@ -504,6 +508,103 @@ TEST_F(Protocol, RestartReissuesLeasesOfWorkersThatDoNotReturn) {
   });
   ASSERT_TRUE(a);
   EXPECT_EQ(a->assign().attempt(), 2u);
+}
+
+// §7.4 Storage full: a request that needs room the database does not have
+// (--max-db-mb) gets ERROR STORAGE_FULL naming the file and changes nothing;
+// the peer is kept and the coordinator serves on; a RESULT it cannot store
+// leaves the task leased, to run again. With room again (a restart with a
+// larger cap) the same request is taken and the task completes, once.
+TEST_F(Protocol, AFullDatabaseRefusesWithStorageFullAndChangesNothing) {
+  std::vector<std::string> capped = kFast;
+  capped.insert(capped.end(), {"--max-db-mb", "1"});
+  Start(capped);
+  const std::string endpoint = coordinator_->endpoint();
+  Peer client(endpoint);
+  SubmitNoops(client, 1);
+  Peer w(endpoint);
+  w.Send(ReadyMessage("w1", 1, 1));
+  std::optional<Envelope> a = w.ReceiveUntil(IsAssign);
+  ASSERT_TRUE(a);
+  // Filled with 100 KB tasks until one request is refused.
+  std::optional<Envelope> refusal;
+  Envelope refused;
+  uint64_t accepted = 1;
+  for (int i = 0; i < 100 && !refusal; ++i) {
+    Envelope e;
+    const uint64_t id = g_next_request++;
+    SubmitTasks* s = e.mutable_submit_tasks();
+    s->set_request_id(id);
+    s->set_kind("noop");
+    s->set_priority(-1);  // after the one the worker holds
+    for (int k = 0; k < 10; ++k)
+      s->add_inputs(NoopInput().SerializeAsString() + "\x7a\x90\x4e" + std::string(10000, 'x'));
+    std::optional<Envelope> r = client.Request(e, id);
+    ASSERT_TRUE(r);
+    if (r->has_error()) {
+      refusal = r;
+      refused = e;
+    } else {
+      ASSERT_TRUE(r->has_done()) << r->DebugString();
+      accepted += r->done().tasks_changed();
+    }
+  }
+  ASSERT_TRUE(refusal) << "the database never filled up";
+  EXPECT_EQ(refusal->error().code(), Error::STORAGE_FULL);
+  EXPECT_NE(refusal->error().message().find("matscan.db is full (--max-db-mb 1)"),
+            std::string::npos)
+      << refusal->error().message();
+  // Nothing of the refused request is stored; the peer is kept (it is answered).
+  const StatusReply status = Status(client);
+  EXPECT_EQ(Value(status.tasks_by_state(), "PENDING") + Value(status.tasks_by_state(), "LEASED"),
+            accepted);
+  EXPECT_GE(Value(status.counters(), "storage_full"), 1u);
+  // A result that cannot be stored: no reply, the task stays leased.
+  Envelope result = ResultMessage(a->assign(), true);
+  result.mutable_result()->set_output(std::string(200000, 'o'));
+  const uint64_t full_before = CounterOf(client, "storage_full");
+  w.Send(result);
+  for (int i = 0; i < 500 && CounterOf(client, "storage_full") == full_before; ++i)
+    std::this_thread::sleep_for(milliseconds(10));
+  EXPECT_GT(CounterOf(client, "storage_full"), full_before);
+  EXPECT_EQ(TasksIn(client, "DONE"), 0u);
+  EXPECT_TRUE(coordinator_->Alive());
+  // Room again.
+  ASSERT_EQ(coordinator_->Terminate(), 0);
+  std::vector<std::string> larger = kFast;
+  larger.insert(larger.end(), {"--max-db-mb", "64"});
+  coordinator_ = std::make_unique<CoordinatorProcess>(dir_.path() + "/data", larger, endpoint);
+  std::optional<Envelope> r = client.Request(refused, refused.submit_tasks().request_id());
+  ASSERT_TRUE(r && r->has_done()) << (r ? r->DebugString() : "no reply");
+  // The task whose result was refused stayed leased: it is re-issued (its
+  // worker did not come back) at a later attempt and completes, once.
+  Peer w2(endpoint);
+  w2.Send(ReadyMessage("w2", 1, 1));
+  bool reissued = false;
+  for (int i = 0; i < 2000 && !reissued; ++i) {
+    std::optional<Envelope> next = w2.ReceiveUntil(IsAssign);
+    ASSERT_TRUE(next) << "no more tasks and the refused one was not re-issued";
+    if (next->assign().task_id() == a->assign().task_id()) {
+      EXPECT_GT(next->assign().attempt(), a->assign().attempt());
+      reissued = true;
+    }
+    w2.Send(ResultMessage(next->assign(), true));
+  }
+  EXPECT_TRUE(reissued);
+  const uint64_t all = accepted + static_cast<uint64_t>(refused.submit_tasks().inputs_size());
+  for (int i = 0; i < 1000 && TasksIn(client, "DONE") < all; ++i) {
+    std::optional<Envelope> next = w2.ReceiveUntil(IsAssign, milliseconds(200));
+    if (next) w2.Send(ResultMessage(next->assign(), true));
+  }
+  EXPECT_EQ(TasksIn(client, "DONE"), all);
+}
+
+TEST_F(Protocol, MaxDbMbIsChecked) {
+  EXPECT_EQ(
+      RunToExit({MATSCAN_COORDINATOR_PATH, "--data", dir_.path() + "/data", "--max-db-mb", "-1"},
+                dir_.path() + "/usage.log"),
+      2);
+  EXPECT_NE(ReadFileToString(dir_.path() + "/usage.log").find("--max-db-mb"), std::string::npos);
 }
 
 }  // namespace
