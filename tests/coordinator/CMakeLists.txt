@@ -57,7 +57,9 @@ matscan_add_test(matscan_planner_test SOURCES planner_test.cc LIBS matscan_coord
 target_compile_definitions(matscan_planner_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
 
 # The fault suite: bounded rounds of random SIGKILLs, SIGTERMs and SIGSTOPs of
-# workers and SIGKILLs of the coordinator during a batch and its uploads.
+# workers (and a fast phase of short-lived workers SIGKILLed), SIGKILLs of the
+# coordinator during a batch and its uploads; a TCP proxy that pauses, drops
+# and truncates; the database and the blob store full.
 matscan_add_test(matscan_fault_test SOURCES fault_test.cc LIBS matscan_wire matscan_upload_client matscan_storage
                  SQLite::SQLite3 LABELS faults)
 target_compile_definitions(matscan_fault_test PRIVATE

@@ -408,7 +408,8 @@ TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
     ++t.rounds;
   }
   std::printf(
-      "faults: %d rounds, %d faults injected (%d short-lived worker SIGKILLs, %d of them holding a "
+      "faults (workers, coordinator): %d rounds, %d faults injected (%d short-lived worker "
+      "SIGKILLs, %d of them holding a "
       "lease; "
       "%d worker SIGKILLs, %d SIGTERMs, %d SIGSTOPs past liveness, %d coordinator SIGKILLs); %lld "
       "tasks and %lld captures acknowledged; captures lost %lld, results lost "
@@ -747,7 +748,8 @@ TEST(Faults, AFullDatabaseAndAFullBlobStoreRefuseAndResume) {
     }
   }
   std::printf(
-      "faults (storage): %d faults injected (%d database full at --max-db-mb, %d blob store on a "
+      "faults (storage): 1 round, %d faults injected (%d database full at --max-db-mb, %d blob "
+      "store on a "
       "full "
       "filesystem; %d refused requests and undone writes (storage_full)); %lld tasks and %lld "
       "captures acknowledged; captures lost "
