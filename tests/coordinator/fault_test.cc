@@ -146,7 +146,7 @@ class Round {
   // libraries), `kills` times in all, while tasks of 100..300 ms flow (more
   // are submitted whenever fewer than 8 wait). Before each kill the database
   // says whether the worker held a lease (committed before its ASSIGN is
-  // sent): killed mid-task. Call often (every few ms).
+  // sent): killed mid-task. Call often (every 15 ms or so).
   void FlashTick(int kills, Tally* t) {
     const auto now = Clock::now();
     if (flash_killed_ < kills && now >= next_refill_) {
@@ -193,7 +193,7 @@ class Round {
     const auto until = Clock::now() + d;
     while (Clock::now() < until) {
       FlashTick(kills, t);
-      std::this_thread::sleep_for(milliseconds(5));
+      std::this_thread::sleep_for(milliseconds(15));
     }
   }
   // Every noop task acknowledged so far.

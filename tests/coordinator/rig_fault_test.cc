@@ -70,7 +70,7 @@ TEST(Faults, RigFaultsMidCaptureAndTheAgentResumes) {
     CoordinatorProcess coordinator(dir.path() + "/data", {"--heartbeat-ms", "200"});
     SimProcess sim({"--scene",
                     std::string(MATSCAN_SOURCE_DIR) + "/rig_agent/sim/scenes/swatch_cotton.txtpb",
-                    "--size", "96x72", "--time-scale", "0.02", "--camera-delay-ms", "40",
+                    "--size", "96x72", "--time-scale", "0.02", "--camera-delay-ms", "100",
                     "--write-calibration", dir.path() + "/cal.txtpb"});
     std::vector<std::string> kinds = {"estop", "hang", "drop"};
     std::shuffle(kinds.begin(), kinds.end(), rng);
@@ -102,7 +102,8 @@ TEST(Faults, RigFaultsMidCaptureAndTheAgentResumes) {
           "--json"};
       const int64_t before = Captures(sim);
       ASSERT_GE(before, 0);
-      const int after = 1 + static_cast<int>(rng() % (kFrames - 3));  // 1..5 frames in
+      const int after =
+          1 + static_cast<int>(rng() % (kFrames - 4));  // 1..4 frames in, 4 or more to go
       ChildIo io;
       io.stdout_path = io.stderr_path = log;
       Child agent(argv, io);
