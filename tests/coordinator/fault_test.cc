@@ -361,16 +361,20 @@ void CheckRound(Round& round, const std::vector<std::string>& acknowledged, size
   t.tasks += submitted;
 }
 
-TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
+// Rounds [first, last) of MATSCAN_FAULT_ROUNDS (8), split over two tests so
+// that ctest -j2 runs them side by side; `part` names the summary line.
+void WorkerAndCoordinatorRounds(int part) {
   const int rounds = EnvInt("MATSCAN_FAULT_ROUNDS", 8);
+  const int first = part == 0 ? 0 : rounds / 2, last = part == 0 ? rounds / 2 : rounds;
   const uint32_t seed = static_cast<uint32_t>(EnvInt("MATSCAN_FAULT_SEED", 1));
   // SIGKILLs of short-lived workers per round (MATSCAN_FAULT_FLASH_KILLS): 8 x 26 = 208 in CI.
   const int flash_kills = EnvInt("MATSCAN_FAULT_FLASH_KILLS", 26);
   const std::string root =
-      (std::filesystem::temp_directory_path() / ("matscan_faults_" + std::to_string(::getpid())))
+      (std::filesystem::temp_directory_path() /
+       ("matscan_faults_" + std::to_string(part) + "_" + std::to_string(::getpid())))
           .string();
   Tally t;
-  for (int r = 0; r < rounds; ++r) {
+  for (int r = first; r < last; ++r) {
     SCOPED_TRACE("round " + std::to_string(r) + " (MATSCAN_FAULT_SEED=" + std::to_string(seed) +
                  ")");
     Round round(root + "/round" + std::to_string(r), seed * 1000 + r);
@@ -408,25 +412,33 @@ TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
     ++t.rounds;
   }
   std::printf(
-      "faults (workers, coordinator): %d rounds, %d faults injected (%d short-lived worker "
+      "faults (workers, coordinator, part %d of 2): %d rounds, %d faults injected (%d short-lived "
+      "worker "
       "SIGKILLs, %d of them holding a "
       "lease; "
       "%d worker SIGKILLs, %d SIGTERMs, %d SIGSTOPs past liveness, %d coordinator SIGKILLs); %lld "
       "tasks and %lld captures acknowledged; captures lost %lld, results lost "
       "%lld, duplicates %lld\n",
-      t.rounds, t.faults, t.flash_kills, t.flash_kills_leased, t.worker_kills, t.worker_terms,
-      t.worker_stops, t.coordinator_kills, static_cast<long long>(t.tasks),
+      part + 1, t.rounds, t.faults, t.flash_kills, t.flash_kills_leased, t.worker_kills,
+      t.worker_terms, t.worker_stops, t.coordinator_kills, static_cast<long long>(t.tasks),
       static_cast<long long>(t.captures), static_cast<long long>(t.captures_lost),
       static_cast<long long>(t.results_lost), static_cast<long long>(t.duplicates));
   EXPECT_EQ(t.captures_lost, 0);
   EXPECT_EQ(t.results_lost, 0);
   EXPECT_EQ(t.duplicates, 0);
-  EXPECT_GE(t.flash_kills, rounds * flash_kills);
+  EXPECT_GE(t.flash_kills, (last - first) * flash_kills);
   EXPECT_GT(t.flash_kills_leased, 0) << "no short-lived worker was killed holding a lease: the "
                                         "fast phase killed idle workers only";
   EXPECT_GE(t.coordinator_kills, 1)
       << "no coordinator fault was drawn: the suite proved less than it says";
   std::filesystem::remove_all(root);
+}
+
+TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaults) {
+  WorkerAndCoordinatorRounds(0);
+}
+TEST(Faults, NothingAcknowledgedIsLostNorStoredTwiceThroughRandomFaultsPart2) {
+  WorkerAndCoordinatorRounds(1);
 }
 
 // Workers and uploads through a TCP proxy that pauses (shorter and, a few
