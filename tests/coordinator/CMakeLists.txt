@@ -57,7 +57,9 @@ matscan_add_test(matscan_planner_test SOURCES planner_test.cc LIBS matscan_coord
 target_compile_definitions(matscan_planner_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
 
 # The fault suite: bounded rounds of random SIGKILLs, SIGTERMs and SIGSTOPs of
-# workers and SIGKILLs of the coordinator during a batch and its uploads.
+# workers (and a fast phase of short-lived workers SIGKILLed), SIGKILLs of the
+# coordinator during a batch and its uploads; a TCP proxy that pauses, drops
+# and truncates; the database and the blob store full.
 matscan_add_test(matscan_fault_test SOURCES fault_test.cc LIBS matscan_wire matscan_upload_client matscan_storage
                  SQLite::SQLite3 LABELS faults)
 target_compile_definitions(matscan_fault_test PRIVATE
@@ -73,3 +75,11 @@ target_compile_definitions(matscan_retry_cancel_test PRIVATE
   MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
   MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_retry_cancel_test matscan-coordinator matscan)
+
+# The fault suite's rig part: emergency stops, controller hangs and dropped
+# Modbus connections mid-capture on matscan-rig-sim, the agent uploading.
+matscan_add_test(matscan_rig_fault_test SOURCES rig_fault_test.cc
+  LIBS matscan_wire matscan_upload_client matscan_proto matscan_storage PkgConfig::MODBUS SQLite::SQLite3 LABELS faults)
+matscan_uses_rig_programs(matscan_rig_fault_test)
+target_compile_definitions(matscan_rig_fault_test PRIVATE MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>")
+add_dependencies(matscan_rig_fault_test matscan-coordinator)
