@@ -208,17 +208,22 @@ void ForUpperPairs(const double* rows, int count, int d, double images, Target&&
   else UpperPairsScalar<kind>(rows, y4.data(), count, d, images, target, sink, tile_done);
 }
 
-// Uninitialised doubles, on 4 KB pages or with `huge` on 2 MB boundaries
-// with transparent huge pages: a merge that writes a whole matrix column
-// (centroid linkage) writes a page per entry with 4 KB pages. The others
-// take 4 KB pages (see RunReducible), faulted in by one madvise call
-// (MADV_POPULATE_WRITE, Linux 5.14; advice only) rather than one fault per
-// page: every matrix is written whole anyway. Measured: about 5% off
-// (3000 x 18 average cosine 0.104 -> 0.099 s, 10000 x 18 average SSD 1.65
-// -> 1.57 s).
+// Uninitialised doubles; from 2 MB on, on 2 MB boundaries with transparent
+// huge pages, faulted in by one madvise call (MADV_POPULATE_WRITE, Linux
+// 5.14) rather than one fault per page (every matrix is written whole
+// anyway). Both are advice only: without them the pages come as the kernel
+// gives them. On this project's VMs (Firecracker guests) writing a fresh 4 KB
+// page costs far more than the arithmetic of the pairs it holds: with 4 KB
+// pages the stores into the matrix were 86% of the pair pass. Measured in
+// fresh processes, one call each (2 shared cores, load 4-7): 3000 x 18
+// average SSD 0.16-0.18 s on 4 KB pages, 0.045-0.08 s on huge pages
+// populated; 10000 x 18 average SSD 1.83-1.87 s, 0.65 s (huge pages faulted
+// one by one in the pass instead: 1.47-1.75 s). Earlier measurements on this
+// VM had found fresh huge pages slower than 4 KB ones (0.9-1.5 ms/MB against
+// 0.35 ms/MB, faulted one by one): populated at once they are not.
 class MatrixBuffer {
  public:
-  explicit MatrixBuffer(size_t count, bool huge = false) {
+  explicit MatrixBuffer(size_t count) {
     constexpr size_t kHuge = size_t{2} << 20;
     const size_t bytes = std::max<size_t>(count, 1) * sizeof(double);
     if (bytes < kHuge) {
@@ -227,10 +232,10 @@ class MatrixBuffer {
       const size_t rounded = (bytes + kHuge - 1) / kHuge * kHuge;
       p_ = static_cast<double*>(std::aligned_alloc(kHuge, rounded));
 #ifdef MADV_HUGEPAGE
-      if (p_) madvise(p_, rounded, huge ? MADV_HUGEPAGE : MADV_NOHUGEPAGE);  // advice only
+      if (p_) madvise(p_, rounded, MADV_HUGEPAGE);  // advice only
 #endif
 #ifdef MADV_POPULATE_WRITE
-      if (p_ && !huge) madvise(p_, bytes, MADV_POPULATE_WRITE);  // advice only
+      if (p_) madvise(p_, bytes, MADV_POPULATE_WRITE);  // advice only
 #endif
     }
     if (!p_) throw std::bad_alloc();
@@ -269,7 +274,7 @@ class Condensed {
 // strided. Used while it fits the memory budget.
 class Square {
  public:
-  explicit Square(size_t n, bool huge = false) : n_(n), v_(n * n, huge) {}
+  explicit Square(size_t n) : n_(n), v_(n * n) {}
   double get(size_t i, size_t j) const { return v_[i * n_ + j]; }
   void set(size_t i, size_t j, double x) { v_[i * n_ + j] = x, v_[j * n_ + i] = x; }
   double* row(size_t i) { return &v_[i * n_]; }
@@ -1034,18 +1039,7 @@ void RunReducible(const HacInput& in, const HacOptions& options, HacResult* out,
   // Switching to kFill at pair (i, .): the upper triangle of the rows the
   // pass has begun (i's tile of rows and those before) is +inf but for the
   // kept pairs; the other rows the pass fills whole.
-  //
-  // Pages: the merges write few matrix columns (complete linkage only the
-  // entries within t_d that grow, average linkage none: see NnChain), so
-  // the matrices here take 4 KB pages. Fresh huge pages were measured to
-  // cost far more to fault in here: on the shared VM, 800 MB of huge pages
-  // took 0.1 s when the memory had just been used and 0.6-1.2 s when it
-  // had not (as in a one-shot CLI run or the benchmark: 0.9-1.5 ms/MB), 4 KB
-  // pages 0.3 s either way (0.35 ms/MB). 10000 x 18 SSD: complete 2.0-2.1 s
-  // -> 1.6 s, average 2.2 s -> 1.8 s; 3000 x 18 SSD in fresh processes:
-  // complete 0.13-0.17 s -> 0.12 s, average 0.18 s -> 0.14 s. (Reused huge
-  // pages are faster at 3000, 0.11 s against 0.13 s for average SSD, but a
-  // one-shot run never has them.)
+  // (The matrices are on huge pages: see MatrixBuffer.)
   auto finish_tile = [&](int i0, int i1, int j0, int j1) {
     all->MirrorTile(i0, i1, j0, j1);
     join_tile(*all, i0, i1, j0, j1);
@@ -1327,11 +1321,11 @@ HacResult ClusterRegions(const HacInput& in, const HacOptions& options) {
     return finish();
   }
   // Centroid: the square matrix while it fits the budget (faster merges;
-  // on huge pages, as every merge writes a whole column), else the
-  // condensed triangle.
+  // every merge writes a whole column, a page per entry without huge
+  // pages), else the condensed triangle.
   const uint64_t square_bytes = uint64_t(n) * n * sizeof(double);
   if (square_bytes <= options.max_matrix_bytes && square_bytes <= (uint64_t{2} << 30)) {
-    Square m(n, /*huge=*/true);
+    Square m(n);
     RunCentroid(in, options, m, &result, parent);
   } else {
     Condensed m(n);
