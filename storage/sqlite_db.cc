@@ -226,6 +226,12 @@ CREATE TRIGGER task_counts_delete AFTER DELETE ON tasks BEGIN
       AND kind = OLD.kind AND state = OLD.state;
 END;
 )sql"},
+    {6, "dispatch without reading waiting tasks: tasks_ready holds the PENDING tasks without a not-before time, tasks_backoff the others by that time",
+     R"sql(
+DROP INDEX tasks_ready;
+CREATE INDEX tasks_ready ON tasks(priority DESC, id, kind) WHERE state = 'PENDING' AND not_before_ms = 0;
+CREATE INDEX tasks_backoff ON tasks(not_before_ms, priority, kind) WHERE state = 'PENDING' AND not_before_ms <> 0;
+)sql"},
 };
 
 constexpr int kLatestVersion = sizeof(kMigrations) / sizeof(kMigrations[0]);

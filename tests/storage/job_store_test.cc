@@ -109,6 +109,61 @@ TEST(JobStore, MigratesANightUnderWayFromSchemaThree) {
   EXPECT_EQ(store->CountObjectTasks(1, "segment-view", true), 1) << "the leased one is not DONE";
 }
 
+// Schema 6 splits the claim's index: PENDING tasks without a not-before
+// time (tasks_ready) and those with one (tasks_backoff), so that a claim
+// never reads the tasks still waiting. A database of schema 5 with tasks of
+// every kind of wait is migrated on open, and the claims come in the same
+// order as before: by priority, then by id, of the tasks whose time has come.
+TEST(JobStore, MigratesTheClaimIndexesFromSchemaFiveAndClaimsInTheSameOrder) {
+  TempDir dir;
+  const std::string path = dir.path() + "/v5.db";
+  {
+    internal::Connection v5(path, 5);
+    ASSERT_EQ(v5.SchemaVersion(), 5);
+    v5.Exec("INSERT INTO tasks (id, kind, priority, not_before_ms, input) VALUES "
+            "  (1, 'noop', 0, 500, x'01'),"      // its backoff ended at 500
+            "  (2, 'noop', 0, 0, x'02'),"        // fresh
+            "  (3, 'noop', 2, 5000, x'03'),"     // waits until 5000, the highest priority
+            "  (4, 'noop', 1, 0, x'04'),"        // fresh
+            "  (5, 'geometry', 1, 900, x'05'),"  // its backoff ended at 900
+            "  (6, 'noop', 3, 0, x'06');"        // fresh, but DONE below
+            "UPDATE tasks SET state = 'DONE' WHERE id = 6;");
+  }
+  auto store = OpenJobStore(path);
+  EXPECT_EQ(OpenDatabase(path)->SchemaVersion(), LatestSchemaVersion());
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
+  sqlite3_stmt* s = nullptr;
+  sqlite3_prepare_v2(db, "SELECT group_concat(name, ' ') FROM (SELECT name FROM sqlite_master WHERE tbl_name = 'tasks' "
+                     "AND name IN ('tasks_ready', 'tasks_backoff') ORDER BY name)", -1, &s, nullptr);
+  ASSERT_EQ(sqlite3_step(s), SQLITE_ROW);
+  EXPECT_STREQ(reinterpret_cast<const char*>(sqlite3_column_text(s, 0)), "tasks_backoff tasks_ready");
+  sqlite3_finalize(s);
+  sqlite3_close(db);
+
+  auto claim = [&](int64_t now, std::vector<std::string> kinds) -> int64_t {
+    std::optional<ClaimedTask> t = store->ClaimTask("w/1", now, 60000, kinds);
+    return t ? t->id : 0;
+  };
+  EXPECT_EQ(claim(1000, {"geometry"}), 5) << "a kind whose only task's backoff has ended";
+  EXPECT_EQ(claim(1000, {"geometry"}), 0);
+  EXPECT_EQ(claim(1000, {}), 4);
+  EXPECT_EQ(claim(1000, {"noop"}), 1) << "priority 0: the older one, whose backoff has ended";
+  EXPECT_EQ(claim(1000, {}), 2);
+  EXPECT_EQ(claim(4999, {}), 0) << "task 3 waits until 5000";
+  EXPECT_EQ(claim(5000, {"noop"}), 3);
+  EXPECT_EQ(claim(5000, {}), 0);
+  // A failed attempt waits for its backoff, then is claimed again; a retried
+  // task (not-before 0 again) at once.
+  const int64_t a = store->AddTask(0, "noop", "a", 0);
+  ASSERT_EQ(claim(6000, {}), a);
+  RetryPolicy policy;
+  policy.backoff_ms = 100;
+  ASSERT_EQ(store->FailTask(a, 1, "flaky", true, 6000, policy), AfterFailure::kRetry);
+  EXPECT_EQ(claim(6099, {}), 0);
+  EXPECT_EQ(claim(6100, {}), a);
+}
+
 TEST(JobStore, ClaimsByPriorityThenAgeAndCountsAttempts) {
   auto store = OpenJobStore(":memory:");
   const int64_t a = store->AddTask(0, "noop", "a", 0);
