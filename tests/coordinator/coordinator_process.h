@@ -69,6 +69,8 @@ class CoordinatorProcess {
   int Terminate() { return child_->Terminate(std::chrono::seconds(20)); }
   int Kill() { return child_->Kill(); }
   bool Alive() { return child_->Alive(); }
+  // Its pid while it runs, else -1.
+  pid_t pid() const { return child_->pid(); }
 
  private:
   std::string ReadLine(std::chrono::steady_clock::time_point deadline) {

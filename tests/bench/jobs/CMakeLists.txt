@@ -34,3 +34,15 @@ target_compile_definitions(matscan_status_benchmark PRIVATE
   MATSCAN_WORKER_PATH="$<TARGET_FILE:matscan-worker>"
   MATSCAN_CLI_PATH="$<TARGET_FILE:matscan>")
 add_dependencies(matscan_status_benchmark matscan-coordinator matscan-worker matscan)
+
+# How the coordinator's cost grows with its database: 10^2..10^4 objects of
+# 100 tasks (10^6 tasks), dispatch latency, throughput, memory; a PNG plot.
+add_executable(matscan_scale_benchmark scale_benchmark.cc)
+target_include_directories(matscan_scale_benchmark PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_scale_benchmark PRIVATE matscan_wire matscan_upload_client matscan_storage SQLite::SQLite3
+  Threads::Threads)
+set_target_properties(matscan_scale_benchmark PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+target_compile_definitions(matscan_scale_benchmark PRIVATE
+  MATSCAN_COORDINATOR_PATH="$<TARGET_FILE:matscan-coordinator>"
+  MATSCAN_SCALE_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/scale_plot.py")
+add_dependencies(matscan_scale_benchmark matscan-coordinator)
