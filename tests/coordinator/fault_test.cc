@@ -30,6 +30,7 @@
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 #include "tests/coordinator/database_query.h"
+#include "tests/coordinator/fault_checks.h"
 #include "tests/coordinator/fake_capture.h"
 #include "tests/coordinator/fault_proxy.h"
 
@@ -39,10 +40,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using std::chrono::milliseconds;
 
-int EnvInt(const char* name, int fallback) {
-  const char* v = std::getenv(name);
-  return v && *v ? std::atoi(v) : fallback;
-}
 
 struct Tally {
   int rounds = 0, faults = 0, worker_kills = 0, worker_stops = 0, worker_terms = 0,
@@ -337,24 +334,9 @@ void CheckRound(Round& round, const std::vector<std::string>& acknowledged, size
   // Every capture acknowledged is stored once, whole: each frame's bytes
   // hash to its name in the blob store.
   for (const std::string& name : acknowledged) {
-    const int64_t stored =
-        QueryInt(db,
-                 "SELECT count(*) FROM objects o JOIN captures c ON c.object_id = o.id "
-                 "WHERE o.name = '" +
-                     name + "'");
-    if (stored == 0) ++t.captures_lost;
-    if (stored > 1) t.duplicates += stored - 1;
-    const auto files =
-        QueryRows(db,
-                  "SELECT f.sha256 FROM capture_files f JOIN captures c ON c.id = f.capture_id "
-                  "JOIN objects o ON o.id = c.object_id WHERE o.name = '" +
-                      name + "'");
-    if (stored > 0 && files.size() != 6) ++t.captures_lost;
-    for (const auto& row : files) {
-      const std::string path = storage::BlobStore::PathIn(round.data(), row[0]);
-      if (!std::filesystem::exists(path) || Sha256Hex(ReadFileToString(path)) != row[0])
-        ++t.captures_lost;
-    }
+    const CaptureCheck c = CheckCaptureStoredOnce(db, round.data(), name, 6);
+    t.captures_lost += c.lost;
+    t.duplicates += c.duplicates;
   }
   EXPECT_EQ(acknowledged.size(), uploads) << "an upload gave up";
   t.captures += static_cast<int64_t>(acknowledged.size());

@@ -25,6 +25,7 @@
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 #include "tests/coordinator/database_query.h"
+#include "tests/coordinator/fault_checks.h"
 #include "tests/rig_sim/sim_process.h"
 
 namespace matscan::testing {
@@ -33,10 +34,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using std::chrono::milliseconds;
 
-int EnvInt(const char* name, int fallback) {
-  const char* v = std::getenv(name);
-  return v && *v ? std::atoi(v) : fallback;
-}
 
 // 4 angles x 2 lights: 8 frames, each at least --camera-delay-ms apart, so
 // that a fault drawn after k frames comes in the middle of the capture.
@@ -156,24 +153,9 @@ TEST(Faults, RigFaultsMidCaptureAndTheAgentResumes) {
     for (const std::string& object : objects) {
       // Once, complete (every frame of the plan, each blob's bytes hashing
       // to its name) and planned (its geometry task).
-      const int64_t stored =
-          QueryInt(db,
-                   "SELECT count(*) FROM objects o JOIN captures c ON c.object_id = o.id "
-                   "WHERE o.name = '" +
-                       object + "'");
-      if (stored == 0) ++t.captures_lost;
-      if (stored > 1) t.duplicates += stored - 1;
-      const auto files =
-          QueryRows(db,
-                    "SELECT f.sha256 FROM capture_files f JOIN captures c ON c.id = f.capture_id "
-                    "JOIN objects o ON o.id = c.object_id WHERE o.name = '" +
-                        object + "'");
-      if (stored > 0 && files.size() != kFrames) ++t.captures_lost;
-      for (const auto& row : files) {
-        const std::string path = storage::BlobStore::PathIn(dir.path() + "/data", row[0]);
-        if (!std::filesystem::exists(path) || Sha256Hex(ReadFileToString(path)) != row[0])
-          ++t.captures_lost;
-      }
+      const CaptureCheck c = CheckCaptureStoredOnce(db, dir.path() + "/data", object, kFrames);
+      t.captures_lost += c.lost;
+      t.duplicates += c.duplicates;
       EXPECT_EQ(
           QueryInt(
               db,

@@ -26,27 +26,17 @@
 #include "coordinator/client_connection.h"
 #include "storage/checksum.h"
 #include "tests/bench/goal.h"
+#include "tests/bench/jobs/proc_stats.h"
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 
 using namespace matscan;
 using namespace matscan::testing;
+using matscan::bench::CpuSeconds;
+using matscan::bench::StatusKb;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-double CpuSeconds(pid_t pid) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
-  std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  std::istringstream s(all.substr(all.rfind(')') + 2));
-  std::string field;
-  long utime = 0, stime = 0;
-  for (int i = 3; i <= 15 && s >> field; ++i) {
-    if (i == 14) utime = std::stol(field);
-    if (i == 15) stime = std::stol(field);
-  }
-  return static_cast<double>(utime + stime) / static_cast<double>(sysconf(_SC_CLK_TCK));
-}
 
 uint64_t g_request = 1;
 int g_prefetch = 16;

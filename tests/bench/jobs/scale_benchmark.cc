@@ -34,12 +34,15 @@
 #include <thread>
 
 #include "tests/bench/goal.h"
+#include "tests/bench/jobs/proc_stats.h"
 #include "tests/bench/jobs/catalogue_db.h"
 #include "tests/child_process.h"
 #include "tests/coordinator/coordinator_process.h"
 
 using namespace matscan;
 using namespace matscan::testing;
+using matscan::bench::CpuSeconds;
+using matscan::bench::StatusKb;
 using Clock = std::chrono::steady_clock;
 
 namespace {
@@ -53,28 +56,6 @@ double Ms(Clock::duration d) { return std::chrono::duration<double, std::milli>(
 uint64_t FileSize(const std::string& path) {
   struct stat st;
   return ::stat(path.c_str(), &st) == 0 ? static_cast<uint64_t>(st.st_size) : 0;
-}
-
-// kB of a field (VmRSS, VmHWM) of /proc/PID/status.
-uint64_t StatusKb(pid_t pid, const std::string& field) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
-  for (std::string line; std::getline(in, line);) {
-    if (line.rfind(field + ":", 0) == 0) return std::stoull(line.substr(field.size() + 1));
-  }
-  return 0;
-}
-
-double CpuSeconds(pid_t pid) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/stat");
-  std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  std::istringstream s(all.substr(all.rfind(')') + 2));
-  std::string field;
-  long utime = 0, stime = 0;
-  for (int i = 3; i <= 15 && s >> field; ++i) {
-    if (i == 14) utime = std::stol(field);
-    if (i == 15) stime = std::stol(field);
-  }
-  return static_cast<double>(utime + stime) / static_cast<double>(sysconf(_SC_CLK_TCK));
 }
 
 double Quantile(std::vector<double> v, double q) {
