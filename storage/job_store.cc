@@ -234,24 +234,25 @@ class SqliteJobStore final : public JobStore {
           kind_filter += (i ? ", ?" : "?") + std::to_string(i + 4);
         kind_filter += ")";
       }
-      // The first PENDING task by priority and id whose not-before time has
-      // come: the best of those without one (tasks_ready, in that order: the
-      // first entry that matches) and the best of those whose backoff has
-      // ended (tasks_backoff, a range up to now). Tasks still waiting are
-      // never read: with one index over all PENDING tasks every claim that
-      // found nothing runnable walked every waiting task (SCHEMA.md, v6).
+      // The tasks whose backoff has ended become ready first (each once: its
+      // not-before time goes to 0), then the claim is the first entry of
+      // tasks_ready that matches, in its order (priority, id). Tasks still
+      // waiting are never read: with one index over all PENDING tasks every
+      // claim that found nothing runnable walked every waiting task, and a
+      // claim over the ended backoffs by their time would sort them all
+      // (SCHEMA.md, v6).
+      {
+        Use ready(Prep("UPDATE tasks INDEXED BY tasks_backoff SET not_before_ms = 0 "
+                       "WHERE state = 'PENDING' AND not_before_ms <> 0 AND not_before_ms <= ?1"));
+        ready->Bind(1, now_ms).Run();
+      }
       const std::string sql =
           "UPDATE tasks SET state = 'LEASED', attempt = attempt + 1, lease_owner = ?1, "
           "lease_expires_ms = ?2, started_ms = ?3, finished_ms = NULL "
-          "WHERE id = (SELECT id FROM ("
-          "SELECT * FROM (SELECT id, priority FROM tasks INDEXED BY tasks_ready "
+          "WHERE id = (SELECT id FROM tasks INDEXED BY tasks_ready "
           "WHERE state = 'PENDING' AND not_before_ms = 0" +
           kind_filter +
-          " ORDER BY priority DESC, id LIMIT 1) UNION ALL "
-          "SELECT * FROM (SELECT id, priority FROM tasks INDEXED BY tasks_backoff "
-          "WHERE state = 'PENDING' AND not_before_ms <> 0 AND not_before_ms <= ?3" +
-          kind_filter +
-          " ORDER BY priority DESC, id LIMIT 1)) ORDER BY priority DESC, id LIMIT 1) "
+          " ORDER BY priority DESC, id LIMIT 1) "
           "RETURNING id, coalesce(object_id, 0), kind, attempt, input";
       Use s(Prep(sql));
       s->Bind(1, owner).Bind(2, now_ms + lease_ms).Bind(3, now_ms);
