@@ -11,9 +11,14 @@ add_library(matscan_dashboard_proto dashboard_proto.cc)
 target_include_directories(matscan_dashboard_proto PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(matscan_dashboard_proto PUBLIC matscan_proto matscan_storage)
 
+# The checks of a blob request, pure (fuzzed: tests/fuzz/).
+add_library(matscan_blob_requests blob_requests.cc)
+target_include_directories(matscan_blob_requests PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(matscan_blob_requests PUBLIC matscan_proto PRIVATE matscan_storage)
+
 add_library(matscan_coordinator coordinator.cc planner.cc zap_handler.cc)
 target_include_directories(matscan_coordinator PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_storage matscan_dashboard_proto)
+target_link_libraries(matscan_coordinator PUBLIC matscan_wire PRIVATE matscan_blob_requests matscan_storage matscan_dashboard_proto)
 
 add_executable(matscan-coordinator main.cc)
 target_link_libraries(matscan-coordinator PRIVATE matscan_coordinator matscan_args)

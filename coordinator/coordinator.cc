@@ -12,6 +12,7 @@
 #include <zmq.hpp>
 
 #include "capture.pb.h"
+#include "coordinator/blob_requests.h"
 #include "coordinator/dashboard_proto.h"
 #include "coordinator/curve.h"
 #include "coordinator/planner.h"
@@ -312,18 +313,9 @@ struct Coordinator::Impl {
 
   bool CheckBlobRequest(const std::string& peer, uint64_t request_id, const std::string& sha,
                         uint64_t size) {
-    if (request_id == 0) {
-      ReplyError(peer, request_id, Error::BAD_REQUEST, "request_id must be > 0");
-      return false;
-    }
-    if (!storage::IsSha256Hex(sha)) {
-      ReplyError(peer, request_id, Error::BAD_REQUEST, "sha256 must be 64 lowercase hex digits");
-      return false;
-    }
-    if (size > options.max_blob_bytes) {
-      ReplyError(peer, request_id, Error::BAD_REQUEST,
-                 "size " + std::to_string(size) + " exceeds the limit of " +
-                     std::to_string(options.max_blob_bytes));
+    if (std::string e = jobs::CheckBlobRequest(request_id, sha, size, options.max_blob_bytes);
+        !e.empty()) {
+      ReplyError(peer, request_id, Error::BAD_REQUEST, e);
       return false;
     }
     return true;
@@ -452,11 +444,8 @@ struct Coordinator::Impl {
   // costs no query and one write: the store knows it is not stored yet and
   // where it ends.
   void OnChunk(const std::string& peer, const UploadChunk& c) {
-    if (!CheckBlobRequest(peer, c.request_id(), c.sha256(), c.size())) return;
-    if (c.data().empty() || c.offset() + c.data().size() > c.size()) {
-      return ReplyError(peer, c.request_id(), Error::BAD_REQUEST,
-                        "chunk: data must be non-empty and within size");
-    }
+    if (std::string e = jobs::CheckUploadChunk(c, options.max_blob_bytes); !e.empty())
+      return ReplyError(peer, c.request_id(), Error::BAD_REQUEST, e);
     if (!blobs->Uploading(c.sha256()) && Stored(c.sha256(), c.size()))
       return ReplyBlobState(peer, c.request_id(), c.sha256(), c.size());
     if (!blobs->Append(c.sha256(), c.size(), c.offset(), c.data())) {
