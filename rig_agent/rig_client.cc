@@ -75,11 +75,14 @@ void RigClient::Reconnect(const char* what) {
     modbus_set_byte_timeout(ctx, static_cast<uint32_t>(t / 1000), static_cast<uint32_t>((t % 1000) * 1000));
     modbus_set_error_recovery(ctx, MODBUS_ERROR_RECOVERY_NONE);
     modbus_set_slave(ctx, options_.unit_id);
-    if (modbus_connect(ctx) == 0) {
+    const int connected = options_.connect_socket ? modbus_set_socket(ctx, options_.connect_socket())
+                                                  : modbus_connect(ctx);
+    if (connected == 0 && modbus_get_socket(ctx) >= 0) {
       impl_->ctx = ctx;
       ++reconnects_;
       return;
     }
+    if (connected == 0) errno = ECONNREFUSED;  // connect_socket gave no socket
     last = modbus_strerror(errno);
     modbus_free(ctx);
   }

@@ -10,6 +10,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -67,6 +68,10 @@ struct RigClientOptions {
   // Retries of a request the controller answers "busy", and the wait between.
   int busy_retries = 50;
   std::chrono::milliseconds busy_wait{20};
+  // Tests and fuzzers: instead of connecting to host:port, each (re)connect
+  // takes a connected stream socket from here (the client owns and closes
+  // it); a negative value is a failed connect.
+  std::function<int()> connect_socket;
   std::string Check() const;
 };
 
