@@ -39,9 +39,21 @@ CapturePlan CompletePlan(const CapturePlan& in, const RigCalibration& calibratio
     const std::string name = "plan: lights[" + std::to_string(i) + "]";
     if (l.light() > 7) throw std::invalid_argument(name + ".light must be 0..7");
     if (l.level() < 1 || l.level() > 1000) throw std::invalid_argument(name + ".level must be 1..1000");
+    // A frame's file name is its identity in the spool (one per light and
+    // view): a light planned twice would be skipped as already taken.
+    for (int j = 0; j < i; ++j) {
+      if (p.lights(j).light() == l.light()) {
+        throw std::invalid_argument(name + ".light " + std::to_string(l.light()) +
+                                    " is planned twice (lights[" + std::to_string(j) + "])");
+      }
+    }
   }
   if (p.mode() == LIGHT_SPIN) {
     if (p.frames_per_revolution() == 0) p.set_frames_per_revolution(16);
+    if (p.frames_per_revolution() > kMaxFramesPerRevolution) {
+      throw std::invalid_argument("plan: frames_per_revolution must be at most " +
+                                  std::to_string(kMaxFramesPerRevolution));
+    }
     p.clear_angles_deg();
     for (uint32_t k = 0; k < p.frames_per_revolution(); ++k) p.add_angles_deg(360.0 * k / p.frames_per_revolution());
     p.set_skip_structured_light(true);

@@ -2,6 +2,7 @@
 // Capture plans (proto/capture.proto): defaults, validation, and the frame
 // sequence a plan implies.
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -15,9 +16,13 @@ namespace matscan::rig {
 // inverse per bit of the column and of the row.
 int GrayCodeImageCount(int projector_width, int projector_height);
 
+// LIGHT_SPIN table positions per revolution, at most: a tenth of a degree.
+inline constexpr uint32_t kMaxFramesPerRevolution = 3600;
+
 // The plan with every default filled in (CapturePlan's comments give them).
 // Throws std::invalid_argument naming the field: angles outside [0, 360),
-// a light index above 7, a level outside 1..1000, a gray-code count the
+// a light index above 7 or planned twice, a level outside 1..1000,
+// frames_per_revolution above kMaxFramesPerRevolution, a gray-code count the
 // projector does not have, no projector in the calibration when structured
 // light is asked for, a light-spin plan without frames.
 CapturePlan CompletePlan(const CapturePlan& plan, const RigCalibration& calibration);

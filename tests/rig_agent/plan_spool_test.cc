@@ -75,6 +75,32 @@ TEST(Plan, LightSpinAndValidation) {
   EXPECT_NE(error(wrong_codes, Calibration()).find("gray_code_images"), std::string::npos);
 }
 
+// tests/fuzz/regressions/plan/: a light planned twice gave two frames of one
+// file name, the second skipped by the spool as taken (fuzz_plan found it in
+// seconds); a light-spin plan of 2^32 - 1 frames per revolution allocated
+// every angle (seen reading the code; a timeout in fuzz_plan).
+TEST(Plan, ALightTwiceAndEndlessSpinsAreRefused) {
+  CapturePlan twice;
+  twice.set_skip_structured_light(true);
+  for (uint32_t light : {0u, 3u, 0u}) {
+    PlannedLight* l = twice.add_lights();
+    l->set_light(light);
+    l->set_level(1000);
+  }
+  try {
+    CompletePlan(twice, Calibration());
+    ADD_FAILURE() << "a light planned twice was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "plan: lights[2].light 0 is planned twice (lights[0])");
+  }
+  CapturePlan spin;
+  spin.set_mode(LIGHT_SPIN);
+  spin.set_frames_per_revolution(kMaxFramesPerRevolution);
+  EXPECT_EQ(CompletePlan(spin, RigCalibration()).angles_deg_size(), 3600);
+  spin.set_frames_per_revolution(0xffffffffu);
+  EXPECT_THROW(CompletePlan(spin, RigCalibration()), std::invalid_argument);
+}
+
 class SpoolTest : public ::testing::Test {
  protected:
   void SetUp() override {
