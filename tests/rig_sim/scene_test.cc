@@ -436,6 +436,32 @@ TEST(ImageIoTest, PngsKeepChannelOrderAndDepth) {
   EXPECT_THROW(image::DecodePng("not a png", "PNG"), image::ImageError);
 }
 
+// Found reading what fuzz_png could not reach (tests/fuzz/regressions/png/):
+// a 69-byte PNG declaring 20000 x 20000 16-bit RGB made OpenCV allocate
+// 2.4 GB before it read the data. The header's size is checked first.
+TEST(ImageIoTest, APngBeyondThePixelLimitIsRefusedFromItsHeader) {
+  auto header = [](uint32_t w, uint32_t h) {
+    std::string b("\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR", 16);
+    for (uint32_t v : {w, h}) {
+      for (int shift = 24; shift >= 0; shift -= 8) b.push_back(static_cast<char>(v >> shift));
+    }
+    return b + std::string("\x10\x02\0\0\0", 5) + std::string(4, '\0');  // depth 16, RGB; CRC
+  };
+  try {
+    image::DecodePng(header(20000, 20000), "frame.png");
+    ADD_FAILURE() << "a 20000 x 20000 PNG header was decoded";
+  } catch (const image::ImageError& e) {
+    EXPECT_STREQ(e.what(), "frame.png: PNG of 20000 x 20000 pixels, beyond the limit of 67108864");
+  }
+  // 8192 x 8192 is within the limit: this header fails for its CRC instead.
+  try {
+    image::DecodePng(header(8192, 8192), "frame.png");
+    ADD_FAILURE() << "a truncated PNG was decoded";
+  } catch (const image::ImageError& e) {
+    EXPECT_EQ(std::string(e.what()).find("beyond the limit"), std::string::npos) << e.what();
+  }
+}
+
 TEST(ImageIoTest, GroundTruthFilesMatchTheMaps) {
   TempDir dir;
   Scene s = Minimal();

@@ -14,6 +14,21 @@ namespace matscan::image {
 
 Image DecodePng(const std::string& bytes, const std::string& what) {
   if (bytes.size() < 8 || bytes.compare(1, 3, "PNG") != 0) throw ImageError(what + ": not a PNG");
+  // The header chunk comes first (8-byte signature, length, "IHDR", width,
+  // height, big-endian): OpenCV would allocate the whole image from it
+  // before reading a byte of the data.
+  if (bytes.size() >= 24 && bytes.compare(12, 4, "IHDR") == 0) {
+    auto be32 = [&](size_t at) {
+      uint32_t v = 0;
+      for (size_t i = 0; i < 4; ++i) v = v << 8 | static_cast<uint8_t>(bytes[at + i]);
+      return v;
+    };
+    const uint64_t width = be32(16), height = be32(20);
+    if (width * height > kMaxPngPixels) {
+      throw ImageError(what + ": PNG of " + std::to_string(width) + " x " + std::to_string(height) +
+                       " pixels, beyond the limit of " + std::to_string(kMaxPngPixels));
+    }
+  }
   const cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
   cv::Mat m;
   try {

@@ -34,9 +34,14 @@ struct Image {
   }
 };
 
+// The largest image DecodePng accepts, in pixels (8192 x 8192): the size in
+// the header is checked before anything is allocated, so a small file from a
+// peer cannot make a process allocate gigabytes.
+inline constexpr uint64_t kMaxPngPixels = uint64_t{1} << 26;
+
 // Decodes PNG bytes; `what` names the source in errors (a file, a frame).
 // Throws ImageError for anything but a 1-, 3- or 4-channel (alpha dropped)
-// 8- or 16-bit PNG.
+// 8- or 16-bit PNG of at most kMaxPngPixels.
 Image DecodePng(const std::string& bytes, const std::string& what);
 Image ReadPng(const std::string& path);
 // An RGB PNG, 8 or 16 bits as the image; zlib level 0..9 (clamped). Levels 0
