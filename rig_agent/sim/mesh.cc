@@ -375,6 +375,15 @@ std::string ValidateRevolution(const Revolution& r) {
   if (r.ribs() > 64) return "ribs must be at most 64";
   if (!(r.rib_depth() >= 0 && r.rib_depth() <= 0.9)) return "rib_depth must be in 0..0.9";
   if (!(r.rib_sharpness() >= 0 && r.rib_sharpness() <= 100)) return "rib_sharpness must be in 0..100";
+  // Each limit above allows a mesh a few kilobytes of scene would make
+  // gigabytes of: bound their product, the vertices TessellateRevolution makes.
+  const uint64_t sub = r.subdivisions() == 0 ? 4 : r.subdivisions();
+  const uint64_t segments = r.segments() == 0 ? 96 : r.segments();
+  const uint64_t vertices = ((static_cast<uint64_t>(r.profile_size()) - 1) * sub + 1) * segments;
+  if (vertices > kMaxRevolutionVertices) {
+    return "(profile points - 1) x subdivisions x segments makes " + std::to_string(vertices) +
+           " vertices, more than " + std::to_string(kMaxRevolutionVertices);
+  }
   return "";
 }
 

@@ -39,6 +39,10 @@ void WritePly(const std::string& path, const TriangleMesh& mesh, bool ascii = fa
 // Fills `normals` with area-weighted vertex normals (replacing any).
 void ComputeVertexNormals(TriangleMesh* mesh);
 
+// The most vertices a surface of revolution may have (its profile points,
+// densified, times its segments).
+inline constexpr uint64_t kMaxRevolutionVertices = uint64_t{1} << 20;
+
 // Empty when `revolution` can be tessellated; else one line naming the field.
 std::string ValidateRevolution(const Revolution& revolution);
 // The surface of revolution as a closed-where-the-profile-meets-the-axis

@@ -381,6 +381,25 @@ TEST(MeshTest, RevolutionIsClosedAndSmooth) {
   EXPECT_NE(ValidateRevolution(r), "");
 }
 
+// tests/fuzz/regressions/scene/ (seen reading the limits; a timeout in
+// fuzz_scene): a 4.7 kB scene with a 150-point profile, 64 subdivisions and
+// 4096 segments asked for 39 million vertices, each limit met on its own;
+// the tessellation took minutes and gigabytes. Their product is bounded.
+TEST(MeshTest, ARevolutionOfTooManyVerticesIsRefused) {
+  Revolution r;
+  for (int i = 0; i < 150; ++i) {
+    ProfilePoint* p = r.add_profile();
+    p->set_r(1 + i % 3);
+    p->set_z(i);
+  }
+  r.set_segments(4096);
+  r.set_subdivisions(64);
+  EXPECT_EQ(ValidateRevolution(r), "(profile points - 1) x subdivisions x segments makes 39063552 vertices, more than 1048576");
+  r.set_segments(96);
+  r.set_subdivisions(4);
+  EXPECT_EQ(ValidateRevolution(r), "");  // 57 k vertices
+}
+
 // Every scene of the library loads, renders, and shows its object.
 TEST(SceneLibraryTest, EveryScenesLoadsAndShowsItsObject) {
   const fs::path dir = fs::path(MATSCAN_SOURCE_DIR) / "rig_agent/sim/scenes";
