@@ -14,6 +14,8 @@
 #include <cstring>
 #include <filesystem>
 
+#include <google/protobuf/stubs/logging.h>
+
 #include "coordinator/blob_requests.h"
 #include "coordinator/wire.h"
 #include "storage/blob_store.h"
@@ -74,6 +76,13 @@ void Chunk(storage::BlobStore& blobs, const UploadChunk& c) {
 }
 
 }  // namespace
+
+// libprotobuf logs a line for every string field that is not UTF-8: a
+// finding for no one, and most of the run's time.
+extern "C" int LLVMFuzzerInitialize(int*, char***) {
+  google::protobuf::SetLogHandler(nullptr);
+  return 0;
+}
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string& root = Root();

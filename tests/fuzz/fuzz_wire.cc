@@ -7,11 +7,20 @@
 
 #include <cstring>
 
+#include <google/protobuf/stubs/logging.h>
+
 #include "coordinator/blob_requests.h"
 #include "coordinator/wire.h"
 #include "tests/fuzz/frames.h"
 
 using namespace matscan;
+
+// libprotobuf logs a line for every string field that is not UTF-8: a
+// finding for no one, and most of the run's time.
+extern "C" int LLVMFuzzerInitialize(int*, char***) {
+  google::protobuf::SetLogHandler(nullptr);
+  return 0;
+}
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::vector<std::string> parts = fuzz::SplitFrames(data, size);
