@@ -453,6 +453,17 @@ TEST(ImageIoTest, PngsKeepChannelOrderAndDepth) {
     }
   }
   EXPECT_THROW(image::DecodePng("not a png", "PNG"), image::ImageError);
+  // Found by fuzz_png (tests/fuzz/regressions/png/): a signature that is not
+  // quite PNG's went to another of OpenCV's codecs (GDCM), which allocated
+  // 2.3 GB. Only the exact signature is decoded.
+  std::string almost = EncodePng(Frame{.width = 1, .height = 1, .pixels = {1, 2, 3}}, 1);
+  almost[4] = '\t';
+  try {
+    image::DecodePng(almost, "frame.png");
+    ADD_FAILURE() << "a PNG with a wrong signature was decoded";
+  } catch (const image::ImageError& e) {
+    EXPECT_STREQ(e.what(), "frame.png: not a PNG");
+  }
 }
 
 // Found reading what fuzz_png could not reach (tests/fuzz/regressions/png/):

@@ -13,7 +13,11 @@
 namespace matscan::image {
 
 Image DecodePng(const std::string& bytes, const std::string& what) {
-  if (bytes.size() < 8 || bytes.compare(1, 3, "PNG") != 0) throw ImageError(what + ": not a PNG");
+  // The whole signature: cv::imdecode gives the bytes to the first codec that
+  // claims them, and with anything less that may be another one (GDCM took
+  // "\x89PNG\t\n..." for DICOM and allocated 2.3 GB from a length in it).
+  if (bytes.size() < 8 || bytes.compare(0, 8, "\x89PNG\r\n\x1a\n", 8) != 0)
+    throw ImageError(what + ": not a PNG");
   // The header chunk comes first (8-byte signature, length, "IHDR", width,
   // height, big-endian): OpenCV would allocate the whole image from it
   // before reading a byte of the data.

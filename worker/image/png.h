@@ -39,7 +39,8 @@ struct Image {
 // peer cannot make a process allocate gigabytes.
 inline constexpr uint64_t kMaxPngPixels = uint64_t{1} << 26;
 
-// Decodes PNG bytes; `what` names the source in errors (a file, a frame).
+// Decodes PNG bytes (the 8-byte PNG signature first: no other format is
+// handed to OpenCV); `what` names the source in errors (a file, a frame).
 // Throws ImageError for anything but a 1-, 3- or 4-channel (alpha dropped)
 // 8- or 16-bit PNG of at most kMaxPngPixels.
 Image DecodePng(const std::string& bytes, const std::string& what);
