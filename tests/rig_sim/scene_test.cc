@@ -381,6 +381,25 @@ TEST(MeshTest, RevolutionIsClosedAndSmooth) {
   EXPECT_NE(ValidateRevolution(r), "");
 }
 
+// tests/fuzz/regressions/scene/ (seen reading the limits; a timeout in
+// fuzz_scene): a 4.7 kB scene with a 150-point profile, 64 subdivisions and
+// 4096 segments asked for 39 million vertices, each limit met on its own;
+// the tessellation took minutes and gigabytes. Their product is bounded.
+TEST(MeshTest, ARevolutionOfTooManyVerticesIsRefused) {
+  Revolution r;
+  for (int i = 0; i < 150; ++i) {
+    ProfilePoint* p = r.add_profile();
+    p->set_r(1 + i % 3);
+    p->set_z(i);
+  }
+  r.set_segments(4096);
+  r.set_subdivisions(64);
+  EXPECT_EQ(ValidateRevolution(r), "(profile points - 1) x subdivisions x segments makes 39063552 vertices, more than 1048576");
+  r.set_segments(96);
+  r.set_subdivisions(4);
+  EXPECT_EQ(ValidateRevolution(r), "");  // 57 k vertices
+}
+
 // Every scene of the library loads, renders, and shows its object.
 TEST(SceneLibraryTest, EveryScenesLoadsAndShowsItsObject) {
   const fs::path dir = fs::path(MATSCAN_SOURCE_DIR) / "rig_agent/sim/scenes";
@@ -438,6 +457,43 @@ TEST(ImageIoTest, PngsKeepChannelOrderAndDepth) {
     }
   }
   EXPECT_THROW(image::DecodePng("not a png", "PNG"), image::ImageError);
+  // Found by fuzz_png (tests/fuzz/regressions/png/): a signature that is not
+  // quite PNG's went to another of OpenCV's codecs (GDCM), which allocated
+  // 2.3 GB. Only the exact signature is decoded.
+  std::string almost = EncodePng(Frame{.width = 1, .height = 1, .pixels = {1, 2, 3}}, 1);
+  almost[4] = '\t';
+  try {
+    image::DecodePng(almost, "frame.png");
+    ADD_FAILURE() << "a PNG with a wrong signature was decoded";
+  } catch (const image::ImageError& e) {
+    EXPECT_STREQ(e.what(), "frame.png: not a PNG");
+  }
+}
+
+// Found reading what fuzz_png could not reach (tests/fuzz/regressions/png/):
+// a 69-byte PNG declaring 20000 x 20000 16-bit RGB made OpenCV allocate
+// 2.4 GB before it read the data. The header's size is checked first.
+TEST(ImageIoTest, APngBeyondThePixelLimitIsRefusedFromItsHeader) {
+  auto header = [](uint32_t w, uint32_t h) {
+    std::string b("\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR", 16);
+    for (uint32_t v : {w, h}) {
+      for (int shift = 24; shift >= 0; shift -= 8) b.push_back(static_cast<char>(v >> shift));
+    }
+    return b + std::string("\x10\x02\0\0\0", 5) + std::string(4, '\0');  // depth 16, RGB; CRC
+  };
+  try {
+    image::DecodePng(header(20000, 20000), "frame.png");
+    ADD_FAILURE() << "a 20000 x 20000 PNG header was decoded";
+  } catch (const image::ImageError& e) {
+    EXPECT_STREQ(e.what(), "frame.png: PNG of 20000 x 20000 pixels, beyond the limit of 67108864");
+  }
+  // 8192 x 8192 is within the limit: this header fails for its CRC instead.
+  try {
+    image::DecodePng(header(8192, 8192), "frame.png");
+    ADD_FAILURE() << "a truncated PNG was decoded";
+  } catch (const image::ImageError& e) {
+    EXPECT_EQ(std::string(e.what()).find("beyond the limit"), std::string::npos) << e.what();
+  }
 }
 
 TEST(ImageIoTest, GroundTruthFilesMatchTheMaps) {
