@@ -162,6 +162,15 @@ TEST(JobStore, MigratesTheClaimIndexesFromSchemaFiveAndClaimsInTheSameOrder) {
   ASSERT_EQ(store->FailTask(a, 1, "flaky", true, 6000, policy), AfterFailure::kRetry);
   EXPECT_EQ(claim(6099, {}), 0);
   EXPECT_EQ(claim(6100, {}), a);
+  // A task whose backoff has ended outranks a fresh one of lower priority.
+  const int64_t high = store->AddTask(0, "noop", "high", 4);
+  ASSERT_EQ(claim(7000, {}), high);
+  ASSERT_EQ(store->FailTask(high, 1, "flaky", true, 7000, policy), AfterFailure::kRetry);
+  const int64_t low = store->AddTask(0, "noop", "low", 1);
+  const int64_t later = store->AddTask(0, "noop", "later", 1);
+  EXPECT_EQ(claim(7050, {}), low) << "high waits until 7100";
+  EXPECT_EQ(claim(7100, {}), high) << "its backoff has ended: priority 4 before the fresh priority 1";
+  EXPECT_EQ(claim(7100, {}), later);
 }
 
 TEST(JobStore, ClaimsByPriorityThenAgeAndCountsAttempts) {
