@@ -329,7 +329,7 @@ class SqliteJobStore final : public JobStore {
         base = s->Int(0);
       }
       const int64_t since_retry = attempt - base;
-      const bool dead = !retryable || since_retry >= policy.max_attempts;
+      const bool dead = policy.counted && (!retryable || since_retry >= policy.max_attempts);
       int64_t backoff = policy.backoff_ms;
       for (int64_t i = 1; i < since_retry && backoff < policy.max_backoff_ms; ++i) backoff *= 2;
       backoff = std::min(backoff, policy.max_backoff_ms);
@@ -337,7 +337,8 @@ class SqliteJobStore final : public JobStore {
       {
         Use s(Prep(
             "UPDATE tasks SET state = ?3, not_before_ms = ?4, last_error = ?5, lease_owner = NULL, "
-            "lease_expires_ms = NULL, finished_at = CASE WHEN ?3 = 'DEAD' "
+            "lease_expires_ms = NULL, retry_base = retry_base + ?7, finished_at = CASE WHEN ?3 = "
+            "'DEAD' "
             "THEN strftime('%Y-%m-%dT%H:%M:%fZ', ?6 / 1000.0, 'unixepoch') END, "
             "finished_ms = CASE WHEN ?3 = 'DEAD' THEN ?6 END "
             "WHERE id = ?1 AND attempt = ?2 AND state = 'LEASED' RETURNING coalesce(object_id, "
@@ -347,7 +348,8 @@ class SqliteJobStore final : public JobStore {
             .Bind(3, std::string(dead ? "DEAD" : "PENDING"))
             .Bind(4, now_ms + backoff)
             .Bind(5, error)
-            .Bind(6, now_ms);
+            .Bind(6, now_ms)
+            .Bind(7, int64_t{policy.counted ? 0 : 1});
         if (!s->Step()) return;
         object_id = s->Int(0);
         s->Run();

@@ -115,6 +115,10 @@ struct RetryPolicy {
   int max_attempts = 3;       // DEAD after this many failed attempts
   int64_t backoff_ms = 1000;  // before attempt 2; doubled per attempt
   int64_t max_backoff_ms = 60000;
+  // False: the attempt was not the task's fault (its result was refused for
+  // want of room, PROTOCOL.md §7.4): it is retried and does not count towards
+  // max_attempts (retry_base is raised by one).
+  bool counted = true;
 };
 
 class JobStore {

@@ -236,6 +236,28 @@ TEST(JobStore, PoisonTaskEndsDeadAfterMaxAttemptsWithItsError) {
   EXPECT_EQ(store->Task(id)->last_error, "boom 3");
 }
 
+// An attempt not counted (its result refused for want of room) is retried
+// even past max_attempts and leaves the next attempts their full count.
+TEST(JobStore, AnUncountedFailureDoesNotCountTowardsMaxAttempts) {
+  auto store = OpenJobStore(":memory:");
+  RetryPolicy policy{2, 1, 4};
+  RetryPolicy uncounted = policy;
+  uncounted.counted = false;
+  const int64_t id = store->AddTask(0, "noop", "", 0);
+  int64_t now = 0;
+  for (int attempt = 1; attempt <= 3; ++attempt) {
+    now += 100;
+    ASSERT_TRUE(store->ClaimTask("w/1", now, 10, {}));
+    EXPECT_EQ(store->FailTask(id, attempt, "refused", true, now, uncounted), AfterFailure::kRetry);
+  }
+  now += 100;
+  ASSERT_TRUE(store->ClaimTask("w/1", now, 10, {}));
+  EXPECT_EQ(store->FailTask(id, 4, "boom", true, now, policy), AfterFailure::kRetry);
+  now += 100;
+  ASSERT_TRUE(store->ClaimTask("w/1", now, 10, {}));
+  EXPECT_EQ(store->FailTask(id, 5, "boom", true, now, policy), AfterFailure::kDead);
+}
+
 TEST(JobStore, NotRetryableFailureIsDeadAtOnce) {
   auto store = OpenJobStore(":memory:");
   const int64_t id = store->AddTask(0, "noop", "", 0);
