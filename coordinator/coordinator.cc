@@ -125,6 +125,9 @@ struct Coordinator::Impl {
   std::map<std::string, uint64_t> counters;
   // Leases found at start-up: failed unless their worker returns in time.
   std::map<int64_t, storage::LeasedTask> recovering;
+  // Attempts whose RESULT was refused for want of room (§7.4), by task: when
+  // their lease runs out the task runs again without that attempt counting.
+  std::map<int64_t, int> refused_results;
   Clock::time_point recovery_deadline;
   bool maybe_runnable = true;
   Clock::time_point next_runnable_check, next_lease_check, next_last_seen;
@@ -162,9 +165,12 @@ struct Coordinator::Impl {
     // The worker failed, not the task: no backoff before it runs elsewhere.
     storage::RetryPolicy at_once = policy;
     at_once.backoff_ms = 0;
+    storage::RetryPolicy at_once_uncounted = at_once;
+    at_once_uncounted.counted = false;
     for (const auto& [task, attempt] : it->second.in_flight) {
       if (store->FailTask(task, attempt, "worker " + it->second.worker_id + " " + why, true, now,
-                          at_once) != storage::AfterFailure::kStale) {
+                          WasRefused(task, attempt) ? at_once_uncounted : at_once) !=
+          storage::AfterFailure::kStale) {
         Count("leases_lost");
       }
     }
@@ -242,6 +248,16 @@ struct Coordinator::Impl {
     }
   }
 
+  bool WasRefused(int64_t task, int attempt) const {
+    const auto it = refused_results.find(task);
+    return it != refused_results.end() && it->second == attempt;
+  }
+
+  void RefusedForRoom(int64_t task, int attempt) {
+    Count("results_refused");
+    refused_results[task] = attempt;
+  }
+
   void OnResult(Worker& w, const Result& r) {
     auto it = w.in_flight.find(static_cast<int64_t>(r.task_id()));
     if (it == w.in_flight.end() || it->second != static_cast<int>(r.attempt())) {
@@ -250,7 +266,8 @@ struct Coordinator::Impl {
     }
     const int64_t task = it->first;
     const int attempt = it->second;
-    w.in_flight.erase(it);
+    // Out of flight once the result is taken (or failed); one refused for
+    // want of room stays in flight, and leased, until its lease runs out.
     if (r.ok()) {
       // The result and what it plans next commit together, or neither does.
       store->Savepoint();
@@ -265,15 +282,24 @@ struct Coordinator::Impl {
           Count("results_stale");
         }
         store->ReleaseSavepoint();
+        w.in_flight.erase(task);
       } catch (const storage::StorageFull&) {
         // Not the result's fault: nothing of it is stored, the attempt stays
         // leased and runs out (§6.4), and the task runs again once there is
-        // room (§7.4).
+        // room without that attempt counting (§7.4). HandleSafely refuses it.
         if (store->InTransaction()) store->RollbackToSavepoint();
+        RefusedForRoom(task, attempt);
+        throw;
+      } catch (const storage::BlobStoreFull&) {
+        // An output blob the planner stores (Planner::PutBlob) found no room:
+        // the same as a full database.
+        store->RollbackToSavepoint();
+        RefusedForRoom(task, attempt);
         throw;
       } catch (const PlanError& e) {
         // The worker's output does not fit the graph: that attempt failed.
         store->RollbackToSavepoint();
+        w.in_flight.erase(task);
         Count("results_bad_output");
         if (store->FailTask(task, attempt, std::string("bad output: ") + std::string(e.what()).substr(0, 1000), false,
                             WallMs(), policy) ==
@@ -288,6 +314,7 @@ struct Coordinator::Impl {
         // leased, recovered when the lease expires) and the coordinator
         // serves on; it stops only if the turn's commit fails.
         store->RollbackToSavepoint();
+        w.in_flight.erase(task);
         Count("results_not_stored");
         const std::string why = std::string(e.what()).substr(0, 1000);
         std::fprintf(stderr, "matscan-coordinator: task %lld: %s\n", static_cast<long long>(task), why.c_str());
@@ -304,6 +331,7 @@ struct Coordinator::Impl {
       }
       return;
     }
+    w.in_flight.erase(task);
     const std::string error = r.error().empty() ? "failed (no message)" : r.error().substr(0, 1000);
     switch (store->FailTask(task, attempt, error, r.retryable(), WallMs(), policy)) {
       case storage::AfterFailure::kRetry:
@@ -867,11 +895,13 @@ struct Coordinator::Impl {
       store->RollbackToSavepoint();
       outgoing.resize(queued);
       NoteFull(ex.what());
+      Count("storage_full_refused");
       if (const uint64_t id = RequestIdOf(e)) ReplyError(peer, id, Error::STORAGE_FULL, FullMessage(ex, true));
     } catch (const storage::BlobStoreFull& ex) {
       store->RollbackToSavepoint();
       outgoing.resize(queued);
       NoteFull(ex.what());
+      Count("storage_full_refused");
       if (const uint64_t id = RequestIdOf(e)) ReplyError(peer, id, Error::STORAGE_FULL, FullMessage(ex, false));
     } catch (const std::exception& ex) {
       store->RollbackToSavepoint();
@@ -1011,15 +1041,31 @@ struct Coordinator::Impl {
       next_lease_check = now + std::chrono::milliseconds(100);
       for (const storage::LeasedTask& t : store->ExpiredLeases(wall, 256)) {
         if (recovering.count(t.id)) continue;
+        const auto refused = refused_results.find(t.id);
+        const bool not_counted = refused != refused_results.end() && refused->second == t.attempt;
+        // Not the task's fault: no backoff either.
+        storage::RetryPolicy uncounted = policy;
+        uncounted.counted = false;
+        uncounted.backoff_ms = 0;
         if (!Guarded([&] {
               store->FailTask(
                   t.id, t.attempt,
-                  "lease expired (no result within " + std::to_string(options.lease_ms) + " ms)", true,
-                  wall, policy);
+                  not_counted ? std::string("its result was refused for want of room (not counted)")
+                              : "lease expired (no result within " +
+                                    std::to_string(options.lease_ms) + " ms)",
+                  true, wall, not_counted ? uncounted : policy);
             })) {
           break;
         }
-        Count("leases_expired");
+        if (refused != refused_results.end()) refused_results.erase(refused);
+        if (not_counted) {
+          // Its worker sent its result (refused): that slot is free again.
+          for (auto& [peer, w] : workers) {
+            const auto f = w.in_flight.find(t.id);
+            if (f != w.in_flight.end() && f->second == t.attempt) w.in_flight.erase(f);
+          }
+        }
+        Count(not_counted ? "leases_refused_retried" : "leases_expired");
         maybe_runnable = true;
       }
     }

@@ -658,14 +658,17 @@ TEST(Faults, AFullDatabaseAndAFullBlobStoreRefuseAndResume) {
       }
     }
     ASSERT_TRUE(refused) << "the database never filled up";
-    const int64_t refusals_before = Counter(endpoint, "storage_full");
+    const int64_t refusals_before = Counter(endpoint, "storage_full_refused");
     ++t.faults;
     ++t.db_full;
     // An upload into the full database: its frames arrive (the blob store has
-    // room), its SUBMIT is refused, and `matscan submit` waits.
+    // room), its SUBMIT is refused, and `matscan submit` waits and sends it
+    // again (storage_full_refused counts only what is refused to a peer, not
+    // the coordinator's own writes undone and retried).
     auto upload = start_upload(endpoint, "db-full-capture");
-    ASSERT_TRUE(WaitUntil([&] { return Counter(endpoint, "storage_full") >= refusals_before + 3; },
-                          std::chrono::seconds(120)));
+    ASSERT_TRUE(
+        WaitUntil([&] { return Counter(endpoint, "storage_full_refused") >= refusals_before + 3; },
+                  std::chrono::seconds(120)));
     EXPECT_TRUE(coordinator->Alive()) << ReadFileToString(data + ".stderr");
     EXPECT_TRUE(upload->Alive()) << "the upload gave up: "
                                  << ReadFileToString(root + "/submit-db-full-capture.log");
@@ -673,7 +676,7 @@ TEST(Faults, AFullDatabaseAndAFullBlobStoreRefuseAndResume) {
     // What was acknowledged is there; the refused requests changed nothing.
     EXPECT_EQ(QueryInt(data + "/matscan.db", "SELECT count(*) FROM tasks WHERE kind = 'noop'"),
               acknowledged);
-    refusals = static_cast<int>(Counter(endpoint, "storage_full"));
+    refusals = static_cast<int>(Counter(endpoint, "storage_full_refused"));
     EXPECT_EQ(coordinator->Terminate(), 0)
         << "the coordinator did not stop cleanly on a full database";
     // Room again: a larger limit. The peers send again what was refused.
@@ -724,7 +727,7 @@ TEST(Faults, AFullDatabaseAndAFullBlobStoreRefuseAndResume) {
         }
       }
       auto upload = start_upload(endpoint, "blob-full-capture");
-      ASSERT_TRUE(WaitUntil([&] { return Counter(endpoint, "storage_full") >= 2; },
+      ASSERT_TRUE(WaitUntil([&] { return Counter(endpoint, "storage_full_refused") >= 2; },
                             std::chrono::seconds(120)))
           << ReadFileToString(data + ".stderr");
       ++t.faults;
@@ -734,7 +737,7 @@ TEST(Faults, AFullDatabaseAndAFullBlobStoreRefuseAndResume) {
           << "the upload gave up: " << ReadFileToString(root + "/submit-blob-full-capture.log");
       EXPECT_EQ(QueryInt(data + "/matscan.db", "SELECT count(*) FROM blobs"), 0)
           << "a partial blob was recorded";
-      refusals += static_cast<int>(Counter(endpoint, "storage_full"));
+      refusals += static_cast<int>(Counter(endpoint, "storage_full_refused"));
       std::filesystem::remove(root + "/mnt/filler");
       EXPECT_EQ(upload->Wait(), 0) << ReadFileToString(root + "/submit-blob-full-capture.log");
       EXPECT_EQ(coordinator->Terminate(), 0);
@@ -745,7 +748,7 @@ TEST(Faults, AFullDatabaseAndAFullBlobStoreRefuseAndResume) {
       "faults (storage): 1 round, %d faults injected (%d database full at --max-db-mb, %d blob "
       "store on a "
       "full "
-      "filesystem; %d refused requests and undone writes (storage_full)); %lld tasks and %lld "
+      "filesystem; %d requests refused (storage_full_refused)); %lld tasks and %lld "
       "captures acknowledged; captures lost "
       "%lld, results "
       "lost %lld, duplicates %lld\n",

@@ -4,8 +4,10 @@
 
 #include <gtest/gtest.h>
 
+#include <functional>
 #include <random>
 #include <set>
+#include <stdexcept>
 
 #include "proto/message_io.h"
 #include "tests/coordinator/coordinator_process.h"
@@ -88,7 +90,60 @@ Envelope ResultMessage(const Assign& a, bool ok, bool retryable = true) {
   return e;
 }
 
+Envelope ProgressMessage(const Assign& a) {
+  Envelope e;
+  e.mutable_progress()->set_task_id(a.task_id());
+  e.mutable_progress()->set_attempt(a.attempt());
+  return e;
+}
+
 bool IsAssign(const Envelope& e) { return e.has_assign(); }
+
+// Until `done()` or `timeout`: polls (STATUS through `client`) every 10 ms.
+bool WaitFor(const std::function<bool()>& done, milliseconds timeout = milliseconds(20000)) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (!done()) {
+    if (std::chrono::steady_clock::now() >= deadline) return false;
+    std::this_thread::sleep_for(milliseconds(10));
+  }
+  return true;
+}
+
+// A --max-db-mb 1 database filled with 100 KB tasks (priority -1: after the
+// one `w` holds) until one request is refused. Meanwhile `w` heartbeats and
+// renews `held`'s lease, so that on a loaded machine it is not declared lost
+// (nor its lease expired) while the database fills.
+struct Filled {
+  std::optional<Envelope> refusal;
+  Envelope refused;
+  uint64_t accepted = 0;  // tasks, besides the one held
+};
+Filled FillDatabase(Peer& client, Peer& w, const Assign& held) {
+  Filled f;
+  for (int i = 0; i < 100 && !f.refusal; ++i) {
+    w.Send(HeartbeatMessage());
+    w.Send(ProgressMessage(held));
+    Envelope e;
+    const uint64_t id = g_next_request++;
+    SubmitTasks* s = e.mutable_submit_tasks();
+    s->set_request_id(id);
+    s->set_kind("noop");
+    s->set_priority(-1);
+    for (int k = 0; k < 10; ++k)
+      s->add_inputs(NoopInput().SerializeAsString() + "\x7a\x90\x4e" + std::string(10000, 'x'));
+    std::optional<Envelope> r = client.Request(e, id);
+    if (!r) throw std::runtime_error("no reply to SUBMIT_TASKS");
+    if (r->has_error()) {
+      f.refusal = r;
+      f.refused = e;
+    } else if (!r->has_done()) {
+      throw std::runtime_error("SUBMIT_TASKS: " + r->DebugString());
+    } else {
+      f.accepted += r->done().tasks_changed();
+    }
+  }
+  return f;
+}
 bool IsDisconnect(const Envelope& e) { return e.has_disconnect(); }
 
 class Protocol : public ::testing::Test {
@@ -516,9 +571,10 @@ TEST_F(Protocol, RestartReissuesLeasesOfWorkersThatDoNotReturn) {
 // leaves the task leased, to run again. With room again (a restart with a
 // larger cap) the same request is taken and the task completes, once.
 TEST_F(Protocol, AFullDatabaseRefusesWithStorageFullAndChangesNothing) {
-  std::vector<std::string> capped = kFast;
-  capped.insert(capped.end(), {"--max-db-mb", "1"});
-  Start(capped);
+  // A liveness of 5 s: the worker heartbeats while the database fills, but a
+  // loaded machine must not have it declared lost (its RESULT then dropped
+  // as out of order instead of refused for room).
+  Start({"--heartbeat-ms", "100", "--liveness", "50", "--backoff-ms", "10", "--max-db-mb", "1"});
   const std::string endpoint = coordinator_->endpoint();
   Peer client(endpoint);
   SubmitNoops(client, 1);
@@ -526,30 +582,11 @@ TEST_F(Protocol, AFullDatabaseRefusesWithStorageFullAndChangesNothing) {
   w.Send(ReadyMessage("w1", 1, 1));
   std::optional<Envelope> a = w.ReceiveUntil(IsAssign);
   ASSERT_TRUE(a);
-  // Filled with 100 KB tasks until one request is refused.
-  std::optional<Envelope> refusal;
-  Envelope refused;
-  uint64_t accepted = 1;
-  for (int i = 0; i < 100 && !refusal; ++i) {
-    Envelope e;
-    const uint64_t id = g_next_request++;
-    SubmitTasks* s = e.mutable_submit_tasks();
-    s->set_request_id(id);
-    s->set_kind("noop");
-    s->set_priority(-1);  // after the one the worker holds
-    for (int k = 0; k < 10; ++k)
-      s->add_inputs(NoopInput().SerializeAsString() + "\x7a\x90\x4e" + std::string(10000, 'x'));
-    std::optional<Envelope> r = client.Request(e, id);
-    ASSERT_TRUE(r);
-    if (r->has_error()) {
-      refusal = r;
-      refused = e;
-    } else {
-      ASSERT_TRUE(r->has_done()) << r->DebugString();
-      accepted += r->done().tasks_changed();
-    }
-  }
-  ASSERT_TRUE(refusal) << "the database never filled up";
+  const Filled filled = FillDatabase(client, w, a->assign());
+  ASSERT_TRUE(filled.refusal) << "the database never filled up";
+  const std::optional<Envelope>& refusal = filled.refusal;
+  const Envelope& refused = filled.refused;
+  const uint64_t accepted = 1 + filled.accepted;
   EXPECT_EQ(refusal->error().code(), Error::STORAGE_FULL);
   EXPECT_NE(refusal->error().message().find("matscan.db is full (--max-db-mb 1)"),
             std::string::npos)
@@ -558,16 +595,28 @@ TEST_F(Protocol, AFullDatabaseRefusesWithStorageFullAndChangesNothing) {
   const StatusReply status = Status(client);
   EXPECT_EQ(Value(status.tasks_by_state(), "PENDING") + Value(status.tasks_by_state(), "LEASED"),
             accepted);
+  EXPECT_EQ(Value(status.counters(), "storage_full_refused"), 1u);
   EXPECT_GE(Value(status.counters(), "storage_full"), 1u);
-  // A result that cannot be stored: no reply, the task stays leased.
+  // The worker still holds its one task, at its first attempt.
+  EXPECT_EQ(Value(status.tasks_by_state(), "LEASED"), 1u);
+  EXPECT_EQ(Value(status.counters(), "tasks_assigned"), 1u);
+  EXPECT_EQ(Value(status.counters(), "leases_lost"), 0u);
+  EXPECT_EQ(Value(status.counters(), "leases_expired"), 0u);
+  // A result that cannot be stored: no reply, the task stays leased at the
+  // same attempt. Counted by the refusal path only (results_refused).
   Envelope result = ResultMessage(a->assign(), true);
   result.mutable_result()->set_output(std::string(200000, 'o'));
-  const uint64_t full_before = CounterOf(client, "storage_full");
   w.Send(result);
-  for (int i = 0; i < 500 && CounterOf(client, "storage_full") == full_before; ++i)
-    std::this_thread::sleep_for(milliseconds(10));
-  EXPECT_GT(CounterOf(client, "storage_full"), full_before);
-  EXPECT_EQ(TasksIn(client, "DONE"), 0u);
+  ASSERT_TRUE(WaitFor([&] { return CounterOf(client, "results_refused") == 1; }))
+      << "the RESULT was not refused for room";
+  const StatusReply after = Status(client);
+  EXPECT_EQ(Value(after.counters(), "storage_full_refused"), 2u);
+  EXPECT_EQ(Value(after.counters(), "results_stale"), 0u);
+  EXPECT_EQ(Value(after.counters(), "dropped_out_of_order"), 0u);
+  EXPECT_EQ(Value(after.counters(), "leases_lost"), 0u);
+  EXPECT_EQ(Value(after.counters(), "tasks_assigned"), 1u);
+  EXPECT_EQ(Value(after.tasks_by_state(), "LEASED"), 1u);
+  EXPECT_EQ(Value(after.tasks_by_state(), "DONE"), 0u);
   EXPECT_TRUE(coordinator_->Alive());
   // Room again.
   ASSERT_EQ(coordinator_->Terminate(), 0);
@@ -582,10 +631,15 @@ TEST_F(Protocol, AFullDatabaseRefusesWithStorageFullAndChangesNothing) {
   w2.Send(ReadyMessage("w2", 1, 1));
   bool reissued = false;
   for (int i = 0; i < 2000 && !reissued; ++i) {
-    std::optional<Envelope> next = w2.ReceiveUntil(IsAssign);
+    // Heartbeats answered: it may wait for the recovery with nothing to do.
+    std::optional<Envelope> next = w2.ReceiveUntil([&](const Envelope& e) {
+      if (e.has_heartbeat()) w2.Send(HeartbeatMessage());
+      return e.has_assign();
+    });
     ASSERT_TRUE(next) << "no more tasks and the refused one was not re-issued";
     if (next->assign().task_id() == a->assign().task_id()) {
-      EXPECT_GT(next->assign().attempt(), a->assign().attempt());
+      // One attempt later: the restart's recovery (its worker did not return).
+      EXPECT_EQ(next->assign().attempt(), a->assign().attempt() + 1);
       reissued = true;
     }
     w2.Send(ResultMessage(next->assign(), true));
@@ -593,10 +647,53 @@ TEST_F(Protocol, AFullDatabaseRefusesWithStorageFullAndChangesNothing) {
   EXPECT_TRUE(reissued);
   const uint64_t all = accepted + static_cast<uint64_t>(refused.submit_tasks().inputs_size());
   for (int i = 0; i < 1000 && TasksIn(client, "DONE") < all; ++i) {
-    std::optional<Envelope> next = w2.ReceiveUntil(IsAssign, milliseconds(200));
+    std::optional<Envelope> next = w2.ReceiveUntil(
+        [&](const Envelope& e) {
+          if (e.has_heartbeat()) w2.Send(HeartbeatMessage());
+          return e.has_assign();
+        },
+        milliseconds(200));
     if (next) w2.Send(ResultMessage(next->assign(), true));
   }
   EXPECT_EQ(TasksIn(client, "DONE"), all);
+}
+
+// §7.4 A RESULT refused for room does not cost an attempt: with
+// --max-attempts 1 its lease runs out and the task runs again (not DEAD), and
+// a result that fits is then taken.
+TEST_F(Protocol, AResultRefusedForRoomDoesNotCostAnAttempt) {
+  Start({"--heartbeat-ms", "100", "--liveness", "50", "--backoff-ms", "10", "--max-attempts", "1",
+         "--lease-ms", "2000", "--max-db-mb", "1"});
+  const std::string endpoint = coordinator_->endpoint();
+  Peer client(endpoint);
+  SubmitNoops(client, 1);
+  Peer w(endpoint);
+  w.Send(ReadyMessage("w1", 1, 1));
+  std::optional<Envelope> a = w.ReceiveUntil(IsAssign);
+  ASSERT_TRUE(a);
+  ASSERT_TRUE(FillDatabase(client, w, a->assign()).refusal) << "the database never filled up";
+  Envelope result = ResultMessage(a->assign(), true);
+  result.mutable_result()->set_output(std::string(200000, 'o'));
+  w.Send(result);
+  ASSERT_TRUE(WaitFor([&] { return CounterOf(client, "results_refused") == 1; }))
+      << "the RESULT was not refused for room";
+  // Its lease runs out (no PROGRESS): the same task again, to the same worker.
+  std::optional<Envelope> again = w.ReceiveUntil([&](const Envelope& e) {
+    if (e.has_heartbeat()) w.Send(HeartbeatMessage());
+    return e.has_assign();
+  });
+  ASSERT_TRUE(again) << "the task was not run again";
+  EXPECT_EQ(again->assign().task_id(), a->assign().task_id());
+  EXPECT_EQ(again->assign().attempt(), a->assign().attempt() + 1);
+  const StatusReply status = Status(client);
+  EXPECT_EQ(Value(status.tasks_by_state(), "DEAD"), 0u);
+  EXPECT_EQ(Value(status.counters(), "leases_refused_retried"), 1u);
+  EXPECT_EQ(Value(status.counters(), "leases_expired"), 0u);
+  // A result with room for it is taken.
+  w.Send(ResultMessage(again->assign(), true));
+  ASSERT_TRUE(WaitFor([&] { return CounterOf(client, "results_accepted") == 1; }));
+  EXPECT_EQ(TasksIn(client, "DEAD"), 0u);
+  EXPECT_TRUE(coordinator_->Alive());
 }
 
 TEST_F(Protocol, MaxDbMbIsChecked) {
