@@ -18,19 +18,29 @@ namespace {
 
 std::string Errno() { return std::strerror(errno); }
 
+// A failed system call, `err` its errno: BlobStoreFull for want of space
+// (ENOSPC, EDQUOT: of a write, a mkdir, an open that creates, a rename, an
+// fsync that writes back), BlobError otherwise.
+[[noreturn]] void Fail(const std::string& what, int err) {
+  const std::string message = what + " (" + std::strerror(err) + ")";
+  if (err == ENOSPC || err == EDQUOT) throw BlobStoreFull(message);
+  throw BlobError(message);
+}
+
 // True when the directory was created (it did not exist).
 bool MakeDir(const std::string& path) {
   if (::mkdir(path.c_str(), 0755) == 0) return true;
-  if (errno != EEXIST) throw BlobError(path + ": cannot create directory (" + Errno() + ")");
+  if (errno != EEXIST) Fail(path + ": cannot create directory", errno);
   return false;
 }
 
 void FsyncDir(const std::string& dir) {
   const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) throw BlobError(dir + ": cannot open directory (" + Errno() + ")");
+  if (fd < 0) Fail(dir + ": cannot open directory", errno);
   const int rc = ::fsync(fd);
+  const int err = errno;
   ::close(fd);
-  if (rc != 0) throw BlobError(dir + ": fsync failed (" + Errno() + ")");
+  if (rc != 0) Fail(dir + ": fsync failed", err);
 }
 
 // A blob's fan-out directory, made durable: a new one is an entry of blobs/
@@ -44,8 +54,8 @@ void WriteAll(int fd, const char* data, size_t size, const std::string& path) {
   while (done < size) {
     const ssize_t n = ::write(fd, data + done, size - done);
     if (n < 0 && errno == EINTR) continue;
-    if (n < 0 && (errno == ENOSPC || errno == EDQUOT)) throw BlobStoreFull(path + ": write failed (" + Errno() + ")");
-    if (n <= 0) throw BlobError(path + ": write failed (" + Errno() + ")");
+    if (n < 0) Fail(path + ": write failed", errno);
+    if (n == 0) throw BlobError(path + ": write failed (wrote nothing)");
     done += static_cast<size_t>(n);
   }
 }
@@ -127,7 +137,7 @@ BlobStore::Upload* BlobStore::OpenUpload(const std::string& sha256, bool create)
       ::open(part.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC | (create ? O_CREAT : 0), 0644);
   if (fd < 0) {
     if (errno == ENOENT && !create) return nullptr;
-    throw BlobError(part + ": cannot open (" + Errno() + ")");
+    Fail(part + ": cannot open", errno);
   }
   struct stat st;
   ++io_.stats;
@@ -183,18 +193,22 @@ std::string BlobStore::Put(const std::string& bytes, Durability durability) {
   const std::string dir = root_ + "/blobs/" + sha.substr(0, 2);
   MakeFanoutDir(root_ + "/blobs", dir);
   const std::string tmp = root_ + "/incoming/" + sha + ".put." + std::to_string(::getpid());
+  // On any failure the temporary file goes: a full disk is not kept full.
+  struct Unlink {
+    const std::string& path;
+    bool armed = true;
+    ~Unlink() {
+      if (armed) ::unlink(path.c_str());
+    }
+  } unlink_tmp{tmp};
   {
     Fd f{::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644)};
-    if (f.fd < 0) throw BlobError(tmp + ": cannot create (" + Errno() + ")");
+    if (f.fd < 0) Fail(tmp + ": cannot create", errno);
     WriteAll(f.fd, bytes.data(), bytes.size(), tmp);
-    if (durability == Durability::kNow && ::fsync(f.fd) != 0)
-      throw BlobError(tmp + ": fsync failed (" + Errno() + ")");
+    if (durability == Durability::kNow && ::fsync(f.fd) != 0) Fail(tmp + ": fsync failed", errno);
   }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string reason = Errno();
-    ::unlink(tmp.c_str());
-    throw BlobError(path + ": cannot rename into place (" + reason + ")");
-  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) Fail(path + ": cannot rename into place", errno);
+  unlink_tmp.armed = false;
   if (durability == Durability::kNow) {
     FsyncDir(dir);
   } else {
@@ -268,13 +282,13 @@ bool BlobStore::Finish(const std::string& sha256, uint64_t size, Durability dura
     return false;
   }
   const int rc = durability == Durability::kNow ? ::fsync(u->fd) : 0;
-  const std::string reason = Errno();
+  const int err = errno;
   CloseUpload(sha256);
-  if (rc != 0) throw BlobError(part + ": fsync failed (" + reason + ")");
+  if (rc != 0) Fail(part + ": fsync failed", err);
   const std::string dir = root_ + "/blobs/" + sha256.substr(0, 2);
   MakeFanoutDir(root_ + "/blobs", dir);
   if (std::rename(part.c_str(), path.c_str()) != 0)
-    throw BlobError(path + ": cannot rename into place (" + Errno() + ")");
+    Fail(path + ": cannot rename into place", errno);
   if (durability == Durability::kNow) {
     FsyncDir(dir);
     FsyncDir(root_ + "/incoming");

@@ -41,8 +41,9 @@ class BlobError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// A write failed for lack of space (ENOSPC, EDQUOT). What was written of an
-// upload stays a valid prefix of its .part: it resumes from there.
+// A write, mkdir, open, rename or fsync failed for lack of space (ENOSPC,
+// EDQUOT). What was written of an upload stays a valid prefix of its .part:
+// it resumes from there; Put leaves no temporary file behind.
 class BlobStoreFull : public BlobError {
  public:
   using BlobError::BlobError;

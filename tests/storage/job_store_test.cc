@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 #include <stdlib.h>
+#include <sys/mount.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -12,6 +13,7 @@
 #include <random>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "storage/blob_store.h"
 #include "storage/checksum.h"
@@ -647,6 +649,73 @@ TEST(BlobStore, ATornFileIsNotTrustedNorKept) {
   WriteAll(blobs.PathOf(sha), "torn");
   EXPECT_EQ(blobs.Put("the real bytes"), sha) << "Put replaces a file that differs";
   EXPECT_EQ(blobs.Read(sha), "the real bytes");
+}
+
+// A tmpfs of `options` (root only), unmounted when done.
+class Tmpfs {
+ public:
+  Tmpfs(const std::string& dir, const std::string& options) : dir_(dir) {
+    std::filesystem::create_directories(dir);
+    mounted_ = ::mount("tmpfs", dir.c_str(), "tmpfs", 0, options.c_str()) == 0;
+  }
+  ~Tmpfs() {
+    if (mounted_) ::umount2(dir_.c_str(), MNT_DETACH);
+  }
+  bool mounted() const { return mounted_; }
+
+ private:
+  std::string dir_;
+  bool mounted_ = false;
+};
+
+size_t EntriesIn(const std::string& dir) {
+  size_t n = 0;
+  for ([[maybe_unused]] const auto& e : std::filesystem::directory_iterator(dir)) ++n;
+  return n;
+}
+
+// No room for the bytes (write's ENOSPC) or for a new file or directory
+// (mkdir's or open's ENOSPC: no inodes left) is BlobStoreFull, and a Put
+// that fails leaves no temporary file in incoming/.
+TEST(BlobStore, AFullFilesystemIsBlobStoreFullAndLeavesNoTemporaryFile) {
+  TempDir dir;
+  {
+    Tmpfs fs(dir.path() + "/bytes", "size=1m");
+    if (!fs.mounted()) GTEST_SKIP() << "cannot mount a tmpfs (needs root)";
+    BlobStore blobs(dir.path() + "/bytes/data");
+    ASSERT_EQ(blobs.Put("small"), Sha256Hex("small"));
+    {
+      std::FILE* filler = std::fopen((dir.path() + "/bytes/filler").c_str(), "wb");
+      ASSERT_TRUE(filler);
+      const std::string block(4096, 'f');
+      while (std::fwrite(block.data(), 1, block.size(), filler) == block.size() &&
+             std::fflush(filler) == 0) {
+      }
+      std::fclose(filler);
+    }
+    EXPECT_THROW(blobs.Put(std::string(300000, 'x')), BlobStoreFull);
+    EXPECT_EQ(EntriesIn(dir.path() + "/bytes/data/incoming"), 0u) << "the temporary file was left";
+    std::filesystem::remove(dir.path() + "/bytes/filler");
+    EXPECT_EQ(blobs.Put(std::string(300000, 'x')), Sha256Hex(std::string(300000, 'x')));
+  }
+  {
+    Tmpfs fs(dir.path() + "/inodes", "size=4m,nr_inodes=64");
+    if (!fs.mounted()) GTEST_SKIP() << "cannot mount a tmpfs (needs root)";
+    BlobStore blobs(dir.path() + "/inodes/data");
+    std::vector<std::string> fillers;
+    for (int i = 0; i < 1000; ++i) {
+      const std::string path = dir.path() + "/inodes/f" + std::to_string(i);
+      std::FILE* f = std::fopen(path.c_str(), "wb");
+      if (!f) break;
+      std::fclose(f);
+      fillers.push_back(path);
+    }
+    ASSERT_LT(fillers.size(), 1000u) << "the inodes never ran out";
+    EXPECT_THROW(blobs.Put("needs a new directory"), BlobStoreFull);
+    EXPECT_EQ(EntriesIn(dir.path() + "/inodes/data/incoming"), 0u);
+    for (const std::string& f : fillers) std::filesystem::remove(f);
+    EXPECT_EQ(blobs.Read(blobs.Put("needs a new directory")), "needs a new directory");
+  }
 }
 
 }  // namespace
