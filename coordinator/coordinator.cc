@@ -127,8 +127,15 @@ struct Coordinator::Impl {
   // Leases found at start-up: failed unless their worker returns in time.
   std::map<int64_t, storage::LeasedTask> recovering;
   // Attempts whose RESULT was refused for want of room (§7.4), by task: when
-  // their lease runs out the task runs again without that attempt counting.
+  // their lease runs out (or their worker is lost, or the turn starts over)
+  // the task runs again without that attempt counting - at once the first
+  // time, then after a backoff that doubles with the task's refusals
+  // (refusals_of_task) - so that a result
+  // that never finds room is retried ever more slowly, not in a loop.
+  // An attempt's refusal is forgotten once it has failed; the task's count
+  // once its result is taken.
   std::map<int64_t, int> refused_results;
+  std::map<int64_t, int> refusals_of_task;
   Clock::time_point recovery_deadline;
   bool maybe_runnable = true;
   Clock::time_point next_runnable_check, next_lease_check, next_last_seen;
@@ -166,14 +173,13 @@ struct Coordinator::Impl {
     // The worker failed, not the task: no backoff before it runs elsewhere.
     storage::RetryPolicy at_once = policy;
     at_once.backoff_ms = 0;
-    storage::RetryPolicy at_once_uncounted = at_once;
-    at_once_uncounted.counted = false;
     for (const auto& [task, attempt] : it->second.in_flight) {
       if (store->FailTask(task, attempt, "worker " + it->second.worker_id + " " + why, true, now,
-                          WasRefused(task, attempt) ? at_once_uncounted : at_once) !=
+                          FailurePolicy(task, attempt, at_once)) !=
           storage::AfterFailure::kStale) {
         Count("leases_lost");
       }
+      ForgetRefusal(task, attempt);
     }
     maybe_runnable = true;
     store->WorkerGone(it->second.worker_id);
@@ -249,14 +255,33 @@ struct Coordinator::Impl {
     }
   }
 
-  bool WasRefused(int64_t task, int attempt) const {
-    const auto it = refused_results.find(task);
-    return it != refused_results.end() && it->second == attempt;
-  }
-
   void RefusedForRoom(int64_t task, int attempt) {
     Count("results_refused");
     refused_results[task] = attempt;
+    ++refusals_of_task[task];
+  }
+
+  // The policy that fails attempt `attempt` of `task`: `counted` (the
+  // coordinator's, or at once) unless its result was refused for room -
+  // then not counted: at once after the task's first refusal, after
+  // policy.backoff_ms doubled per refusal since, up to policy.max_backoff_ms. The caller forgets the refusal
+  // (ForgetRefusal) once the attempt has failed.
+  storage::RetryPolicy FailurePolicy(int64_t task, int attempt, const storage::RetryPolicy& counted) {
+    const auto refused = refused_results.find(task);
+    if (refused == refused_results.end() || refused->second != attempt) return counted;
+    storage::RetryPolicy uncounted = policy;
+    uncounted.counted = false;
+    // The first refusal: at once; then --backoff-ms, doubling.
+    const int refusals = refusals_of_task[task];
+    int64_t backoff = refusals <= 1 ? 0 : policy.backoff_ms;
+    for (int i = 2; i < refusals && backoff < policy.max_backoff_ms; ++i) backoff *= 2;
+    uncounted.backoff_ms = static_cast<int>(std::min<int64_t>(backoff, policy.max_backoff_ms));
+    uncounted.max_backoff_ms = uncounted.backoff_ms;
+    return uncounted;
+  }
+  void ForgetRefusal(int64_t task, int attempt) {
+    const auto refused = refused_results.find(task);
+    if (refused != refused_results.end() && refused->second == attempt) refused_results.erase(refused);
   }
 
   void OnResult(Worker& w, const Result& r) {
@@ -275,6 +300,8 @@ struct Coordinator::Impl {
       try {
         if (store->CompleteTask(task, attempt, r.output(), WallMs())) {
           Count("results_accepted");
+          refused_results.erase(task);
+          refusals_of_task.erase(task);
           const std::optional<storage::TaskInfo> info = store->Task(task);
           if (info && planner->After(info->object_id, task, info->kind, info->input, r.output()) > 0) {
             maybe_runnable = true;
@@ -1016,12 +1043,14 @@ struct Coordinator::Impl {
             for (const auto& [task, lease] : recovering) {
               if (store->FailTask(task, lease.attempt,
                                   "worker " + lease.owner + " did not return after a coordinator restart",
-                                  true, wall, at_once) != storage::AfterFailure::kStale) {
+                                  true, wall, FailurePolicy(task, lease.attempt, at_once)) !=
+                  storage::AfterFailure::kStale) {
                 ++failed;
               }
             }
           })) {
         Count("leases_lost", failed);
+        for (const auto& [task, lease] : recovering) ForgetRefusal(task, lease.attempt);
         recovering.clear();
         maybe_runnable = true;
       }
@@ -1030,23 +1059,19 @@ struct Coordinator::Impl {
       next_lease_check = now + std::chrono::milliseconds(100);
       for (const storage::LeasedTask& t : store->ExpiredLeases(wall, 256)) {
         if (recovering.count(t.id)) continue;
-        const auto refused = refused_results.find(t.id);
-        const bool not_counted = refused != refused_results.end() && refused->second == t.attempt;
-        // Not the task's fault: no backoff either.
-        storage::RetryPolicy uncounted = policy;
-        uncounted.counted = false;
-        uncounted.backoff_ms = 0;
+        const storage::RetryPolicy failure = FailurePolicy(t.id, t.attempt, policy);
+        const bool not_counted = !failure.counted;
         if (!Guarded([&] {
               store->FailTask(
                   t.id, t.attempt,
                   not_counted ? std::string("its result was refused for want of room (not counted)")
                               : "lease expired (no result within " +
                                     std::to_string(options.lease_ms) + " ms)",
-                  true, wall, not_counted ? uncounted : policy);
+                  true, wall, failure);
             })) {
           break;
         }
-        if (refused != refused_results.end()) refused_results.erase(refused);
+        ForgetRefusal(t.id, t.attempt);
         if (not_counted) {
           // Its worker sent its result (refused): that slot is free again.
           for (auto& [peer, w] : workers) {

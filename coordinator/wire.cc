@@ -71,8 +71,11 @@ bool Receive(zmq::socket_t& socket, std::chrono::milliseconds timeout, Envelope*
   return true;
 }
 
-zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint,
-                            const CurveKeys& curve, const std::string& monitor) {
+namespace {
+
+// A DEALER with the protocol's options and `curve`, not connected yet; its
+// handshake failures reported on inproc endpoint `monitor` when not empty.
+zmq::socket_t Dealer(zmq::context_t& context, const CurveKeys& curve, const std::string& monitor) {
   zmq::socket_t socket(context, zmq::socket_type::dealer);
   socket.set(zmq::sockopt::linger, 0);
   socket.set(zmq::sockopt::maxmsgsize, kMaxFrameBytes);
@@ -82,6 +85,14 @@ zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint
                                                  ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) != 0) {
     throw zmq::error_t();
   }
+  return socket;
+}
+
+}  // namespace
+
+zmq::socket_t ConnectDealer(zmq::context_t& context, const std::string& endpoint,
+                            const CurveKeys& curve, const std::string& monitor) {
+  zmq::socket_t socket = Dealer(context, curve, monitor);
   socket.connect(endpoint);
   return socket;
 }
@@ -101,9 +112,13 @@ MonitoredDealer::MonitoredDealer(zmq::context_t& context, const std::string& end
                                  const CurveKeys& keys)
     : curve(keys), monitor(context, zmq::socket_type::pair) {
   const std::string events = MonitorEndpoint();
-  socket = ConnectDealer(context, endpoint, curve, events);
+  socket = Dealer(context, curve, events);
+  // The monitor's reader before the connection: an event the monitor
+  // sends with no reader yet is dropped, and a handshake refused at once
+  // (a loaded machine) would go unseen until the caller's deadline.
   monitor.set(zmq::sockopt::linger, 0);
   monitor.connect(events);
+  socket.connect(endpoint);
 }
 
 std::string MonitoredDealer::HandshakeFailure() {

@@ -188,10 +188,11 @@ mem=()
 [ "$memory" -ge 4096 ] || mem=(--mem-per-cpu=$((memory / 2))M)
 job=$(env TMPDIR="$tmp/jobtmp" MATSCAN_COORDINATOR="$endpoint" MATSCAN_SERVER_KEY="$tmp/data/keys/coordinator.pub" \
   MATSCAN_KEY="$tmp/keys/worker.key" MATSCAN_WORKER="$worker" MATSCAN_CACHE_MB=64 \
-  sbatch --parsable --chdir="$tmp/jobs" --array=1-$tasks --cpus-per-task=1 "${mem[@]}" "$script" 2>&1) ||
-  fail_logs "sbatch refused the array: $job"
+  sbatch --parsable --chdir="$tmp/jobs" --array=1-$tasks --cpus-per-task=1 "${mem[@]}" "$script" 2>"$tmp/sbatch.err") ||
+  fail_logs "sbatch refused the array: $job $(cat "$tmp/sbatch.err")"
 job=${job%%;*}
-[[ "$job" =~ ^[0-9]+$ ]] || fail_logs "sbatch printed '$job', not a job id"
+# Warnings go to stderr (kept apart): stdout is the job id alone.
+[[ "$job" =~ ^[0-9]+$ ]] || fail_logs "sbatch printed '$job', not a job id ($(cat "$tmp/sbatch.err"))"
 echo "slurm: submitted array job $job (--array=1-$tasks --cpus-per-task=1)"
 
 for o in "${objects[@]}"; do
