@@ -1,8 +1,11 @@
 // matscan-worker: runs tasks for a coordinator (worker/service/worker_service.h).
 
+#include <pthread.h>
+
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <thread>
 
 #include "ops/cli/args.h"
 #include "ops/cli/key_flags.h"
@@ -11,7 +14,23 @@
 namespace {
 
 std::atomic<bool> g_stop{false};
-void OnSignal(int) { g_stop.store(true); }
+
+// SIGINT and SIGTERM are blocked in every thread and taken by one thread
+// that waits for them, so that they interrupt no system call: an EINTR in a
+// ZeroMQ send or receive would end the worker with "Interrupted system
+// call" instead of handing its tasks back. Called before any other thread
+// starts (threads inherit the mask).
+void TakeStopSignalsInOneThread() {
+  sigset_t stops;
+  sigemptyset(&stops);
+  sigaddset(&stops, SIGINT);
+  sigaddset(&stops, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stops, nullptr);
+  std::thread([stops] {
+    int signal = 0;
+    while (sigwait(&stops, &signal) == 0) g_stop.store(true);
+  }).detach();
+}
 
 const char kHelp[] =
     "usage: matscan-worker --coordinator ENDPOINT [--slots N] [--prefetch N] [--cache-mb M] "
@@ -57,8 +76,7 @@ int Run(const std::vector<std::string>& argv) {
   o.time_limit_s = static_cast<int>(args.Int("--time-limit-s", o.time_limit_s));
   args.Finish();
   if (const std::string e = o.Check(); !e.empty()) throw cli::UsageError(e);
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
+  TakeStopSignalsInOneThread();
   std::signal(SIGPIPE, SIG_IGN);
   const service::WorkerStats s = service::RunWorker(o, g_stop);
   std::fprintf(stderr, "matscan-worker: stopped after %llu tasks (%llu failed), %llu sessions\n",
