@@ -284,9 +284,12 @@ int RunAnalyze(const std::vector<std::string>& argv) {
     // 5'. A training scan: the largest region is the sample.
     progress.Start("fit the sample", 1);
     const analysis::RegionPlan plan = analysis::PlanRegions(dataset, merged);
-    std::vector<uint64_t> totals;
-    const std::vector<RegionObservations> observations =
-        analysis::ObservationsOfPlan(dataset, plan, region_options, &totals);
+    // Only the largest region's observations, capped as the job system's
+    // segment-cloud task caps them (the same observations, evenly taken).
+    std::vector<uint32_t> largest(plan.point_region.size());
+    for (size_t i = 0; i < largest.size(); ++i) largest[i] = plan.point_region[i] == 0 ? 0 : 1;
+    const std::vector<RegionObservations> observations = geometry::ObservationsOfRegions(
+        dataset, largest, 1, static_cast<size_t>(region_options.max_fit_observations));
     MapRegion region;
     TrainingSample sample;
     try {
