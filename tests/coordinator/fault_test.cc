@@ -318,29 +318,14 @@ class Round {
 // After a round has stopped: every noop task DONE exactly once with one
 // stored result (a task DONE before a coordinator kill still DONE at that
 // attempt), every acknowledged capture stored once and whole.
+void CheckStored(const std::string& data, int64_t tasks, const std::vector<std::string>& captures,
+                 Tally* t);
+
 void CheckRound(Round& round, const std::vector<std::string>& acknowledged, size_t uploads,
                 int64_t submitted, Tally* tally) {
-  Tally& t = *tally;
-  t.results_lost += round.RerunAfterKills();
-  const std::string db = round.db();
-  EXPECT_EQ(QueryText(db, "PRAGMA integrity_check"), "ok");
-  const int64_t noop_rows = QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop'");
-  const int64_t noop_done =
-      QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND state = 'DONE'");
-  const int64_t noop_results =
-      QueryInt(db, "SELECT count(*) FROM tasks WHERE kind = 'noop' AND output IS NOT NULL");
-  t.results_lost += submitted - noop_done;
-  t.duplicates += (noop_rows - submitted) + (noop_results - noop_done);
-  // Every capture acknowledged is stored once, whole: each frame's bytes
-  // hash to its name in the blob store.
-  for (const std::string& name : acknowledged) {
-    const CaptureCheck c = CheckCaptureStoredOnce(db, round.data(), name, 6);
-    t.captures_lost += c.lost;
-    t.duplicates += c.duplicates;
-  }
+  tally->results_lost += round.RerunAfterKills();
+  CheckStored(round.data(), submitted, acknowledged, tally);
   EXPECT_EQ(acknowledged.size(), uploads) << "an upload gave up";
-  t.captures += static_cast<int64_t>(acknowledged.size());
-  t.tasks += submitted;
 }
 
 // Rounds [first, last) of MATSCAN_FAULT_ROUNDS (8), split over two tests so
@@ -548,7 +533,7 @@ class TmpfsMount {
   bool mounted_ = false;
 };
 
-// Checks what a storage round left: every noop task DONE once, every capture
+// Checks what a round left: every noop task DONE once, every capture
 // once and whole, every recorded blob's bytes hashing to its name.
 void CheckStored(const std::string& data, int64_t tasks, const std::vector<std::string>& captures,
                  Tally* t) {
@@ -563,19 +548,9 @@ void CheckStored(const std::string& data, int64_t tasks, const std::vector<std::
   t->duplicates += (rows - tasks) + (results - done);
   t->tasks += tasks;
   for (const std::string& name : captures) {
-    const int64_t stored =
-        QueryInt(db,
-                 "SELECT count(*) FROM objects o JOIN captures c ON c.object_id = o.id "
-                 "WHERE o.name = '" +
-                     name + "'");
-    if (stored == 0) ++t->captures_lost;
-    if (stored > 1) t->duplicates += stored - 1;
-    const auto files =
-        QueryRows(db,
-                  "SELECT f.sha256 FROM capture_files f JOIN captures c ON c.id = f.capture_id "
-                  "JOIN objects o ON o.id = c.object_id WHERE o.name = '" +
-                      name + "'");
-    if (stored > 0 && files.size() != 6) ++t->captures_lost;
+    const CaptureCheck c = CheckCaptureStoredOnce(db, data, name, 6);
+    t->captures_lost += c.lost;
+    t->duplicates += c.duplicates;
     ++t->captures;
   }
   for (const auto& row : QueryRows(db, "SELECT sha256 FROM blobs")) {
@@ -740,6 +715,8 @@ TEST(Faults, AFullDatabaseAndAFullBlobStoreRefuseAndResume) {
       refusals += static_cast<int>(Counter(endpoint, "storage_full_refused"));
       std::filesystem::remove(root + "/mnt/filler");
       EXPECT_EQ(upload->Wait(), 0) << ReadFileToString(root + "/submit-blob-full-capture.log");
+      EXPECT_TRUE(std::filesystem::is_empty(root + "/mnt/incoming"))
+          << "an upload's temporary file was left in incoming/";
       EXPECT_EQ(coordinator->Terminate(), 0);
       CheckStored(data, 0, {"blob-full-capture"}, &t);
     }
